@@ -1,0 +1,56 @@
+"""Post-processing of trajectories: steady-circle fit and path deviations."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def fit_circle(X, Y) -> tuple[float, float, float, float]:
+    """Algebraic least-squares circle (Kåsa fit): returns (xc, yc, R, rms radial residual) in m."""
+    X, Y = np.asarray(X, float), np.asarray(Y, float)
+    A = np.column_stack([2 * X, 2 * Y, np.ones_like(X)])
+    b = X ** 2 + Y ** 2
+    (xc, yc, c), *_ = np.linalg.lstsq(A, b, rcond=None)
+    R = math.sqrt(max(c + xc ** 2 + yc ** 2, 0.0))
+    rms = float(np.sqrt(np.mean((np.hypot(X - xc, Y - yc) - R) ** 2)))
+    return float(xc), float(yc), R, rms
+
+
+def steady_circle(t, x, *, period_s: float | None = None, settle_fraction: float = 1 / 3) -> dict:
+    """Fit the steady circle of a simulated trajectory.
+
+    The first ``settle_fraction`` of the horizon is skipped as transient, and the fit window is
+    cut to a whole number of tail periods (``period_s``) so the wiggle averages out.
+
+    Returns the radius [m], centre [m], mean speed ‖v_c‖ [m/s], progression speed along the
+    circle R·|mean angular rate about the centre| [m/s], mean yaw rate [rad/s], the radial RMS
+    residual [m] and ``settled`` (radial residual below 5 % of R and over 30° of arc swept).
+    """
+    t = np.asarray(t, float)
+    t0 = t[0] + settle_fraction * (t[-1] - t[0])
+    t1 = t[-1]
+    if period_s:
+        n = math.floor((t1 - t0) / period_s)
+        if n >= 1:
+            t0 = t1 - n * period_s
+    m = (t >= t0 - 1e-12) & (t <= t1 + 1e-12)
+    X, Y = x[m, 0], x[m, 1]
+    xc, yc, R, rms = fit_circle(X, Y)
+    ang = np.unwrap(np.arctan2(Y - yc, X - xc))
+    dt = t[m][-1] - t[m][0]
+    rate = (ang[-1] - ang[0]) / dt
+    psi = x[m, 2]
+    speed = np.hypot(x[m, 3], x[m, 4])
+    return {
+        "window_s": [float(t[m][0]), float(t[m][-1])],
+        "radius_m": R,
+        "center_m": [xc, yc],
+        "radial_rms_m": rms,
+        "mean_speed_m_s": float(np.trapezoid(speed, t[m]) / dt),
+        "progression_speed_m_s": float(R * abs(rate)),
+        "mean_yaw_rate_rad_s": float((psi[-1] - psi[0]) / dt),
+        "arc_swept_deg": float(math.degrees(abs(ang[-1] - ang[0]))),
+        "direction": "ccw" if rate > 0 else "cw",
+        "settled": bool(rms < 0.05 * R and abs(ang[-1] - ang[0]) > math.radians(30)),
+    }

@@ -1,0 +1,95 @@
+"""Command line: ``fishocp simulate | inverse | solve | check | export | report | keys``.
+
+Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``), 2 bad input,
+3 undecided (solver did not converge), 130 interrupted.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .errors import ProblemError
+
+EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_UNDECIDED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+def _add_problem(p, out=True):
+    p.add_argument("problem", type=Path, help="problem file (YAML); see README for its keys")
+    if out:
+        p.add_argument("--out", type=Path, default=None,
+                       help="result folder (default: results/<name>/, <name> from the problem)")
+        p.add_argument("--no-plots", action="store_true", help="write no figures")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="fishocp",
+        description="Trajectory design and feasibility checks for a carangiform robotic fish "
+                    "(Makrodimitris, Nanos, Papadopoulos). Exit codes: 0 done/feasible, "
+                    "1 infeasible, 2 bad input, 3 undecided, 130 interrupted.")
+    sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    p = sub.add_parser("simulate", help="direct dynamics: tail law in, motion out (Fig. 3)",
+                       description="Integrate eqs (13)-(16) for the problem's tail.law from its "
+                                   "initial_state over horizon_s; write trajectory.csv, "
+                                   "summary.json (with the steady circle) and figures.")
+    _add_problem(p)
+    p = sub.add_parser("inverse", help="the paper's closed-form inverse (23)-(29) on path:",
+                       description="Integrate the yaw ODE (27) along the desired path and compute "
+                                   "theta by (23) and theta_ddot by (24); write inverse.csv, "
+                                   "summary.json with the method's diagnostics, and figures.")
+    _add_problem(p)
+    p = sub.add_parser("solve", help="collocation: feasibility, closest path and tail profile",
+                       description="Solve the direct-collocation NLP with Ipopt: the closest "
+                                   "feasible path to path: and the tail profile within tail: "
+                                   "limits; write solution.csv, summary.json, servo export, "
+                                   "figures.")
+    _add_problem(p)
+    p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
+    p = sub.add_parser("check", help="one-line feasibility verdict (exit 0/1/3)",
+                       description="Same question as solve; prints one line and writes nothing. "
+                                   "Exit 0 feasible, 1 infeasible, 3 undecided, 2 bad input.")
+    _add_problem(p, out=False)
+    p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
+    sub.add_parser("keys", help="print the problem-file reference (Markdown)",
+                   description="Print every key of the problem format as a Markdown table.")
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _dispatch(args)
+    except ProblemError as exc:
+        print(f"fishocp: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("fishocp: interrupted; previous results left unchanged", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _dispatch(args) -> int:
+    from .problem import load_problem, schema_markdown
+
+    if args.command == "keys":
+        print(schema_markdown(), end="")
+        return EXIT_OK
+
+    problem = load_problem(args.problem)
+    out = getattr(args, "out", None) or problem.results_dir()
+    plots = not getattr(args, "no_plots", True)
+    if args.command == "simulate":
+        from .runs import run_simulate
+
+        s = run_simulate(problem, out, plots=plots)
+        c = s.get("steady_circle")
+        extra = (f"; steady circle R = {c['radius_m']:.4f} m, progression "
+                 f"{c['progression_speed_m_s']:.4f} m/s, yaw rate {c['mean_yaw_rate_rad_s']:.4f} rad/s"
+                 if c else "")
+        print(f"{problem.name}: {s['status']}{extra} -> {out}")
+        return EXIT_OK if s["status"] == "done" else EXIT_UNDECIDED
+    raise SystemExit(f"unknown command {args.command}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

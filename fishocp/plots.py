@@ -1,0 +1,100 @@
+"""Figures.  Imported only by commands that draw; every function returns the figure and never
+calls ``show()``.  Units are on every axis."""
+from __future__ import annotations
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .model import STATE_NAMES, STATE_UNITS  # noqa: E402
+
+BODY_FRONT = 0.13   # m ahead of the centre of mass (30 cm fish, section IV.B)
+BODY_WIDTH = 0.08   # m
+
+
+def fish_outline(X, Y, psi, theta, l1=0.07, l2=0.05):
+    """Body polygon and tail segment (11) in the inertial frame [m]."""
+    s = np.linspace(0, 2 * math.pi, 40)
+    half = 0.5 * (BODY_FRONT + l1)
+    mid = 0.5 * (BODY_FRONT - l1)
+    bx = mid + half * np.cos(s)
+    by = 0.5 * BODY_WIDTH * np.sin(s) * (0.55 + 0.45 * np.cos(s))
+    tx = np.array([-l1, -l1 - l2 * math.cos(theta)])
+    ty = np.array([0.0, -l2 * math.sin(theta)])
+    c, si = math.cos(psi), math.sin(psi)
+
+    def tr(x, y):
+        return X + c * x - si * y, Y + si * x + c * y
+
+    return tr(bx, by), tr(tx, ty)
+
+
+def draw_fish(ax, t, x, theta, every_s, params=None, color="0.3"):
+    l1 = params.l1 if params else 0.07
+    l2 = params.l2 if params else 0.05
+    if every_s <= 0:
+        return
+    idx = np.unique(np.searchsorted(t, np.arange(t[0], t[-1] + 1e-9, every_s)))
+    idx = idx[idx < len(t)]
+    for i in idx:
+        (bx, by), (tx, ty) = fish_outline(x[i, 0], x[i, 1], x[i, 2], theta[i], l1, l2)
+        ax.fill(bx, by, facecolor="none", edgecolor=color, lw=0.7)
+        ax.plot(tx, ty, color=color, lw=1.5)
+
+
+def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, every_s=None):
+    """The path seen from above with fish outlines at intervals (as in the paper's Fig. 6).
+
+    ``desired`` is (X, Y) of a desired path; ``extra`` a list of (X, Y, label, style)."""
+    fig, ax = plt.subplots(figsize=(7, 6))
+    if desired is not None:
+        ax.plot(desired[0], desired[1], "k--", lw=1.2, label="desired path")
+    ax.plot(x[:, 0], x[:, 1], "C0", lw=1.2, label="centre of mass")
+    for X, Y, label, style in extra:
+        ax.plot(X, Y, style, lw=1.0, label=label)
+    if every_s is None:
+        every_s = max(1.0, round((t[-1] - t[0]) / 12))
+    draw_fish(ax, t, x, theta, every_s, params)
+    ax.plot(x[0, 0], x[0, 1], "go", ms=5, label=f"start (t = {t[0]:g} s)")
+    ax.plot(x[-1, 0], x[-1, 1], "rs", ms=5, label=f"end (t = {t[-1]:g} s)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.set_title(title + f"\nfish outlines every {every_s:g} s")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    return fig
+
+
+def states_figure(t, x, theta, theta_ddot, *, title, stall=None):
+    """States over time: X, Y, ψ, v_cx, v_cy, ω_z and θ, θ̈."""
+    fig, axes = plt.subplots(4, 2, figsize=(10, 9), sharex=True)
+    for k, ax in enumerate(axes.flat[:6]):
+        ax.plot(t, x[:, k], lw=0.8)
+        ax.set_ylabel(f"{STATE_NAMES[k]} [{STATE_UNITS[k]}]")
+    ax = axes.flat[6]
+    ax.plot(t, np.degrees(theta), lw=0.8)
+    if stall is not None:
+        for b in stall:
+            ax.axhline(math.degrees(b), color="r", ls="--", lw=0.8)
+    ax.set_ylabel("theta [deg]")
+    ax = axes.flat[7]
+    ax.plot(t, theta_ddot, lw=0.8)
+    ax.set_ylabel("theta_ddot [rad/s^2]")
+    for ax in axes[-1]:
+        ax.set_xlabel("t [s]")
+    for ax in axes.flat:
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def save(fig, path):
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

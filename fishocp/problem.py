@@ -1,0 +1,609 @@
+"""Problem files (YAML): loading and validation.
+
+A problem file says *what to achieve* (fish, horizon, initial state, tail limits and law, desired
+path, tolerance), *how to discretise* (``method:``) and *how to solve* (``solver:``), and what to
+export (``export:``).  Angles are degrees with keys ending in ``_deg``; everything else is SI.
+Unknown keys are errors (with a "did you mean" when a known key is close).  The reference of every
+key is :data:`SCHEMA`, from which the README's table is generated (``fishocp keys``).
+"""
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+
+import numpy as np
+import yaml
+
+from . import paths as P
+from .csvio import read_table
+from .errors import ProblemError
+from .params import FishParams
+
+FREE = "free"
+
+#: key path -> (type / allowed, default, meaning).  The single reference of the format.
+SCHEMA: dict[str, tuple[str, str, str]] = {
+    "name": ("string", "file stem", "names the results folder results/<name>/"),
+    "description": ("string", "-", "free text"),
+    "horizon_s": ("number > 0", "required", "time horizon [s]"),
+    "tolerance_m": ("number > 0", "0.01", "largest deviation from the desired path still counted "
+                    "as followed [m]; ~3 camera pixels of the paper's 720p view of a 5 m tank"),
+    "forward_only": ("bool", "true", "collocation: constrain surge v_cx >= 0 (no backwards swimming)"),
+    "fish.<field>": ("number", "Table I", "any of m_b, m_star, l1, l2, J, S_A, C_D, C_L, K_D, rho "
+                     "(> 0, SI), added_mass_ratio, added_mass_ratio_x, added_mass_ratio_y ([0, 10))"),
+    "initial_state": ("rest | free | map", "rest", "rest: all states zero; free: chosen by the "
+                      "solver (the fish is already swimming); map: X, Y [m], psi_deg, v_cx, v_cy "
+                      "[m/s], omega_z [rad/s] (missing entries are 0)"),
+    "tail.stall_deg": ("number in (0, 90) or [min, max]", "30", "stall bounds on theta [deg]"),
+    "tail.max_rate_deg_s": ("number > 0", "none", "servo speed limit |theta_dot| [deg/s]"),
+    "tail.max_accel_deg_s2": ("number > 0", "none", "limit on |theta_ddot| [deg/s^2]"),
+    "tail.frequency_hz": ("number > 0", "law's frequency", "tail frequency for the inverse's sign "
+                          "rule and the initial guess [Hz]"),
+    "tail.phase_deg": ("number", "law's phase or 0", "tail phase for the inverse's sign rule [deg]"),
+    "tail.law.type": ("sinusoid | table | free", "required", "sinusoid: eq. (6); table: CSV "
+                      "t,theta_deg; free: any C2 profile within the limits (solve only)"),
+    "tail.law.offset_deg": ("number or free", "0", "sinusoid offset theta0 [deg]"),
+    "tail.law.amplitude_deg": ("number >= 0 or free", "required", "sinusoid amplitude A [deg]"),
+    "tail.law.frequency_hz": ("number > 0 or free", "required", "sinusoid frequency f [Hz]"),
+    "tail.law.phase_deg": ("number or free", "0", "sinusoid phase [deg]"),
+    "tail.law.file": ("path", "required for table", "CSV t,theta_deg, relative to the YAML file; "
+                      "interpolated by a not-a-knot cubic spline (theta_ddot piecewise linear)"),
+    "output.rate_hz": ("number > 0", "100", "sample rate of trajectory.csv and inverse.csv [Hz]"),
+    "path.type": ("circle | line | lemniscate | waypoints | csv", "required", "desired path"),
+    "path.center": ("[x, y]", "[0, 0]", "circle/lemniscate centre [m]"),
+    "path.radius": ("number > 0", "required", "circle radius [m]"),
+    "path.speed": ("number > 0", "required", "progression speed along a circle or line [m/s]"),
+    "path.direction": ("ccw | cw", "ccw", "circle direction, seen from above"),
+    "path.start_angle_deg": ("number", "-90", "circle: polar angle of the start point [deg]"),
+    "path.start": ("[x, y]", "[0, 0]", "line start [m]"),
+    "path.heading_deg": ("number", "0", "line heading [deg]"),
+    "path.size": ("number > 0", "required", "lemniscate half-width [m]"),
+    "path.period_s": ("number > 0", "required", "lemniscate period [s]"),
+    "path.points": ("[[t, x, y], ...]", "required", "waypoints, >= 4, t increasing [s, m, m]"),
+    "path.file": ("path", "required for csv", "CSV t,X,Y[,X_dot,Y_dot,X_ddot,Y_ddot]; without "
+                  "derivatives a GCV smoothing spline is differentiated"),
+    "method.sign": ("frequency | state", "state", "inverse: sgn(theta_ddot) from the tail frequency "
+                    "(the paper) or from sgn g2 (18)"),
+    "method.scheme": ("legendre | radau", "legendre", "collocation points"),
+    "method.degree": ("integer 1..9", "3", "collocation polynomial degree"),
+    "method.intervals_per_s": ("number > 0", "20", "collocation intervals per second"),
+    "method.refine": ("bool", "true", "double the grid until the re-simulation error is below "
+                      "a tenth of tolerance_m (at most method.max_refinements times)"),
+    "method.max_refinements": ("integer 0..4", "2", "grid doublings allowed by method.refine"),
+    "method.eps_v": ("number > 0", "1e-4", "smoothing of |v_c| in the NLP [m/s]"),
+    "method.eps_w": ("number > 0", "1e-3", "smoothing of |omega_z| in the NLP [rad/s]"),
+    "solver.<ipopt option>": ("number or string", "see README", "passed to Ipopt: max_iter, tol, "
+                              "acceptable_tol, constr_viol_tol, max_cpu_time, linear_solver, "
+                              "mu_strategy, print_level, hessian_approximation"),
+    "export.rate_hz": ("number > 0", "50", "servo frame rate [Hz]"),
+    "export.format": ("csv | json | c, or a list", "csv", "servo file formats"),
+    "export.clip": ("bool", "false", "clip samples to the limits (and report each) instead of failing"),
+    "export.calibration": ("map or [[theta_deg, pulse_us], ...]", "none", "center_us, us_per_deg, "
+                           "min_us, max_us, trim_deg; or a monotone table"),
+}
+
+IPOPT_OPTIONS = {"max_iter": int, "tol": float, "acceptable_tol": float, "acceptable_iter": int,
+                 "constr_viol_tol": float, "max_cpu_time": float, "linear_solver": str,
+                 "mu_strategy": str, "print_level": int, "hessian_approximation": str}
+
+
+# ---------------------------------------------------------------------------- validation helpers
+class _Section:
+    """Reads the keys of one mapping of the YAML document and rejects the ones not read."""
+
+    def __init__(self, data, key: str, file):
+        self.file, self.key = file, key
+        if not isinstance(data, dict):
+            raise ProblemError(file, key or "<document>",
+                               f"must be a mapping of keys, got {_show(data)}")
+        self.data, self.asked = data, set()
+
+    def path(self, k: str) -> str:
+        return f"{self.key}.{k}" if self.key else k
+
+    def error(self, k: str, msg: str) -> ProblemError:
+        return ProblemError(self.file, self.path(k), msg)
+
+    def has(self, k):
+        self.asked.add(k)
+        return k in self.data
+
+    def raw(self, k, default=None):
+        self.asked.add(k)
+        return self.data.get(k, default)
+
+    def sub(self, k, required=False) -> "_Section | None":
+        if not self.has(k):
+            if required:
+                raise self.error(k, "missing (required)")
+            return None
+        return _Section(self.raw(k), self.path(k), self.file)
+
+    def number(self, k, default=None, *, required=False, lo=None, hi=None, lo_open=False,
+               hi_open=False, allow_free=False, integer=False):
+        if not self.has(k):
+            if required:
+                raise self.error(k, "missing (required)")
+            return default
+        v = self.raw(k)
+        if allow_free and v == FREE:
+            return FREE
+        kind = "an integer" if integer else "a number"
+        if allow_free:
+            kind += " or 'free'"
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
+            raise self.error(k, f"must be {kind}, got {_show(v)}")
+        v = int(v) if integer else float(v)
+        if not math.isfinite(v):
+            raise self.error(k, f"must be finite, got {v}")
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            raise self.error(k, f"must be {'>' if lo_open else '>='} {lo:g}{_range(lo, hi, lo_open, hi_open)}, got {v:g}")
+        if hi is not None and (v > hi or (hi_open and v == hi)):
+            raise self.error(k, f"must be {'<' if hi_open else '<='} {hi:g}{_range(lo, hi, lo_open, hi_open)}, got {v:g}")
+        return v
+
+    def choice(self, k, options, default=None, *, required=False):
+        if not self.has(k):
+            if required:
+                raise self.error(k, f"missing (required); one of {', '.join(options)}")
+            return default
+        v = self.raw(k)
+        if v not in options:
+            hint = _did_you_mean(str(v), options)
+            raise self.error(k, f"must be one of {', '.join(options)}, got {_show(v)}{hint}")
+        return v
+
+    def boolean(self, k, default):
+        if not self.has(k):
+            return default
+        v = self.raw(k)
+        if not isinstance(v, bool):
+            raise self.error(k, f"must be true or false, got {_show(v)}")
+        return v
+
+    def string(self, k, default=None, *, required=False):
+        if not self.has(k):
+            if required:
+                raise self.error(k, "missing (required)")
+            return default
+        v = self.raw(k)
+        if not isinstance(v, str) or not v.strip():
+            raise self.error(k, f"must be a non-empty string, got {_show(v)}")
+        return v
+
+    def point(self, k, default):
+        if not self.has(k):
+            return default
+        v = self.raw(k)
+        if (not isinstance(v, (list, tuple)) or len(v) != 2 or
+                not all(_is_finite_number(c) for c in v)):
+            raise self.error(k, f"must be a list of two finite numbers [x, y] in m, got {_show(v)}")
+        return (float(v[0]), float(v[1]))
+
+    def finish(self, allowed=()):
+        for k in self.data:
+            if k not in self.asked:
+                known = sorted(self.asked | set(allowed))
+                raise self.error(str(k), f"unknown key{_did_you_mean(str(k), known)}; allowed: "
+                                 f"{', '.join(known) if known else '(none)'}")
+
+
+def _is_finite_number(v) -> bool:
+    return (not isinstance(v, bool)) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def _range(lo, hi, lo_open, hi_open):
+    if lo is None or hi is None:
+        return ""
+    return f" (allowed {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'})"
+
+
+def _show(v) -> str:
+    s = repr(v)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+def _did_you_mean(word: str, options) -> str:
+    close = difflib.get_close_matches(word, [str(o) for o in options], n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+# ---------------------------------------------------------------------------- problem objects
+@dataclass
+class LawSpec:
+    """``tail.law``: type sinusoid (each parameter a number in SI/rad or FREE), table or free."""
+
+    type: str
+    offset: float | str = 0.0      # rad
+    amplitude: float | str = 0.0   # rad
+    frequency: float | str = 1.0   # Hz
+    phase: float | str = 0.0       # rad
+    file: FsPath | None = None
+    table: dict | None = None
+
+    @property
+    def is_fixed(self) -> bool:
+        if self.type == "table":
+            return True
+        return self.type == "sinusoid" and FREE not in (self.offset, self.amplitude,
+                                                         self.frequency, self.phase)
+
+
+@dataclass
+class TailSpec:
+    stall_min: float          # rad
+    stall_max: float          # rad
+    max_rate: float | None    # rad/s
+    max_accel: float | None   # rad/s²
+    law: LawSpec | None
+    frequency: float | None   # Hz, for the inverse's sign rule and guesses
+    phase: float              # rad
+
+
+@dataclass
+class Problem:
+    file: FsPath
+    name: str
+    description: str
+    fish: FishParams
+    horizon_s: float
+    initial_state: str | np.ndarray   # 'rest', 'free' or 6 numbers (SI, rad)
+    tail: TailSpec
+    rate_hz: float
+    path: P.Path | None
+    tolerance_m: float
+    forward_only: bool
+    method: dict
+    solver: dict
+    export: dict | None
+    raw: dict = field(default_factory=dict, repr=False)
+
+    def x0(self) -> np.ndarray:
+        if isinstance(self.initial_state, str):
+            if self.initial_state == "rest":
+                return np.zeros(6)
+            raise ProblemError(self.file, "initial_state", "'free' is only allowed for "
+                               "`fishocp solve`/`check`; give rest or a state for this command")
+        return np.asarray(self.initial_state, float)
+
+    def fixed_law(self):
+        """The tail law as a :class:`~fishocp.tail.TailLaw` (simulate): no 'free' values."""
+        from .tail import PiecewiseCubic, Sinusoid
+
+        law = self.tail.law
+        if law is None:
+            raise ProblemError(self.file, "tail.law", "missing (required for this command)")
+        if not law.is_fixed:
+            raise ProblemError(self.file, "tail.law", "has 'free' entries, which only "
+                               "`fishocp solve`/`check` can choose; give numbers to simulate")
+        if law.type == "table":
+            return PiecewiseCubic(law.table["t"], np.radians(law.table["theta_deg"]),
+                                  source=str(law.file))
+        return Sinusoid(law.offset, law.amplitude, law.frequency, law.phase)
+
+    def require_path(self) -> P.Path:
+        if self.path is None:
+            raise ProblemError(self.file, "path", "missing (required for this command)")
+        return self.path
+
+    def results_dir(self, root: FsPath | None = None) -> FsPath:
+        return (root or FsPath("results")) / self.name
+
+
+def load_problem(file) -> Problem:
+    """Load and validate a problem file.  Raises :class:`ProblemError` on any bad input."""
+    file = FsPath(file)
+    if not file.is_file():
+        raise ProblemError(file, "", "file not found")
+    try:
+        text = file.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProblemError(file, "", f"cannot read: {exc}") from None
+    return parse_problem(text, file)
+
+
+def parse_problem(text: str, file) -> Problem:
+    """Validate the YAML document ``text`` (``file`` names it and anchors relative paths)."""
+    file = FsPath(file)
+    try:
+        doc = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        what = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ProblemError(file, "", f"YAML syntax error at {where}{what}") from None
+    except (ValueError, TypeError, RecursionError) as exc:  # pathological documents
+        raise ProblemError(file, "", f"unreadable YAML: {exc}") from None
+    top = _Section(doc, "", file)
+    name = top.string("name", file.stem)
+    if any(c in name for c in "/\\") or name in (".", ".."):
+        raise top.error("name", f"must be a plain folder name without '/', got {name!r}")
+    description = top.string("description", "")
+    fish = _fish(top.sub("fish"), file)
+    horizon = top.number("horizon_s", required=True, lo=0, lo_open=True, hi=3600)
+    init = _initial_state(top, file)
+    tail = _tail(top.sub("tail"), file, horizon)
+    out = top.sub("output")
+    rate = 100.0
+    if out is not None:
+        rate = out.number("rate_hz", 100.0, lo=0, lo_open=True, hi=10000)
+        out.finish()
+    path_sec = top.sub("path")
+    path = _path(path_sec, file, horizon) if path_sec is not None else None
+    tol = top.number("tolerance_m", 0.01, lo=0, lo_open=True, hi=10)
+    forward = top.boolean("forward_only", True)
+    method = _method(top.sub("method"))
+    solver = _solver(top.sub("solver"))
+    export = _export(top.sub("export"))
+    top.finish()
+    return Problem(file, name, description, fish, horizon, init, tail, rate, path, tol, forward,
+                   method, solver, export, raw=doc)
+
+
+def _fish(sec: _Section | None, file) -> FishParams:
+    import dataclasses
+
+    if sec is None:
+        return FishParams()
+    kwargs = {}
+    for f in dataclasses.fields(FishParams):
+        if f.metadata["positive"]:
+            v = sec.number(f.name, lo=0, lo_open=True)
+        else:
+            v = sec.number(f.name, lo=0, hi=10, hi_open=True)
+        if v is not None:
+            kwargs[f.name] = v
+    sec.finish()
+    return FishParams(**kwargs)
+
+
+def _initial_state(top: _Section, file):
+    if not top.has("initial_state"):
+        return "rest"
+    v = top.raw("initial_state")
+    if isinstance(v, str):
+        if v not in ("rest", "free"):
+            raise top.error("initial_state", f"must be rest, free or a mapping of X, Y, psi_deg, "
+                            f"v_cx, v_cy, omega_z, got {v!r}{_did_you_mean(v, ['rest', 'free'])}")
+        return v
+    sec = _Section(v, "initial_state", file)
+    x = [sec.number("X", 0.0), sec.number("Y", 0.0), math.radians(sec.number("psi_deg", 0.0)),
+         sec.number("v_cx", 0.0, lo=-1, hi=1), sec.number("v_cy", 0.0, lo=-1, hi=1),
+         sec.number("omega_z", 0.0, lo=-20, hi=20)]
+    sec.finish()
+    return np.array(x)
+
+
+def _tail(sec: _Section | None, file, horizon) -> TailSpec:
+    if sec is None:
+        return TailSpec(-math.radians(30), math.radians(30), None, None, None, None, 0.0)
+    lo, hi = -30.0, 30.0
+    if sec.has("stall_deg"):
+        v = sec.raw("stall_deg")
+        if isinstance(v, (list, tuple)):
+            if len(v) != 2 or not all(_is_finite_number(c) for c in v):
+                raise sec.error("stall_deg", f"must be a number in (0, 90) or [min, max], got {_show(v)}")
+            lo, hi = float(v[0]), float(v[1])
+            if not (-90 < lo < hi < 90):
+                raise sec.error("stall_deg", f"[min, max] must satisfy -90 < min < max < 90, got {_show(v)}")
+        else:
+            s = sec.number("stall_deg", lo=0, hi=90, lo_open=True, hi_open=True)
+            lo, hi = -s, s
+    rate = sec.number("max_rate_deg_s", lo=0, lo_open=True)
+    acc = sec.number("max_accel_deg_s2", lo=0, lo_open=True)
+    freq = sec.number("frequency_hz", lo=0, lo_open=True, hi=50)
+    phase = sec.number("phase_deg")
+    law_sec = sec.sub("law")
+    law = _law(law_sec, file) if law_sec is not None else None
+    sec.finish()
+    if law is not None and law.type == "sinusoid":
+        if freq is None and law.frequency != FREE:
+            freq = law.frequency
+        if phase is None and law.phase != FREE:
+            phase = math.degrees(law.phase)
+        _check_sinusoid_in_stall(law, lo, hi, file)
+    if law is not None and law.type == "table":
+        th = law.table["theta_deg"]
+        bad = np.nonzero((th < lo) | (th > hi))[0]
+        if bad.size:
+            raise ProblemError(file, "tail.law.file", f"row {bad[0] + 2}: theta_deg = {th[bad[0]]:g} "
+                               f"is outside the stall bounds [{lo:g}, {hi:g}] deg")
+        if law.table["t"][-1] < horizon - 1e-9 or law.table["t"][0] > 1e-9:
+            raise ProblemError(file, "tail.law.file", f"covers t = {law.table['t'][0]:g}..."
+                               f"{law.table['t'][-1]:g} s; it must cover 0...horizon_s = {horizon:g} s")
+    return TailSpec(math.radians(lo), math.radians(hi),
+                    None if rate is None else math.radians(rate),
+                    None if acc is None else math.radians(acc), law, freq,
+                    math.radians(phase or 0.0))
+
+
+def _check_sinusoid_in_stall(law: LawSpec, lo, hi, file):
+    if FREE in (law.offset, law.amplitude):
+        return
+    top = math.degrees(law.offset + law.amplitude)
+    bot = math.degrees(law.offset - law.amplitude)
+    if top > hi + 1e-9 or bot < lo - 1e-9:
+        raise ProblemError(file, "tail.law", f"offset ± amplitude spans [{bot:g}, {top:g}] deg, "
+                           f"outside the stall bounds [{lo:g}, {hi:g}] deg (tail.stall_deg)")
+
+
+def _law(sec: _Section, file) -> LawSpec:
+    kind = sec.choice("type", ("sinusoid", "table", "free"), required=True)
+    if kind == "free":
+        sec.finish(["type"])
+        return LawSpec("free")
+    if kind == "table":
+        rel = sec.string("file", required=True)
+        path = (file.parent / rel)
+        sec.finish(["type", "file"])
+        table = read_table(path, key="tail.law.file", problem_file=file, required=("t", "theta_deg"),
+                           min_rows=4)
+        return LawSpec("table", file=path, table=table)
+
+    def ang(k, default=None, required=False, lo=-90, hi=90):
+        v = sec.number(k, default, required=required, lo=lo, hi=hi, allow_free=True)
+        return v if v == FREE else math.radians(v)
+
+    law = LawSpec("sinusoid",
+                  offset=ang("offset_deg", 0.0),
+                  amplitude=ang("amplitude_deg", required=True, lo=0, hi=90),
+                  frequency=sec.number("frequency_hz", required=True, lo=0, lo_open=True, hi=50,
+                                       allow_free=True),
+                  phase=ang("phase_deg", 0.0, lo=-360, hi=360))
+    sec.finish(["type", "offset_deg", "amplitude_deg", "frequency_hz", "phase_deg"])
+    return law
+
+
+def _path(sec: _Section, file, horizon) -> P.Path:
+    kind = sec.choice("type", ("circle", "line", "lemniscate", "waypoints", "csv"), required=True)
+    if kind == "circle":
+        p = P.Circle(center=sec.point("center", (0.0, 0.0)),
+                     radius=sec.number("radius", required=True, lo=0, lo_open=True),
+                     speed=sec.number("speed", required=True, lo=0, lo_open=True, hi=5),
+                     direction=1 if sec.choice("direction", ("ccw", "cw"), "ccw") == "ccw" else -1,
+                     start_angle=math.radians(sec.number("start_angle_deg", -90.0)))
+    elif kind == "line":
+        p = P.Line(start=sec.point("start", (0.0, 0.0)),
+                   heading=math.radians(sec.number("heading_deg", 0.0)),
+                   speed=sec.number("speed", required=True, lo=0, lo_open=True, hi=5))
+    elif kind == "lemniscate":
+        p = P.Lemniscate(center=sec.point("center", (0.0, 0.0)),
+                         size=sec.number("size", required=True, lo=0, lo_open=True),
+                         period=sec.number("period_s", required=True, lo=0, lo_open=True))
+    elif kind == "waypoints":
+        pts = sec.raw("points")
+        if pts is None:
+            raise sec.error("points", "missing (required): a list of [t, x, y] in s and m")
+        if (not isinstance(pts, list) or
+                not all(isinstance(r, (list, tuple)) and len(r) == 3 for r in pts)):
+            raise sec.error("points", f"must be a list of [t, x, y] triples, got {_show(pts)}")
+        for i, r in enumerate(pts):
+            if not all(_is_finite_number(c) for c in r):
+                raise sec.error(f"points[{i}]", f"must be three finite numbers, got {_show(r)}")
+        arr = np.array(pts, float)
+        if len(arr) < 4:
+            raise sec.error("points", f"{len(arr)} point(s); a cubic spline needs at least 4")
+        bad = np.nonzero(np.diff(arr[:, 0]) <= 0)[0]
+        if bad.size:
+            raise sec.error(f"points[{bad[0] + 1}]", f"t = {arr[bad[0] + 1, 0]:g} s does not "
+                            "increase; t must be strictly increasing")
+        p = P.SplinePath(arr[:, 0], arr[:, 1], arr[:, 2], kind="waypoints")
+    else:
+        rel = sec.string("file", required=True)
+        path = file.parent / rel
+        cols = read_table(path, key="path.file", problem_file=file, required=("t", "X", "Y"),
+                          optional=("X_dot", "Y_dot", "X_ddot", "Y_ddot"), min_rows=6)
+        dnames = ("X_dot", "Y_dot", "X_ddot", "Y_ddot")
+        present = [d in cols for d in dnames]
+        if any(present) and not all(present):
+            raise ProblemError(file, f"path.file ({path})", "give all of X_dot,Y_dot,X_ddot,Y_ddot "
+                               "or none")
+        derivs = [cols[d] for d in dnames] if all(present) else None
+        p = P.SplinePath(cols["t"], cols["X"], cols["Y"], derivs=derivs, smoothing=derivs is None,
+                         kind="csv", source=rel)
+    sec.finish()
+    if p.t_start > 1e-9 or p.t_end < horizon - 1e-9:
+        raise ProblemError(file, "path", f"covers t = {p.t_start:g}...{p.t_end:g} s; it must "
+                           f"cover 0...horizon_s = {horizon:g} s")
+    return p
+
+
+def _method(sec: _Section | None) -> dict:
+    m = {"sign": "state", "scheme": "legendre", "degree": 3, "intervals_per_s": 20.0,
+         "refine": True, "max_refinements": 2, "eps_v": 1e-4, "eps_w": 1e-3}
+    if sec is None:
+        return m
+    m["sign"] = sec.choice("sign", ("frequency", "state"), m["sign"])
+    m["scheme"] = sec.choice("scheme", ("legendre", "radau"), m["scheme"])
+    m["degree"] = sec.number("degree", m["degree"], lo=1, hi=9, integer=True)
+    m["intervals_per_s"] = sec.number("intervals_per_s", m["intervals_per_s"], lo=0, lo_open=True,
+                                      hi=1000)
+    m["refine"] = sec.boolean("refine", m["refine"])
+    m["max_refinements"] = sec.number("max_refinements", m["max_refinements"], lo=0, hi=4,
+                                      integer=True)
+    m["eps_v"] = sec.number("eps_v", m["eps_v"], lo=0, lo_open=True, hi=1)
+    m["eps_w"] = sec.number("eps_w", m["eps_w"], lo=0, lo_open=True, hi=1)
+    sec.finish()
+    return m
+
+
+def _solver(sec: _Section | None) -> dict:
+    if sec is None:
+        return {}
+    out = {}
+    for k, typ in IPOPT_OPTIONS.items():
+        if not sec.has(k):
+            continue
+        v = sec.raw(k)
+        if typ is str:
+            if not isinstance(v, str):
+                raise sec.error(k, f"must be a string, got {_show(v)}")
+        elif typ is int:
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise sec.error(k, f"must be a non-negative integer, got {_show(v)}")
+        else:
+            if not _is_finite_number(v) or v <= 0:
+                raise sec.error(k, f"must be a number > 0, got {_show(v)}")
+            v = float(v)
+        out[k] = v
+    sec.finish(list(IPOPT_OPTIONS))
+    return out
+
+
+def _export(sec: _Section | None) -> dict | None:
+    if sec is None:
+        return None
+    e = {"rate_hz": sec.number("rate_hz", 50.0, lo=0, lo_open=True, hi=10000)}
+    fmt = sec.raw("format", "csv")
+    fmts = fmt if isinstance(fmt, list) else [fmt]
+    for f in fmts:
+        if f not in ("csv", "json", "c"):
+            raise sec.error("format", f"must be csv, json or c (or a list of them), got {_show(f)}")
+    e["format"] = list(dict.fromkeys(fmts))
+    e["clip"] = sec.boolean("clip", False)
+    cal = sec.raw("calibration")
+    e["calibration"] = None if cal is None else parse_calibration(cal, sec.file,
+                                                                  sec.path("calibration"))
+    sec.finish()
+    return e
+
+
+def parse_calibration(cal, file, key="export.calibration") -> dict:
+    """A linear servo map (center_us, us_per_deg, min_us, max_us, trim_deg) or a monotone
+    table [[theta_deg, pulse_us], ...]."""
+    if isinstance(cal, list):
+        ok = all(isinstance(r, (list, tuple)) and len(r) == 2 and
+                 all(_is_finite_number(c) for c in r) for r in cal)
+        if not ok or len(cal) < 2:
+            raise ProblemError(file, key, "a table must be >= 2 pairs [theta_deg, pulse_us]")
+        arr = np.array(cal, float)
+        d_th, d_us = np.diff(arr[:, 0]), np.diff(arr[:, 1])
+        if np.any(d_th <= 0):
+            raise ProblemError(file, key, "table theta_deg must be strictly increasing")
+        if not (np.all(d_us > 0) or np.all(d_us < 0)):
+            raise ProblemError(file, key, "table pulse_us must be strictly monotone in theta_deg")
+        return {"type": "table", "theta_deg": arr[:, 0].tolist(), "pulse_us": arr[:, 1].tolist(),
+                "min_us": float(arr[:, 1].min()), "max_us": float(arr[:, 1].max())}
+    sec = _Section(cal, key, file)
+    c = {"type": "linear",
+         "center_us": sec.number("center_us", 1500.0, lo=0, lo_open=True),
+         "us_per_deg": sec.number("us_per_deg", 10.0),
+         "min_us": sec.number("min_us", 1000.0, lo=0),
+         "max_us": sec.number("max_us", 2000.0, lo=0),
+         "trim_deg": sec.number("trim_deg", 0.0, lo=-90, hi=90)}
+    if c["us_per_deg"] == 0:
+        raise sec.error("us_per_deg", "must be non-zero")
+    if c["min_us"] >= c["max_us"]:
+        raise sec.error("min_us", f"must be < max_us ({c['max_us']:g}), got {c['min_us']:g}")
+    sec.finish()
+    return c
+
+
+def schema_markdown() -> str:
+    """The problem-file reference as a Markdown table (kept in README.md; a test compares)."""
+    rows = ["| key | allowed | default | meaning |", "|---|---|---|---|"]
+    for key, (allowed, default, meaning) in SCHEMA.items():
+        rows.append(f"| `{key}` | {allowed} | {default} | {meaning} |")
+    return "\n".join(rows) + "\n"

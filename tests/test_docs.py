@@ -1,0 +1,13 @@
+"""The README's problem-file reference is the one the code validates against."""
+from conftest import ROOT
+from fishocp.problem import schema_markdown
+
+
+def test_readme_reference_matches_code():
+    assert schema_markdown() in (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def test_readme_quick_start_test_command_is_the_ci_command():
+    ci = (ROOT / ".ci" / "run").read_text()
+    assert ".venv/bin/python -m pytest -q" in ci
+    assert ".venv/bin/python -m pytest -q" in (ROOT / "README.md").read_text()
