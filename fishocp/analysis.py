@@ -54,3 +54,40 @@ def steady_circle(t, x, *, period_s: float | None = None, settle_fraction: float
         "direction": "ccw" if rate > 0 else "cw",
         "settled": bool(rms < 0.05 * R and abs(ang[-1] - ang[0]) > math.radians(30)),
     }
+
+
+def fit_sinusoid(t, y, *, frequency: float | None = None, mask=None) -> dict:
+    """Least-squares fit y ≈ y0 + A sin(2π f t + φ).
+
+    With ``frequency`` given only y0, A, φ are fitted (linear least squares); otherwise f starts
+    at the peak of the Lomb-Scargle periodogram (scipy; the samples may be unevenly spaced after
+    masking) and is refined with y0, A, φ by scipy's ``least_squares``.
+    Returns offset, amplitude [units of y], frequency [Hz], phase [rad] and the RMS residual.
+    """
+    from scipy.optimize import least_squares
+
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    if mask is not None:
+        t, y = t[mask], y[mask]
+
+    def linear(f):
+        w = 2 * math.pi * f
+        A = np.column_stack([np.ones_like(t), np.sin(w * t), np.cos(w * t)])
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        return coef, y - A @ coef
+
+    if frequency is None:
+        from scipy.signal import lombscargle
+
+        span = t[-1] - t[0]
+        nyq = 0.5 / np.median(np.diff(t))
+        freqs = np.arange(1.0 / span, nyq, 0.05 / span)
+        power = lombscargle(t, y - y.mean(), 2 * math.pi * freqs)
+        f0 = freqs[np.argmax(power)]
+        res = least_squares(lambda p: linear(p[0])[1], [f0], x_scale=[f0],
+                            bounds=([f0 * 0.9], [f0 * 1.1]))
+        frequency = float(res.x[0])
+    coef, r = linear(frequency)
+    y0, a, b = coef
+    return {"offset": float(y0), "amplitude": float(math.hypot(a, b)), "frequency_hz": frequency,
+            "phase": float(math.atan2(b, a)), "rms_residual": float(np.sqrt(np.mean(r ** 2)))}

@@ -88,6 +88,21 @@ def _dispatch(args) -> int:
                  if c else "")
         print(f"{problem.name}: {s['status']}{extra} -> {out}")
         return EXIT_OK if s["status"] == "done" else EXIT_UNDECIDED
+    if args.command == "inverse":
+        from .runs import run_inverse
+
+        s = run_inverse(problem, out, plots=plots)
+        d = s["diagnostics"]
+        if s["status"] != "done":
+            print(f"{problem.name}: undecided: {s['message']}")
+            return EXIT_UNDECIDED
+        verdict = "feasible" if s["feasible_by_paper_method"] else "not feasible"
+        why = "" if s["feasible_by_paper_method"] else f" ({'; '.join(s['failed_conditions'])})"
+        print(f"{problem.name}: {verdict} by the paper's method{why}; max |theta| "
+              f"{d['stall']['max_abs_theta_deg']:.2f} deg, consistency RMS "
+              f"{d['consistency']['rms_rad_s2']:.3g} rad/s^2, {d['reversals']['count']} reversals "
+              f"-> {out}")
+        return EXIT_OK
     raise SystemExit(f"unknown command {args.command}")
 
 

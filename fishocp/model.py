@@ -127,6 +127,17 @@ class FishModel:
         xdot = ca.vertcat(X_dot, Y_dot, w, vx_dot, vy_dot, w_dot)
         return ca.Function("f", [x, th, thdd], [xdot], ["x", "theta", "theta_ddot"], ["xdot"])
 
+    @cached_property
+    def path_derivs(self) -> ca.Function:
+        """[Ẋ, Ẏ, Ẍ, Ÿ] of the centre of mass: (16) and its time derivative along (13)-(15)."""
+        s = self._sym
+        x, th, thdd = s["x"], s["theta"], s["theta_ddot"]
+        xdot = self.f(x, th, thdd)
+        vel = xdot[:2]
+        acc = ca.jtimes(vel, x, xdot)          # (16) depends on the state only
+        return ca.Function("path_derivs", [x, th, thdd], [ca.vertcat(vel, acc)],
+                           ["x", "theta", "theta_ddot"], ["path_derivs"])
+
     # ---------------------------------------------------------------- inverse-dynamics terms
     @cached_property
     def g(self) -> ca.Function:

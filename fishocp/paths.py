@@ -4,13 +4,17 @@ The closed-form inverse needs Ẋ, Ẏ, Ẍ, Ÿ (28)-(29); the collocation needs
 shapes have analytic derivatives.  ``speed`` always means progression along the path [m/s]
 (the fish's centre of mass wiggles about it, see MODEL-NOTES).
 
-All paths evaluate ``path(t)`` to a :class:`PathSample` of arrays (SI units).
+All paths evaluate ``path(t)`` to a :class:`PathSample` of arrays (SI units), and give the same
+six quantities as CasADi expressions (``symbolic(t, u)``, with per-interval parameters ``u`` as
+for tail laws) for the yaw-ODE integration of the closed-form inverse.  Analytic shapes write
+their formulas once, for a module ``lib`` that is numpy or casadi.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 
@@ -30,16 +34,26 @@ class PathSample:
 
 
 class Path:
-    """A desired path; subclasses implement ``_eval(t)`` returning the six arrays."""
+    """A desired path; analytic subclasses implement ``_eval(t, lib)`` returning
+    (X, Y, Ẋ, Ẏ, Ẍ, Ÿ) with ``lib`` numpy or casadi."""
 
     t_start: float = 0.0
     t_end: float = math.inf
+    n_u: int = 0
+    breakpoints = np.zeros(0)
 
     def __call__(self, t) -> PathSample:
         t = np.atleast_1d(np.asarray(t, dtype=float))
-        return PathSample(t, *self._eval(t))
+        return PathSample(t, *(np.broadcast_to(v, t.shape) + 0.0 for v in self._eval(t, np)))
 
-    def _eval(self, t):
+    def symbolic(self, t, u):
+        """(X, Y, Ẋ, Ẏ, Ẍ, Ÿ) as a CasADi column."""
+        return ca.vertcat(*self._eval(t, ca))
+
+    def u_columns(self, grid) -> np.ndarray:
+        return np.zeros((0, len(grid)))
+
+    def _eval(self, t, lib):
         raise NotImplementedError
 
     def describe(self) -> dict:
@@ -57,12 +71,12 @@ class Circle(Path):
     direction: int = 1
     start_angle: float = 0.0
 
-    def _eval(self, t):
+    def _eval(self, t, lib):
         cx, cy = self.center
         R, s = self.radius, self.direction
         w = s * self.speed / R
         a = self.start_angle + w * t
-        c, si = np.cos(a), np.sin(a)
+        c, si = lib.cos(a), lib.sin(a)
         return (cx + R * c, cy + R * si, -R * w * si, R * w * c, -R * w * w * c, -R * w * w * si)
 
     def describe(self):
@@ -79,9 +93,9 @@ class Line(Path):
     heading: float
     speed: float
 
-    def _eval(self, t):
+    def _eval(self, t, lib):
         ux, uy = math.cos(self.heading), math.sin(self.heading)
-        z = np.zeros_like(t)
+        z = 0.0 * t
         return (self.start[0] + self.speed * ux * t, self.start[1] + self.speed * uy * t,
                 z + self.speed * ux, z + self.speed * uy, z, z)
 
@@ -99,10 +113,10 @@ class Lemniscate(Path):
     size: float
     period: float
 
-    def _eval(self, t):
+    def _eval(self, t, lib):
         a, W = self.size, 2.0 * math.pi / self.period
-        s1, c1 = np.sin(W * t), np.cos(W * t)
-        s2, c2 = np.sin(2 * W * t), np.cos(2 * W * t)
+        s1, c1 = lib.sin(W * t), lib.cos(W * t)
+        s2, c2 = lib.sin(2 * W * t), lib.cos(2 * W * t)
         return (self.center[0] + a * s1, self.center[1] + 0.5 * a * s2,
                 a * W * c1, a * W * c2, -a * W * W * s1, -2.0 * a * W * W * s2)
 
@@ -114,42 +128,91 @@ class Lemniscate(Path):
 class SplinePath(Path):
     """A path through samples (t, X, Y).
 
-    ``smoothing=False``: an interpolating cubic spline (scipy ``CubicSpline``, not-a-knot), for
-    waypoints.  ``smoothing=True``: a cubic smoothing spline whose smoothing parameter is chosen by
-    generalised cross-validation (scipy ``make_smoothing_spline``), for measured positions without
-    derivatives (video tracking); its first and second derivatives are used.  Given derivative
-    columns are interpolated by their own cubic splines instead.
+    ``fit`` chooses how positions become a differentiable curve:
+
+    * ``"cubic"``: interpolating cubic spline (scipy ``CubicSpline``, not-a-knot): waypoints.
+    * ``"interpolate"``: interpolating quintic spline (scipy ``make_interp_spline``, k = 5), for
+      noise-free samples such as a simulation's output: Ẍ errors O(h⁴) instead of O(h²)
+      (4e-8 against 1e-4 m/s² on the Fig. 3 path at 100 Hz).
+    * ``"smooth"``: cubic smoothing spline, smoothing parameter by generalised cross-validation
+      (scipy ``make_smoothing_spline``), for measured positions (video tracking).  Its second
+      derivative is poor within a few samples of the ends.
+
+    Given derivative columns (Ẋ, Ẏ, Ẍ, Ÿ) are interpolated by cubic splines of their own
+    instead.  All six series are held as piecewise polynomials (scipy ``PPoly``) on the sample
+    times.
     """
 
-    def __init__(self, t, X, Y, *, derivs=None, smoothing=False, kind="waypoints", source=None):
-        from scipy.interpolate import CubicSpline, make_smoothing_spline
+    def __init__(self, t, X, Y, *, derivs=None, fit="cubic", kind="waypoints", source=None):
+        from scipy.interpolate import CubicSpline, PPoly, make_interp_spline, make_smoothing_spline
 
         t = np.asarray(t, float)
         self.t_start, self.t_end = float(t[0]), float(t[-1])
         self.kind, self.source = kind, source
         self.n_points = len(t)
-        self.smoothing = smoothing
-        if smoothing:
-            sx, sy = make_smoothing_spline(t, X), make_smoothing_spline(t, Y)
+        self.fit = fit
+        self.given = derivs is not None
+        if fit == "smooth":
+            sx = PPoly.from_spline(make_smoothing_spline(t, X))
+            sy = PPoly.from_spline(make_smoothing_spline(t, Y))
+        elif fit == "interpolate":
+            sx = PPoly.from_spline(make_interp_spline(t, X, k=5))
+            sy = PPoly.from_spline(make_interp_spline(t, Y, k=5))
         else:
             sx, sy = CubicSpline(t, X), CubicSpline(t, Y)
-        self._sx, self._sy = sx, sy
-        self._given = None
         if derivs is not None:
-            self._given = [CubicSpline(t, d) for d in derivs]
+            polys = [sx, sy] + [CubicSpline(t, d) for d in derivs]
+        else:
+            polys = [sx, sy, sx.derivative(1), sy.derivative(1), sx.derivative(2), sy.derivative(2)]
+        self.ncoef = max(p.c.shape[0] for p in polys)
+        self.polys = [_padded(p, self.ncoef) for p in polys]
+        self.breakpoints = self.polys[0].x.copy()
+        if any(not np.array_equal(p.x, self.breakpoints) for p in self.polys):
+            raise ValueError("the six spline series must share their knots")
+        self.n_u = 1 + self.ncoef * 6
 
-    def _eval(self, t):
-        sx, sy = self._sx, self._sy
-        if self._given is not None:
-            d = [s(t) for s in self._given]
-            return (sx(t), sy(t), *d)
-        return (sx(t), sy(t), sx(t, 1), sy(t, 1), sx(t, 2), sy(t, 2))
+    def _eval(self, t, lib):
+        return tuple(p(t) for p in self.polys)
+
+    def symbolic(self, t, u):
+        tau = t - u[0]
+        n = self.ncoef
+        out = []
+        for k in range(6):
+            c = u[1 + n * k: 1 + n * (k + 1)]
+            v = c[0]
+            for j in range(1, n):
+                v = v * tau + c[j]          # Horner, highest power first (PPoly's order)
+            out.append(v)
+        return ca.vertcat(*out)
+
+    def u_columns(self, grid):
+        grid = np.asarray(grid, float)
+        x = self.breakpoints
+        mid = np.concatenate([[grid[0]], 0.5 * (grid[1:] + grid[:-1])])
+        idx = np.clip(np.searchsorted(x, mid, side="right") - 1, 0, len(x) - 2)
+        rows = [x[idx]] + [p.c[:, idx] for p in self.polys]
+        return np.vstack(rows)
 
     def describe(self):
         d = {"type": self.kind, "points": self.n_points, "t_start_s": self.t_start,
              "t_end_s": self.t_end,
-             "derivatives": "given" if self._given is not None else
-             ("smoothing spline (GCV)" if self.smoothing else "interpolating cubic spline")}
+             "derivatives": "given (cubic splines)" if self.given else
+             {"smooth": "cubic smoothing spline (GCV)", "interpolate": "interpolating quintic spline",
+              "cubic": "interpolating cubic spline"}[self.fit]}
         if self.source:
             d["file"] = self.source
         return d
+
+
+def _padded(p, ncoef):
+    """The PPoly ``p`` without zero-length intervals (B-spline conversions repeat the end knots)
+    and with exactly ``ncoef`` coefficient rows (degree padded with zeros)."""
+    from scipy.interpolate import PPoly
+
+    keep = np.diff(p.x) > 0
+    x = np.append(p.x[:-1][keep], p.x[-1])
+    c = p.c[:, keep]
+    if c.shape[0] < ncoef:
+        c = np.vstack([np.zeros((ncoef - c.shape[0], c.shape[1])), c])
+    return PPoly(c, x, extrapolate=True)

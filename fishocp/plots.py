@@ -98,3 +98,33 @@ def states_figure(t, x, theta, theta_ddot, *, title, stall=None):
 def save(fig, path):
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def inverse_figure(inv, *, stall, title):
+    """θ(t) of the closed-form inverse against the stall bounds, reversal windows shaded, and the
+    consistency residual d²θ/dt² − θ̈."""
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    t = inv.t
+    a1.plot(t, np.degrees(inv.theta_raw), color="0.75", lw=0.8, label="(23) as computed")
+    a1.plot(t, np.degrees(inv.theta), "C0", lw=1.0, label="theta (23), repaired at reversals")
+    for b in stall:
+        a1.axhline(math.degrees(b), color="r", ls="--", lw=0.8)
+    a1.plot([], [], "r--", lw=0.8, label="stall bounds")
+    for tr in inv.diagnostics["reversals"]["times_s"]:
+        a1.axvline(tr, color="C1", lw=0.4, alpha=0.6)
+    a1.plot([], [], color="C1", lw=0.6, label="tail reversals (0/0 in (23))")
+    lo, hi = (math.degrees(b) for b in stall)
+    a1.set_ylim(min(lo, np.degrees(np.nanmin(inv.theta))) - 5,
+                max(hi, np.degrees(np.nanmax(inv.theta))) + 5)
+    a1.set_ylabel("theta [deg]")
+    a1.legend(fontsize=8, loc="upper right")
+    a2.plot(t, inv.theta_ddot, "C2", lw=0.8)
+    a2.set_ylabel("theta_ddot (24) [rad/s^2]")
+    a3.plot(t, inv.consistency, "C3", lw=0.8)
+    a3.set_ylabel("d2theta/dt2 - theta_ddot\n[rad/s^2]")
+    a3.set_xlabel("t [s]")
+    for ax in (a1, a2, a3):
+        ax.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    return fig

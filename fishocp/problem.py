@@ -62,10 +62,14 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
     "path.size": ("number > 0", "required", "lemniscate half-width [m]"),
     "path.period_s": ("number > 0", "required", "lemniscate period [s]"),
     "path.points": ("[[t, x, y], ...]", "required", "waypoints, >= 4, t increasing [s, m, m]"),
-    "path.file": ("path", "required for csv", "CSV t,X,Y[,X_dot,Y_dot,X_ddot,Y_ddot]; without "
-                  "derivatives a GCV smoothing spline is differentiated"),
+    "path.file": ("path", "required for csv", "CSV t,X,Y[,X_dot,Y_dot,X_ddot,Y_ddot], relative "
+                  "to the YAML file"),
+    "path.fit": ("smooth | interpolate", "smooth", "csv without derivative columns: GCV cubic "
+                 "smoothing spline (measured data) or interpolating quintic spline (noise-free)"),
     "method.sign": ("frequency | state", "state", "inverse: sgn(theta_ddot) from the tail frequency "
                     "(the paper) or from sgn g2 (18)"),
+    "method.consistency_rel_tol": ("number > 0", "0.05", "inverse: the consistency test passes "
+                                   "when RMS(d2theta/dt2 - theta_ddot) <= this x RMS(theta_ddot)"),
     "method.scheme": ("legendre | radau", "legendre", "collocation points"),
     "method.degree": ("integer 1..9", "3", "collocation polynomial degree"),
     "method.intervals_per_s": ("number > 0", "20", "collocation intervals per second"),
@@ -501,8 +505,9 @@ def _path(sec: _Section, file, horizon) -> P.Path:
             raise ProblemError(file, f"path.file ({path})", "give all of X_dot,Y_dot,X_ddot,Y_ddot "
                                "or none")
         derivs = [cols[d] for d in dnames] if all(present) else None
-        p = P.SplinePath(cols["t"], cols["X"], cols["Y"], derivs=derivs, smoothing=derivs is None,
-                         kind="csv", source=rel)
+        fit = sec.choice("fit", ("smooth", "interpolate"), "smooth")
+        p = P.SplinePath(cols["t"], cols["X"], cols["Y"], derivs=derivs, fit=fit, kind="csv",
+                         source=rel)
     sec.finish()
     if p.t_start > 1e-9 or p.t_end < horizon - 1e-9:
         raise ProblemError(file, "path", f"covers t = {p.t_start:g}...{p.t_end:g} s; it must "
@@ -511,11 +516,13 @@ def _path(sec: _Section, file, horizon) -> P.Path:
 
 
 def _method(sec: _Section | None) -> dict:
-    m = {"sign": "state", "scheme": "legendre", "degree": 3, "intervals_per_s": 20.0,
+    m = {"sign": "state", "consistency_rel_tol": 0.05, "scheme": "legendre", "degree": 3, "intervals_per_s": 20.0,
          "refine": True, "max_refinements": 2, "eps_v": 1e-4, "eps_w": 1e-3}
     if sec is None:
         return m
     m["sign"] = sec.choice("sign", ("frequency", "state"), m["sign"])
+    m["consistency_rel_tol"] = sec.number("consistency_rel_tol", m["consistency_rel_tol"], lo=0,
+                                          lo_open=True)
     m["scheme"] = sec.choice("scheme", ("legendre", "radau"), m["scheme"])
     m["degree"] = sec.number("degree", m["degree"], lo=1, hi=9, integer=True)
     m["intervals_per_s"] = sec.number("intervals_per_s", m["intervals_per_s"], lo=0, lo_open=True,

@@ -1,0 +1,152 @@
+"""The closed-form inverse (23)-(29): round trips, sign rules, a geometric circle, bad paths."""
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from conftest import write_problem
+from fishocp.inverse import closed_form_inverse
+from fishocp.model import FishModel
+from fishocp.params import FishParams
+from fishocp.paths import Circle, SplinePath
+from fishocp.simulate import output_grid, simulate
+from fishocp.tail import Sinusoid
+
+HORIZON, RATE = 4.0, 100.0
+WIDE = (-math.radians(80), math.radians(80))
+
+# Tolerances.  The inverse integrates (27) forward; an error e in the path's accelerations
+# changes theta by about m1/(c3 |theta_ddot|) e ~ 6 rad per m/s^2 and is amplified by the
+# psi-sensitivity growth, 3-20 over 4 s on these laws.  With exact derivatives the input error
+# is the cubic interpolation of the derivative columns (~1e-8 m/s^2) and CVODES' 1e-10: 6 * 1e-8
+# * 20 ~ 1e-6 rad (measured <= 7e-7 rad), so 1e-5 rad.  From positions only the quintic spline's
+# acceleration error is ~2e-6 m/s^2 near the ends: 6 * 2e-6 * 20 = 2.4e-4 rad (measured <= 9.5e-5
+# rad), so 5e-4 rad (0.03 deg).
+TOL_EXACT, TOL_POSITIONS = 1e-5, 5e-4
+
+
+def simulated_path(model, law, exact: bool):
+    t = output_grid(HORIZON, RATE)
+    r = simulate(model, law, np.zeros(6), t)
+    assert r.success
+    if exact:
+        pd = np.array(model.path_derivs.map(len(t))(r.x.T, r.theta, r.theta_ddot))
+        return t, r, SplinePath(t, r.x[:, 0], r.x[:, 1], derivs=list(pd), kind="csv")
+    return t, r, SplinePath(t, r.x[:, 0], r.x[:, 1], fit="interpolate", kind="csv")
+
+
+laws = st.builds(
+    lambda off, amp, f, ph: Sinusoid(math.radians(off), math.radians(amp), f, math.radians(ph)),
+    st.floats(-15, 15), st.floats(8, 20), st.floats(0.7, 1.5), st.floats(0, 360))
+fish = st.builds(lambda cd, mb, ry: FishParams(C_D=cd, m_b=mb, added_mass_ratio_y=ry),
+                 st.floats(1.5, 3.0), st.floats(0.25, 0.4), st.sampled_from([0.1, 0.3]))
+
+
+@settings(max_examples=6, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(law=laws, params=fish, exact=st.booleans())
+def test_round_trip_recovers_the_tail_law(law, params, exact):
+    model = FishModel(params)
+    t, sim, path = simulated_path(model, law, exact)
+    for sign in ("state", "frequency"):
+        inv = closed_form_inverse(model, path, t, 0.0, 0.0, sign=sign, frequency=law.frequency,
+                                  phase=law.phase, stall=WIDE)
+        assert inv.success
+        m = inv.trusted
+        assert m.mean() > 0.8
+        err = np.abs(inv.theta - law.theta(t))[m].max()
+        assert err < (TOL_EXACT if exact else TOL_POSITIONS), (sign, err)
+        fit = inv.diagnostics["theta_fit"]
+        tol_deg = math.degrees(TOL_EXACT if exact else TOL_POSITIONS)
+        assert fit["offset_deg"] == pytest.approx(math.degrees(law.offset), abs=tol_deg)
+        assert fit["amplitude_deg"] == pytest.approx(math.degrees(law.amplitude), abs=tol_deg)
+        assert fit["frequency_hz"] == pytest.approx(law.frequency, rel=1e-4)
+        assert inv.diagnostics["feasible_by_paper_method"], inv.diagnostics["failed_conditions"]
+        assert inv.diagnostics["residual_26"]["max_abs_rad_s2"] < 1e-9
+
+
+def test_both_sign_rules_agree_on_a_simulated_path():
+    model = FishModel()
+    law = Sinusoid(math.radians(-9.5), math.radians(15.5), 1.0)
+    t, sim, path = simulated_path(model, law, exact=True)
+    a = closed_form_inverse(model, path, t, 0.0, 0.0, sign="state")
+    b = closed_form_inverse(model, path, t, 0.0, 0.0, sign="frequency", frequency=1.0)
+    both = a.trusted & b.trusted
+    assert np.abs(a.theta - b.theta)[both].max() < TOL_EXACT
+    assert b.diagnostics["branch"]["samples_where_rules_disagree"] == 0
+    # the reversals the state finds are the ones the frequency imposes
+    ra = np.array(a.diagnostics["reversals"]["times_s"])
+    rb = np.array(b.diagnostics["reversals"]["times_s"])
+    assert len(ra) == len(rb) and np.abs(ra - rb).max() < 1e-3
+
+
+def test_geometric_circle_is_reported_not_swimmable():
+    """A geometric circle at the Fig. 3 radius and speed: the method's own diagnostics say
+    what is wrong.  The assertions are on diagnostics, not on a verdict assumed in advance."""
+    model = FishModel()
+    circle = Circle((0.0, 0.0), 0.3413, 0.0206, 1, -math.pi / 2)
+    t = output_grid(10, 100)
+    p0 = circle(np.array([0.0]))
+    inv = closed_form_inverse(model, circle, t, math.atan2(p0.Y_dot[0], p0.X_dot[0]),
+                              0.0206 / 0.3413, sign="state")
+    d = inv.diagnostics
+    assert d["residual_26"]["max_abs_rad_s2"] < 1e-9                    # (26) by construction
+    assert d["consistency"]["relative_rms"] > 1.0                        # θ of (23) ≠ ∫∫θ̈ of (24)
+    assert d["feasible_by_paper_method"] is False
+    assert any(c.startswith("consistency") for c in d["failed_conditions"])
+
+
+def test_inverse_cli_writes_files(tmp_path, run_cli):
+    f = write_problem(tmp_path, """
+        horizon_s: 3
+        initial_state: free
+        path: {type: circle, radius: 0.34, speed: 0.02}
+        tail: {frequency_hz: 1.0}
+        output: {rate_hz: 50}
+    """)
+    code, out, err = run_cli("inverse", f, "--out", tmp_path / "o")
+    assert code == 0, err
+    head = (tmp_path / "o" / "inverse.csv").read_text().splitlines()[0]
+    assert head == "t,X,Y,psi,omega_z,theta,theta_ddot,consistency"
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert "psi_sensitivity" in s["diagnostics"] and "sign_rules_compared" in s
+    assert (tmp_path / "o" / "inverse.png").exists()
+
+
+BAD_PATHS = [
+    ("path: {type: spiral}", "path.type"),
+    ("path: {type: circle, radius: 0.3}", "path.speed"),
+    ("path: {type: circle, radius: -1, speed: 0.02}", "path.radius"),
+    ("path: {type: circle, radius: 0.3, speed: 0.02, colour: red}", "path.colour"),
+    ("path: {type: waypoints, points: [[0, 0, 0], [1, 1, 0], [2, 2, 0]]}", "path.points"),
+    ("path: {type: waypoints, points: [[0, 0, 0], [1, 1, 0], [1, 2, 0], [4, 3, 0]]}", "path.points[2]"),
+    ("path: {type: waypoints, points: [[0, 0, 0], [1, .nan, 0], [2, 2, 0], [4, 3, 0]]}", "path.points[1]"),
+    ("path: {type: waypoints, points: [[0, 0, 0], [0.5, 1, 0], [1, 2, 0], [2, 3, 0]]}", "path"),
+    ("path: {type: csv, file: nope.csv}", "path.file"),
+    ("path: {type: lemniscate, size: 0.5}", "path.period_s"),
+]
+
+
+@pytest.mark.parametrize("text,key", BAD_PATHS)
+def test_bad_path_input(tmp_path, run_cli, text, key):
+    f = write_problem(tmp_path, "horizon_s: 3\n" + text + "\n")
+    code, _, err = run_cli("inverse", f, "--out", tmp_path / "o")
+    assert code == 2 and f"{key}:" in err and "Traceback" not in err, err
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("rows,what", [
+    ("t,X,Y\n0,0,0\n1,0.1,0\n1,0.2,0\n3,0.3,0\n4,0.4,0\n5,0.5,0\n", "row 4"),
+    ("t,X,Y\n0,0,0\n1,nan,0\n2,0.2,0\n3,0.3,0\n4,0.4,0\n5,0.5,0\n", "row 3"),
+    ("t;X;Y\n0;0;0\n", "comma"),
+    ("t,X\n0,0\n1,1\n", "missing column"),
+    ("t,X,Y\n", "0 data row"),
+    ("", "empty"),
+])
+def test_bad_path_csv(tmp_path, run_cli, rows, what):
+    (tmp_path / "p.csv").write_text(rows)
+    f = write_problem(tmp_path, "horizon_s: 3\npath: {type: csv, file: p.csv}\n")
+    code, _, err = run_cli("inverse", f, "--out", tmp_path / "o")
+    assert code == 2 and "path.file" in err and what in err, err
