@@ -81,7 +81,7 @@ def fit_sinusoid(t, y, *, frequency: float | None = None, mask=None) -> dict:
 
         span = t[-1] - t[0]
         nyq = 0.5 / np.median(np.diff(t))
-        freqs = np.arange(1.0 / span, nyq, 0.05 / span)
+        freqs = np.arange(max(1.0 / span, 0.05), min(nyq, 20.0), 0.1 / span)
         power = lombscargle(t, y - y.mean(), 2 * math.pi * freqs)
         f0 = freqs[np.argmax(power)]
         res = least_squares(lambda p: linear(p[0])[1], [f0], x_scale=[f0],

@@ -18,7 +18,8 @@ def _add_problem(p, out=True):
     p.add_argument("problem", type=Path, help="problem file (YAML); see README for its keys")
     if out:
         p.add_argument("--out", type=Path, default=None,
-                       help="result folder (default: results/<name>/, <name> from the problem)")
+                       help="result folder (default: results/<name>/, or results/<name>-closed-form/ "
+                            "for inverse; <name> from the problem)")
         p.add_argument("--no-plots", action="store_true", help="write no figures")
 
 
@@ -76,7 +77,8 @@ def _dispatch(args) -> int:
         return EXIT_OK
 
     problem = load_problem(args.problem)
-    out = getattr(args, "out", None) or problem.results_dir()
+    out = getattr(args, "out", None) or problem.results_dir(
+        suffix="-closed-form" if args.command == "inverse" else "")
     plots = not getattr(args, "no_plots", True)
     if args.command == "simulate":
         from .runs import run_simulate
@@ -103,7 +105,35 @@ def _dispatch(args) -> int:
               f"{d['consistency']['rms_rad_s2']:.3g} rad/s^2, {d['reversals']['count']} reversals "
               f"-> {out}")
         return EXIT_OK
+    if args.command in ("solve", "check"):
+        return _solve_or_check(args, problem, out, plots)
     raise SystemExit(f"unknown command {args.command}")
+
+
+def _verdict_line(problem, s) -> str:
+    extra = ""
+    law = s["tail"]["law"]
+    if law["type"] == "sinusoid" and law["free"]:
+        extra = (f"; tail theta0 = {law['offset_deg']:.2f} deg, A = {law['amplitude_deg']:.2f} deg, "
+                 f"f = {law['frequency_hz']:.3f} Hz")
+    return (f"{problem.name}: {s['status']}: {s['message']}; resimulation error "
+            f"{s['resimulation_error_m']:.3g} m; Ipopt {s['solver']['status']} "
+            f"({s['solver']['iterations']} iterations, {s['solver']['time_s']:.1f} s){extra}")
+
+
+def _solve_or_check(args, problem, out, plots) -> int:
+    codes = {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE, "undecided": EXIT_UNDECIDED}
+    if args.command == "check":
+        from .solve import solve_problem
+
+        rep = solve_problem(problem, verbose=args.verbose, progress=args.verbose)
+        print(_verdict_line(problem, rep.summary))
+        return codes[rep.status]
+    from .runs import run_solve
+
+    s = run_solve(problem, out, plots=plots, verbose=args.verbose)
+    print(_verdict_line(problem, s) + f" -> {out}")
+    return codes[s["status"]] if s["status"] == "undecided" else EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

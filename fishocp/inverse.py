@@ -7,7 +7,7 @@ What the method leaves unchecked, and this module measures:
 
 * **Tail reversals.** Wherever θ̈ = 0 (twice per tail period) g1 = g2 = 0 and (23) is 0/0.  The
   samples within ±δ of each reversal (δ = 5 % of the median spacing of reversals), and those where
-  sqrt(g1² + g2²) is below 2 % of its RMS, are not trusted:
+  sqrt(g1² + g2²) is below 5 % of its RMS, are not trusted:
   θ there is replaced by a cubic spline through the samples outside, and they are left out of
   the consistency statistics.
 * **Consistency.** (26) holds by construction ((27) is derived from it), but nothing forces the θ
@@ -180,7 +180,7 @@ def closed_form_inverse(model: FishModel, path: Path, t_out, psi0: float, omega0
     for tr in rev_t:
         trusted &= np.abs(t_out - tr) > delta
     # samples where g1 and g2 both (nearly) vanish are 0/0 too, e.g. at the ends of the horizon
-    trusted &= root > 0.02 * np.sqrt(np.mean(root ** 2))
+    trusted &= root > 0.05 * np.sqrt(np.mean(root ** 2))
     theta = theta_raw.copy()
     if trusted.sum() >= 4 and not trusted.all():
         from scipy.interpolate import CubicSpline

@@ -128,3 +128,51 @@ def inverse_figure(inv, *, stall, title):
     fig.suptitle(title)
     fig.tight_layout()
     return fig
+
+
+def save_solution_figures(rep, problem, folder):
+    """`solve` figures: desired vs closest path with fish outlines (and the open-loop
+    re-simulation), the tail against its limits, and the deviation over time."""
+    t, s = rep.t, rep.sample
+    tol = problem.tolerance_m
+    extra = []
+    if rep.resim is not None and rep.resim.success:
+        extra.append((rep.resim.x[:, 0], rep.resim.x[:, 1], "open-loop re-simulation", "C2:"))
+    fig = path_figure(t, s["x"], s["theta"], desired=(rep.desired.X, rep.desired.Y),
+                      extra=extra, params=problem.fish,
+                      title=f"{problem.name}: {rep.status} (max deviation "
+                            f"{rep.deviation.max() * 1000:.1f} mm, tolerance {tol * 1000:.0f} mm)")
+    fig.axes[0].lines[1].set_label("closest feasible path (collocation)")
+    i = int(np.argmax(rep.deviation))
+    fig.axes[0].plot([rep.desired.X[i], s["x"][i, 0]], [rep.desired.Y[i], s["x"][i, 1]], "r-",
+                     lw=2, label=f"largest deviation, t = {t[i]:.2f} s")
+    fig.axes[0].legend(fontsize=8, loc="best")
+    save(fig, folder / "path.png")
+
+    ocp = rep.tr.ocp
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    a1.plot(t, np.degrees(s["theta"]), "C0", lw=1)
+    for b in ocp.stall:
+        a1.axhline(math.degrees(b), color="r", ls="--", lw=0.8)
+    a1.set_ylabel("theta [deg]")
+    a2.plot(t, np.degrees(s["theta_dot"]), "C1", lw=1)
+    if ocp.max_rate is not None:
+        for b in (-ocp.max_rate, ocp.max_rate):
+            a2.axhline(math.degrees(b), color="r", ls="--", lw=0.8)
+    a2.set_ylabel("theta_dot [deg/s]")
+    a3.plot(t, rep.deviation * 1000, "C3", lw=1, label="distance from the desired path")
+    a3.axhline(tol * 1000, color="k", ls="--", lw=0.8, label="tolerance")
+    a3.set_ylabel("deviation [mm]")
+    a3.set_xlabel("t [s]")
+    a3.legend(fontsize=8)
+    for ax in (a1, a2, a3):
+        ax.grid(alpha=0.3)
+    law = rep.summary["tail"]["law"]
+    if law["type"] == "sinusoid":
+        sub = (f"sinusoid: theta0 = {law['offset_deg']:.2f} deg, A = {law['amplitude_deg']:.2f} "
+               f"deg, f = {law['frequency_hz']:.3f} Hz")
+    else:
+        sub = "free-form tail (C2 piecewise cubic)"
+    fig.suptitle(f"{problem.name}: tail profile, {sub}")
+    fig.tight_layout()
+    save(fig, folder / "tail.png")

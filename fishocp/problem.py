@@ -72,12 +72,13 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
                                    "when RMS(d2theta/dt2 - theta_ddot) <= this x RMS(theta_ddot)"),
     "method.scheme": ("legendre | radau", "legendre", "collocation points"),
     "method.degree": ("integer 1..9", "3", "collocation polynomial degree"),
-    "method.intervals_per_s": ("number > 0", "20", "collocation intervals per second"),
+    "method.intervals_per_s": ("number > 0", "10", "collocation intervals per second (before "
+                               "refinement)"),
     "method.refine": ("bool", "true", "double the grid until the re-simulation error is below "
                       "a tenth of tolerance_m (at most method.max_refinements times)"),
     "method.max_refinements": ("integer 0..4", "2", "grid doublings allowed by method.refine"),
-    "method.eps_v": ("number > 0", "1e-4", "smoothing of |v_c| in the NLP [m/s]"),
-    "method.eps_w": ("number > 0", "1e-3", "smoothing of |omega_z| in the NLP [rad/s]"),
+    "method.eps_v": ("number > 0", "1e-3", "smoothing of |v_c| in the NLP [m/s]"),
+    "method.eps_w": ("number > 0", "1e-2", "smoothing of |omega_z| in the NLP [rad/s]"),
     "solver.<ipopt option>": ("number or string", "see README", "passed to Ipopt: max_iter, tol, "
                               "acceptable_tol, constr_viol_tol, max_cpu_time, linear_solver, "
                               "mu_strategy, print_level, hessian_approximation"),
@@ -292,8 +293,17 @@ class Problem:
             raise ProblemError(self.file, "path", "missing (required for this command)")
         return self.path
 
-    def results_dir(self, root: FsPath | None = None) -> FsPath:
-        return (root or FsPath("results")) / self.name
+    def header(self) -> dict:
+        """What was run: the problem, its fish parameters and the derived coefficients."""
+        from . import __version__
+
+        return {"fishocp_version": __version__, "problem": self.name,
+                "problem_file": self.file.name, "description": self.description,
+                "horizon_s": self.horizon_s, "fish": self.fish.as_dict(),
+                "coefficients": self.fish.coefficients.as_dict()}
+
+    def results_dir(self, root: FsPath | None = None, suffix: str = "") -> FsPath:
+        return (root or FsPath("results")) / (self.name + suffix)
 
 
 def load_problem(file) -> Problem:
@@ -516,8 +526,8 @@ def _path(sec: _Section, file, horizon) -> P.Path:
 
 
 def _method(sec: _Section | None) -> dict:
-    m = {"sign": "state", "consistency_rel_tol": 0.05, "scheme": "legendre", "degree": 3, "intervals_per_s": 20.0,
-         "refine": True, "max_refinements": 2, "eps_v": 1e-4, "eps_w": 1e-3}
+    m = {"sign": "state", "consistency_rel_tol": 0.05, "scheme": "legendre", "degree": 3, "intervals_per_s": 10.0,
+         "refine": True, "max_refinements": 2, "eps_v": 1e-3, "eps_w": 1e-2}
     if sec is None:
         return m
     m["sign"] = sec.choice("sign", ("frequency", "state"), m["sign"])

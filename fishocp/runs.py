@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
 from .analysis import steady_circle
 from .csvio import write_csv
 from .model import FishModel
@@ -19,19 +18,8 @@ from .tail import Sinusoid
 TRAJECTORY_HEADER = ["t", "X", "Y", "psi", "v_cx", "v_cy", "omega_z", "theta", "theta_ddot"]
 PATH_HEADER = ["t", "X", "Y", "X_dot", "Y_dot", "X_ddot", "Y_ddot"]
 INVERSE_HEADER = ["t", "X", "Y", "psi", "omega_z", "theta", "theta_ddot", "consistency"]
-
-
-def problem_header(problem: Problem) -> dict:
-    """What was run: the problem, its fish parameters and the derived coefficients."""
-    return {
-        "fishocp_version": __version__,
-        "problem": problem.name,
-        "problem_file": problem.file.name,
-        "description": problem.description,
-        "horizon_s": problem.horizon_s,
-        "fish": problem.fish.as_dict(),
-        "coefficients": problem.fish.coefficients.as_dict(),
-    }
+SOLUTION_HEADER = ["t", "X", "Y", "X_desired", "Y_desired", "psi", "v_cx", "v_cy", "omega_z",
+                   "theta", "theta_dot", "theta_ddot", "residual_26"]
 
 
 def run_simulate(problem: Problem, out: Path, *, plots: bool = True) -> dict:
@@ -41,7 +29,7 @@ def run_simulate(problem: Problem, out: Path, *, plots: bool = True) -> dict:
     model = FishModel(problem.fish)
     t = output_grid(problem.horizon_s, problem.rate_hz)
     sim = simulate(model, law, x0, t)
-    summary = problem_header(problem)
+    summary = problem.header()
     summary.update({
         "command": "simulate",
         "status": "done" if sim.success else "failed",
@@ -130,7 +118,7 @@ def run_inverse(problem: Problem, out: Path, *, plots: bool = True) -> dict:
             for r in rules}
     chosen = problem.method["sign"]
     inv = runs[chosen]
-    summary = problem_header(problem)
+    summary = problem.header()
     summary.update({"command": "inverse", "path": path.describe(), "initial_psi_deg":
                     math.degrees(psi0), "initial_omega_z_rad_s": w0, "status": "done" if
                     inv.success else "failed", "message": inv.message, "sign_rule": chosen,
@@ -162,3 +150,22 @@ def run_inverse(problem: Problem, out: Path, *, plots: bool = True) -> dict:
                                       title=f"{problem.name}: closed-form inverse, "
                                             f"sign rule '{chosen}'"), tmp / "inverse.png")
     return summary
+
+
+def run_solve(problem: Problem, out: Path, *, plots: bool = True, verbose: bool = False) -> dict:
+    """`fishocp solve`: the collocation NLP, its verdict, and the files."""
+    from .solve import solve_problem
+
+    rep = solve_problem(problem, verbose=verbose)
+    s = rep.sample
+    with staged_dir(out) as tmp:
+        write_csv(tmp / "solution.csv", SOLUTION_HEADER,
+                  [rep.t, s["x"][:, 0], s["x"][:, 1], rep.desired.X, rep.desired.Y,
+                   *s["x"][:, 2:].T, s["theta"], s["theta_dot"], s["theta_ddot"],
+                   s["residual_26"]])
+        write_json(tmp / "summary.json", rep.summary)
+        if plots and rep.nlp.success:
+            from . import plots as pl
+
+            pl.save_solution_figures(rep, problem, tmp)
+    return rep.summary

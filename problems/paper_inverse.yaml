@@ -14,4 +14,7 @@ tail:
   law: {type: free}
 path: {type: csv, file: paper_inverse_path.csv}
 method: {sign: frequency}
+# From rest the Fig. 3 fish first moves slightly backwards (v_cx down to -0.3 mm/s at t = 0.1 s):
+# the path is only exactly swimmable without the forward-swimming constraint.
+forward_only: false
 output: {rate_hz: 100}

@@ -1,0 +1,115 @@
+"""Initial guesses for the collocation NLP, built by the tool.
+
+The body states follow the desired path as a fish swimming forwards would: positions on the
+path; heading along the path's direction of travel averaged over one tail period (a tracked or
+simulated path wiggles at the tail frequency, and its instantaneous tangent swings by tens of
+degrees about the heading); body velocities from the path velocity by (28); yaw rate the rate of
+change of that heading.  Where the averaged speed is below 20 % of its median (a start from
+rest) the heading is held at the given initial heading, or interpolated.  Before t = 0 (the
+lead-in of a free initial state) the path is continued along its tangent.  The tail is the
+paper's sinusoid (6) at the problem's tail frequency.
+
+A free-form tail is not solved from this guess directly: :mod:`fishocp.solve` first solves the
+sinusoid problem (offset, amplitude and phase free), which converges from it, and starts the
+free-form solve from that optimum — so the free-form optimum is never worse than the sinusoid's.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .ocp import SIN_PARAMS, Transcription
+from .problem import FREE
+
+
+def default_sinusoid(tr: Transcription) -> np.ndarray:
+    """[θ0, A, f, φ] for the guess: fixed values as given, free ones at θ0 = mid-stall,
+    A = half the stall half-range, f = the tail frequency, φ = 0."""
+    ocp = tr.ocp
+    lo, hi = ocp.stall
+    free_default = {"offset": 0.5 * (lo + hi) if not (lo < 0 < hi) else 0.0,
+                    "amplitude": 0.25 * (hi - lo), "frequency": ocp.frequency_guess, "phase": 0.0}
+    law = ocp.law
+    out = []
+    for name in SIN_PARAMS:
+        v = getattr(law, name) if law.type == "sinusoid" else FREE
+        out.append(free_default[name] if v == FREE else v)
+    return np.array(out)
+
+
+def travel_heading(ocp, t, psi0=None) -> np.ndarray:
+    """Unwrapped heading guess [rad] at times ``t`` (module docstring)."""
+    period = 1.0 / ocp.frequency_guess
+    fine = np.arange(0.0, ocp.horizon + 1e-9, min(period / 20, ocp.horizon / 50))
+    ps = ocp.path(fine)
+    n = max(1, int(round(period / (fine[1] - fine[0]))))
+    kernel = np.ones(n) / n
+    vx = np.convolve(ps.X_dot, kernel, mode="same")
+    vy = np.convolve(ps.Y_dot, kernel, mode="same")
+    speed = np.hypot(vx, vy)
+    fast = speed > 0.2 * np.median(speed)
+    if not fast.any():
+        psi = np.full_like(fine, 0.0 if psi0 is None else psi0)
+    else:
+        head = np.unwrap(np.arctan2(vy[fast], vx[fast]))
+        if psi0 is not None:
+            head += 2 * math.pi * round((psi0 - head[0]) / (2 * math.pi))
+            first = np.argmax(fast)
+            psi = np.interp(fine, np.concatenate([fine[:first + 1], fine[fast]]),
+                            np.concatenate([np.full(first + 1, psi0), head]))
+        else:
+            psi = np.interp(fine, fine[fast], head)
+    return np.interp(t, fine, psi)
+
+
+def path_following_guess(tr: Transcription, p: np.ndarray | None = None) -> np.ndarray:
+    """Scaled initial guess for ``tr`` (see the module docstring)."""
+    ocp = tr.ocp
+    t = tr.t_points
+    ps = ocp.path(np.maximum(t, 0.0))
+    back = np.minimum(t, 0.0)
+    X = ps.X + back * ps.X_dot
+    Y = ps.Y + back * ps.Y_dot
+    init = ocp.initial
+    x0 = None
+    if not isinstance(init, str) or init == "rest":
+        x0 = np.zeros(6) if isinstance(init, str) else np.asarray(init, float)
+    psi = travel_heading(ocp, np.maximum(t, 0.0), None if x0 is None else x0[2])
+    c, si = np.cos(psi), np.sin(psi)
+    vx = ps.X_dot * c + ps.Y_dot * si                                      # (28)
+    vy = ps.Y_dot * c - ps.X_dot * si
+    turn = np.gradient(psi, np.maximum(t, 0.0) + 1e-9 * np.arange(len(t)))
+    XS = np.vstack([X, Y, psi, vx, vy, turn])
+    if ocp.forward_only:
+        XS[3] = np.maximum(XS[3], 0.0)
+    if x0 is not None:
+        XS[:, 0] = x0
+    if p is None:
+        p = default_sinusoid(tr)
+    th0, A, f, ph = p
+    w = 2 * math.pi * f
+    ZS = np.vstack([th0 + A * np.sin(w * t + ph), A * w * np.cos(w * t + ph),
+                    -A * w ** 2 * np.sin(w * t + ph)])
+    lo, hi = ocp.stall
+    ZS[0] = np.clip(ZS[0], lo, hi)
+    tm = tr.t_nodes[:-1] + 0.5 * tr.h
+    jerk = -A * w ** 3 * np.cos(w * tm + ph)
+    return tr.join(XS, ZS, jerk, p)
+
+
+def from_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.ndarray:
+    """Warm start: the old solution's polynomials sampled at the new grid's points (grid
+    refinement, or a free-form tail started from a sinusoid optimum)."""
+    t = tr_new.t_points
+    s = tr_old.sample(w_old, t)
+    XS = s["x"].T
+    ZS = np.vstack([s["theta"], s["theta_dot"], s["theta_ddot"]])
+    law = tr_old.tail_law(w_old)
+    tm = tr_new.t_nodes[:-1] + 0.5 * tr_new.h
+    eps = 1e-4 * tr_new.h
+    jerk = (law.theta_ddot(tm + eps) - law.theta_ddot(tm - eps)) / (2 * eps)
+    p = tr_old.split(w_old)[3]
+    if tr_old.ocp.free_tail:
+        p = default_sinusoid(tr_new)
+    return tr_new.join(XS, ZS, jerk, p)

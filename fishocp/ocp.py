@@ -1,0 +1,416 @@
+"""The direct-collocation NLP: the inverse problem of section III.B made rigorous.
+
+Three things are kept apart, as in rockit:
+
+* :class:`OcpProblem` — what to achieve: the fish, horizon, desired path, tolerance, initial
+  state, tail limits and the tail parametrisation.
+* :class:`Transcription` — how to discretise: orthogonal collocation (degree, scheme, number of
+  intervals) of the body states and of the tail profile, built once as a CasADi NLP.
+* :func:`solve_nlp` — how to solve: Ipopt with options.
+
+Decision variables (columns are the interval starts and collocation points, in order):
+
+* body states [X, Y, ψ, v_cx, v_cy, ω_z] (fishocp.model's table);
+* for the ``free`` tail law, the tail chain [θ, θ̇, θ̈] with the jerk θ''' constant on each
+  interval, so the collocated θ(t) is a C² piecewise cubic — exactly what the servo is given and
+  what the re-simulation integrates; for the ``sinusoid`` law (6), its parameters
+  [θ0, A, f, φ], each fixed or free.
+
+Equality constraints at every collocation point, with v̇_cx, v̇_cy, ω̇_z the derivatives of
+the collocation polynomials and θ, θ̈ those of the tail the servo executes:
+
+* kinematics (16) and ψ̇ = ω_z;
+* (17) g1 = θ̈ sin θ and (18) g2 = θ̈ cos θ;
+* the compatibility constraint (26) in the smooth form of (25): (g3 − c5 g2)/c6 = θ̈
+  (``FishModel.residual_26``; no ± square root, no sign choice).
+
+Together these are (13)-(15) rearranged: a trajectory of the direct model satisfies them
+exactly.  Inequalities: the stall bounds on θ, the servo speed |θ̇|, optionally |θ̈|, and
+forward swimming v_cx ≥ 0.
+
+With ``initial_state: free`` the fish "is already swimming": the grid starts ``lead_in``
+seconds before t = 0 from a free state, and the deviation is scored from t = 0 on only, so the
+state at t = 0 is one the fish reaches by swimming (not an arbitrary, possibly sideways, state
+chosen to fit the first instants).
+
+Objective: the mean squared distance from the desired path over the horizon, in units of
+``tolerance_m``², plus, for the free law, 1e-6 × the mean squared jerk in units of
+(2πf)³ × (half the stall range): the regularisation is negligible wherever the deviation is
+above ~1e-3 tolerance.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import casadi as ca
+import numpy as np
+
+from .collocation import Collocation
+from .model import NX, FishModel
+from .paths import Path
+from .problem import FREE, LawSpec
+from .tail import PiecewiseCubic, Sinusoid
+
+NZ = 3            # tail chain [θ, θ̇, θ̈] of the free law
+SIN_PARAMS = ("offset", "amplitude", "frequency", "phase")
+REG_WEIGHT = 1e-6
+FREQ_BOUNDS_HZ = (0.2, 5.0)
+
+
+# ============================================================================ what to achieve
+@dataclass
+class OcpProblem:
+    """What to achieve.  SI units, radians."""
+
+    model: FishModel
+    horizon: float
+    path: Path
+    tolerance: float
+    initial: str | np.ndarray          # 'rest', 'free' or a state (6,)
+    stall: tuple[float, float]
+    max_rate: float | None
+    max_accel: float | None
+    law: LawSpec                       # type 'free' or 'sinusoid' (values or FREE)
+    forward_only: bool = True
+    frequency_guess: float = 1.0       # Hz, tail frequency for scales and guesses
+    lead_in: float = 0.0               # s of unscored swimming before t = 0 (initial 'free')
+
+    @property
+    def free_tail(self) -> bool:
+        return self.law.type == "free"
+
+    @cached_property
+    def scales(self) -> dict:
+        f = self.frequency_guess
+        half = 0.5 * (self.stall[1] - self.stall[0])
+        w = 2 * math.pi * f
+        ps = self.path(np.linspace(0, self.horizon, 201))  # the scored part only
+        speed = float(np.mean(np.hypot(ps.X_dot, ps.Y_dot)))
+        extent = float(max(np.ptp(ps.X), np.ptp(ps.Y), 0.05))
+        v = max(speed, 0.005)
+        return {"x": np.array([extent, extent, 1.0, v, v, 0.5]),
+                "z": np.array([half, half * w, half * w ** 2]),
+                "jerk": half * w ** 3,
+                "p": np.array([half, half, f, 1.0]),
+                "acc": half * w ** 2}
+
+
+# ============================================================================ how to discretise
+@dataclass(frozen=True)
+class Grid:
+    intervals: int
+    degree: int = 3
+    scheme: str = "legendre"
+
+    @cached_property
+    def colloc(self) -> Collocation:
+        return Collocation(self.degree, self.scheme)
+
+
+class Transcription:
+    """The NLP of an :class:`OcpProblem` on a :class:`Grid`, built once.
+
+    Variables are held in scaled form (value / scale) so that every entry is O(1).
+    """
+
+    def __init__(self, ocp: OcpProblem, grid: Grid):
+        self.ocp, self.grid = ocp, grid
+        N, d = grid.intervals, grid.degree
+        self.N, self.d = N, d
+        self.t0 = -ocp.lead_in
+        self.h = (ocp.horizon - self.t0) / N
+        self.npts = N * (d + 1) + 1
+        cl = grid.colloc
+        tau = cl.tau
+        self.t_nodes = self.t0 + np.arange(N + 1) * self.h
+        self.t_points = np.concatenate([self.t0 + (k + tau) * self.h for k in range(N)] +
+                                       [[ocp.horizon]])
+        self.t_colloc = np.concatenate([self.t0 + (k + tau[1:]) * self.h for k in range(N)])
+        self._build()
+
+    # ----------------------------------------------------------------- layout
+    def _layout(self):
+        nz = NZ if self.ocp.free_tail else 0
+        nj = self.N if self.ocp.free_tail else 0
+        sizes = {"x": NX * self.npts, "z": nz * self.npts, "jerk": nj, "p": 4}
+        off, self.slices = 0, {}
+        for k, n in sizes.items():
+            self.slices[k] = slice(off, off + n)
+            off += n
+        self.nw = off
+
+    def split(self, w):
+        """Scaled vector -> (XS 6×npts, ZS 3×npts or None, jerk N, p 4) in SI units."""
+        s = self.ocp.scales
+        w = np.asarray(w, float).ravel()
+        XS = w[self.slices["x"]].reshape(NX, self.npts, order="F") * s["x"][:, None]
+        ZS = None
+        if self.ocp.free_tail:
+            ZS = w[self.slices["z"]].reshape(NZ, self.npts, order="F") * s["z"][:, None]
+        jerk = w[self.slices["jerk"]] * s["jerk"]
+        p = w[self.slices["p"]] * s["p"]
+        return XS, ZS, jerk, p
+
+    def join(self, XS, ZS, jerk, p) -> np.ndarray:
+        """SI arrays -> scaled vector (inverse of :meth:`split`)."""
+        s = self.ocp.scales
+        w = np.zeros(self.nw)
+        w[self.slices["x"]] = (np.asarray(XS) / s["x"][:, None]).ravel(order="F")
+        if self.ocp.free_tail:
+            w[self.slices["z"]] = (np.asarray(ZS) / s["z"][:, None]).ravel(order="F")
+            w[self.slices["jerk"]] = np.asarray(jerk) / s["jerk"]
+        w[self.slices["p"]] = np.asarray(p) / s["p"]
+        return w
+
+    # ----------------------------------------------------------------- the interval function
+    def _tail_at(self, t, z, jerk, p):
+        """(θ, θ̇, θ̈) at time t, from the free chain z or the sinusoid parameters p."""
+        if self.ocp.free_tail:
+            return z[0], z[1], z[2]
+        return Sinusoid.expr(t, p[0], p[1], p[2], p[3])
+
+    def _interval_function(self) -> ca.Function:
+        ocp, d, h = self.ocp, self.d, self.h
+        cl = self.grid.colloc
+        m = ocp.model
+        s = ocp.scales
+        xs = ca.SX.sym("xs", NX, d + 1)
+        nz = NZ if ocp.free_tail else 0
+        zs = ca.SX.sym("zs", nz, d + 1)
+        jerk = ca.SX.sym("jerk", 1 if ocp.free_tail else 0)
+        p = ca.SX.sym("p", 4)
+        t0 = ca.SX.sym("t0")
+        ref = ca.SX.sym("ref", 3, d)     # desired X, Y [m] and weight (0 in the lead-in)
+        Xs = ca.diag(ca.DM(s["x"])) @ xs
+        Zs = ca.diag(ca.DM(s["z"])) @ zs if nz else zs
+        J = jerk * s["jerk"] if ocp.free_tail else jerk
+        P = p * ca.DM(s["p"])
+        g, cost = [], 0
+        theta_c = []
+        for j in range(1, d + 1):
+            tj = t0 + cl.tau[j] * h
+            xp = sum(cl.C[r, j] * Xs[:, r] for r in range(d + 1)) / h
+            x = Xs[:, j]
+            th, thd, thdd = self._tail_at(tj, Zs[:, j] if nz else None, J, P)
+            psi, vx, vy, w = x[2], x[3], x[4], x[5]
+            vel = ca.vertcat(vx, vy, w)
+            acc = xp[3:6]
+            g1g2g3 = m.g(vel, acc)
+            kin = ca.vertcat(xp[0] - (ca.cos(psi) * vx - ca.sin(psi) * vy),       # (16)
+                             xp[1] - (ca.sin(psi) * vx + ca.cos(psi) * vy),
+                             xp[2] - w)
+            dyn = ca.vertcat(g1g2g3[0] - thdd * ca.sin(th),                        # (17)
+                             g1g2g3[1] - thdd * ca.cos(th),                        # (18)
+                             m.residual_26(vel, acc, thdd))                        # (26)
+            g.append(kin / ca.DM(s["x"][[3, 3, 5]]))
+            g.append(dyn / s["acc"])
+            if nz:
+                zp = sum(cl.C[r, j] * Zs[:, r] for r in range(d + 1)) / h
+                g.append((zp - ca.vertcat(Zs[1, j], Zs[2, j], J)) / ca.DM(s["z"][[1, 2, 2]]))
+            dev2 = (x[0] - ref[0, j - 1]) ** 2 + (x[1] - ref[1, j - 1]) ** 2
+            cost = cost + ref[2, j - 1] * cl.B[j] * h * dev2 / (ocp.tolerance ** 2 * ocp.horizon)
+            theta_c.append(th)
+        x_end = sum(cl.D[r] * xs[:, r] for r in range(d + 1))
+        z_end = sum(cl.D[r] * zs[:, r] for r in range(d + 1)) if nz else zs[:, 0]
+        reg = (REG_WEIGHT * h * jerk[0] ** 2 / ocp.horizon) if ocp.free_tail else ca.SX(0)
+        return ca.Function("interval", [xs, zs, jerk, p, t0, ref],
+                           [ca.vertcat(*g), x_end, z_end, cost, reg],
+                           ["xs", "zs", "jerk", "p", "t0", "ref"],
+                           ["g", "x_end", "z_end", "cost", "reg"])
+
+    # ----------------------------------------------------------------- the NLP
+    def _build(self):
+        self._layout()
+        ocp, N, d = self.ocp, self.N, self.d
+        w = ca.MX.sym("w", self.nw)
+        XS = ca.reshape(w[self.slices["x"]], NX, self.npts)
+        nz = NZ if ocp.free_tail else 0
+        ZS = ca.reshape(w[self.slices["z"]], nz, self.npts) if nz else ca.MX(0, self.npts)
+        JK = ca.reshape(w[self.slices["jerk"]], 1, N) if nz else ca.MX(0, N)
+        p = w[self.slices["p"]]
+        F = self._interval_function().map(N, "serial")
+        scored = self.t_colloc >= 0
+        ref = self.ocp.path(np.where(scored, self.t_colloc, 0.0))
+        self.ref = np.vstack([ref.X, ref.Y, scored.astype(float)])
+        cols = XS[:, : N * (d + 1)]
+        zcols = ZS[:, : N * (d + 1)] if nz else ca.MX(0, N * (d + 1))
+        out = F(cols, zcols, JK, ca.repmat(p, 1, N), ca.DM(self.t_nodes[:-1]).T, ca.DM(self.ref))
+        g_col, x_end, z_end, cost, reg = out
+        nodes = [(k + 1) * (d + 1) for k in range(N)]
+        g = [ca.vec(g_col), ca.vec(x_end - XS[:, nodes])]
+        if nz:
+            g.append(ca.vec(z_end - ZS[:, nodes]))
+        self.n_eq = sum(gi.shape[0] for gi in g)
+        lbg, ubg = [np.zeros(self.n_eq)], [np.zeros(self.n_eq)]
+        # sinusoid limits, exact: θ0 ± A inside the stall bounds, A 2πf ≤ rate, A (2πf)² ≤ accel
+        if not nz:
+            P = p * ca.DM(ocp.scales["p"])
+            ineq = [P[0] + P[1], P[0] - P[1]]
+            lo = [-np.inf, ocp.stall[0]]
+            hi = [ocp.stall[1], np.inf]
+            if ocp.max_rate is not None:
+                ineq.append(P[1] * 2 * math.pi * P[2])
+                lo.append(-np.inf)
+                hi.append(ocp.max_rate)
+            if ocp.max_accel is not None:
+                ineq.append(P[1] * (2 * math.pi * P[2]) ** 2)
+                lo.append(-np.inf)
+                hi.append(ocp.max_accel)
+            g.append(ca.vertcat(*ineq))
+            lbg.append(np.array(lo))
+            ubg.append(np.array(hi))
+        self.cost_dev = ca.sum2(cost)
+        self.cost_reg = ca.sum2(reg)
+        self.nlp = {"x": w, "f": self.cost_dev + self.cost_reg, "g": ca.vertcat(*g)}
+        self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
+        self.f_parts = ca.Function("parts", [w], [self.cost_dev, self.cost_reg])
+        self.g_fun = ca.Function("g", [w], [self.nlp["g"]])
+        self._bounds()
+
+    def _bounds(self):
+        ocp = self.ocp
+        s = ocp.scales
+        lbx = np.full((NX, self.npts), -np.inf)
+        ubx = np.full((NX, self.npts), np.inf)
+        if ocp.forward_only:
+            lbx[3, :] = 0.0
+        init = ocp.initial
+        if isinstance(init, str) and init == "rest":
+            lbx[:, 0] = ubx[:, 0] = 0.0
+        elif not isinstance(init, str):
+            lbx[:, 0] = ubx[:, 0] = np.asarray(init, float)
+            if ocp.forward_only and init[3] < 0:
+                lbx[3, 0] = init[3]
+        lb = [lbx / s["x"][:, None]]
+        ub = [ubx / s["x"][:, None]]
+        if ocp.free_tail:
+            lbz = np.empty((NZ, self.npts))
+            ubz = np.empty((NZ, self.npts))
+            lbz[0], ubz[0] = ocp.stall
+            r = np.inf if ocp.max_rate is None else ocp.max_rate
+            a = np.inf if ocp.max_accel is None else ocp.max_accel
+            lbz[1], ubz[1] = -r, r
+            lbz[2], ubz[2] = -a, a
+            lb.append(lbz / s["z"][:, None])
+            ub.append(ubz / s["z"][:, None])
+            lb.append(np.full(self.N, -np.inf))
+            ub.append(np.full(self.N, np.inf))
+        plo, phi = self.sinusoid_bounds()
+        lb.append(plo / s["p"])
+        ub.append(phi / s["p"])
+        self.lbx = np.concatenate([np.ravel(a, order="F") for a in lb])
+        self.ubx = np.concatenate([np.ravel(a, order="F") for a in ub])
+
+    def sinusoid_bounds(self):
+        """Bounds of [θ0, A, f, φ]: equal for fixed values; physical ranges for free ones."""
+        ocp = self.ocp
+        lo = np.zeros(4)
+        hi = np.zeros(4)
+        if ocp.free_tail:
+            return lo, hi
+        ranges = {"offset": ocp.stall, "amplitude": (0.0, 0.5 * (ocp.stall[1] - ocp.stall[0])),
+                  "frequency": FREQ_BOUNDS_HZ, "phase": (-2 * math.pi, 2 * math.pi)}
+        for i, name in enumerate(SIN_PARAMS):
+            v = getattr(ocp.law, name)
+            lo[i], hi[i] = ranges[name] if v == FREE else (v, v)
+        return lo, hi
+
+    # ----------------------------------------------------------------- reading a solution
+    def sample(self, w, t) -> dict:
+        """The collocation polynomials evaluated at times ``t`` [s] (SI), with (26)'s residual
+        between the nodes."""
+        XS, ZS, jerk, p = self.split(w)
+        t = np.clip(np.asarray(t, float), self.t0, self.ocp.horizon)
+        cl, d = self.grid.colloc, self.d
+        k = np.clip(((t - self.t0) / self.h).astype(int), 0, self.N - 1)
+        tau = (t - self.t0) / self.h - k
+        L = cl.basis(tau)
+        dL = cl.basis(tau, 1) / self.h
+        idx = k[:, None] * (d + 1) + np.arange(d + 1)[None, :]
+        x = np.einsum("nr,inr->ni", L, XS[:, idx])
+        xdot = np.einsum("nr,inr->ni", dL, XS[:, idx])
+        law = self.tail_law(w)
+        th, thd, thdd = law.theta(t), law.theta_dot(t), law.theta_ddot(t)
+        m = self.ocp.model
+        vel = x[:, 3:6].T
+        r26 = np.array(m.residual_26.map(len(t))(vel, xdot[:, 3:6].T, thdd)).ravel()
+        return {"t": t, "x": x, "theta": th, "theta_dot": thd, "theta_ddot": thdd,
+                "residual_26": r26}
+
+    def tail_law(self, w):
+        """The optimal tail as a TailLaw: the C² piecewise cubic of the free chain, or (6)."""
+        XS, ZS, jerk, p = self.split(w)
+        if self.ocp.free_tail:
+            nodes = np.arange(self.N + 1) * (self.d + 1)
+            return PiecewiseCubic.from_derivatives(self.t_nodes, ZS[0, nodes], ZS[1, nodes],
+                                                   ZS[2, nodes], source="collocation")
+        return Sinusoid(*p)
+
+    def initial_state(self, w) -> np.ndarray:
+        """The body state at t = 0 (after the lead-in, if any)."""
+        return self.sample(w, np.array([0.0]))["x"][0]
+
+
+# ============================================================================ how to solve
+#: Ipopt defaults.  ``relax_bounds`` for the fixed initial state: with Ipopt's default
+#: (fixed variables made parameters) MUMPS failed to factorise the KKT system of every problem
+#: with a given initial state ("INFO(1) = -9", then emergency mode); relaxing the bounds by
+#: Ipopt's bound_relax_factor (1e-8) changes the initial state by ~1e-8 of its scale.
+DEFAULT_IPOPT = {"tol": 1e-8, "constr_viol_tol": 1e-8, "max_iter": 1000,
+                 "mu_strategy": "adaptive", "print_level": 0,
+                 "fixed_variable_treatment": "relax_bounds"}
+
+IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass
+class NlpSolution:
+    """Outcome of :func:`solve_nlp`.  ``status``: Ipopt's return status string."""
+
+    success: bool
+    status: str
+    message: str
+    w: np.ndarray
+    iterations: int
+    time_s: float
+    cost_deviation: float
+    cost_regularisation: float
+    max_constraint_violation: float
+    stats: dict = field(default_factory=dict)
+
+
+def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=False,
+              lam_x0=None, lam_g0=None) -> NlpSolution:
+    """Solve the transcription's NLP with Ipopt from ``w0`` (scaled)."""
+    opts = dict(DEFAULT_IPOPT)
+    opts.update(options or {})
+    if verbose:
+        opts["print_level"] = max(opts.get("print_level", 0), 5)
+    solver = ca.nlpsol("fishocp", "ipopt", tr.nlp, {"ipopt": {**opts, "sb": "yes"},
+                                                   "print_time": False, "error_on_fail": False,
+                                                   "expand": True})
+    args = {"x0": w0, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
+    if lam_x0 is not None:
+        args.update(lam_x0=lam_x0, lam_g0=lam_g0)
+    t0 = time.perf_counter()
+    try:
+        res = solver(**args)
+    except RuntimeError as exc:   # evaluation errors that escape Ipopt
+        return NlpSolution(False, "Evaluation_Error", str(exc).splitlines()[-1], np.asarray(w0),
+                           0, time.perf_counter() - t0, math.nan, math.nan, math.nan)
+    elapsed = time.perf_counter() - t0
+    st = solver.stats()
+    w = np.array(res["x"]).ravel()
+    status = st.get("return_status", "unknown")
+    g = np.array(tr.g_fun(w)).ravel()
+    viol = float(np.max(np.concatenate([np.maximum(tr.lbg - g, 0), np.maximum(g - tr.ubg, 0),
+                                        [0.0]])))
+    dev, reg = (float(v) for v in tr.f_parts(w))
+    ok = bool(st.get("success", False)) and status in IPOPT_SUCCESS and np.all(np.isfinite(w))
+    it = int(st.get("iter_count", 0))
+    return NlpSolution(ok, status, f"Ipopt: {status} after {it} iterations", w, it, elapsed, dev,
+                       reg, viol, {"lam_x": np.array(res["lam_x"]).ravel(),
+                                   "lam_g": np.array(res["lam_g"]).ravel()})

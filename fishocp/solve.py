@@ -1,0 +1,337 @@
+"""`fishocp solve` / `check`: feasibility, the closest feasible path, and the tail profile.
+
+The driver around :mod:`fishocp.ocp`:
+
+1. the NLP is built on the grid of ``method`` and solved from the tool's own guess
+   (:mod:`fishocp.guess`; a free-form tail is started from the sinusoid optimum);
+2. the optimal tail θ(t) is re-simulated open loop with the direct integrator from the optimal
+   state at t = 0; the largest distance between the collocated and the re-simulated path is
+   ``resimulation_error_m``; while it exceeds a tenth of the tolerance the grid is doubled
+   (``method.refine``, at most ``method.max_refinements`` times), warm-started;
+3. the verdict: ``feasible`` if Ipopt converged and the largest deviation from the desired path
+   is within ``tolerance_m``, ``infeasible`` if it converged outside it, ``undecided`` if it did
+   not converge, or if the re-simulation does not confirm the collocated path to within the
+   tolerance — never ``feasible`` on a failed solve;
+4. the closed-form method of the paper is run on the same desired path, and on the closest
+   feasible path, and compared.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import guess as G
+from .inverse import closed_form_inverse
+from .model import FishModel
+from .ocp import Grid, NlpSolution, OcpProblem, Transcription, solve_nlp
+from .paths import SplinePath
+from .problem import FREE, LawSpec, Problem
+from .simulate import SimulationResult, output_grid, simulate
+from .errors import ProblemError
+
+ACTIVE_TOL = 1e-6   # a bound counts as active within this fraction of its scale
+
+
+@dataclass
+class SolveReport:
+    status: str                         # feasible | infeasible | undecided
+    message: str
+    tr: Transcription
+    nlp: NlpSolution
+    t: np.ndarray
+    sample: dict
+    desired: object
+    deviation: np.ndarray
+    resim: SimulationResult | None
+    resimulation_error: float
+    grids: list = field(default_factory=list)
+    crosscheck: dict = field(default_factory=dict)
+    summary: dict = field(default_factory=dict)
+
+    @property
+    def feasible(self) -> bool:
+        return self.status == "feasible"
+
+
+def build_ocp(problem: Problem) -> OcpProblem:
+    """The problem file's "what to achieve" as an :class:`OcpProblem`."""
+    path = problem.require_path()
+    law = problem.tail.law or LawSpec("free")
+    if law.type == "table":
+        raise ProblemError(problem.file, "tail.law.type", "a table law is for `fishocp simulate`; "
+                           "to solve, use free or sinusoid")
+    f = problem.tail.frequency or (law.frequency if law.type == "sinusoid" and
+                                   law.frequency != FREE else 1.0)
+    m = problem.method
+    model = FishModel(problem.fish, eps_v=m["eps_v"], eps_w=m["eps_w"])
+    free_init = isinstance(problem.initial_state, str) and problem.initial_state == "free"
+    lead = max(2.0, 2.0 / f) if free_init else 0.0
+    return OcpProblem(model, problem.horizon_s, path, problem.tolerance_m,
+                      problem.initial_state, (problem.tail.stall_min, problem.tail.stall_max),
+                      problem.tail.max_rate, problem.tail.max_accel, law, problem.forward_only,
+                      f, lead_in=lead)
+
+
+def grid_for(ocp: OcpProblem, method: dict, factor: int = 1) -> Grid:
+    n = math.ceil((ocp.horizon + ocp.lead_in) * method["intervals_per_s"] - 1e-9) * factor
+    return Grid(max(n, 2), method["degree"], method["scheme"])
+
+
+def _progress(msg, enabled):
+    if enabled:
+        print(f"fishocp: {msg}", file=sys.stderr, flush=True)
+
+
+def solve_transcription(ocp: OcpProblem, grid: Grid, options, *, verbose=False, progress=True,
+                        warm=None):
+    """Build and solve one grid; a free tail is started from the sinusoid optimum.
+    ``warm`` = (old transcription, old w) starts from a previous solution instead."""
+    tr = Transcription(ocp, grid)
+    if warm is not None:
+        w0 = G.from_solution(tr, *warm)
+    elif ocp.free_tail:
+        pre = dataclasses.replace(ocp, law=LawSpec("sinusoid", FREE, FREE, ocp.frequency_guess,
+                                                   FREE))
+        tr_s = Transcription(pre, grid)
+        _progress(f"{grid.intervals} intervals: sinusoid stage (offset, amplitude, phase free)",
+                  progress)
+        sol_s = solve_nlp(tr_s, G.path_following_guess(tr_s), options, verbose=verbose)
+        w0 = (G.from_solution(tr, tr_s, sol_s.w) if sol_s.success
+              else G.path_following_guess(tr))
+        presolve = {"stage": "sinusoid (offset, amplitude, phase free)", "status": sol_s.status,
+                    "iterations": sol_s.iterations, "time_s": sol_s.time_s,
+                    "sinusoid_deg_hz": [math.degrees(v) for v in tr_s.split(sol_s.w)[3][:2]] +
+                    [float(tr_s.split(sol_s.w)[3][2])]}
+    else:
+        w0 = G.path_following_guess(tr)
+    _progress(f"{grid.intervals} intervals x degree {grid.degree}: {tr.nw} variables, "
+              f"{'free' if ocp.free_tail else 'sinusoid'} tail", progress)
+    sol = solve_nlp(tr, w0, options, verbose=verbose)
+    if ocp.free_tail and warm is None:
+        sol.stats["presolve"] = presolve
+    return tr, sol
+
+
+def solve_problem(problem: Problem, *, verbose=False, progress=True) -> SolveReport:
+    ocp = build_ocp(problem)
+    method = problem.method
+    t = output_grid(problem.horizon_s, problem.rate_hz)
+    desired = ocp.path(t)
+    sim_model = FishModel(problem.fish)
+    grids, warm, factor = [], None, 1
+    while True:
+        grid = grid_for(ocp, method, factor)
+        tr, sol = solve_transcription(ocp, grid, problem.solver, verbose=verbose,
+                                      progress=progress, warm=warm)
+        sample = tr.sample(sol.w, t)
+        resim, err = None, math.nan
+        if sol.success:
+            resim = simulate(sim_model, tr.tail_law(sol.w), tr.initial_state(sol.w), t)
+            if resim.success:
+                err = float(np.max(np.hypot(resim.x[:, 0] - sample["x"][:, 0],
+                                            resim.x[:, 1] - sample["x"][:, 1])))
+        grids.append({"intervals": grid.intervals, "degree": grid.degree, "scheme": grid.scheme,
+                      "ipopt_status": sol.status, "iterations": sol.iterations,
+                      "time_s": sol.time_s, "resimulation_error_m": err,
+                      **({"presolve": sol.stats["presolve"]} if "presolve" in sol.stats else {})})
+        refine = (method["refine"] and sol.success and not err <= 0.1 * problem.tolerance_m
+                  and len(grids) <= method["max_refinements"])
+        if not refine:
+            break
+        _progress(f"re-simulation error {err:.3g} m > tolerance/10: refining the grid", progress)
+        warm, factor = (tr, sol.w), factor * 2
+    dev = np.hypot(sample["x"][:, 0] - desired.X, sample["x"][:, 1] - desired.Y)
+    rep = SolveReport("undecided", "", tr, sol, t, sample, desired, dev, resim, err, grids)
+    _verdict(rep, problem)
+    if sol.success:
+        rep.crosscheck = crosscheck(rep, problem)
+    rep.summary = _summary(rep, problem)
+    return rep
+
+
+def _verdict(rep: SolveReport, problem: Problem):
+    tol = problem.tolerance_m
+    sol = rep.nlp
+    if not sol.success:
+        rep.status, rep.message = "undecided", f"Ipopt did not converge ({sol.status})"
+        return
+    if not (rep.resimulation_error <= tol):
+        rep.status = "undecided"
+        rep.message = (f"converged, but the open-loop re-simulation departs from the collocated "
+                       f"path by {rep.resimulation_error:.3g} m > tolerance {tol:g} m: refine "
+                       "the grid (method.intervals_per_s)")
+        return
+    mx = float(rep.deviation.max())
+    if mx <= tol:
+        rep.status = "feasible"
+        rep.message = f"max deviation {mx:.4g} m <= tolerance {tol:g} m"
+    else:
+        rep.status = "infeasible"
+        worst = float(rep.t[np.argmax(rep.deviation)])
+        rep.message = (f"max deviation {mx:.4g} m > tolerance {tol:g} m (largest at t = "
+                       f"{worst:.2f} s); the closest feasible path is in the solution")
+
+
+def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
+    """Limits the optimal solution touches (within ACTIVE_TOL of their scale)."""
+    tr, s = rep.tr, rep.sample
+    ocp = tr.ocp
+    out = []
+    lo, hi = ocp.stall
+    half = 0.5 * (hi - lo)
+    if ocp.free_tail:
+        th_max, th_min = s["theta"].max(), s["theta"].min()
+        rate, acc = np.abs(s["theta_dot"]).max(), np.abs(s["theta_ddot"]).max()
+    else:   # the extremes of (6) exactly, not as sampled
+        th0, A, f, _ = tr.split(rep.nlp.w)[3]
+        th_max, th_min = th0 + A, th0 - A
+        rate, acc = A * 2 * math.pi * f, A * (2 * math.pi * f) ** 2
+    if th_max >= hi - ACTIVE_TOL * half:
+        out.append("tail.stall_deg (max)")
+    if th_min <= lo + ACTIVE_TOL * half:
+        out.append("tail.stall_deg (min)")
+    sc = ocp.scales["z"]
+    if ocp.max_rate is not None and rate >= ocp.max_rate - ACTIVE_TOL * sc[1]:
+        out.append("tail.max_rate_deg_s")
+    if ocp.max_accel is not None and acc >= ocp.max_accel - ACTIVE_TOL * sc[2]:
+        out.append("tail.max_accel_deg_s2")
+    if ocp.forward_only and s["x"][:, 3].min() <= 1e-4 * ocp.scales["x"][3]:
+        out.append("forward_only (v_cx >= 0)")
+    if not ocp.free_tail:
+        p = tr.split(rep.nlp.w)[3]
+        plo, phi = tr.sinusoid_bounds()
+        names = ("offset_deg", "amplitude_deg", "frequency_hz", "phase_deg")
+        for i, name in enumerate(names):
+            if plo[i] < phi[i] and (p[i] <= plo[i] + 1e-6 or p[i] >= phi[i] - 1e-6):
+                out.append(f"tail.law.{name} bound")
+    return out
+
+
+def crosscheck(rep: SolveReport, problem: Problem) -> dict:
+    """The paper's closed-form method on the desired path and on the closest feasible path,
+    from the collocation's ψ(0), ω_z(0)."""
+    tr, s, t = rep.tr, rep.sample, rep.t
+    ocp = tr.ocp
+    model = FishModel(problem.fish)
+    x0 = tr.initial_state(rep.nlp.w)
+    sign = problem.method["sign"]
+    f, ph = problem.tail.frequency, problem.tail.phase
+    if not ocp.free_tail:
+        p = tr.split(rep.nlp.w)[3]
+        f, ph = float(p[2]), float(p[3])
+    if sign == "frequency" and not f:
+        sign = "state"
+    kw = dict(sign=sign, frequency=f, phase=ph, stall=ocp.stall,
+              consistency_rel_tol=problem.method["consistency_rel_tol"])
+    out = {"sign_rule": sign, "initial_psi_rad": float(x0[2]), "initial_omega_z_rad_s": float(x0[5])}
+    paths = [("desired_path", ocp.path)]
+    r = rep.resim
+    if r is not None and r.success:
+        # the closest feasible path as the direct model swims it with the collocated tail (its
+        # derivatives exact), so that both methods see a path that is exactly swimmable
+        pd = np.array(model.path_derivs.map(len(t))(r.x.T, r.theta, r.theta_ddot))
+        paths.append(("closest_feasible_path", SplinePath(t, r.x[:, 0], r.x[:, 1],
+                                                          derivs=list(pd), kind="resimulated")))
+    for name, path in paths:
+        inv = closed_form_inverse(model, path, t, x0[2], x0[5], **kw)
+        if not inv.success:
+            out[name] = {"status": "failed", "message": inv.message}
+            continue
+        d = inv.diagnostics
+        m = inv.trusted & np.isfinite(inv.theta)
+        diff = np.abs(inv.theta - s["theta"])[m]
+        out[name] = {
+            "feasible_by_paper_method": d["feasible_by_paper_method"],
+            "failed_conditions": d["failed_conditions"],
+            "max_abs_theta_difference_deg": float(np.degrees(diff.max())) if diff.size else None,
+            "median_abs_theta_difference_deg": float(np.degrees(np.median(diff))) if diff.size
+            else None,
+            "max_abs_theta_difference_first_half_deg":
+                float(np.degrees(diff[t[m] <= 0.5 * t[-1]].max()))
+                if np.any(t[m] <= 0.5 * t[-1]) else None,
+            "consistency_rms_rad_s2": d["consistency"]["rms_rad_s2"],
+            "consistency_relative_rms": d["consistency"]["relative_rms"],
+            "max_abs_theta_deg": d["stall"]["max_abs_theta_deg"],
+            "reversals": d["reversals"]["count"],
+            "psi_growth_at_end": d["psi_sensitivity"]["growth_at_end"],
+        }
+    out["collocation_verdict"] = rep.status
+    out["note"] = ("the closed-form method integrates (27) forward, so its theta drifts as the "
+                   "heading error grows (psi_growth_at_end); compare early times first")
+    return out
+
+
+def _summary(rep: SolveReport, problem: Problem) -> dict:
+    tr, s, sol = rep.tr, rep.sample, rep.nlp
+    ocp = tr.ocp
+    out = problem.header()
+    out.update({
+        "command": "solve",
+        "status": rep.status,
+        "feasible": rep.feasible,
+        "message": rep.message,
+        "max_deviation_m": float(rep.deviation.max()),
+        "rms_deviation_m": float(np.sqrt(np.mean(rep.deviation ** 2))),
+        "time_of_max_deviation_s": float(rep.t[np.argmax(rep.deviation)]),
+        "outside_tolerance": _outside(rep.t, rep.deviation, problem.tolerance_m),
+        "tolerance_m": problem.tolerance_m,
+        "resimulation_error_m": rep.resimulation_error,
+        "resimulation_ok": bool(rep.resimulation_error <= 0.1 * problem.tolerance_m),
+        "max_deviation_resimulated_m": (float(np.max(np.hypot(rep.resim.x[:, 0] - rep.desired.X,
+                                                              rep.resim.x[:, 1] - rep.desired.Y)))
+                                        if rep.resim is not None and rep.resim.success else None),
+        "solver": {"status": sol.status, "iterations": sol.iterations, "time_s": sol.time_s,
+                   "success": sol.success, "objective_deviation": sol.cost_deviation,
+                   "objective_regularisation": sol.cost_regularisation,
+                   "max_constraint_violation": sol.max_constraint_violation,
+                   "options": {**problem.solver}},
+        "method": {**problem.method, "intervals": tr.N, "lead_in_s": ocp.lead_in},
+        "grids": rep.grids,
+        "path": ocp.path.describe(),
+        "initial_state_mode": problem.initial_state if isinstance(problem.initial_state, str)
+        else "given",
+        "initial_state": tr.initial_state(sol.w).tolist(),
+        "limits": {"stall_deg": [math.degrees(v) for v in ocp.stall],
+                   "max_rate_deg_s": None if ocp.max_rate is None else math.degrees(ocp.max_rate),
+                   "max_accel_deg_s2": None if ocp.max_accel is None else math.degrees(ocp.max_accel),
+                   "forward_only": ocp.forward_only},
+        "tail": {"max_abs_deg": float(np.degrees(np.abs(s["theta"]).max())),
+                 "range_deg": [float(np.degrees(s["theta"].min())),
+                               float(np.degrees(s["theta"].max()))],
+                 "max_rate_deg_s": float(np.degrees(np.abs(s["theta_dot"]).max())),
+                 "max_accel_deg_s2": float(np.degrees(np.abs(s["theta_ddot"]).max())),
+                 "law": _law_summary(rep)},
+        "min_v_cx_m_s": float(s["x"][:, 3].min()),
+        "max_abs_residual_26_rad_s2": float(np.abs(s["residual_26"]).max()),
+        "active_constraints": active_constraints(rep, problem) if sol.success else [],
+        "crosscheck": rep.crosscheck,
+    })
+    return out
+
+
+def _outside(t, dev, tol) -> list[dict]:
+    """Time spans where the closest feasible path is farther than ``tol`` from the desired one."""
+    out, bad = [], dev > tol
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], bad.astype(int), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):
+        out.append({"t_start_s": float(t[a]), "t_end_s": float(t[b - 1]),
+                    "max_deviation_m": float(dev[a:b].max())})
+    return out
+
+
+def _law_summary(rep: SolveReport) -> dict:
+    tr = rep.tr
+    if tr.ocp.free_tail:
+        return {"type": "free", "representation": "C2 piecewise cubic (constant jerk per "
+                "interval)", "intervals": tr.N}
+    p = tr.split(rep.nlp.w)[3]
+    law = tr.ocp.law
+    return {"type": "sinusoid", "offset_deg": math.degrees(p[0]),
+            "amplitude_deg": math.degrees(p[1]), "frequency_hz": float(p[2]),
+            "phase_deg": math.degrees(p[3]),
+            "free": [n for n in ("offset", "amplitude", "frequency", "phase")
+                     if getattr(law, n) == FREE]}

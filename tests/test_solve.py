@@ -1,0 +1,239 @@
+"""The collocation NLP (`fishocp solve` / `check`): the constraints are the direct model,
+round trips recover tail laws, verdicts are honest, and the grid converges."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import PROBLEMS, write_problem
+from fishocp.guess import from_solution
+from fishocp.model import FishModel
+from fishocp.ocp import Grid, Transcription
+from fishocp.problem import load_problem
+from fishocp.simulate import output_grid, simulate
+from fishocp.solve import build_ocp, grid_for, solve_problem, solve_transcription
+from fishocp.tail import PiecewiseCubic, Sinusoid
+
+FIG3 = Sinusoid(math.radians(-9.5), math.radians(15.5), 1.0)
+# a state on the Fig. 3 limit cycle (t = 30 s of the simulation from rest)
+SWIMMING = None
+
+
+def swimming_state():
+    global SWIMMING
+    if SWIMMING is None:
+        r = simulate(FishModel(), FIG3, np.zeros(6), np.array([0.0, 30.0]))
+        SWIMMING = r.x[-1].copy()
+        SWIMMING[:3] = 0.0
+    return SWIMMING
+
+
+def simulated_problem(tmp_path, law_yaml, horizon=5.0, tail_law=FIG3, extra=""):
+    """Simulate ``tail_law`` from a swimming state; write its path (exact derivatives) and a
+    problem asking to follow it from that state."""
+    model = FishModel()
+    t = output_grid(horizon, 100)
+    x0 = swimming_state()
+    r = simulate(model, tail_law, x0, t)
+    pd = np.array(model.path_derivs.map(len(t))(r.x.T, r.theta, r.theta_ddot))
+    rows = ["t,X,Y,X_dot,Y_dot,X_ddot,Y_ddot"] + [
+        ",".join(f"{v:.15g}" for v in row) for row in np.column_stack([t, r.x[:, :2], pd.T])]
+    (tmp_path / "path.csv").write_text("\n".join(rows) + "\n")
+    init = ", ".join(f"{k}: {v:.15g}" for k, v in zip(
+        ("X", "Y", "psi_deg", "v_cx", "v_cy", "omega_z"),
+        [x0[0], x0[1], math.degrees(x0[2]), x0[3], x0[4], x0[5]]))
+    f = write_problem(tmp_path, f"""
+horizon_s: {horizon}
+initial_state: {{{init}}}
+path: {{type: csv, file: path.csv}}
+tail:
+  stall_deg: 30
+  frequency_hz: 1.0
+  law: {law_yaml}
+{extra}
+""")
+    return load_problem(f), r
+
+
+# ----------------------------------------------------------------------------- the model inside
+def test_nlp_constraint_expressions_are_the_direct_model():
+    """(16), (17), (18) and (26) as the NLP states them vanish on a simulated trajectory with
+    its exact derivatives, to rounding (the simulation is the direct model (13)-(16))."""
+    model = FishModel()
+    t = output_grid(5, 50)
+    r = simulate(model, FIG3, swimming_state(), t)
+    xdot = np.array(model.f.map(len(t))(r.x.T, r.theta, r.theta_ddot))
+    vel = r.x[:, 3:6].T
+    acc = xdot[3:6]
+    g = np.array(model.g.map(len(t))(vel, acc))
+    th, thdd = r.theta, r.theta_ddot
+    assert np.abs(g[0] - thdd * np.sin(th)).max() < 1e-10      # (17), scale 10 rad/s^2
+    assert np.abs(g[1] - thdd * np.cos(th)).max() < 1e-10      # (18)
+    r26 = np.array(model.residual_26.map(len(t))(vel, acc, thdd)).ravel()
+    assert np.abs(r26).max() < 1e-10                            # (26)
+
+
+def _transcription_on_simulation(ips, horizon=4.0):
+    """The NLP's equality constraints evaluated on a simulated trajectory whose tail is a C2
+    cubic with knots at the transcription nodes (so the tail chain is exact).  Returns the
+    95th percentile over intervals of the largest residual, and the overall largest."""
+    prob = load_problem(PROBLEMS / "circle.yaml")
+    ocp = build_ocp(prob)
+    import dataclasses
+
+    from fishocp.problem import LawSpec
+    ocp = dataclasses.replace(ocp, horizon=horizon, lead_in=0.0, initial="free",
+                              law=LawSpec("free"))
+    tr = Transcription(ocp, Grid(int(horizon * ips)))
+    law = PiecewiseCubic(tr.t_nodes, FIG3.theta(tr.t_nodes))
+    # the NLP's model is smoothed (eps_v, eps_w); simulate that same model
+    r = simulate(ocp.model, law, swimming_state(), tr.t_points)
+    jerk = 6 * law.spline.c[0, : tr.N]
+    w = tr.join(r.x.T, np.vstack([law.theta(tr.t_points), law.theta_dot(tr.t_points),
+                                  law.theta_ddot(tr.t_points)]), jerk, np.zeros(4))
+    g = np.abs(np.array(tr.g_fun(w)).ravel()[: tr.n_eq])
+    per_interval = g[: 9 * tr.d * tr.N].reshape(tr.N, -1).max(axis=1)
+    return np.percentile(per_interval, 95), g.max()
+
+
+def test_nlp_constraints_vanish_on_a_simulation_as_the_grid_is_refined():
+    """On the trajectory of the direct model the NLP's equality constraints (scaled, O(1)) are
+    zero up to the collocation's truncation error, which falls at order ~ degree (3) with h.
+    Exception: the interval where omega_z crosses zero, where c4 omega |omega| (smoothed at
+    eps_w = 0.01 rad/s) bends on a time scale of eps_w/|omega_dot| ~ 3 ms, unresolved by 25 ms
+    intervals: there the residual of (26) stays ~1e-3 (0.01 rad/s^2)."""
+    res = [_transcription_on_simulation(ips) for ips in (10, 20, 40)]
+    p95 = np.array([r[0] for r in res])
+    orders = np.log2(p95[:-1] / p95[1:])
+    assert np.all(orders > 2.5) and p95[-1] < 2e-4, (p95, orders)
+    assert max(r[1] for r in res) < 1e-2
+
+
+# ----------------------------------------------------------------------------- round trips
+@pytest.mark.parametrize("law_yaml", [
+    "{type: free}",
+    "{type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0, phase_deg: free}",
+])
+def test_round_trip_recovers_the_tail_law(tmp_path, law_yaml):
+    prob, sim = simulated_problem(tmp_path, law_yaml)
+    rep = solve_problem(prob, progress=False)
+    assert rep.status == "feasible", rep.message
+    # deviation ~ 0: far below the 1 cm tolerance (0.1 mm)
+    assert rep.deviation.max() < 1e-4
+    # theta within 0.1 deg of the law: the collocated tail is a cubic spline on 0.1 s
+    # intervals (sinusoid interpolation error A (2 pi h)^4 / 384 ~ 2e-4 rad) plus the fit
+    assert np.degrees(np.abs(rep.sample["theta"] - FIG3.theta(rep.t)).max()) < 0.1
+    if "sinusoid" in law_yaml:
+        law = rep.summary["tail"]["law"]
+        assert law["offset_deg"] == pytest.approx(-9.5, abs=0.05)
+        assert law["amplitude_deg"] == pytest.approx(15.5, abs=0.05)
+    # agreement with the closed-form method on this swimmable path, early on (before the
+    # forward integration of (27) has amplified the heading error)
+    cc = rep.crosscheck["closest_feasible_path"]
+    assert cc["max_abs_theta_difference_first_half_deg"] < 0.5
+    assert cc["median_abs_theta_difference_deg"] < 0.1
+
+
+def test_free_form_is_never_worse_than_the_sinusoid(tmp_path):
+    f = write_problem(tmp_path, """
+        horizon_s: 6
+        initial_state: free
+        path: {type: circle, radius: 0.25, speed: 0.02}
+        tail:
+          stall_deg: 30
+          max_rate_deg_s: 200
+          law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0,
+                phase_deg: free}
+    """)
+    prob = load_problem(f)
+    ocp = build_ocp(prob)
+    grid = grid_for(ocp, prob.method)
+    tr_s, sol_s = solve_transcription(ocp, grid, {}, progress=False)
+    import dataclasses
+
+    from fishocp.problem import LawSpec
+    ocp_f = dataclasses.replace(ocp, law=LawSpec("free"))
+    tr_f, sol_f = solve_transcription(ocp_f, grid, {}, progress=False, warm=(tr_s, sol_s.w))
+    assert sol_s.success and sol_f.success
+    # regularisation is <= 1e-6 per unit of scaled jerk^2: well below the deviation costs
+    assert sol_f.cost_deviation <= sol_s.cost_deviation * (1 + 1e-6) + 1e-6
+
+
+# ----------------------------------------------------------------------------- verdicts
+def test_circle_yaml_recovers_the_paper_stroke(run_cli, tmp_path):
+    """The main job: the fish's own circle with the paper's sinusoid, offset/amplitude free."""
+    code, out, err = run_cli("solve", PROBLEMS / "circle.yaml", "--out", tmp_path / "c",
+                             "--no-plots")
+    assert code == 0, err
+    s = json.loads((tmp_path / "c" / "summary.json").read_text())
+    assert s["status"] == "feasible" and s["feasible"] is True
+    assert s["tail"]["law"]["offset_deg"] == pytest.approx(-9.5, abs=0.5)
+    assert s["tail"]["law"]["amplitude_deg"] == pytest.approx(15.5, abs=0.5)
+    assert s["resimulation_error_m"] < 0.1 * s["tolerance_m"]
+    assert s["min_v_cx_m_s"] > 0            # forwards, as the fish swims it
+    head = (tmp_path / "c" / "solution.csv").read_text().splitlines()[0]
+    assert head == ("t,X,Y,X_desired,Y_desired,psi,v_cx,v_cy,omega_z,theta,theta_dot,"
+                    "theta_ddot,residual_26")
+    # the closed-form method on the same geometric circle: reported, and it disagrees
+    assert s["crosscheck"]["desired_path"]["feasible_by_paper_method"] is False
+
+
+def test_too_tight_circle_is_infeasible_with_a_closest_path_within_limits(tmp_path, run_cli):
+    f = write_problem(tmp_path, """
+        horizon_s: 6
+        initial_state: free
+        path: {type: circle, radius: 0.08, speed: 0.02}
+        tail:
+          stall_deg: 30
+          max_rate_deg_s: 200
+          law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0,
+                phase_deg: free}
+    """)
+    rep = solve_problem(load_problem(f), progress=False)
+    assert rep.status == "infeasible", rep.message
+    s = rep.sample
+    assert np.abs(s["theta"]).max() <= math.radians(30) + 1e-6
+    assert np.abs(s["theta_dot"]).max() <= math.radians(200) + 1e-6
+    assert rep.resimulation_error < 1e-3
+    assert any(c.startswith("tail.stall_deg") for c in rep.summary["active_constraints"])
+    assert run_cli("check", f)[0] == 1
+
+
+def test_ipopt_failure_is_undecided_exit_3(tmp_path, run_cli):
+    f = write_problem(tmp_path, """
+        horizon_s: 4
+        initial_state: free
+        path: {type: circle, radius: 0.34, speed: 0.02}
+        tail:
+          law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0}
+        solver: {max_iter: 1}
+    """)
+    code, out, err = run_cli("check", f)
+    assert code == 3 and "undecided" in out and "feasible:" not in out
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "o", "--no-plots")
+    assert code == 3
+    s = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert s["status"] == "undecided" and s["feasible"] is False
+    assert s["solver"]["status"] == "Maximum_Iterations_Exceeded"
+
+
+def test_smoothing_has_negligible_effect(tmp_path):
+    """eps_v, eps_w ten times smaller change the answer by far less than the tolerance
+    (measured: 0.23 mm against the 10 mm tolerance; asserted below 5 % of it)."""
+    base = """
+        horizon_s: 6
+        initial_state: free
+        path: {type: circle, radius: 0.3413, speed: 0.0206}
+        tail:
+          law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0,
+                phase_deg: free}
+    """
+    a = solve_problem(load_problem(write_problem(tmp_path, base, "a.yaml")), progress=False)
+    b = solve_problem(load_problem(write_problem(
+        tmp_path, base.rstrip(" ") + "        method: {eps_v: 1.0e-4, eps_w: 1.0e-3}\n", "b.yaml")),
+        progress=False)
+    assert a.nlp.success and b.nlp.success
+    assert np.abs(a.sample["x"][:, :2] - b.sample["x"][:, :2]).max() < 0.05 * a.tr.ocp.tolerance
+    la, lb = a.summary["tail"]["law"], b.summary["tail"]["law"]
+    assert abs(la["offset_deg"] - lb["offset_deg"]) < 0.25   # measured 0.11 deg; circle.yaml asks 0.5
