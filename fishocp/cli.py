@@ -52,6 +52,18 @@ def build_parser() -> argparse.ArgumentParser:
                                    "Exit 0 feasible, 1 infeasible, 3 undecided, 2 bad input.")
     _add_problem(p, out=False)
     p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
+    p = sub.add_parser("export", help="servo frames (CSV/JSON/C header) from a solve result",
+                       description="Sample the tail profile of a `fishocp solve` result at the "
+                                   "servo rate, check it against the limits, re-simulate it "
+                                   "open loop and write servo.csv/servo.json/servo.h.")
+    p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
+    p.add_argument("--rate", type=float, default=50.0, help="servo frame rate [Hz] (default 50)")
+    p.add_argument("--format", action="append", choices=("csv", "json", "c"),
+                   help="file format; repeat for several (default csv)")
+    p.add_argument("--out", type=Path, default=None, help="folder to write to (default: the "
+                   "result folder, whose summary.json then records the export)")
+    p.add_argument("--clip", action="store_true", help="clip frames to the limits and report "
+                   "each, instead of failing")
     sub.add_parser("keys", help="print the problem-file reference (Markdown)",
                    description="Print every key of the problem format as a Markdown table.")
     return ap
@@ -74,6 +86,15 @@ def _dispatch(args) -> int:
 
     if args.command == "keys":
         print(schema_markdown(), end="")
+        return EXIT_OK
+    if args.command == "export":
+        from .export import export_servo
+
+        if not args.rate > 0:
+            raise ProblemError(args.result_dir, "--rate", f"must be > 0 Hz, got {args.rate:g}")
+        meta = export_servo(args.result_dir, rate_hz=args.rate, formats=args.format or ["csv"],
+                            clip=args.clip, out=args.out)
+        _print_export(meta, args.out or args.result_dir)
         return EXIT_OK
 
     problem = load_problem(args.problem)
@@ -110,6 +131,17 @@ def _dispatch(args) -> int:
     raise SystemExit(f"unknown command {args.command}")
 
 
+def _print_export(meta, where):
+    line = (f"servo export: {meta['frames']} frames at {meta['rate_hz']:g} Hz, open-loop "
+            f"re-simulation within {meta['export_resimulation_error_m']:.3g} m of the plan "
+            f"-> {where}")
+    print(line)
+    if "warning" in meta:
+        rec = meta.get("recommended_rate_hz")
+        print(f"fishocp: warning: {meta['warning']}" +
+              (f"; use --rate {rec:g} or more" if rec else ""), file=sys.stderr)
+
+
 def _verdict_line(problem, s) -> str:
     extra = ""
     law = s["tail"]["law"]
@@ -133,6 +165,14 @@ def _solve_or_check(args, problem, out, plots) -> int:
 
     s = run_solve(problem, out, plots=plots, verbose=args.verbose)
     print(_verdict_line(problem, s) + f" -> {out}")
+    if s["status"] != "undecided":
+        from .export import export_servo
+
+        e = problem.export or {"rate_hz": 50.0, "format": ["csv"], "clip": False,
+                               "calibration": None}
+        meta = export_servo(out, rate_hz=e["rate_hz"], formats=e["format"],
+                            calibration=e["calibration"], clip=e["clip"])
+        _print_export(meta, out)
     return codes[s["status"]] if s["status"] == "undecided" else EXIT_OK
 
 

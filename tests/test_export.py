@@ -1,0 +1,126 @@
+"""Servo export: formats agree, the C header compiles, limits are never clipped silently,
+calibrations are exact, and the open-loop re-simulation verifies the frames."""
+import csv
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import write_problem
+from fishocp.errors import ProblemError
+from fishocp.export import export_servo, pulse_map
+
+PROBLEM = """
+horizon_s: 6
+initial_state: free
+path: {type: circle, radius: 0.3413, speed: 0.0206}
+tail:
+  stall_deg: 30
+  max_rate_deg_s: 200
+  law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0, phase_deg: free}
+"""
+
+
+@pytest.fixture(scope="module")
+def solved(tmp_path_factory):
+    from fishocp.cli import main
+
+    d = tmp_path_factory.mktemp("solve")
+    f = write_problem(d, PROBLEM)
+    assert main(["solve", str(f), "--out", str(d / "res"), "--no-plots"]) == 0
+    return d / "res"
+
+
+def fresh(solved, tmp_path):
+    dst = tmp_path / "res"
+    shutil.copytree(solved, dst)
+    return dst
+
+
+def read_servo_csv(path):
+    rows = list(csv.reader(path.open()))
+    return rows[0], np.array([[float(v) for v in r] for r in rows[1:]])
+
+
+def test_solve_leaves_a_verified_servo_csv(solved):
+    head, data = read_servo_csv(solved / "servo.csv")
+    assert head == ["t", "theta_deg"]
+    assert data[0, 0] == 0 and data[-1, 0] == pytest.approx(6.0) and len(data) == 301
+    s = json.loads((solved / "summary.json").read_text())
+    assert s["export_resimulation_error_m"] < s["tolerance_m"]
+    meta = json.loads((solved / "servo_meta.json").read_text())
+    assert meta["rate_hz"] == 50 and "sign_convention" in meta and meta["within_tolerance"]
+
+
+def test_formats_hold_the_same_samples_and_the_header_compiles(solved, tmp_path):
+    res = fresh(solved, tmp_path)
+    export_servo(res, rate_hz=50, formats=["csv", "json", "c"])
+    _, data = read_servo_csv(res / "servo.csv")
+    js = json.loads((res / "servo.json").read_text())
+    assert np.array_equal(np.array(js["t"]), data[:, 0])
+    assert np.abs(np.array(js["theta_deg"]) - data[:, 1]).max() < 1e-9
+    prog = tmp_path / "p.c"
+    prog.write_text('#include <stdio.h>\n#include "servo.h"\nint main(void){'
+                    'printf("%d %d\\n", FISH_SERVO_FRAMES, (int)FISH_SERVO_RATE_HZ);'
+                    'for(int i=0;i<FISH_SERVO_FRAMES;i++) printf("%d\\n", FISH_SERVO_CENTIDEG[i]);'
+                    'return 0;}\n')
+    exe = tmp_path / "p"
+    subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-I", str(res), str(prog), "-o",
+                    str(exe)], check=True)
+    out = subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout.split()
+    assert int(out[0]) == len(data) and int(out[1]) == 50
+    assert np.array_equal(np.array(out[2:], int), np.rint(data[:, 1] * 100).astype(int))
+
+
+def test_coarse_rate_is_flagged_with_a_recommendation(solved, tmp_path):
+    meta = export_servo(fresh(solved, tmp_path), rate_hz=5)
+    assert not meta["within_tolerance"] and "warning" in meta
+    assert meta["recommended_rate_hz"] and meta["recommended_rate_hz"] > 5
+
+
+def test_linear_calibration_is_applied_exactly(solved, tmp_path):
+    res = fresh(solved, tmp_path)
+    cal = {"type": "linear", "center_us": 1500.0, "us_per_deg": 10.0, "min_us": 1000.0,
+           "max_us": 2000.0, "trim_deg": 2.0}
+    export_servo(res, rate_hz=50, calibration=cal)
+    head, data = read_servo_csv(res / "servo.csv")
+    assert head == ["t", "theta_deg", "pulse_us"]
+    assert np.array_equal(data[:, 2], np.rint(1500 + 10 * (data[:, 1] + 2.0)))
+
+
+def test_table_calibration_passes_through_its_points():
+    cal = {"type": "table", "theta_deg": [-30, 0, 30], "pulse_us": [1100, 1480, 1900],
+           "min_us": 1100, "max_us": 1900}
+    f = pulse_map(cal)
+    assert np.allclose(f([-30, 0, 30]), [1100, 1480, 1900])
+    v = f(np.linspace(-30, 30, 61))
+    assert np.all(np.diff(v) > 0)          # monotone between the points
+
+
+def test_limit_violations_are_errors_unless_clipping_is_asked(solved, tmp_path):
+    res = fresh(solved, tmp_path)
+    s = json.loads((res / "summary.json").read_text())
+    s["limits"]["stall_deg"] = [-20.0, 20.0]      # the stroke reaches -25 deg
+    (res / "summary.json").write_text(json.dumps(s))
+    before = (res / "servo.csv").read_bytes()
+    with pytest.raises(ProblemError, match="outside the stall bounds"):
+        export_servo(res, rate_hz=50)
+    assert (res / "servo.csv").read_bytes() == before          # nothing damaged
+    meta = export_servo(res, rate_hz=50, clip=True)
+    assert meta["clipped"] and all(c["limit"] == "stall" for c in meta["clipped"])
+    _, data = read_servo_csv(res / "servo.csv")
+    assert data[:, 1].min() >= -20.0
+
+
+def test_pulse_range_violation_is_an_error(solved, tmp_path):
+    cal = {"type": "linear", "center_us": 1500.0, "us_per_deg": 30.0, "min_us": 1000.0,
+           "max_us": 2000.0, "trim_deg": 0.0}
+    with pytest.raises(ProblemError, match="outside"):
+        export_servo(fresh(solved, tmp_path), rate_hz=50, calibration=cal)
+
+
+def test_export_cli_bad_folder(tmp_path, run_cli):
+    code, _, err = run_cli("export", tmp_path)
+    assert code == 2 and "not a `fishocp solve` result folder" in err
