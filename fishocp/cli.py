@@ -64,6 +64,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "result folder, whose summary.json then records the export)")
     p.add_argument("--clip", action="store_true", help="clip frames to the limits and report "
                    "each, instead of failing")
+    p = sub.add_parser("report", help="one Markdown page summarising a result folder",
+                       description="Write RESULT_DIR/report.md: verdict, limits, deviations, "
+                                   "export and the figures.")
+    p.add_argument("result_dir", type=Path, help="a result folder written by fishocp")
     sub.add_parser("keys", help="print the problem-file reference (Markdown)",
                    description="Print every key of the problem format as a Markdown table.")
     return ap
@@ -86,6 +90,11 @@ def _dispatch(args) -> int:
 
     if args.command == "keys":
         print(schema_markdown(), end="")
+        return EXIT_OK
+    if args.command == "report":
+        from .report import write_report
+
+        print(f"report -> {write_report(args.result_dir)}")
         return EXIT_OK
     if args.command == "export":
         from .export import export_servo

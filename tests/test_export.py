@@ -124,3 +124,10 @@ def test_pulse_range_violation_is_an_error(solved, tmp_path):
 def test_export_cli_bad_folder(tmp_path, run_cli):
     code, _, err = run_cli("export", tmp_path)
     assert code == 2 and "not a `fishocp solve` result folder" in err
+
+
+def test_report_page(solved, tmp_path, run_cli):
+    res = fresh(solved, tmp_path)
+    code, out, _ = run_cli("report", res)
+    text = (res / "report.md").read_text()
+    assert code == 0 and "**feasible**" in text and "servo export" in text

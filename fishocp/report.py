@@ -1,0 +1,63 @@
+"""`fishocp report RESULT_DIR`: one self-contained Markdown page summarising a result folder
+(verdict, limits, deviations, export) with its figures."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .errors import ProblemError
+
+
+def _row(name, value, unit=""):
+    return f"| {name} | {value}{(' ' + unit) if unit else ''} |"
+
+
+def write_report(result_dir: Path) -> Path:
+    result_dir = Path(result_dir)
+    f = result_dir / "summary.json"
+    if not f.is_file():
+        raise ProblemError(result_dir, "", "no summary.json: not a fishocp result folder")
+    s = json.loads(f.read_text())
+    lines = [f"# fishocp result: {s.get('problem')}", "",
+             f"Command: `fishocp {s.get('command')}` on `{s.get('problem_file')}`; fishocp "
+             f"{s.get('fishocp_version')}.", ""]
+    if s.get("command") == "solve":
+        lim = s["limits"]
+        law = s["tail"]["law"]
+        lines += ["## Verdict", "", f"**{s['status']}**: {s['message']}", "",
+                  "| quantity | value |", "|---|---|",
+                  _row("max deviation from the desired path", f"{s['max_deviation_m'] * 1000:.2f}", "mm"),
+                  _row("RMS deviation", f"{s['rms_deviation_m'] * 1000:.2f}", "mm"),
+                  _row("tolerance", f"{s['tolerance_m'] * 1000:.1f}", "mm"),
+                  _row("re-simulation error (collocated vs integrated)",
+                       f"{s['resimulation_error_m'] * 1000:.3f}", "mm"),
+                  _row("Ipopt", f"{s['solver']['status']}, {s['solver']['iterations']} iterations, "
+                       f"{s['solver']['time_s']:.2f} s"),
+                  _row("stall bounds", f"{lim['stall_deg'][0]:g} ... {lim['stall_deg'][1]:g}", "deg"),
+                  _row("servo speed limit", lim["max_rate_deg_s"], "deg/s" if lim["max_rate_deg_s"] else ""),
+                  _row("tail range", f"{s['tail']['range_deg'][0]:.2f} ... {s['tail']['range_deg'][1]:.2f}", "deg"),
+                  _row("largest tail rate", f"{s['tail']['max_rate_deg_s']:.1f}", "deg/s"),
+                  _row("active limits", ", ".join(s["active_constraints"]) or "none")]
+        if law["type"] == "sinusoid":
+            lines.append(_row("tail law (6)", f"theta0 = {law['offset_deg']:.3f} deg, A = "
+                              f"{law['amplitude_deg']:.3f} deg, f = {law['frequency_hz']:.4f} Hz, "
+                              f"phase = {law['phase_deg']:.2f} deg"))
+        if s.get("export"):
+            e = s["export"]
+            lines.append(_row("servo export", f"{e['frames']} frames at {e['rate_hz']:g} Hz, "
+                              f"re-simulated within {e['export_resimulation_error_m'] * 1000:.3f} mm"))
+        cc = s.get("crosscheck", {}).get("desired_path")
+        if cc:
+            lines += ["", "## The paper's closed-form method on the same path", "",
+                      f"feasible by the paper's method: {cc['feasible_by_paper_method']} "
+                      f"({'; '.join(cc['failed_conditions']) or 'no condition failed'})."]
+    else:
+        lines += ["## Summary", "", "```json", json.dumps({k: v for k, v in s.items()
+                                                          if k not in ("fish", "coefficients")},
+                                                         indent=1)[:4000], "```"]
+    lines += ["", "## Figures", ""]
+    for png in sorted(result_dir.glob("*.png")):
+        lines.append(f"![{png.stem}]({png.name})")
+    out = result_dir / "report.md"
+    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return out
