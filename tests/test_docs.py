@@ -11,3 +11,13 @@ def test_readme_quick_start_test_command_is_the_ci_command():
     ci = (ROOT / ".ci" / "run").read_text()
     assert ".venv/bin/python -m pytest -q" in ci
     assert ".venv/bin/python -m pytest -q" in (ROOT / "README.md").read_text()
+
+
+def test_check_path_does_not_import_matplotlib():
+    import subprocess
+    import sys
+
+    code = ("import sys; from fishocp.cli import main; import fishocp.solve, fishocp.export; "
+            "print('matplotlib' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
