@@ -4,7 +4,8 @@ The tail profile of a solution (``solution.csv``: θ at the output rate, interpo
 not-a-knot cubic spline, error ~1e-8 rad) is sampled at the servo frame rate.  Frames are
 checked against the stall bounds, the servo speed limit (between consecutive frames) and the
 pulse range of the calibration; a violation is an error naming the time and the limit, unless
-clipping was asked for, in which case every clipped frame is reported.
+clipping was asked for, in which case every clipped frame is reported.  (A servo-rate
+violation cannot be clipped away without changing the profile: it is always an error.)
 
 Verification: the frames are re-simulated with the direct integrator from the solution's state
 at t = 0.  The model's thrust is driven by θ̈, so a zero-order hold (impulsive θ̈) is not a model
@@ -78,14 +79,20 @@ def export_servo(result_dir: Path, *, rate_hz: float = 50.0, formats=("csv",),
     lim = summary["limits"]
     lo, hi = lim["stall_deg"]
     clipped = []
-    bad = np.nonzero((theta < lo - 1e-9) | (theta > hi + 1e-9))[0]
-    if bad.size and not clip:
-        i = bad[0]
-        raise ProblemError(result_dir, "export", f"frame at t = {t[i]:.3f} s: theta = "
-                           f"{theta[i]:.3f} deg is outside the stall bounds [{lo:g}, {hi:g}] deg")
-    for i in bad:
-        clipped.append({"t_s": float(t[i]), "theta_deg": float(theta[i]), "limit": "stall"})
-    theta = np.clip(theta, lo, hi)
+
+    def bounded(values, lo, hi, *, name, unit, limit, key):
+        """Frames outside [lo, hi]: an error naming the first, or (clip) each one reported."""
+        bad = np.nonzero((values < lo - 1e-9) | (values > hi + 1e-9))[0]
+        if bad.size and not clip:
+            i = bad[0]
+            raise ProblemError(result_dir, key, f"frame at t = {t[i]:.3f} s: {name} = "
+                               f"{values[i]:.3f} {unit} is outside the {limit} [{lo:g}, {hi:g}] "
+                               f"{unit}")
+        clipped.extend({"t_s": float(t[i]), name: float(values[i]), "limit": limit} for i in bad)
+        return np.clip(values, lo, hi)
+
+    theta = bounded(theta, lo, hi, name="theta_deg", unit="deg", limit="stall bounds",
+                    key="export")
     if lim.get("max_rate_deg_s") is not None:
         rate = np.abs(np.diff(theta)) * rate_hz
         over = np.nonzero(rate > lim["max_rate_deg_s"] * (1 + 1e-9))[0]
@@ -97,16 +104,9 @@ def export_servo(result_dir: Path, *, rate_hz: float = 50.0, formats=("csv",),
     pulses = None
     f = pulse_map(calibration)
     if f is not None:
-        pulses = f(theta)
-        lo_us, hi_us = calibration["min_us"], calibration["max_us"]
-        bad = np.nonzero((pulses < lo_us) | (pulses > hi_us))[0]
-        if bad.size and not clip:
-            i = bad[0]
-            raise ProblemError(result_dir, "export.calibration", f"frame at t = {t[i]:.3f} s "
-                               f"needs {pulses[i]:.1f} us, outside [{lo_us:g}, {hi_us:g}] us")
-        for i in bad:
-            clipped.append({"t_s": float(t[i]), "pulse_us": float(pulses[i]), "limit": "pulse"})
-        pulses = np.clip(np.rint(pulses), lo_us, hi_us).astype(int)
+        pulses = bounded(f(theta), calibration["min_us"], calibration["max_us"], name="pulse_us",
+                         unit="us", limit="pulse range", key="export.calibration")
+        pulses = np.rint(pulses).astype(int)
     err = resimulation_error(summary, cols, t, theta)
     tol = summary["tolerance_m"]
     meta = {"rate_hz": rate_hz, "frames": len(t), "t_end_s": float(t[-1]),

@@ -189,7 +189,6 @@ class Transcription:
         J = jerk * s["jerk"] if ocp.free_tail else jerk
         P = p * ca.DM(s["p"])
         g, cost = [], 0
-        theta_c = []
         for j in range(1, d + 1):
             tj = t0 + cl.tau[j] * h
             xp = sum(cl.C[r, j] * Xs[:, r] for r in range(d + 1)) / h
@@ -212,7 +211,6 @@ class Transcription:
                 g.append((zp - ca.vertcat(Zs[1, j], Zs[2, j], J)) / ca.DM(s["z"][[1, 2, 2]]))
             dev2 = (x[0] - ref[0, j - 1]) ** 2 + (x[1] - ref[1, j - 1]) ** 2
             cost = cost + ref[2, j - 1] * cl.B[j] * h * dev2 / (ocp.tolerance ** 2 * ocp.horizon)
-            theta_c.append(th)
         x_end = sum(cl.D[r] * xs[:, r] for r in range(d + 1))
         z_end = sum(cl.D[r] * zs[:, r] for r in range(d + 1)) if nz else zs[:, 0]
         reg = (REG_WEIGHT * h * jerk[0] ** 2 / ocp.horizon) if ocp.free_tail else ca.SX(0)
@@ -282,8 +280,6 @@ class Transcription:
             lbx[:, 0] = ubx[:, 0] = 0.0
         elif not isinstance(init, str):
             lbx[:, 0] = ubx[:, 0] = np.asarray(init, float)
-            if ocp.forward_only and init[3] < 0:
-                lbx[3, 0] = init[3]
         lb = [lbx / s["x"][:, None]]
         ub = [ubx / s["x"][:, None]]
         if ocp.free_tail:

@@ -109,7 +109,7 @@ def test_limit_violations_are_errors_unless_clipping_is_asked(solved, tmp_path):
         export_servo(res, rate_hz=50)
     assert (res / "servo.csv").read_bytes() == before          # nothing damaged
     meta = export_servo(res, rate_hz=50, clip=True)
-    assert meta["clipped"] and all(c["limit"] == "stall" for c in meta["clipped"])
+    assert meta["clipped"] and all(c["limit"] == "stall bounds" for c in meta["clipped"])
     _, data = read_servo_csv(res / "servo.csv")
     assert data[:, 1].min() >= -20.0
 
