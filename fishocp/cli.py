@@ -172,15 +172,9 @@ def _solve_or_check(args, problem, out, plots) -> int:
         return codes[rep.status]
     from .runs import run_solve
 
-    s = run_solve(problem, out, plots=plots, verbose=args.verbose)
+    s, meta = run_solve(problem, out, plots=plots, verbose=args.verbose)
     print(_verdict_line(problem, s) + f" -> {out}")
-    if s["status"] != "undecided":
-        from .export import export_servo
-
-        e = problem.export or {"rate_hz": 50.0, "format": ["csv"], "clip": False,
-                               "calibration": None}
-        meta = export_servo(out, rate_hz=e["rate_hz"], formats=e["format"],
-                            calibration=e["calibration"], clip=e["clip"])
+    if meta is not None:
         _print_export(meta, out)
     return codes[s["status"]] if s["status"] == "undecided" else EXIT_OK
 

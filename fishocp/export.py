@@ -62,11 +62,26 @@ def load_solution(result_dir: Path) -> tuple[dict, dict]:
     return summary, cols
 
 
+DEFAULT_EXPORT = {"rate_hz": 50.0, "format": ["csv"], "clip": False, "calibration": None}
+
+
 def export_servo(result_dir: Path, *, rate_hz: float = 50.0, formats=("csv",),
                  calibration: dict | None = None, clip: bool = False,
                  out: Path | None = None) -> dict:
-    """Write the servo files into ``result_dir`` (or ``out``) and return the export summary."""
+    """`fishocp export`: write the servo files into ``result_dir`` (whose summary.json then
+    records the export) or into ``out``, atomically; return the export summary."""
     result_dir = Path(result_dir)
+    load_solution(result_dir)          # bad input is reported before anything is staged
+    target = Path(out) if out is not None else result_dir
+    with staged_dir(target, update=True) as tmp:
+        return write_export(tmp, result_dir, record=out is None, rate_hz=rate_hz,
+                            formats=formats, calibration=calibration, clip=clip)
+
+
+def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float, formats,
+                 calibration: dict | None, clip: bool) -> dict:
+    """Sample, check, verify and write the servo files of the solve in ``result_dir`` into
+    ``folder`` (the two may be the same); with ``record`` update ``folder``/summary.json."""
     summary, cols = load_solution(result_dir)
     if summary.get("status") == "undecided":
         raise ProblemError(result_dir, "status", "the solve was undecided; nothing to export")
@@ -112,7 +127,7 @@ def export_servo(result_dir: Path, *, rate_hz: float = 50.0, formats=("csv",),
     meta = {"rate_hz": rate_hz, "frames": len(t), "t_end_s": float(t[-1]),
             "units": {"t": "s", "theta_deg": "deg", "pulse_us": "microseconds"},
             "sign_convention": SIGN_CONVENTION, "source_problem": summary.get("problem"),
-            "source": str(result_dir / "solution.csv"), "servo_model": SERVO_MODEL,
+            "source": "solution.csv", "servo_model": SERVO_MODEL,
             "calibration": calibration, "clipped": clipped,
             "export_resimulation_error_m": err, "tolerance_m": tol,
             "within_tolerance": bool(err <= tol)}
@@ -120,17 +135,15 @@ def export_servo(result_dir: Path, *, rate_hz: float = 50.0, formats=("csv",),
         meta["warning"] = (f"the exported frames re-simulate {err:.3g} m from the planned path, "
                            f"more than the tolerance {tol:g} m")
         meta["recommended_rate_hz"] = recommend_rate(summary, cols, source, rate_hz, tol)
-    target = Path(out) if out is not None else result_dir
-    with staged_dir(target, update=True) as tmp:
-        for fmt in formats:
-            write_format(tmp, fmt, t, theta, pulses, meta)
-        write_json(tmp / "servo_meta.json", meta)
-        if out is None:
-            s = json.loads((tmp / "summary.json").read_text())
-            s["export"] = {k: meta[k] for k in ("rate_hz", "frames", "export_resimulation_error_m",
-                                               "within_tolerance", "servo_model", "clipped")}
-            s["export_resimulation_error_m"] = err
-            write_json(tmp / "summary.json", s)
+    for fmt in formats:
+        write_format(folder, fmt, t, theta, pulses, meta)
+    write_json(folder / "servo_meta.json", meta)
+    if record:
+        s = json.loads((folder / "summary.json").read_text())
+        s["export"] = {k: meta[k] for k in ("rate_hz", "frames", "export_resimulation_error_m",
+                                           "within_tolerance", "servo_model", "clipped")}
+        s["export_resimulation_error_m"] = err
+        write_json(folder / "summary.json", s)
     return meta
 
 

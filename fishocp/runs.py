@@ -152,8 +152,12 @@ def run_inverse(problem: Problem, out: Path, *, plots: bool = True) -> dict:
     return summary
 
 
-def run_solve(problem: Problem, out: Path, *, plots: bool = True, verbose: bool = False) -> dict:
-    """`fishocp solve`: the collocation NLP, its verdict, and the files."""
+def run_solve(problem: Problem, out: Path, *, plots: bool = True,
+              verbose: bool = False) -> tuple[dict, dict | None]:
+    """`fishocp solve`: the collocation NLP, its verdict, the files and, unless undecided, the
+    servo export (``export:`` or CSV at 50 Hz), all moved into place together.  Returns the
+    summary and the export summary (None when undecided)."""
+    from .export import DEFAULT_EXPORT, write_export
     from .solve import solve_problem
 
     rep = solve_problem(problem, verbose=verbose)
@@ -168,4 +172,9 @@ def run_solve(problem: Problem, out: Path, *, plots: bool = True, verbose: bool 
             from . import plots as pl
 
             pl.save_solution_figures(rep, problem, tmp)
-    return rep.summary
+        meta = None
+        if rep.status != "undecided":
+            e = problem.export or DEFAULT_EXPORT
+            meta = write_export(tmp, tmp, record=True, rate_hz=e["rate_hz"], formats=e["format"],
+                                calibration=e["calibration"], clip=e["clip"])
+    return rep.summary, meta

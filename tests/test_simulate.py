@@ -2,7 +2,6 @@
 import math
 
 import numpy as np
-import pytest
 
 from conftest import FIG3_LAW
 from fishocp.model import FishModel

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from conftest import PROBLEMS, write_problem
-from fishocp.guess import from_solution
 from fishocp.model import FishModel
 from fishocp.ocp import Grid, Transcription
 from fishocp.problem import load_problem
