@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from .errors import ProblemError
+from .report import law_text
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_UNDECIDED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
 
@@ -152,11 +153,12 @@ def _print_export(meta, where):
 
 
 def _verdict_line(problem, s) -> str:
+    if "resimulation_error_m" not in s:       # not solved at all
+        return f"{problem.name}: {s['status']}: {s['message']} (Ipopt {s['solver']['status']})"
     extra = ""
     law = s["tail"]["law"]
-    if law["type"] == "sinusoid" and law["free"]:
-        extra = (f"; tail theta0 = {law['offset_deg']:.2f} deg, A = {law['amplitude_deg']:.2f} deg, "
-                 f"f = {law['frequency_hz']:.3f} Hz")
+    if law["type"] == "sinusoid" and (law["free"] or law.get("varying")):
+        extra = f"; tail {law_text(law)}"
     return (f"{problem.name}: {s['status']}: {s['message']}; resimulation error "
             f"{s['resimulation_error_m']:.3g} m; Ipopt {s['solver']['status']} "
             f"({s['solver']['iterations']} iterations, {s['solver']['time_s']:.1f} s){extra}")
@@ -165,9 +167,13 @@ def _verdict_line(problem, s) -> str:
 def _solve_or_check(args, problem, out, plots) -> int:
     codes = {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE, "undecided": EXIT_UNDECIDED}
     if args.command == "check":
-        from .solve import solve_problem
+        from .solve import NotSolved, solve_problem
 
-        rep = solve_problem(problem, verbose=args.verbose, progress=args.verbose)
+        try:
+            rep = solve_problem(problem, verbose=args.verbose, progress=args.verbose)
+        except NotSolved as exc:
+            print(_verdict_line(problem, exc.summary))
+            return EXIT_UNDECIDED
         print(_verdict_line(problem, rep.summary))
         return codes[rep.status]
     from .runs import run_solve

@@ -9,9 +9,16 @@ rest) the heading is held at the given initial heading, or interpolated.  Before
 lead-in of a free initial state) the path is continued along its tangent.  The tail is the
 paper's sinusoid (6) at the problem's tail frequency.
 
+A varying offset (and amplitude) starts from a steering feed-forward measured on the model
+itself (:func:`steering_guess`): the offset that turns the fish on the path's curvature, the
+amplitude that swims at the path's speed.  (Started from the constant sinusoid's optimum
+instead, a 108 s figure-eight — a circle-swimming fish on a path turning both ways — crawled
+through hundreds of Ipopt iterations with steps of ~1 %.)
+
 A free-form tail is not solved from this guess directly: :mod:`fishocp.solve` first solves the
-sinusoid problem (offset, amplitude and phase free), which converges from it, and starts the
-free-form solve from that optimum — so the free-form optimum is never worse than the sinusoid's.
+sinusoid problem with constant parameters (offset, amplitude and phase free), which converges
+from it, and starts the free-form solve from that optimum — so the free-form optimum is never
+worse than the sinusoid's.
 """
 from __future__ import annotations
 
@@ -20,12 +27,12 @@ import math
 import numpy as np
 
 from .ocp import SIN_PARAMS, Transcription
-from .problem import FREE
+from .problem import FREE, VARYING
 
 
 def default_sinusoid(tr: Transcription) -> np.ndarray:
-    """[θ0, A, f, φ] for the guess: fixed values as given, free ones at θ0 = mid-stall,
-    A = half the stall half-range, f = the tail frequency, φ = 0."""
+    """[θ0, A, f, φ] for the guess: fixed values as given, free (or varying) ones at
+    θ0 = mid-stall, A = half the stall half-range, f = the tail frequency, φ = 0."""
     ocp = tr.ocp
     lo, hi = ocp.stall
     free_default = {"offset": 0.5 * (lo + hi) if not (lo < 0 < hi) else 0.0,
@@ -34,7 +41,7 @@ def default_sinusoid(tr: Transcription) -> np.ndarray:
     out = []
     for name in SIN_PARAMS:
         v = getattr(law, name) if law.type == "sinusoid" else FREE
-        out.append(free_default[name] if v == FREE else v)
+        out.append(free_default[name] if v in (FREE, VARYING) else v)
     return np.array(out)
 
 
@@ -87,6 +94,7 @@ def path_following_guess(tr: Transcription, p: np.ndarray | None = None) -> np.n
         XS[:, 0] = x0
     if p is None:
         p = default_sinusoid(tr)
+    coefs = steering_guess(tr, p) if tr.varying else None
     th0, A, f, ph = p
     w = 2 * math.pi * f
     ZS = np.vstack([th0 + A * np.sin(w * t + ph), A * w * np.cos(w * t + ph),
@@ -95,7 +103,51 @@ def path_following_guess(tr: Transcription, p: np.ndarray | None = None) -> np.n
     ZS[0] = np.clip(ZS[0], lo, hi)
     tm = tr.t_nodes[:-1] + 0.5 * tr.h
     jerk = -A * w ** 3 * np.cos(w * tm + ph)
-    return tr.join(XS, ZS, jerk, p)
+    return tr.join(XS, ZS, jerk, p, coefs)
+
+
+def steering_map(ocp, offset: float, amplitude: float) -> tuple[float, float]:
+    """(signed path curvature per radian of offset [1/(m rad)], progression speed [m/s]) of the
+    steady turn the model swims with (6) at ``offset``, ``amplitude`` [rad] and the tail
+    frequency: a 40 s simulation from rest, the circle fitted on its last two thirds."""
+    from .analysis import steady_circle
+    from .simulate import simulate
+    from .tail import Sinusoid
+
+    f = ocp.frequency_guess
+    t = np.arange(0.0, 40.0 + 1e-9, 0.05)
+    r = simulate(ocp.model, Sinusoid(offset, amplitude, f), np.zeros(6), t)
+    c = steady_circle(t, r.x, period_s=1.0 / f)
+    speed = c["progression_speed_m_s"]
+    curvature = c["mean_yaw_rate_rad_s"] / max(speed, 1e-9)
+    return curvature / offset, speed
+
+
+def steering_guess(tr: Transcription, p) -> dict:
+    """B-spline coefficients of the varying offset (and amplitude) for the guess: the offset
+    θ0(t) = κ(t)/k that turns the fish on the path's curvature κ(t) (averaged over a tail
+    period), k from :func:`steering_map` (linear in the offset: the map is measured at half the
+    offset the stall bounds leave); the amplitude A(t) = A · U(t)/U_A, the path speed U(t) over
+    the speed U_A the model swims at amplitude A; both clipped to the stall bounds."""
+    ocp = tr.ocp
+    lo, hi = ocp.stall
+    A = p[1]
+    k, speed = steering_map(ocp, -0.5 * (0.5 * (hi - lo) - A), A)
+    period = 1.0 / ocp.frequency_guess
+    t = np.linspace(tr.t0, ocp.horizon, max(200, int(20 * (ocp.horizon - tr.t0) / period)))
+    ps = ocp.path(np.maximum(t, 0.0))
+    n = max(1, int(round(period / (t[1] - t[0]))))
+    smooth = lambda v: np.convolve(v, np.ones(n) / n, mode="same")   # noqa: E731
+    v = np.hypot(ps.X_dot, ps.Y_dot)
+    kappa = smooth((ps.X_dot * ps.Y_ddot - ps.Y_dot * ps.X_ddot) / np.maximum(v, 1e-6) ** 3)
+    amp = np.full_like(t, A)
+    if "amplitude" in tr.varying:
+        amp = np.clip(A * smooth(v) / max(speed, 1e-9), 0.2 * A, 0.5 * (hi - lo))
+    off = np.clip(kappa / k, lo + amp, hi - amp)
+    B = [np.array(b) for b in tr._basis(t)]
+    fit = {"offset": off, "amplitude": amp}
+    rng = tr.parameter_ranges
+    return {n: np.clip(np.linalg.lstsq(B[0], fit[n], rcond=None)[0], *rng[n]) for n in tr.varying}
 
 
 def from_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.ndarray:
@@ -110,6 +162,10 @@ def from_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.nda
     eps = 1e-4 * tr_new.h
     jerk = (law.theta_ddot(tm + eps) - law.theta_ddot(tm - eps)) / (2 * eps)
     p = tr_old.split(w_old)[3]
+    knots = None
     if tr_old.ocp.free_tail:
         p = default_sinusoid(tr_new)
-    return tr_new.join(XS, ZS, jerk, p)
+    elif tr_new.varying and tr_old.varying:   # same knots (they do not depend on the grid)
+        assert np.array_equal(tr_new.knots, tr_old.knots)
+        knots = tr_old.spline_coefs(w_old)
+    return tr_new.join(XS, ZS, jerk, p, knots)

@@ -14,7 +14,13 @@ Decision variables (columns are the interval starts and collocation points, in o
 * for the ``free`` tail law, the tail chain [θ, θ̇, θ̈] with the jerk θ''' constant on each
   interval, so the collocated θ(t) is a C² piecewise cubic — exactly what the servo is given and
   what the re-simulation integrates; for the ``sinusoid`` law (6), its parameters
-  [θ0, A, f, φ], each fixed or free.
+  [θ0, A, f, φ], each fixed or free; with the offset and/or amplitude ``varying``, the
+  coefficients of cubic B-splines θ0(t), A(t) with breakpoints every ``knot_spacing`` s
+  (:class:`~fishocp.tail.ModulatedSinusoid`).  The spline is linear in its coefficients and
+  each coefficient acts on four intervals only, so θ0(t) and its derivatives at the
+  collocation points are sparse constant matrices times the coefficients (a global basis, e.g.
+  an interpolating spline through knot values, made every point depend on every knot, and
+  Ipopt's KKT matrix dense in those columns: 3.7 GB and minutes on a 90 s figure-eight).
 
 Equality constraints at every collocation point, with v̇_cx, v̇_cy, ω̇_z the derivatives of
 the collocation polynomials and θ, θ̈ those of the tail the servo executes:
@@ -26,7 +32,10 @@ the collocation polynomials and θ, θ̈ those of the tail the servo executes:
 
 Together these are (13)-(15) rearranged: a trajectory of the direct model satisfies them
 exactly.  Inequalities: the stall bounds on θ, the servo speed |θ̇|, optionally |θ̈|, and
-forward swimming v_cx ≥ 0.
+forward swimming v_cx ≥ 0.  For the sinusoid they are stated on its envelope, which makes them
+exact for (6) (θ0 ± A, A·2πf, A(2πf)²) and, for a varying offset or amplitude, sufficient at
+every collocation point and node (|θ̇| ≤ |θ0'| + |A'| + A·2πf, each sign combination a smooth
+inequality; likewise |θ̈|).
 
 With ``initial_state: free`` the fish "is already swimming": the grid starts ``lead_in``
 seconds before t = 0 from a free state, and the deviation is scored from t = 0 on only, so the
@@ -52,11 +61,18 @@ from .collocation import Collocation
 from .model import NX, FishModel
 from .paths import Path
 from .problem import FREE, LawSpec
-from .tail import PiecewiseCubic, Sinusoid
+from .tail import ModulatedSinusoid, PiecewiseCubic, Sinusoid, modulated_expr
 
 NZ = 3            # tail chain [θ, θ̇, θ̈] of the free law
 SIN_PARAMS = ("offset", "amplitude", "frequency", "phase")
+VARYING_ROWS = {"offset": 0, "amplitude": 3}   # rows of the envelope (θ0, θ0', θ0'', A, A', A'')
 REG_WEIGHT = 1e-6
+#: box on the body velocities: |v_cx|, |v_cy| <= SPEED_BOX x the path's speed (at least
+#: SPEED_BOX_MIN m/s), |omega_z| <= OMEGA_BOX rad/s.  Far outside anything the fish swims (it is
+#: ~100 times its speed), the box keeps Ipopt out of spurious solutions of the collocation
+#: equations: in the unscored lead-in of a figure-eight it found v_cy = 885 m/s and X = -17 m,
+#: an ODE stiff far beyond the grid that the equations satisfy only at the collocation points.
+SPEED_BOX, SPEED_BOX_MIN, OMEGA_BOX = 20.0, 0.2, 2 * math.pi
 FREQ_BOUNDS_HZ = (0.2, 5.0)
 
 
@@ -81,6 +97,11 @@ class OcpProblem:
     @property
     def free_tail(self) -> bool:
         return self.law.type == "free"
+
+    @property
+    def varying(self) -> tuple[str, ...]:
+        """Sinusoid parameters that are splines in time ('offset', 'amplitude')."""
+        return () if self.free_tail else self.law.varying
 
     @cached_property
     def scales(self) -> dict:
@@ -129,13 +150,17 @@ class Transcription:
         self.t_points = np.concatenate([self.t0 + (k + tau) * self.h for k in range(N)] +
                                        [[ocp.horizon]])
         self.t_colloc = np.concatenate([self.t0 + (k + tau[1:]) * self.h for k in range(N)])
+        self.varying = ocp.varying
+        nk = max(2, math.ceil((ocp.horizon - self.t0) / ocp.law.knot_spacing - 1e-9) + 1)
+        self.knots = np.linspace(self.t0, ocp.horizon, nk) if self.varying else np.zeros(0)
         self._build()
 
     # ----------------------------------------------------------------- layout
     def _layout(self):
         nz = NZ if self.ocp.free_tail else 0
         nj = self.N if self.ocp.free_tail else 0
-        sizes = {"x": NX * self.npts, "z": nz * self.npts, "jerk": nj, "p": 4}
+        sizes = {"x": NX * self.npts, "z": nz * self.npts, "jerk": nj, "p": 4,
+                 "q": len(self.varying) * self.n_coef}
         off, self.slices = 0, {}
         for k, n in sizes.items():
             self.slices[k] = slice(off, off + n)
@@ -154,23 +179,92 @@ class Transcription:
         p = w[self.slices["p"]] * s["p"]
         return XS, ZS, jerk, p
 
-    def join(self, XS, ZS, jerk, p) -> np.ndarray:
-        """SI arrays -> scaled vector (inverse of :meth:`split`)."""
+    @property
+    def n_coef(self) -> int:
+        """B-spline coefficients per varying parameter (0 without one)."""
+        return len(self.knots) + 2 if self.varying else 0
+
+    def spline_coefs(self, w) -> dict:
+        """B-spline coefficients [rad] of the varying offset/amplitude, by name."""
+        q = np.asarray(w, float).ravel()[self.slices["q"]] * self.ocp.scales["z"][0]
+        return {n: q[i * self.n_coef:(i + 1) * self.n_coef] for i, n in enumerate(self.varying)}
+
+    def join(self, XS, ZS, jerk, p, coefs: dict | None = None) -> np.ndarray:
+        """SI arrays -> scaled vector (inverse of :meth:`split` and :meth:`spline_coefs`).
+        ``p`` = [θ0, A, f, φ]; a varying parameter's coefficients default to its value in
+        ``p`` (a constant)."""
         s = self.ocp.scales
         w = np.zeros(self.nw)
         w[self.slices["x"]] = (np.asarray(XS) / s["x"][:, None]).ravel(order="F")
         if self.ocp.free_tail:
             w[self.slices["z"]] = (np.asarray(ZS) / s["z"][:, None]).ravel(order="F")
             w[self.slices["jerk"]] = np.asarray(jerk) / s["jerk"]
-        w[self.slices["p"]] = np.asarray(p) / s["p"]
+        p = np.array(p, float)
+        q = []
+        for n in self.varying:
+            i = SIN_PARAMS.index(n)
+            q.append(np.broadcast_to((coefs or {}).get(n, p[i]), (self.n_coef,)))
+            p[i] = 0.0                      # unused: the spline holds it
+        w[self.slices["p"]] = p / s["p"]
+        if q:
+            w[self.slices["q"]] = np.concatenate(q) / s["z"][0]
         return w
 
+    # ----------------------------------------------------------------- the tail's envelope
+    def _basis(self, t) -> list:
+        """Value, first and second derivative at ``t`` of the B-spline as sparse linear maps
+        (len(t) × n_coef) of its coefficients (the spline of ModulatedSinusoid)."""
+        nc = self.n_coef
+        B = np.zeros((3, len(t), nc))
+        for i in range(nc):
+            sp = PiecewiseCubic.from_bspline(self.knots, np.eye(nc)[i], "basis").spline
+            B[:, :, i] = [sp(t), sp(t, 1), sp(t, 2)]
+        B[np.abs(B) < 1e-14] = 0.0
+        return [ca.sparsify(ca.DM(b)) for b in B]
+
+    def _envelope(self, P, Q, t):
+        """(θ0, θ0', θ0'', A, A', A'') at times ``t`` as a 6 × len(t) expression of the
+        sinusoid parameters P and the knot values Q (both SI)."""
+        B = self._basis(np.asarray(t, float)) if self.varying else None
+        rows, nc = [], self.n_coef
+        for n in VARYING_ROWS:
+            if n in self.varying:
+                i = self.varying.index(n)
+                q = Q[i * nc:(i + 1) * nc]
+                rows += [(B[k] @ q).T for k in range(3)]
+            else:
+                rows += [ca.repmat(P[SIN_PARAMS.index(n)], 1, len(t)),
+                         ca.MX(1, len(t)), ca.MX(1, len(t))]
+        return ca.vertcat(*rows)
+
+    def envelope_limits(self, E, f):
+        """The sinusoid's limits as expressions of its envelope E (6 × n, symbolic or numeric)
+        and frequency f [Hz]: {'stall_max', 'stall_min', 'rate', 'accel'}, each a list of rows
+        (the largest value of each limited quantity is the largest of its rows).  Exact for (6);
+        for varying parameters an upper bound from every sign combination of their derivatives."""
+        w = 2 * math.pi * f
+        d1 = [E[1, :]] if "offset" in self.varying else []
+        d2 = [E[2, :]] if "offset" in self.varying else []
+        if "amplitude" in self.varying:
+            d1 = d1 + [E[4, :]]
+            d2 = d2 + [E[5, :], 2 * w * E[4, :]]
+
+        def combos(terms, base):
+            out = [base]
+            for term in terms:
+                out = [o + sgn * term for o in out for sgn in (1, -1)]
+            return out
+        return {"stall_max": [E[0, :] + E[3, :]], "stall_min": [E[0, :] - E[3, :]],
+                "amplitude": [E[3, :]],
+                "rate": combos(d1, E[3, :] * w), "accel": combos(d2, E[3, :] * w ** 2)}
+
     # ----------------------------------------------------------------- the interval function
-    def _tail_at(self, t, z, jerk, p):
-        """(θ, θ̇, θ̈) at time t, from the free chain z or the sinusoid parameters p."""
+    def _tail_at(self, t, z, p, env):
+        """(θ, θ̇, θ̈) at time t, from the free chain z or the sinusoid's frequency and phase
+        p[2:4] and envelope ``env`` (θ0, θ0', θ0'', A, A', A'')."""
         if self.ocp.free_tail:
             return z[0], z[1], z[2]
-        return Sinusoid.expr(t, p[0], p[1], p[2], p[3])
+        return modulated_expr(t, env, p[2], p[3])
 
     def _interval_function(self) -> ca.Function:
         ocp, d, h = self.ocp, self.d, self.h
@@ -184,6 +278,7 @@ class Transcription:
         p = ca.SX.sym("p", 4)
         t0 = ca.SX.sym("t0")
         ref = ca.SX.sym("ref", 3, d)     # desired X, Y [m] and weight (0 in the lead-in)
+        env = ca.SX.sym("env", 0 if nz else 6, d)   # sinusoid envelope at the points (SI)
         Xs = ca.diag(ca.DM(s["x"])) @ xs
         Zs = ca.diag(ca.DM(s["z"])) @ zs if nz else zs
         J = jerk * s["jerk"] if ocp.free_tail else jerk
@@ -193,7 +288,8 @@ class Transcription:
             tj = t0 + cl.tau[j] * h
             xp = sum(cl.C[r, j] * Xs[:, r] for r in range(d + 1)) / h
             x = Xs[:, j]
-            th, thd, thdd = self._tail_at(tj, Zs[:, j] if nz else None, J, P)
+            th, thd, thdd = self._tail_at(tj, Zs[:, j] if nz else None, P,
+                                          None if nz else env[:, j - 1])
             psi, vx, vy, w = x[2], x[3], x[4], x[5]
             vel = ca.vertcat(vx, vy, w)
             acc = xp[3:6]
@@ -214,9 +310,9 @@ class Transcription:
         x_end = sum(cl.D[r] * xs[:, r] for r in range(d + 1))
         z_end = sum(cl.D[r] * zs[:, r] for r in range(d + 1)) if nz else zs[:, 0]
         reg = (REG_WEIGHT * h * jerk[0] ** 2 / ocp.horizon) if ocp.free_tail else ca.SX(0)
-        return ca.Function("interval", [xs, zs, jerk, p, t0, ref],
+        return ca.Function("interval", [xs, zs, jerk, p, t0, ref, env],
                            [ca.vertcat(*g), x_end, z_end, cost, reg],
-                           ["xs", "zs", "jerk", "p", "t0", "ref"],
+                           ["xs", "zs", "jerk", "p", "t0", "ref", "env"],
                            ["g", "x_end", "z_end", "cost", "reg"])
 
     # ----------------------------------------------------------------- the NLP
@@ -229,13 +325,17 @@ class Transcription:
         ZS = ca.reshape(w[self.slices["z"]], nz, self.npts) if nz else ca.MX(0, self.npts)
         JK = ca.reshape(w[self.slices["jerk"]], 1, N) if nz else ca.MX(0, N)
         p = w[self.slices["p"]]
+        P = p * ca.DM(ocp.scales["p"])
+        Q = w[self.slices["q"]] * ocp.scales["z"][0]
         F = self._interval_function().map(N, "serial")
         scored = self.t_colloc >= 0
         ref = self.ocp.path(np.where(scored, self.t_colloc, 0.0))
         self.ref = np.vstack([ref.X, ref.Y, scored.astype(float)])
         cols = XS[:, : N * (d + 1)]
         zcols = ZS[:, : N * (d + 1)] if nz else ca.MX(0, N * (d + 1))
-        out = F(cols, zcols, JK, ca.repmat(p, 1, N), ca.DM(self.t_nodes[:-1]).T, ca.DM(self.ref))
+        env = ca.MX(0, N * d) if nz else self._envelope(P, Q, self.t_colloc)
+        out = F(cols, zcols, JK, ca.repmat(p, 1, N), ca.DM(self.t_nodes[:-1]).T, ca.DM(self.ref),
+                env)
         g_col, x_end, z_end, cost, reg = out
         nodes = [(k + 1) * (d + 1) for k in range(N)]
         g = [ca.vec(g_col), ca.vec(x_end - XS[:, nodes])]
@@ -243,23 +343,21 @@ class Transcription:
             g.append(ca.vec(z_end - ZS[:, nodes]))
         self.n_eq = sum(gi.shape[0] for gi in g)
         lbg, ubg = [np.zeros(self.n_eq)], [np.zeros(self.n_eq)]
-        # sinusoid limits, exact: θ0 ± A inside the stall bounds, A 2πf ≤ rate, A (2πf)² ≤ accel
+        # sinusoid limits on its envelope: once for constant parameters, else at every point
         if not nz:
-            P = p * ca.DM(ocp.scales["p"])
-            ineq = [P[0] + P[1], P[0] - P[1]]
-            lo = [-np.inf, ocp.stall[0]]
-            hi = [ocp.stall[1], np.inf]
-            if ocp.max_rate is not None:
-                ineq.append(P[1] * 2 * math.pi * P[2])
-                lo.append(-np.inf)
-                hi.append(ocp.max_rate)
-            if ocp.max_accel is not None:
-                ineq.append(P[1] * (2 * math.pi * P[2]) ** 2)
-                lo.append(-np.inf)
-                hi.append(ocp.max_accel)
-            g.append(ca.vertcat(*ineq))
-            lbg.append(np.array(lo))
-            ubg.append(np.array(hi))
+            tb = self.t_points if self.varying else np.zeros(1)
+            lim = self.envelope_limits(self._envelope(P, Q, tb), P[2])
+            bounds = {"stall_max": (-np.inf, ocp.stall[1]), "stall_min": (ocp.stall[0], np.inf),
+                      "rate": (-np.inf, ocp.max_rate), "accel": (-np.inf, ocp.max_accel)}
+            if "amplitude" in self.varying:
+                bounds["amplitude"] = (0.0, np.inf)
+            for key, (lo, hi) in bounds.items():
+                if hi is None:
+                    continue
+                for row in lim[key]:
+                    g.append(row.T)
+                    lbg.append(np.full(len(tb), lo))
+                    ubg.append(np.full(len(tb), hi))
         self.cost_dev = ca.sum2(cost)
         self.cost_reg = ca.sum2(reg)
         self.nlp = {"x": w, "f": self.cost_dev + self.cost_reg, "g": ca.vertcat(*g)}
@@ -273,6 +371,9 @@ class Transcription:
         s = ocp.scales
         lbx = np.full((NX, self.npts), -np.inf)
         ubx = np.full((NX, self.npts), np.inf)
+        vmax = max(SPEED_BOX * s["x"][3], SPEED_BOX_MIN)
+        lbx[3:6, :] = np.array([[-vmax], [-vmax], [-OMEGA_BOX]])
+        ubx[3:6, :] = np.array([[vmax], [vmax], [OMEGA_BOX]])
         if ocp.forward_only:
             lbx[3, :] = 0.0
         init = ocp.initial
@@ -297,21 +398,33 @@ class Transcription:
         plo, phi = self.sinusoid_bounds()
         lb.append(plo / s["p"])
         ub.append(phi / s["p"])
+        for n in self.varying:
+            r = self.parameter_ranges[n]
+            lb.append(np.full(self.n_coef, r[0] / s["z"][0]))
+            ub.append(np.full(self.n_coef, r[1] / s["z"][0]))
         self.lbx = np.concatenate([np.ravel(a, order="F") for a in lb])
         self.ubx = np.concatenate([np.ravel(a, order="F") for a in ub])
 
+    @property
+    def parameter_ranges(self) -> dict:
+        """Physical ranges of the sinusoid parameters (SI)."""
+        st = self.ocp.stall
+        return {"offset": st, "amplitude": (0.0, 0.5 * (st[1] - st[0])),
+                "frequency": FREQ_BOUNDS_HZ, "phase": (-2 * math.pi, 2 * math.pi)}
+
     def sinusoid_bounds(self):
-        """Bounds of [θ0, A, f, φ]: equal for fixed values; physical ranges for free ones."""
+        """Bounds of [θ0, A, f, φ]: equal for fixed values; physical ranges for free ones; 0 for
+        varying ones (their knots hold them)."""
         ocp = self.ocp
         lo = np.zeros(4)
         hi = np.zeros(4)
         if ocp.free_tail:
             return lo, hi
-        ranges = {"offset": ocp.stall, "amplitude": (0.0, 0.5 * (ocp.stall[1] - ocp.stall[0])),
-                  "frequency": FREQ_BOUNDS_HZ, "phase": (-2 * math.pi, 2 * math.pi)}
         for i, name in enumerate(SIN_PARAMS):
             v = getattr(ocp.law, name)
-            lo[i], hi[i] = ranges[name] if v == FREE else (v, v)
+            if name in self.varying:
+                continue
+            lo[i], hi[i] = self.parameter_ranges[name] if v == FREE else (v, v)
         return lo, hi
 
     # ----------------------------------------------------------------- reading a solution
@@ -337,13 +450,18 @@ class Transcription:
                 "residual_26": r26}
 
     def tail_law(self, w):
-        """The optimal tail as a TailLaw: the C² piecewise cubic of the free chain, or (6)."""
+        """The optimal tail as a TailLaw: the C² piecewise cubic of the free chain, (6), or (6)
+        with a varying offset/amplitude."""
         XS, ZS, jerk, p = self.split(w)
         if self.ocp.free_tail:
             nodes = np.arange(self.N + 1) * (self.d + 1)
             return PiecewiseCubic.from_derivatives(self.t_nodes, ZS[0, nodes], ZS[1, nodes],
                                                    ZS[2, nodes], source="collocation")
-        return Sinusoid(*p)
+        if not self.varying:
+            return Sinusoid(*p)
+        q = self.spline_coefs(w)
+        full = {n: q.get(n, np.full(self.n_coef, p[i])) for i, n in enumerate(SIN_PARAMS[:2])}
+        return ModulatedSinusoid(self.knots, full["offset"], full["amplitude"], p[2], p[3])
 
     def initial_state(self, w) -> np.ndarray:
         """The body state at t = 0 (after the lead-in, if any)."""
@@ -378,16 +496,26 @@ class NlpSolution:
     stats: dict = field(default_factory=dict)
 
 
-def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=False,
-              lam_x0=None, lam_g0=None) -> NlpSolution:
-    """Solve the transcription's NLP with Ipopt from ``w0`` (scaled)."""
+def build_solver(tr: Transcription, options: dict | None = None, *, verbose=False,
+                 casadi_options: dict | None = None) -> ca.Function:
+    """The Ipopt solver of the transcription's NLP, its MX graph expanded to SX (one flat
+    expression graph: evaluations several times faster than MX function calls).
+    ``options``: Ipopt's (over :data:`DEFAULT_IPOPT`); ``casadi_options``: nlpsol's (e.g. jit)."""
     opts = dict(DEFAULT_IPOPT)
     opts.update(options or {})
     if verbose:
         opts["print_level"] = max(opts.get("print_level", 0), 5)
-    solver = ca.nlpsol("fishocp", "ipopt", tr.nlp, {"ipopt": {**opts, "sb": "yes"},
-                                                   "print_time": False, "error_on_fail": False,
-                                                   "expand": True})
+    return ca.nlpsol("fishocp", "ipopt", tr.nlp, {"ipopt": {**opts, "sb": "yes"},
+                                                  "print_time": False, "error_on_fail": False,
+                                                  "expand": True, **(casadi_options or {})})
+
+
+def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=False,
+              lam_x0=None, lam_g0=None, solver: ca.Function | None = None) -> NlpSolution:
+    """Solve the transcription's NLP with Ipopt from ``w0`` (scaled); ``solver`` from
+    :func:`build_solver` (built here if not given)."""
+    if solver is None:
+        solver = build_solver(tr, options, verbose=verbose)
     args = {"x0": w0, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
     if lam_x0 is not None:
         args.update(lam_x0=lam_x0, lam_g0=lam_g0)

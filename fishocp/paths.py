@@ -131,6 +131,9 @@ class SplinePath(Path):
     ``fit`` chooses how positions become a differentiable curve:
 
     * ``"cubic"``: interpolating cubic spline (scipy ``CubicSpline``, not-a-knot): waypoints.
+    * ``"linear"``: straight segments between waypoints at constant speed each: a polyline with
+      corners, where the velocity jumps (its second derivative, zero between the waypoints,
+      does not see the corners: the closed-form method cannot follow them, nor can a fish).
     * ``"interpolate"``: interpolating quintic spline (scipy ``make_interp_spline``, k = 5), for
       noise-free samples such as a simulation's output: Ẍ errors O(h⁴) instead of O(h²)
       (4e-8 against 1e-4 m/s² on the Fig. 3 path at 100 Hz).
@@ -158,6 +161,9 @@ class SplinePath(Path):
         elif fit == "interpolate":
             sx = PPoly.from_spline(make_interp_spline(t, X, k=5))
             sy = PPoly.from_spline(make_interp_spline(t, Y, k=5))
+        elif fit == "linear":
+            sx = _padded(PPoly.from_spline(make_interp_spline(t, X, k=1)), 4)
+            sy = _padded(PPoly.from_spline(make_interp_spline(t, Y, k=1)), 4)
         else:
             sx, sy = CubicSpline(t, X), CubicSpline(t, Y)
         if derivs is not None:
@@ -199,7 +205,7 @@ class SplinePath(Path):
              "t_end_s": self.t_end,
              "derivatives": "given (cubic splines)" if self.given else
              {"smooth": "cubic smoothing spline (GCV)", "interpolate": "interpolating quintic spline",
-              "cubic": "interpolating cubic spline"}[self.fit]}
+              "cubic": "interpolating cubic spline", "linear": "straight segments"}[self.fit]}
         if self.source:
             d["file"] = self.source
         return d

@@ -11,6 +11,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .model import STATE_NAMES, STATE_UNITS  # noqa: E402
+from .report import law_text  # noqa: E402
 
 BODY_FRONT = 0.13   # m ahead of the centre of mass (30 cm fish, section IV.B)
 BODY_WIDTH = 0.08   # m
@@ -152,6 +153,12 @@ def save_solution_figures(rep, problem, folder):
     ocp = rep.tr.ocp
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     a1.plot(t, np.degrees(s["theta"]), "C0", lw=1)
+    if rep.tr.varying:       # the varying offset and the envelope it steers the stroke with
+        env = np.degrees(rep.tr.tail_law(rep.nlp.w).envelope(t))
+        a1.plot(t, env[0], "k", lw=1.2, label="offset theta0(t)")
+        a1.plot(t, env[0] + env[3], "k:", lw=0.8, label="theta0(t) +- A(t)")
+        a1.plot(t, env[0] - env[3], "k:", lw=0.8)
+        a1.legend(fontsize=8, loc="best")
     for b in ocp.stall:
         a1.axhline(math.degrees(b), color="r", ls="--", lw=0.8)
     a1.set_ylabel("theta [deg]")
@@ -168,11 +175,7 @@ def save_solution_figures(rep, problem, folder):
     for ax in (a1, a2, a3):
         ax.grid(alpha=0.3)
     law = rep.summary["tail"]["law"]
-    if law["type"] == "sinusoid":
-        sub = (f"sinusoid: theta0 = {law['offset_deg']:.2f} deg, A = {law['amplitude_deg']:.2f} "
-               f"deg, f = {law['frequency_hz']:.3f} Hz")
-    else:
-        sub = "free-form tail (C2 piecewise cubic)"
+    sub = law_text(law)
     fig.suptitle(f"{problem.name}: tail profile, {sub}")
     fig.tight_layout()
     save(fig, folder / "tail.png")

@@ -9,6 +9,7 @@ key is :data:`SCHEMA`, from which the README's table is generated (``fishocp key
 from __future__ import annotations
 
 import difflib
+import re
 import math
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
@@ -22,6 +23,7 @@ from .errors import ProblemError
 from .params import FishParams
 
 FREE = "free"
+VARYING = "varying"     # a sinusoid offset/amplitude that changes slowly with time
 
 #: key path -> (type / allowed, default, meaning).  The single reference of the format.
 SCHEMA: dict[str, tuple[str, str, str]] = {
@@ -44,10 +46,16 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
     "tail.phase_deg": ("number", "law's phase or 0", "tail phase for the inverse's sign rule [deg]"),
     "tail.law.type": ("sinusoid | table | free", "required", "sinusoid: eq. (6); table: CSV "
                       "t,theta_deg; free: any C2 profile within the limits (solve only)"),
-    "tail.law.offset_deg": ("number or free", "0", "sinusoid offset theta0 [deg]"),
-    "tail.law.amplitude_deg": ("number >= 0 or free", "required", "sinusoid amplitude A [deg]"),
+    "tail.law.offset_deg": ("number, free or varying", "0", "sinusoid offset theta0 [deg]; "
+                            "varying (solve only): a C2 cubic B-spline theta0(t) with free "
+                            "coefficients"),
+    "tail.law.amplitude_deg": ("number >= 0, free or varying", "required", "sinusoid amplitude A "
+                               "[deg]; varying as for the offset"),
     "tail.law.frequency_hz": ("number > 0 or free", "required", "sinusoid frequency f [Hz]"),
     "tail.law.phase_deg": ("number or free", "0", "sinusoid phase [deg]"),
+    "tail.law.knot_spacing_s": ("number > 0", "2", "time between the breakpoints of the "
+                                "B-spline of a varying offset or amplitude [s] (only with one "
+                                "of them varying)"),
     "tail.law.file": ("path", "required for table", "CSV t,theta_deg, relative to the YAML file; "
                       "interpolated by a not-a-knot cubic spline (theta_ddot piecewise linear)"),
     "output.rate_hz": ("number > 0", "100", "sample rate of trajectory.csv and inverse.csv [Hz]"),
@@ -61,11 +69,14 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
     "path.heading_deg": ("number", "0", "line heading [deg]"),
     "path.size": ("number > 0", "required", "lemniscate half-width [m]"),
     "path.period_s": ("number > 0", "required", "lemniscate period [s]"),
-    "path.points": ("[[t, x, y], ...]", "required", "waypoints, >= 4, t increasing [s, m, m]"),
+    "path.points": ("[[t, x, y], ...]", "required", "waypoints, t increasing [s, m, m]; >= 4 "
+                    "for fit cubic, >= 2 for linear"),
     "path.file": ("path", "required for csv", "CSV t,X,Y[,X_dot,Y_dot,X_ddot,Y_ddot], relative "
                   "to the YAML file"),
-    "path.fit": ("smooth | interpolate", "smooth", "csv without derivative columns: GCV cubic "
-                 "smoothing spline (measured data) or interpolating quintic spline (noise-free)"),
+    "path.fit": ("smooth | interpolate; cubic | linear", "smooth; cubic", "csv without "
+                 "derivative columns: GCV cubic smoothing spline (measured data) or interpolating "
+                 "quintic spline (noise-free); waypoints: interpolating cubic spline, or straight "
+                 "segments at constant speed (a polyline with corners)"),
     "method.sign": ("frequency | state", "state", "inverse: sgn(theta_ddot) from the tail frequency "
                     "(the paper) or from sgn g2 (18)"),
     "method.consistency_rel_tol": ("number > 0", "0.05", "inverse: the consistency test passes "
@@ -92,6 +103,21 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
 IPOPT_OPTIONS = {"max_iter": int, "tol": float, "acceptable_tol": float, "acceptable_iter": int,
                  "constr_viol_tol": float, "max_cpu_time": float, "linear_solver": str,
                  "mu_strategy": str, "print_level": int, "hessian_approximation": str}
+
+
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1's safe loader, except that ``1e-6`` is a number (YAML 1.1 wants ``1.0e-6``; a
+    user writing ``tol: 1e-6`` means the number)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
+                    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
+                    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+                    |[-+]?\.(?:inf|Inf|INF)
+                    |\.(?:nan|NaN|NAN))$""", re.X),
+    list("-+0123456789."))
 
 
 # ---------------------------------------------------------------------------- validation helpers
@@ -128,16 +154,19 @@ class _Section:
 
     def number(self, k, default=None, *, required=False, lo=None, hi=None, lo_open=False,
                hi_open=False, allow_free=False, integer=False):
+        """A number in [lo, hi]; ``allow_free`` = True (the word 'free') or a tuple of words
+        accepted instead of a number."""
         if not self.has(k):
             if required:
                 raise self.error(k, "missing (required)")
             return default
         v = self.raw(k)
-        if allow_free and v == FREE:
-            return FREE
+        words = (FREE,) if allow_free is True else tuple(allow_free or ())
+        if v in words:
+            return v
         kind = "an integer" if integer else "a number"
-        if allow_free:
-            kind += " or 'free'"
+        if words:
+            kind += "".join(f" or '{w}'" for w in words)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
             raise self.error(k, f"must be {kind}, got {_show(v)}")
         v = int(v) if integer else float(v)
@@ -218,7 +247,9 @@ def _did_you_mean(word: str, options) -> str:
 # ---------------------------------------------------------------------------- problem objects
 @dataclass
 class LawSpec:
-    """``tail.law``: type sinusoid (each parameter a number in SI/rad or FREE), table or free."""
+    """``tail.law``: type sinusoid (each parameter a number in SI/rad or FREE; offset and
+    amplitude may be VARYING, B-splines with breakpoints every ``knot_spacing`` s), table or
+    free."""
 
     type: str
     offset: float | str = 0.0      # rad
@@ -227,13 +258,19 @@ class LawSpec:
     phase: float | str = 0.0       # rad
     file: FsPath | None = None
     table: dict | None = None
+    knot_spacing: float = 2.0      # s
+
+    @property
+    def varying(self) -> tuple[str, ...]:
+        """Names of the sinusoid parameters that vary with time ('offset', 'amplitude')."""
+        return tuple(n for n in ("offset", "amplitude") if getattr(self, n) == VARYING)
 
     @property
     def is_fixed(self) -> bool:
         if self.type == "table":
             return True
-        return self.type == "sinusoid" and FREE not in (self.offset, self.amplitude,
-                                                         self.frequency, self.phase)
+        vals = (self.offset, self.amplitude, self.frequency, self.phase)
+        return self.type == "sinusoid" and FREE not in vals and VARYING not in vals
 
 
 @dataclass
@@ -281,7 +318,7 @@ class Problem:
         if law is None:
             raise ProblemError(self.file, "tail.law", "missing (required for this command)")
         if not law.is_fixed:
-            raise ProblemError(self.file, "tail.law", "has 'free' entries, which only "
+            raise ProblemError(self.file, "tail.law", "has 'free' or 'varying' entries, which only "
                                "`fishocp solve`/`check` can choose; give numbers to simulate")
         if law.type == "table":
             return PiecewiseCubic(law.table["t"], np.radians(law.table["theta_deg"]),
@@ -322,7 +359,7 @@ def parse_problem(text: str, file) -> Problem:
     """Validate the YAML document ``text`` (``file`` names it and anchors relative paths)."""
     file = FsPath(file)
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
@@ -434,7 +471,7 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
 
 
 def _check_sinusoid_in_stall(law: LawSpec, lo, hi, file):
-    if FREE in (law.offset, law.amplitude):
+    if {FREE, VARYING} & {law.offset, law.amplitude}:
         return
     top = math.degrees(law.offset + law.amplitude)
     bot = math.degrees(law.offset - law.amplitude)
@@ -456,17 +493,24 @@ def _law(sec: _Section, file) -> LawSpec:
                            min_rows=4)
         return LawSpec("table", file=path, table=table)
 
-    def ang(k, default=None, required=False, lo=-90, hi=90):
-        v = sec.number(k, default, required=required, lo=lo, hi=hi, allow_free=True)
-        return v if v == FREE else math.radians(v)
+    def ang(k, default=None, required=False, lo=-90, hi=90, words=(FREE,)):
+        v = sec.number(k, default, required=required, lo=lo, hi=hi, allow_free=words)
+        return v if v in words else math.radians(v)
 
     law = LawSpec("sinusoid",
-                  offset=ang("offset_deg", 0.0),
-                  amplitude=ang("amplitude_deg", required=True, lo=0, hi=90),
+                  offset=ang("offset_deg", 0.0, words=(FREE, VARYING)),
+                  amplitude=ang("amplitude_deg", required=True, lo=0, hi=90,
+                                words=(FREE, VARYING)),
                   frequency=sec.number("frequency_hz", required=True, lo=0, lo_open=True, hi=50,
                                        allow_free=True),
                   phase=ang("phase_deg", 0.0, lo=-360, hi=360))
-    sec.finish(["type", "offset_deg", "amplitude_deg", "frequency_hz", "phase_deg"])
+    if sec.has("knot_spacing_s"):
+        if not law.varying:
+            raise sec.error("knot_spacing_s", "is only allowed with offset_deg or amplitude_deg "
+                            "set to 'varying'")
+        law.knot_spacing = sec.number("knot_spacing_s", lo=0, lo_open=True, hi=1e4)
+    sec.finish(["type", "offset_deg", "amplitude_deg", "frequency_hz", "phase_deg",
+                "knot_spacing_s"])
     return law
 
 
@@ -497,13 +541,15 @@ def _path(sec: _Section, file, horizon) -> P.Path:
             if not all(_is_finite_number(c) for c in r):
                 raise sec.error(f"points[{i}]", f"must be three finite numbers, got {_show(r)}")
         arr = np.array(pts, float)
-        if len(arr) < 4:
-            raise sec.error("points", f"{len(arr)} point(s); a cubic spline needs at least 4")
+        fit = sec.choice("fit", ("cubic", "linear"), "cubic")
+        need = 4 if fit == "cubic" else 2
+        if len(arr) < need:
+            raise sec.error("points", f"{len(arr)} point(s); a {fit} fit needs at least {need}")
         bad = np.nonzero(np.diff(arr[:, 0]) <= 0)[0]
         if bad.size:
             raise sec.error(f"points[{bad[0] + 1}]", f"t = {arr[bad[0] + 1, 0]:g} s does not "
                             "increase; t must be strictly increasing")
-        p = P.SplinePath(arr[:, 0], arr[:, 1], arr[:, 2], kind="waypoints")
+        p = P.SplinePath(arr[:, 0], arr[:, 1], arr[:, 2], fit=fit, kind="waypoints")
     else:
         rel = sec.string("file", required=True)
         path = file.parent / rel

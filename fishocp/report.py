@@ -38,10 +38,7 @@ def write_report(result_dir: Path) -> Path:
                   _row("tail range", f"{s['tail']['range_deg'][0]:.2f} ... {s['tail']['range_deg'][1]:.2f}", "deg"),
                   _row("largest tail rate", f"{s['tail']['max_rate_deg_s']:.1f}", "deg/s"),
                   _row("active limits", ", ".join(s["active_constraints"]) or "none")]
-        if law["type"] == "sinusoid":
-            lines.append(_row("tail law (6)", f"theta0 = {law['offset_deg']:.3f} deg, A = "
-                              f"{law['amplitude_deg']:.3f} deg, f = {law['frequency_hz']:.4f} Hz, "
-                              f"phase = {law['phase_deg']:.2f} deg"))
+        lines.append(_row("tail law", law_text(law)))
         if s.get("export"):
             e = s["export"]
             lines.append(_row("servo export", f"{e['frames']} frames at {e['rate_hz']:g} Hz, "
@@ -61,3 +58,19 @@ def write_report(result_dir: Path) -> Path:
     out = result_dir / "report.md"
     out.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return out
+
+
+def law_text(law: dict) -> str:
+    """One line for a tail-law summary (:func:`_law_summary`), in degrees and Hz."""
+    if law["type"] != "sinusoid":
+        return "free-form tail (C2 piecewise cubic)"
+    parts = []
+    for key, sym in (("offset", "theta0"), ("amplitude", "A")):
+        if key in law.get("varying", ()):
+            lo, hi = law[f"{key}_range_deg"]
+            parts.append(f"{sym} {lo:.2f} ... {hi:.2f} deg (varying)")
+        else:
+            parts.append(f"{sym} = {law[key + '_deg']:.2f} deg")
+    parts.append(f"f = {law['frequency_hz']:.3f} Hz")
+    parts.append(f"phase = {law['phase_deg']:.1f} deg")
+    return "sinusoid: " + ", ".join(parts)

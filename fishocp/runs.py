@@ -158,9 +158,14 @@ def run_solve(problem: Problem, out: Path, *, plots: bool = True,
     servo export (``export:`` or CSV at 50 Hz), all moved into place together.  Returns the
     summary and the export summary (None when undecided)."""
     from .export import DEFAULT_EXPORT, write_export
-    from .solve import solve_problem
+    from .solve import NotSolved, solve_problem
 
-    rep = solve_problem(problem, verbose=verbose)
+    try:
+        rep = solve_problem(problem, verbose=verbose)
+    except NotSolved as exc:           # undecided without a solution: the summary says why
+        with staged_dir(out) as tmp:
+            write_json(tmp / "summary.json", exc.summary)
+        return exc.summary, None
     s = rep.sample
     with staged_dir(out) as tmp:
         write_csv(tmp / "solution.csv", SOLUTION_HEADER,

@@ -34,6 +34,43 @@ from .simulate import SimulationResult, output_grid, simulate
 from .errors import ProblemError
 
 ACTIVE_TOL = 1e-6   # a bound counts as active within this fraction of its scale
+#: memory per NLP variable [bytes] while Ipopt runs: measured 31 kB (1.6 GB resident for the
+#: 52,872 variables of a 108 s figure-eight at 20 intervals/s), with a margin.
+BYTES_PER_VARIABLE = 40e3
+
+
+class NotSolved(Exception):
+    """The NLP was not attempted or was abandoned (too large for this machine, out of memory):
+    the answer is undecided.  ``summary`` says why, in the layout of a solve summary."""
+
+    def __init__(self, message: str, summary: dict):
+        super().__init__(message)
+        self.summary = summary
+
+
+def machine_memory_bytes() -> float:
+    """Physical memory of this machine [bytes] (inf where the OS does not say)."""
+    import os
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (ValueError, OSError, AttributeError):
+        return math.inf
+
+
+def nlp_size(ocp: OcpProblem, grid: Grid) -> int:
+    """Number of NLP variables of ``ocp`` on ``grid`` (the Transcription's layout)."""
+    pts = grid.intervals * (grid.degree + 1) + 1
+    n = pts * (6 + (3 if ocp.free_tail else 0)) + (grid.intervals if ocp.free_tail else 0) + 4
+    if ocp.varying:
+        n += len(ocp.varying) * (math.ceil((ocp.horizon + ocp.lead_in) / ocp.law.knot_spacing) + 3)
+    return n
+
+
+def fits_in_memory(ocp: OcpProblem, grid: Grid) -> tuple[bool, str]:
+    n = nlp_size(ocp, grid)
+    need, have = n * BYTES_PER_VARIABLE, 0.75 * machine_memory_bytes()
+    return need <= have, (f"the NLP has {n:,} variables and needs ~{need / 1e9:.3g} GB, more "
+                          f"than 75 % of this machine's {have / 0.75e9:.3g} GB")
 
 
 @dataclass
@@ -91,27 +128,30 @@ def solve_transcription(ocp: OcpProblem, grid: Grid, options, *, verbose=False, 
     """Build and solve one grid; a free tail is started from the sinusoid optimum.
     ``warm`` = (old transcription, old w) starts from a previous solution instead."""
     tr = Transcription(ocp, grid)
+    presolve = None
     if warm is not None:
         w0 = G.from_solution(tr, *warm)
     elif ocp.free_tail:
         pre = dataclasses.replace(ocp, law=LawSpec("sinusoid", FREE, FREE, ocp.frequency_guess,
                                                    FREE))
         tr_s = Transcription(pre, grid)
-        _progress(f"{grid.intervals} intervals: sinusoid stage (offset, amplitude, phase free)",
-                  progress)
+        stage = "sinusoid (offset, amplitude, phase free)"
+        _progress(f"{grid.intervals} intervals: {stage}", progress)
         sol_s = solve_nlp(tr_s, G.path_following_guess(tr_s), options, verbose=verbose)
         w0 = (G.from_solution(tr, tr_s, sol_s.w) if sol_s.success
               else G.path_following_guess(tr))
-        presolve = {"stage": "sinusoid (offset, amplitude, phase free)", "status": sol_s.status,
+        ps = tr_s.split(sol_s.w)[3]
+        presolve = {"stage": stage, "status": sol_s.status,
                     "iterations": sol_s.iterations, "time_s": sol_s.time_s,
-                    "sinusoid_deg_hz": [math.degrees(v) for v in tr_s.split(sol_s.w)[3][:2]] +
-                    [float(tr_s.split(sol_s.w)[3][2])]}
+                    "sinusoid_deg_hz": [math.degrees(ps[0]), math.degrees(ps[1]), float(ps[2])]}
     else:
         w0 = G.path_following_guess(tr)
+    kind = "free" if ocp.free_tail else ("sinusoid, varying " + " and ".join(ocp.varying)
+                                         if ocp.varying else "sinusoid")
     _progress(f"{grid.intervals} intervals x degree {grid.degree}: {tr.nw} variables, "
-              f"{'free' if ocp.free_tail else 'sinusoid'} tail", progress)
+              f"{kind} tail", progress)
     sol = solve_nlp(tr, w0, options, verbose=verbose)
-    if ocp.free_tail and warm is None:
+    if presolve is not None:
         sol.stats["presolve"] = presolve
     return tr, sol
 
@@ -125,8 +165,17 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True) -> SolveRep
     grids, warm, factor = [], None, 1
     while True:
         grid = grid_for(ocp, method, factor)
-        tr, sol = solve_transcription(ocp, grid, problem.solver, verbose=verbose,
-                                      progress=progress, warm=warm)
+        ok, why = fits_in_memory(ocp, grid)
+        if not ok:
+            _not_solved(problem, f"not solved: {why}; shorten horizon_s or lower "
+                        "method.intervals_per_s", "Not_Run_Too_Large")
+        try:
+            tr, sol = solve_transcription(ocp, grid, problem.solver, verbose=verbose,
+                                          progress=progress, warm=warm)
+        except MemoryError:
+            _not_solved(problem, f"out of memory building or solving {grid.intervals} "
+                        "intervals; shorten horizon_s or lower method.intervals_per_s",
+                        "Out_Of_Memory")
         sample = tr.sample(sol.w, t)
         resim, err = None, math.nan
         if sol.success:
@@ -140,6 +189,11 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True) -> SolveRep
                       **({"presolve": sol.stats["presolve"]} if "presolve" in sol.stats else {})})
         refine = (method["refine"] and sol.success and not err <= 0.1 * problem.tolerance_m
                   and len(grids) <= method["max_refinements"])
+        if refine and not fits_in_memory(ocp, grid_for(ocp, method, factor * 2))[0]:
+            _progress("the refined grid would not fit in memory: not refining", progress)
+            grids[-1]["refinement_skipped"] = fits_in_memory(ocp, grid_for(ocp, method,
+                                                                           factor * 2))[1]
+            refine = False
         if not refine:
             break
         _progress(f"re-simulation error {err:.3g} m > tolerance/10: refining the grid", progress)
@@ -151,6 +205,14 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True) -> SolveRep
         rep.crosscheck = crosscheck(rep, problem)
     rep.summary = _summary(rep, problem)
     return rep
+
+
+def _not_solved(problem: Problem, message: str, status: str):
+    s = problem.header()
+    s.update({"command": "solve", "status": "undecided", "feasible": False, "message": message,
+              "tolerance_m": problem.tolerance_m,
+              "solver": {"status": status, "iterations": 0, "time_s": 0.0, "success": False}})
+    raise NotSolved(message, s)
 
 
 def _verdict(rep: SolveReport, problem: Problem):
@@ -186,10 +248,11 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     if ocp.free_tail:
         th_max, th_min = s["theta"].max(), s["theta"].min()
         rate, acc = np.abs(s["theta_dot"]).max(), np.abs(s["theta_ddot"]).max()
-    else:   # the extremes of (6) exactly, not as sampled
-        th0, A, f, _ = tr.split(rep.nlp.w)[3]
-        th_max, th_min = th0 + A, th0 - A
-        rate, acc = A * 2 * math.pi * f, A * (2 * math.pi * f) ** 2
+    else:   # on the envelope the constraints were stated on (exact for constant parameters)
+        law = tr.tail_law(rep.nlp.w)
+        lim = tr.envelope_limits(law.envelope(tr.t_points), law.frequency)
+        th_max, th_min = np.max(lim["stall_max"]), np.min(lim["stall_min"])
+        rate, acc = np.max(lim["rate"]), np.max(lim["accel"])
     if th_max >= hi - ACTIVE_TOL * half:
         out.append("tail.stall_deg (max)")
     if th_min <= lo + ACTIVE_TOL * half:
@@ -201,6 +264,10 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
         out.append("tail.max_accel_deg_s2")
     if ocp.forward_only and s["x"][:, 3].min() <= 1e-4 * ocp.scales["x"][3]:
         out.append("forward_only (v_cx >= 0)")
+    XS = tr.split(rep.nlp.w)[0]
+    box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
+    if np.any(np.abs(XS[3:6, 1:]) >= 0.999 * box[:, 1:]):
+        out.append("velocity box (|v| <= 20 x path speed, |omega_z| <= 2 pi rad/s: suspect)")
     if not ocp.free_tail:
         p = tr.split(rep.nlp.w)[3]
         plo, phi = tr.sinusoid_bounds()
@@ -208,6 +275,11 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
         for i, name in enumerate(names):
             if plo[i] < phi[i] and (p[i] <= plo[i] + 1e-6 or p[i] >= phi[i] - 1e-6):
                 out.append(f"tail.law.{name} bound")
+        rng = tr.parameter_ranges
+        for name, q in tr.spline_coefs(rep.nlp.w).items():
+            lo_q, hi_q = rng[name]
+            if np.any(q <= lo_q + ACTIVE_TOL * half) or np.any(q >= hi_q - ACTIVE_TOL * half):
+                out.append(f"tail.law.{name}_deg spline bound")
     return out
 
 
@@ -330,8 +402,22 @@ def _law_summary(rep: SolveReport) -> dict:
                 "interval)", "intervals": tr.N}
     p = tr.split(rep.nlp.w)[3]
     law = tr.ocp.law
-    return {"type": "sinusoid", "offset_deg": math.degrees(p[0]),
-            "amplitude_deg": math.degrees(p[1]), "frequency_hz": float(p[2]),
-            "phase_deg": math.degrees(p[3]),
-            "free": [n for n in ("offset", "amplitude", "frequency", "phase")
-                     if getattr(law, n) == FREE]}
+    out = {"type": "sinusoid", "offset_deg": math.degrees(p[0]),
+           "amplitude_deg": math.degrees(p[1]), "frequency_hz": float(p[2]),
+           "phase_deg": math.degrees(p[3]),
+           "free": [n for n in ("offset", "amplitude", "frequency", "phase")
+                    if getattr(law, n) == FREE]}
+    if tr.varying:       # a varying parameter: its spline, and its range over the horizon
+        out["varying"] = list(tr.varying)
+        out["knots_s"] = tr.knots.tolist()
+        env = tr.tail_law(rep.nlp.w).envelope(rep.t)
+        at_knots = tr.tail_law(rep.nlp.w).envelope(tr.knots)
+        for name, q in tr.spline_coefs(rep.nlp.w).items():
+            r = 0 if name == "offset" else 3
+            row = np.degrees(env[r])
+            out[f"{name}_deg"] = float(np.mean(row))
+            out[f"{name}_range_deg"] = [float(row.min()), float(row.max())]
+            out[f"{name}_at_knots_deg"] = np.degrees(at_knots[r]).tolist()
+            out[f"{name}_coefficients_deg"] = np.degrees(q).tolist()
+    return out
+

@@ -4,6 +4,10 @@ A tail law gives θ(t) [rad], θ̇(t) [rad/s] and θ̈(t) [rad/s²].  The model'
 and moment (12) are driven by θ̈, so a law must have a defined second derivative:
 
 * :class:`Sinusoid` — θ(t) = θ0 + A sin(2π f t + φ), eq. (6) with a phase.
+* :class:`ModulatedSinusoid` — (6) with a slowly varying offset θ0(t) and/or amplitude A(t)
+  (C² cubic splines on coarse knots): the fish beats at a fixed frequency and steers by biasing
+  its stroke, as the paper's θ0 sets the turning radius (Fig. 5), but the bias may change along
+  the path (a figure-eight, a corner).
 * :class:`PiecewiseCubic` — a cubic spline, C² (θ̈ continuous and piecewise linear).  Tabulated
   laws (CSV ``t,theta_deg``), servo frames and the collocation's tail profile are all of this
   kind.  Tables are interpolated by a *not-a-knot* cubic spline through the samples.
@@ -77,6 +81,12 @@ class Sinusoid(TailLaw):
     def theta_ddot(self, t):
         return -self.amplitude * self.omega ** 2 * np.sin(self.omega * np.asarray(t) + self.phase)
 
+    def envelope(self, t) -> np.ndarray:
+        """(θ0, θ0', θ0'', A, A', A'') at times t, shape (6, len(t)): constants here (see
+        :class:`ModulatedSinusoid`)."""
+        n = np.atleast_1d(t).size
+        return np.outer([self.offset, 0.0, 0.0, self.amplitude, 0.0, 0.0], np.ones(n))
+
     @staticmethod
     def expr(t, offset, amplitude, frequency, phase):
         """(θ, θ̇, θ̈) of (6) for symbolic or numeric arguments."""
@@ -132,6 +142,24 @@ class PiecewiseCubic(TailLaw):
         obj.source = source
         return obj
 
+    @classmethod
+    def from_bspline(cls, knots, coefs, source: str):
+        """The cubic B-spline with breakpoints ``knots`` (ends clamped) and ``len(knots) + 2``
+        coefficients ``coefs``, as a piecewise cubic.  Each coefficient moves the spline on at
+        most four intervals, and the spline stays within the coefficients' range (convex hull);
+        equal coefficients give that constant."""
+        from scipy.interpolate import BSpline, PPoly
+
+        k = np.asarray(knots, float)
+        tk = np.concatenate([[k[0]] * 3, k, [k[-1]] * 3])
+        pp = PPoly.from_spline(BSpline(tk, np.asarray(coefs, float), 3, extrapolate=True))
+        idx = np.flatnonzero(np.diff(pp.x) > 0)            # drop the clamped ends' empty pieces
+        obj = cls.__new__(cls)
+        obj.spline = PPoly(pp.c[:, idx], np.append(pp.x[idx], pp.x[idx[-1] + 1]), extrapolate=True)
+        obj.breakpoints = obj.spline.x.copy()
+        obj.source = source
+        return obj
+
     def theta(self, t):
         return self.spline(t)
 
@@ -141,10 +169,18 @@ class PiecewiseCubic(TailLaw):
     def theta_ddot(self, t):
         return self.spline(t, 2)
 
-    def symbolic(self, t, u):
+    @staticmethod
+    def piece(t, u):
+        """(value, first, second derivative) of one spline piece u = [x_k, c0, c1, c2, c3]
+        (scipy's PPoly coefficients, highest power first), symbolic or numeric."""
         tau = t - u[0]
-        th = u[4] + tau * (u[3] + tau * (u[2] + tau * u[1]))
-        thdd = 2.0 * u[2] + 6.0 * u[1] * tau
+        val = u[4] + tau * (u[3] + tau * (u[2] + tau * u[1]))
+        d1 = u[3] + tau * (2.0 * u[2] + 3.0 * u[1] * tau)
+        d2 = 2.0 * u[2] + 6.0 * u[1] * tau
+        return val, d1, d2
+
+    def symbolic(self, t, u):
+        th, _, thdd = self.piece(t, u)
         return th, thdd
 
     def u_columns(self, grid):
@@ -159,3 +195,73 @@ class PiecewiseCubic(TailLaw):
     def describe(self):
         return {"type": "piecewise_cubic", "source": self.source, "knots": int(len(self.breakpoints)),
                 "t_start_s": float(self.breakpoints[0]), "t_end_s": float(self.breakpoints[-1])}
+
+
+def modulated_expr(t, env, frequency, phase):
+    """(θ, θ̇, θ̈) of θ = θ0(t) + A(t) sin(2π f t + φ) for symbolic or numeric arguments, where
+    ``env`` = (θ0, θ0', θ0'', A, A', A'') at time t."""
+    o, o1, o2, a, a1, a2 = (env[i] for i in range(6))
+    w = 2.0 * math.pi * frequency
+    s, c = ca.sin(w * t + phase), ca.cos(w * t + phase)
+    return (o + a * s, o1 + a1 * s + a * w * c,
+            o2 + a2 * s + 2.0 * a1 * w * c - a * w ** 2 * s)
+
+
+class ModulatedSinusoid(TailLaw):
+    """θ(t) = θ0(t) + A(t) sin(2π f t + φ): eq. (6) with its offset and amplitude C² cubic
+    B-splines on breakpoints ``knots`` [s], with ``len(knots) + 2`` coefficients each
+    (``offset``, ``amplitude`` [rad]; see :meth:`PiecewiseCubic.from_bspline`).  Equal
+    coefficients give a constant, i.e. (6) itself."""
+
+    n_u = 11
+
+    def __init__(self, knots, offset, amplitude, frequency: float, phase: float = 0.0):
+        self.knots = np.asarray(knots, float)
+        self.offset_coefs = np.asarray(offset, float)
+        self.amplitude_coefs = np.asarray(amplitude, float)
+        self.offset_spline = PiecewiseCubic.from_bspline(self.knots, offset, "offset spline")
+        self.amplitude_spline = PiecewiseCubic.from_bspline(self.knots, amplitude,
+                                                            "amplitude spline")
+        self.frequency, self.phase = float(frequency), float(phase)
+        self.breakpoints = self.knots.copy()
+
+    def envelope(self, t) -> np.ndarray:
+        """(θ0, θ0', θ0'', A, A', A'') at times t, shape (6, len(t))."""
+        t = np.atleast_1d(np.asarray(t, float))
+        o, a = self.offset_spline.spline, self.amplitude_spline.spline
+        return np.vstack([o(t), o(t, 1), o(t, 2), a(t), a(t, 1), a(t, 2)])
+
+    def _eval(self, t, k):
+        shape = np.shape(t)
+        out = modulated_expr(np.atleast_1d(np.asarray(t, float)), self.envelope(t),
+                             self.frequency, self.phase)[k]
+        return np.asarray(out, float).reshape(shape)
+
+    def theta(self, t):
+        return self._eval(t, 0)
+
+    def theta_dot(self, t):
+        return self._eval(t, 1)
+
+    def theta_ddot(self, t):
+        return self._eval(t, 2)
+
+    def symbolic(self, t, u):
+        env = PiecewiseCubic.piece(t, u[0:5]) + PiecewiseCubic.piece(t, ca.vertcat(u[0], u[5:9]))
+        th, _, thdd = modulated_expr(t, env, u[9], u[10])
+        return th, thdd
+
+    def u_columns(self, grid):
+        o = self.offset_spline.u_columns(grid)
+        a = self.amplitude_spline.u_columns(grid)
+        fp = np.tile([[self.frequency], [self.phase]], (1, o.shape[1]))
+        return np.vstack([o, a[1:], fp])
+
+    def describe(self):
+        env = self.envelope(self.knots)
+        return {"type": "modulated_sinusoid", "knots_s": self.knots.tolist(),
+                "offset_at_knots_deg": np.degrees(env[0]).tolist(),
+                "amplitude_at_knots_deg": np.degrees(env[3]).tolist(),
+                "offset_coefficients_deg": np.degrees(self.offset_coefs).tolist(),
+                "amplitude_coefficients_deg": np.degrees(self.amplitude_coefs).tolist(),
+                "frequency_hz": self.frequency, "phase_deg": math.degrees(self.phase)}

@@ -236,3 +236,56 @@ def test_smoothing_has_negligible_effect(tmp_path):
     assert np.abs(a.sample["x"][:, :2] - b.sample["x"][:, :2]).max() < 0.05 * a.tr.ocp.tolerance
     la, lb = a.summary["tail"]["law"], b.summary["tail"]["law"]
     assert abs(la["offset_deg"] - lb["offset_deg"]) < 0.25   # measured 0.11 deg; circle.yaml asks 0.5
+
+
+# ----------------------------------------------------------------------------- varying offset
+def test_modulated_sinusoid_is_c2_and_its_symbolic_form_matches():
+    """ModulatedSinusoid: θ̇, θ̈ are the derivatives of θ (central differences, step 1e-5 s:
+    truncation ~ 1e-10 relative), and the piecewise form the simulator integrates gives the same
+    θ, θ̈ to rounding; equal B-spline coefficients give (6) exactly."""
+    import casadi as ca
+    from fishocp.tail import ModulatedSinusoid
+    knots = np.linspace(-2.0, 10.0, 5)
+    off = np.radians([-12.0, -6.0, 3.0, 9.0, 1.0, -4.0, 0.0])
+    amp = np.radians([14.0, 16.0, 15.0, 12.0, 17.0, 15.0, 15.0])
+    law = ModulatedSinusoid(knots, off, amp, 1.1, 0.4)
+    t = np.union1d(np.linspace(-1.5, 9.5, 777), knots[1:-1])   # the simulator steps onto knots
+    e = 1e-5
+    assert np.abs((law.theta(t + e) - law.theta(t - e)) / (2 * e) - law.theta_dot(t)).max() < 1e-7
+    assert np.abs((law.theta_dot(t + e) - law.theta_dot(t - e)) / (2 * e)
+                  - law.theta_ddot(t)).max() < 1e-6
+    T, u = ca.SX.sym("t"), ca.SX.sym("u", law.n_u)
+    F = ca.Function("F", [T, u], list(law.symbolic(T, u)))
+    U = law.u_columns(t)
+    sym = np.array([[float(v) for v in F(t[i], U[:, i])] for i in range(1, len(t))])
+    assert np.abs(sym[:, 0] - law.theta(t[1:])).max() < 1e-12
+    assert np.abs(sym[:, 1] - law.theta_ddot(t[1:])).max() < 1e-10
+    const = ModulatedSinusoid(knots, np.full(7, FIG3.offset), np.full(7, FIG3.amplitude), 1.0)
+    assert np.abs(const.theta_ddot(t) - FIG3.theta_ddot(t)).max() < 1e-12
+
+
+def test_round_trip_recovers_a_varying_offset(tmp_path):
+    """Simulate a stroke whose offset swings from -10 deg to +8 deg (a B-spline on 2 s knots,
+    the fish turning one way and then the other); solving on that path with the offset
+    'varying' on the same knots recovers the offset and the stroke, deviation ~ 0."""
+    from fishocp.tail import ModulatedSinusoid
+    horizon = 8.0
+    knots = np.linspace(0.0, horizon, 5)
+    off = np.radians([-10.0, -10.0, -6.0, 4.0, 8.0, 8.0, 8.0])
+    law = ModulatedSinusoid(knots, off, np.full(7, FIG3.amplitude), 1.0, 0.0)
+    prob, sim = simulated_problem(
+        tmp_path, "{type: sinusoid, offset_deg: varying, amplitude_deg: free, frequency_hz: 1.0, "
+        "phase_deg: 0, knot_spacing_s: 2}", horizon=horizon, tail_law=law)
+    rep = solve_problem(prob, progress=False)
+    assert rep.status == "feasible", rep.message
+    assert rep.deviation.max() < 1e-4          # 0.1 mm: 1 % of the 1 cm tolerance
+    got = rep.tr.tail_law(rep.nlp.w)
+    # the offset along the horizon within 0.2 deg (the path is 1e-4 m sensitive to ~0.1 deg of
+    # offset over a few seconds), and theta itself within 0.2 deg
+    tt = rep.t[(rep.t > 0.5) & (rep.t < horizon - 0.5)]
+    assert np.degrees(np.abs(got.envelope(tt)[0] - law.envelope(tt)[0]).max()) < 0.2
+    assert np.degrees(np.abs(got.theta(tt) - law.theta(tt)).max()) < 0.2
+    s = rep.summary["tail"]["law"]
+    assert s["varying"] == ["offset"] and s["amplitude_deg"] == pytest.approx(15.5, abs=0.1)
+    assert s["offset_range_deg"][0] == pytest.approx(-10.0, abs=0.3)
+    assert s["offset_range_deg"][1] == pytest.approx(8.0, abs=0.3)
