@@ -165,6 +165,9 @@ def _verdict_line(problem, s) -> str:
 
 
 def _solve_or_check(args, problem, out, plots) -> int:
+    from .solve import limit_memory
+
+    limit_memory()
     codes = {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE, "undecided": EXIT_UNDECIDED}
     if args.command == "check":
         from .solve import NotSolved, solve_problem

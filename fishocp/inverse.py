@@ -73,7 +73,8 @@ def _integrate_yaw(model, path: Path, grid, x0, sign, frequency, phase, rtol, at
         s = ca.SX.sym("s")
         u = ca.vertcat(up, s)
     dae = {"x": psw, "t": t, "u": u, "ode": model.yaw_ode(psw, pd, s)}
-    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 200_000}
+    opts = {"abstol": atol, "reltol": rtol, "max_num_steps": 200_000,
+            "disable_internal_warnings": True}   # failures are reported, not printed
     edges = np.concatenate([[grid[0]], restarts, [grid[-1]]])
     out = [np.asarray(x0, float)[None, :]]
     x = np.asarray(x0, float)

@@ -67,12 +67,13 @@ NZ = 3            # tail chain [θ, θ̇, θ̈] of the free law
 SIN_PARAMS = ("offset", "amplitude", "frequency", "phase")
 VARYING_ROWS = {"offset": 0, "amplitude": 3}   # rows of the envelope (θ0, θ0', θ0'', A, A', A'')
 REG_WEIGHT = 1e-6
-#: box on the body velocities: |v_cx|, |v_cy| <= SPEED_BOX x the path's speed (at least
-#: SPEED_BOX_MIN m/s), |omega_z| <= OMEGA_BOX rad/s.  Far outside anything the fish swims (it is
-#: ~100 times its speed), the box keeps Ipopt out of spurious solutions of the collocation
-#: equations: in the unscored lead-in of a figure-eight it found v_cy = 885 m/s and X = -17 m,
-#: an ODE stiff far beyond the grid that the equations satisfy only at the collocation points.
-SPEED_BOX, SPEED_BOX_MIN, OMEGA_BOX = 20.0, 0.2, 2 * math.pi
+#: box on the body velocities [v_cx, v_cy, omega_z]: BOX_FACTOR x the largest the fish reaches
+#: with its fullest stroke (:attr:`OcpProblem.swim_envelope`).  Without it Ipopt found, in the
+#: unscored lead-in of a free initial state, v_cy = 485 m/s (a circle) and 885 m/s (a
+#: figure-eight): an ODE stiff far beyond the grid, whose collocation equations have spurious
+#: roots.  The start of the lead-in is held inside the envelope itself, so "already swimming"
+#: means a state a swimming fish has, not a violent start that 2 s of drag erase.
+BOX_FACTOR = 2.0
 FREQ_BOUNDS_HZ = (0.2, 5.0)
 
 
@@ -97,6 +98,25 @@ class OcpProblem:
     @property
     def free_tail(self) -> bool:
         return self.law.type == "free"
+
+    @cached_property
+    def swim_envelope(self) -> np.ndarray:
+        """Largest |v_cx| [m/s], |v_cy| [m/s], |omega_z| [rad/s] of the fish swimming from rest
+        for 30 s with the fullest stroke the limits allow: (6) with θ0 at mid-stall,
+        A = half the stall range (or less, for the servo speed limit) at the tail frequency."""
+        from .simulate import simulate
+
+        lo, hi = self.stall
+        w = 2 * math.pi * self.frequency_guess
+        A = 0.5 * (hi - lo)
+        if self.max_rate is not None:
+            A = min(A, self.max_rate / w)
+        if self.max_accel is not None:
+            A = min(A, self.max_accel / w ** 2)
+        t = np.arange(0.0, 30.0 + 1e-9, 0.01)
+        r = simulate(self.model, Sinusoid(0.5 * (lo + hi), A, self.frequency_guess), np.zeros(6),
+                     t)
+        return np.abs(r.x[:, 3:6]).max(axis=0)
 
     @property
     def varying(self) -> tuple[str, ...]:
@@ -371,12 +391,14 @@ class Transcription:
         s = ocp.scales
         lbx = np.full((NX, self.npts), -np.inf)
         ubx = np.full((NX, self.npts), np.inf)
-        vmax = max(SPEED_BOX * s["x"][3], SPEED_BOX_MIN)
-        lbx[3:6, :] = np.array([[-vmax], [-vmax], [-OMEGA_BOX]])
-        ubx[3:6, :] = np.array([[vmax], [vmax], [OMEGA_BOX]])
+        env = ocp.swim_envelope
+        ubx[3:6, :] = BOX_FACTOR * env[:, None]
+        lbx[3:6, :] = -BOX_FACTOR * env[:, None]
+        init = ocp.initial
+        if isinstance(init, str) and init == "free":
+            ubx[3:6, 0], lbx[3:6, 0] = env, -env
         if ocp.forward_only:
             lbx[3, :] = 0.0
-        init = ocp.initial
         if isinstance(init, str) and init == "rest":
             lbx[:, 0] = ubx[:, 0] = 0.0
         elif not isinstance(init, str):
@@ -515,7 +537,12 @@ def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=Fal
     """Solve the transcription's NLP with Ipopt from ``w0`` (scaled); ``solver`` from
     :func:`build_solver` (built here if not given)."""
     if solver is None:
-        solver = build_solver(tr, options, verbose=verbose)
+        try:
+            solver = build_solver(tr, options, verbose=verbose)
+        except RuntimeError as exc:     # CasADi reports a failed allocation as bad_alloc
+            if "bad_alloc" in str(exc):
+                raise MemoryError("building the NLP's derivatives ran out of memory") from exc
+            raise
     args = {"x0": w0, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
     if lam_x0 is not None:
         args.update(lam_x0=lam_x0, lam_g0=lam_g0)
@@ -523,6 +550,8 @@ def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=Fal
     try:
         res = solver(**args)
     except RuntimeError as exc:   # evaluation errors that escape Ipopt
+        if "bad_alloc" in str(exc):
+            raise MemoryError("Ipopt ran out of memory") from exc
         return NlpSolution(False, "Evaluation_Error", str(exc).splitlines()[-1], np.asarray(w0),
                            0, time.perf_counter() - t0, math.nan, math.nan, math.nan)
     elapsed = time.perf_counter() - t0

@@ -125,6 +125,35 @@ class Lemniscate(Path):
                 "period_s": self.period}
 
 
+@dataclass
+class FigureEight(Path):
+    """Figure-eight of two circles of radius ``radius`` [m] touching at ``center`` [m], swum at
+    constant ``speed`` [m/s]: from the crossing along +X, a counter-clockwise lap of the circle
+    about (cx, cy + R), then a clockwise lap of the one about (cx, cy − R), and again.  Constant
+    curvature on each lobe (a fish's natural turn, unlike a lemniscate, whose curvature peaks at
+    several times its mean); the curvature flips sign at the crossing, which no fish can do
+    instantly."""
+
+    center: tuple
+    radius: float
+    speed: float
+
+    def _eval(self, t, lib):
+        R, U = self.radius, self.speed
+        lap = 2.0 * math.pi * R / U
+        tm = lib.fmod(lib.fmod(t, 2 * lap) + 2 * lap, 2 * lap)      # in [0, 2 lap)
+        phi = U * tm / R
+        sgn = (lib.where if lib is np else ca.if_else)(tm < lap, 1.0, -1.0)
+        s, c = lib.sin(phi), lib.cos(phi)
+        k = U * U / R
+        return (self.center[0] + R * s, self.center[1] + sgn * R * (1 - c),
+                U * c, sgn * U * s, -k * s, sgn * k * c)
+
+    def describe(self):
+        return {"type": "figure_eight", "center": list(self.center), "radius": self.radius,
+                "speed": self.speed, "lap_s": 2 * math.pi * self.radius / self.speed}
+
+
 class SplinePath(Path):
     """A path through samples (t, X, Y).
 

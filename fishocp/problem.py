@@ -59,10 +59,13 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
     "tail.law.file": ("path", "required for table", "CSV t,theta_deg, relative to the YAML file; "
                       "interpolated by a not-a-knot cubic spline (theta_ddot piecewise linear)"),
     "output.rate_hz": ("number > 0", "100", "sample rate of trajectory.csv and inverse.csv [Hz]"),
-    "path.type": ("circle | line | lemniscate | waypoints | csv", "required", "desired path"),
-    "path.center": ("[x, y]", "[0, 0]", "circle/lemniscate centre [m]"),
-    "path.radius": ("number > 0", "required", "circle radius [m]"),
-    "path.speed": ("number > 0", "required", "progression speed along a circle or line [m/s]"),
+    "path.type": ("circle | line | lemniscate | figure_eight | waypoints | csv", "required",
+                  "desired path; figure_eight: two circles of path.radius touching at "
+                  "path.center, swum at path.speed"),
+    "path.center": ("[x, y]", "[0, 0]", "circle/lemniscate centre, figure_eight crossing [m]"),
+    "path.radius": ("number > 0", "required", "circle (figure_eight lobe) radius [m]"),
+    "path.speed": ("number > 0", "required", "progression speed along a circle, line or "
+                   "figure_eight [m/s]"),
     "path.direction": ("ccw | cw", "ccw", "circle direction, seen from above"),
     "path.start_angle_deg": ("number", "-90", "circle: polar angle of the start point [deg]"),
     "path.start": ("[x, y]", "[0, 0]", "line start [m]"),
@@ -515,7 +518,8 @@ def _law(sec: _Section, file) -> LawSpec:
 
 
 def _path(sec: _Section, file, horizon) -> P.Path:
-    kind = sec.choice("type", ("circle", "line", "lemniscate", "waypoints", "csv"), required=True)
+    kind = sec.choice("type", ("circle", "line", "lemniscate", "figure_eight", "waypoints", "csv"),
+                      required=True)
     if kind == "circle":
         p = P.Circle(center=sec.point("center", (0.0, 0.0)),
                      radius=sec.number("radius", required=True, lo=0, lo_open=True),
@@ -526,6 +530,10 @@ def _path(sec: _Section, file, horizon) -> P.Path:
         p = P.Line(start=sec.point("start", (0.0, 0.0)),
                    heading=math.radians(sec.number("heading_deg", 0.0)),
                    speed=sec.number("speed", required=True, lo=0, lo_open=True, hi=5))
+    elif kind == "figure_eight":
+        p = P.FigureEight(center=sec.point("center", (0.0, 0.0)),
+                          radius=sec.number("radius", required=True, lo=0, lo_open=True),
+                          speed=sec.number("speed", required=True, lo=0, lo_open=True, hi=5))
     elif kind == "lemniscate":
         p = P.Lemniscate(center=sec.point("center", (0.0, 0.0)),
                          size=sec.number("size", required=True, lo=0, lo_open=True),
@@ -668,5 +676,6 @@ def schema_markdown() -> str:
     """The problem-file reference as a Markdown table (kept in README.md; a test compares)."""
     rows = ["| key | allowed | default | meaning |", "|---|---|---|---|"]
     for key, (allowed, default, meaning) in SCHEMA.items():
-        rows.append(f"| `{key}` | {allowed} | {default} | {meaning} |")
+        cells = [c.replace("|", "\\|") for c in (allowed, default, meaning)]   # Markdown
+        rows.append(f"| `{key}` | {cells[0]} | {cells[1]} | {cells[2]} |")
     return "\n".join(rows) + "\n"

@@ -83,7 +83,8 @@ def simulate(model: FishModel, law: TailLaw, x0, t_out, *, rtol: float = DEFAULT
     th, thdd = law.symbolic(t, u)
     ode = model.f(x, th, thdd)
     opts = {"abstol": atol, "reltol": rtol, "max_num_steps": max_steps,
-            "linear_multistep_method": method}
+            "linear_multistep_method": method,
+            "disable_internal_warnings": True}   # a failure is the result's status, not a print
     if method == "adams":
         opts["nonlinear_solver_iteration"] = "functional"
     F = ca.integrator("sim", "cvodes", {"x": x, "t": t, "u": u, "ode": ode}, grid[0], grid, opts)

@@ -34,9 +34,17 @@ from .simulate import SimulationResult, output_grid, simulate
 from .errors import ProblemError
 
 ACTIVE_TOL = 1e-6   # a bound counts as active within this fraction of its scale
-#: memory per NLP variable [bytes] while Ipopt runs: measured 31 kB (1.6 GB resident for the
-#: 52,872 variables of a 108 s figure-eight at 20 intervals/s), with a margin.
+#: memory per NLP variable [bytes] while Ipopt runs, for the refusal before building: measured
+#: 31 kB (1.6 GB resident, 52,872 variables, a figure-eight at 20 intervals/s), with a margin.
+#: MUMPS's fill-in can be far larger (23.6 GB for 83,336 variables of another figure-eight), so
+#: :func:`limit_memory` also caps the address space: an allocation beyond it fails inside
+#: Ipopt (undecided) instead of the kernel killing the process.
 BYTES_PER_VARIABLE = 40e3
+MEMORY_FRACTION = 0.85     # address-space cap, as a fraction of physical memory
+#: Ipopt options for a warm start from a coarser grid's solution: keep the start where it is
+#: (Ipopt's default pushes it 1 % into the bounds).  Measured on corner.yaml refined from 10 to
+#: 20 intervals/s: 32 -> 21 iterations; a smaller mu_init, monotone or not, did not help.
+WARM_IPOPT = {"bound_push": 1e-9, "bound_frac": 1e-9}
 
 
 class NotSolved(Exception):
@@ -46,6 +54,22 @@ class NotSolved(Exception):
     def __init__(self, message: str, summary: dict):
         super().__init__(message)
         self.summary = summary
+
+
+def limit_memory(fraction: float = MEMORY_FRACTION) -> None:
+    """Cap this process's address space at ``fraction`` of physical memory (never raising an
+    existing lower cap), so that running out of memory is an allocation failure the solver
+    reports rather than the kernel's out-of-memory kill."""
+    import resource
+    phys = machine_memory_bytes()
+    if not math.isfinite(phys):
+        return
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    cap = int(fraction * phys)
+    if soft == resource.RLIM_INFINITY or soft > cap:
+        if hard != resource.RLIM_INFINITY:
+            cap = min(cap, hard)
+        resource.setrlimit(resource.RLIMIT_AS, (cap, hard))
 
 
 def machine_memory_bytes() -> float:
@@ -169,8 +193,9 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True) -> SolveRep
         if not ok:
             _not_solved(problem, f"not solved: {why}; shorten horizon_s or lower "
                         "method.intervals_per_s", "Not_Run_Too_Large")
+        options = problem.solver if warm is None else {**WARM_IPOPT, **problem.solver}
         try:
-            tr, sol = solve_transcription(ocp, grid, problem.solver, verbose=verbose,
+            tr, sol = solve_transcription(ocp, grid, options, verbose=verbose,
                                           progress=progress, warm=warm)
         except MemoryError:
             _not_solved(problem, f"out of memory building or solving {grid.intervals} "
@@ -267,7 +292,10 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     XS = tr.split(rep.nlp.w)[0]
     box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
     if np.any(np.abs(XS[3:6, 1:]) >= 0.999 * box[:, 1:]):
-        out.append("velocity box (|v| <= 20 x path speed, |omega_z| <= 2 pi rad/s: suspect)")
+        out.append("velocity box (2 x the full-stroke swimming speeds)")
+    if isinstance(ocp.initial, str) and ocp.initial == "free" and np.any(
+            np.abs(XS[3:6, 0]) >= (1 - 1e-3) * ocp.swim_envelope):
+        out.append("initial_state free: lead-in start at the swimming envelope")
     if not ocp.free_tail:
         p = tr.split(rep.nlp.w)[3]
         plo, phi = tr.sinusoid_bounds()

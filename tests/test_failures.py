@@ -113,3 +113,22 @@ def test_unconverged_is_never_feasible(tmp_path, run_cli, max_iter):
     f = write_problem(tmp_path, SHORT.format(horizon=3, extra=f"solver: {{max_iter: {max_iter}}}"))
     code, stdout, _ = run_cli("check", f)
     assert code == 3 and "undecided" in stdout and "Maximum_Iterations_Exceeded" in stdout
+
+
+def test_running_out_of_memory_is_undecided_not_killed(tmp_path):
+    """With the address space capped at 1.2 GB, a 200 s problem at 20 intervals/s (~100k
+    variables) cannot be built: the failed allocation is caught, the answer is undecided,
+    exit 3, one line — not a crash and not the kernel's out-of-memory kill."""
+    import resource
+    f = write_problem(tmp_path, SHORT.format(horizon=200,
+                                             extra="method: {intervals_per_s: 20, refine: false}"))
+    cap = 1200 * 1024 * 1024
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
+
+    r = subprocess.run([sys.executable, "-m", "fishocp", "check", str(f)], capture_output=True,
+                       text=True, cwd=ROOT, preexec_fn=limit, timeout=600)
+    assert r.returncode == 3, (r.stdout, r.stderr[-2000:])
+    assert "undecided" in r.stdout and "out of memory" in r.stdout
+    assert "Traceback" not in r.stderr

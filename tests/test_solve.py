@@ -289,3 +289,56 @@ def test_round_trip_recovers_a_varying_offset(tmp_path):
     assert s["varying"] == ["offset"] and s["amplitude_deg"] == pytest.approx(15.5, abs=0.1)
     assert s["offset_range_deg"][0] == pytest.approx(-10.0, abs=0.3)
     assert s["offset_range_deg"][1] == pytest.approx(8.0, abs=0.3)
+
+
+def test_figure_eight_path_derivatives_and_symbolic_form():
+    """FigureEight: velocity and acceleration are the derivatives of the positions (central
+    differences on a 1 ms grid, truncation ~1e-9 m/s, ~1e-7 m/s^2), away from the crossing where
+    the curvature flips; the CasADi form gives the numpy values."""
+    import casadi as ca
+    from fishocp.paths import FigureEight
+    p = FigureEight((0.1, -0.2), 0.3, 0.022)
+    lap = 2 * math.pi * 0.3 / 0.022
+    t = np.arange(0.0, 2 * lap, 1e-3)
+    s = p(t)
+    far = np.minimum(np.abs(t - lap), np.minimum(t, 2 * lap - t)) > 0.01
+    d = lambda v: np.gradient(v, 1e-3)                           # noqa: E731
+    assert np.abs(d(s.X) - s.X_dot)[far][1:-1].max() < 1e-8
+    assert np.abs(d(s.Y_dot) - s.Y_ddot)[far][1:-1].max() < 1e-6
+    assert np.hypot(s.X_dot, s.Y_dot) == pytest.approx(0.022, abs=1e-12)
+    assert s.Y[np.argmin(np.abs(t - lap / 2))] == pytest.approx(-0.2 + 0.6, abs=1e-6)
+    assert s.Y[np.argmin(np.abs(t - 1.5 * lap))] == pytest.approx(-0.2 - 0.6, abs=1e-6)
+    T = ca.SX.sym("t")
+    F = ca.Function("F", [T], [ca.vertcat(*p._eval(T, ca))])
+    for ti in (3.0, lap + 5.0, 2 * lap + 7.0):
+        ref = np.array([v[0] for v in p._eval(np.array([ti]), np)])
+        assert np.abs(np.array(F(ti)).ravel() - ref).max() < 1e-12
+
+
+def test_a_corner_is_infeasible_there_and_feasible_elsewhere(tmp_path, run_cli):
+    """A polyline with a 45 deg corner at t = 20 s (0.4 m legs at 2 cm/s), the stroke steered by
+    a varying offset: infeasible, but only within 3 s of the corner (measured: 19.15-20.44 s,
+    14.9 mm at 20.19 s); the legs are followed within tolerance; the closest path's tail is
+    inside the stall bounds and the fish swims forwards."""
+    f = write_problem(tmp_path, """
+        horizon_s: 40
+        initial_state: free
+        path: {type: waypoints, fit: linear,
+               points: [[0, 0, 0], [20, 0.4, 0], [40, 0.683, 0.283]]}
+        tail:
+          stall_deg: 30
+          law: {type: sinusoid, offset_deg: varying, amplitude_deg: free, frequency_hz: 1.0,
+                phase_deg: free, knot_spacing_s: 2}
+    """)
+    out = tmp_path / "o"
+    code, stdout, err = run_cli("solve", f, "--out", out, "--no-plots")
+    assert code == 0, err
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "infeasible" and s["resimulation_ok"]
+    spans = s["outside_tolerance"]
+    assert spans and all(abs(sp["t_start_s"] - 20) < 3 and abs(sp["t_end_s"] - 20) < 3
+                         for sp in spans), spans
+    assert abs(s["time_of_max_deviation_s"] - 20.0) < 3.0
+    lo, hi = s["tail"]["range_deg"]
+    assert -30.0 - 1e-3 <= lo and hi <= 30.0 + 1e-3
+    assert s["min_v_cx_m_s"] >= -1e-9

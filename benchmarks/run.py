@@ -1,0 +1,328 @@
+"""fishocp benchmark: the tool's formulations against the straightforward ones, side by side.
+
+Run from the repository root (after the README's install):
+
+    .venv/bin/python benchmarks/run.py            # writes results/benchmarks.md
+
+Every comparison is made in one run on one machine, so the ratios are what to read (absolute
+times on shared 2-core machines vary by tens of percent from run to run).
+
+1. **NLP** of ``circle.yaml`` at horizons of 10, 20 and 40 s (one grid at the problem's
+   ``method.intervals_per_s``, no refinement): the tool (fishocp.ocp: one interval Function
+   mapped over the grid, expanded to SX, scaled variables, the tool's path-following guess,
+   its Ipopt options) against a baseline written the straightforward way: CasADi ``Opti``, the
+   same model Functions, the same grid and collocation matrices, the equations added in Python
+   loops, Ipopt's defaults, started from the desired positions with everything else zero.
+   Build time (NLP and solver), solve time, Ipopt iterations, time per iteration; and the
+   optimal deviation cost of both, which must agree when both converge (the same NLP).
+   Optionally (``--jit``) the tool's 10 s NLP with CasADi's JIT (C code compiled with gcc -O1).
+2. **Direct simulation** of the 60 s Fig. 3 run: fishocp.simulate (CVODES through CasADi,
+   RHS as a compiled SX graph) against ``scipy.integrate.solve_ivp`` (DOP853) of the same
+   equations (the model's CasADi Function called from Python), both measured against a
+   reference at tight tolerances; solve_ivp's rtol is tightened until it is at least as
+   accurate as the tool.
+3. **CLI end to end**: ``fishocp check`` and ``fishocp solve`` on circle.yaml in a fresh
+   process (interpreter start and imports included).
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import casadi as ca  # noqa: E402
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+
+from fishocp import guess as G  # noqa: E402
+from fishocp.model import FishModel  # noqa: E402
+from fishocp.ocp import (BOX_FACTOR, IPOPT_SUCCESS, SIN_PARAMS, Transcription,  # noqa: E402
+                         build_solver, solve_nlp)
+from fishocp.params import FishParams  # noqa: E402
+from fishocp.problem import FREE, load_problem  # noqa: E402
+from fishocp.simulate import simulate  # noqa: E402
+from fishocp.solve import build_ocp, grid_for  # noqa: E402
+from fishocp.tail import Sinusoid  # noqa: E402
+
+FIG3 = Sinusoid(math.radians(-9.5), math.radians(15.5), 1.0)   # the paper's Fig. 3 law
+
+
+# ============================================================================ 1. the NLP
+def circle_ocp(problem_file: Path, horizon: float):
+    problem = load_problem(problem_file)
+    problem = dataclasses.replace(problem, horizon_s=horizon)
+    ocp = build_ocp(problem)
+    return problem, ocp, grid_for(ocp, problem.method)
+
+
+def tool_nlp(ocp, grid, casadi_options=None) -> dict:
+    t0 = time.perf_counter()
+    tr = Transcription(ocp, grid)
+    solver = build_solver(tr, casadi_options=casadi_options)
+    build = time.perf_counter() - t0
+    sol = solve_nlp(tr, G.path_following_guess(tr), solver=solver)
+    return {"build_s": build, "solve_s": sol.time_s, "iterations": sol.iterations,
+            "status": sol.status, "success": sol.success, "cost": sol.cost_deviation,
+            "variables": tr.nw}
+
+
+def baseline_nlp(ocp, grid) -> dict:
+    """The straightforward formulation: Opti, Python loops, Ipopt defaults, naive guess."""
+    t_build = time.perf_counter()
+    m, cl = ocp.model, grid.colloc
+    N, d = grid.intervals, grid.degree
+    t0 = -ocp.lead_in
+    h = (ocp.horizon - t0) / N
+    opti = ca.Opti()
+    X = opti.variable(6, N * (d + 1) + 1)
+    p = opti.variable(4)
+    law = ocp.law
+    for i, name in enumerate(SIN_PARAMS):            # fixed parameters are fixed
+        v = getattr(law, name)
+        if v != FREE:
+            opti.subject_to(p[i] == v)
+    cost = 0
+    for k in range(N):
+        for j in range(1, d + 1):
+            c = k * (d + 1) + j
+            tj = t0 + (k + cl.tau[j]) * h
+            xp = sum(cl.C[r, j] * X[:, k * (d + 1) + r] for r in range(d + 1)) / h
+            x = X[:, c]
+            th, _, thdd = Sinusoid.expr(tj, p[0], p[1], p[2], p[3])
+            vel, acc = x[3:6], xp[3:6]
+            g = m.g(vel, acc)
+            opti.subject_to(xp[0] == ca.cos(x[2]) * x[3] - ca.sin(x[2]) * x[4])
+            opti.subject_to(xp[1] == ca.sin(x[2]) * x[3] + ca.cos(x[2]) * x[4])
+            opti.subject_to(xp[2] == x[5])
+            opti.subject_to(g[0] == thdd * ca.sin(th))
+            opti.subject_to(g[1] == thdd * ca.cos(th))
+            opti.subject_to(m.residual_26(vel, acc, thdd) == 0)
+            if tj >= 0:
+                ref = ocp.path(np.array([tj]))
+                cost += cl.B[j] * h * ((x[0] - ref.X[0]) ** 2 + (x[1] - ref.Y[0]) ** 2) / (
+                    ocp.tolerance ** 2 * ocp.horizon)
+        opti.subject_to(X[:, (k + 1) * (d + 1)] ==
+                        sum(cl.D[r] * X[:, k * (d + 1) + r] for r in range(d + 1)))
+    opti.subject_to(opti.bounded(ocp.stall[0], p[0] - p[1], ocp.stall[1]))
+    opti.subject_to(opti.bounded(ocp.stall[0], p[0] + p[1], ocp.stall[1]))
+    opti.subject_to(p[1] >= 0)
+    if ocp.max_rate is not None:
+        opti.subject_to(p[1] * 2 * math.pi * p[2] <= ocp.max_rate)
+    if ocp.forward_only:
+        opti.subject_to(X[3, :] >= 0)
+    env = ocp.swim_envelope                # the same velocity box and lead-in start as the tool
+    for i in range(3):
+        opti.subject_to(opti.bounded(-BOX_FACTOR * env[i], X[3 + i, :], BOX_FACTOR * env[i]))
+        opti.subject_to(opti.bounded(-env[i], X[3 + i, 0], env[i]))
+    opti.minimize(cost)
+    t_pts = np.concatenate([t0 + (k + cl.tau) * h for k in range(N)] + [[ocp.horizon]])
+    ref = ocp.path(np.maximum(t_pts, 0.0))
+    opti.set_initial(X[0, :], ref.X)
+    opti.set_initial(X[1, :], ref.Y)
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes"})
+    build = time.perf_counter() - t_build
+    t_solve = time.perf_counter()
+    try:
+        sol = opti.solve()
+        stats, cost_v = sol.stats(), float(sol.value(cost))
+    except RuntimeError:
+        stats = opti.stats()
+        cost_v = float(opti.debug.value(cost))
+    solve = time.perf_counter() - t_solve
+    status = stats.get("return_status", "unknown")
+    return {"build_s": build, "solve_s": solve, "iterations": int(stats.get("iter_count", 0)),
+            "status": status, "success": status in IPOPT_SUCCESS, "cost": cost_v,
+            "variables": int(opti.nx)}
+
+
+# ============================================================================ 2. simulation
+def simulation(seconds: float) -> dict:
+    model = FishModel(FishParams())
+    t = np.linspace(0.0, seconds, int(round(seconds * 100)) + 1)
+    x0 = np.zeros(6)
+    ref = simulate(model, FIG3, x0, t, rtol=1e-13, atol=1e-15)
+    t1 = time.perf_counter()
+    tool = simulate(model, FIG3, x0, t)
+    tool_s = time.perf_counter() - t1
+    err_tool = float(np.max(np.hypot(*(tool.x[:, :2] - ref.x[:, :2]).T)))
+
+    from scipy.integrate import solve_ivp
+    f = model.f
+
+    def rhs(tt, x):
+        return np.array(f(x, FIG3.theta(tt), FIG3.theta_ddot(tt))).ravel()
+
+    rows = []
+    for rtol in (1e-8, 1e-9, 1e-10, 1e-11, 1e-12):
+        t1 = time.perf_counter()
+        r = solve_ivp(rhs, (t[0], t[-1]), x0, method="DOP853", t_eval=t, rtol=rtol,
+                      atol=rtol * 1e-2)
+        el = time.perf_counter() - t1
+        err = float(np.max(np.hypot(*(r.y[:2].T - ref.x[:, :2]).T)))
+        rows.append({"rtol": rtol, "time_s": el, "error_m": err, "nfev": int(r.nfev)})
+        if err <= err_tool:
+            break
+    match = rows[-1]
+    return {"seconds": seconds, "tool_s": tool_s, "tool_error_m": err_tool,
+            "scipy": rows, "scipy_match": match, "same_accuracy": match["error_m"] <= err_tool,
+            "ratio": match["time_s"] / tool_s}
+
+
+# ============================================================================ 3. CLI
+def cli(problem_file: Path) -> dict:
+    exe = [sys.executable, "-m", "fishocp"]
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for cmd in (["check", str(problem_file)],
+                    ["solve", str(problem_file), "--out", str(Path(tmp) / "solve")]):
+            t1 = time.perf_counter()
+            r = subprocess.run(exe + cmd, capture_output=True, text=True, cwd=ROOT)
+            out[cmd[0]] = {"time_s": time.perf_counter() - t1, "exit": r.returncode}
+    return out
+
+
+# ============================================================================ report
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f"{platform.system()} {platform.machine()}, {os.cpu_count()} CPUs ({cpu}); "
+            f"Python {platform.python_version()}, casadi {ca.__version__}, numpy "
+            f"{np.__version__}, scipy {scipy.__version__}")
+
+
+def fmt(v, spec=".3g"):
+    return "-" if v is None else format(v, spec)
+
+
+def report(res: dict, command: str) -> str:
+    L = ["# fishocp benchmarks", "",
+         f"Command: `{command}`  ", f"Machine: {res['machine']}  ",
+         f"Date: {res['date']}", "",
+         "Ratios are from this one run; absolute times on shared machines vary.", "",
+         "## NLP: circle.yaml-like problems (sinusoid law, offset/amplitude/phase free, "
+         "initial state free)", "",
+         "| horizon [s] | formulation | variables | build [s] | solve [s] | iterations | "
+         "time/iteration [ms] | Ipopt status | deviation cost |",
+         "|---|---|---|---|---|---|---|---|---|"]
+    for row in res["nlp"]:
+        for name in ("tool", "baseline", "tool_jit"):
+            r = row.get(name)
+            if r is None:
+                continue
+            per = 1000 * r["solve_s"] / max(r["iterations"], 1)
+            L.append(f"| {row['horizon']:g} | {name.replace('_', ' + ')} | {r['variables']} | "
+                     f"{r['build_s']:.2f} | {r['solve_s']:.2f} | {r['iterations']} | {per:.1f} | "
+                     f"{r['status']} | {r['cost']:.6g} |")
+    L += ["", "| ratio | value | target |", "|---|---|---|"]
+    for k, v in res["ratios"].items():
+        L.append(f"| {k} | {fmt(v[0])} | {v[1]} |")
+    s = res.get("sim")
+    if s:
+        m = s["scipy_match"]
+        L += ["", f"## Direct simulation: Fig. 3 law, {s['seconds']:g} s from rest", "",
+              "| integrator | rtol | time [s] | max position error vs reference [m] |",
+              "|---|---|---|---|",
+              f"| fishocp (CVODES BDF via CasADi) | 1e-10 | {s['tool_s']:.3f} | "
+              f"{s['tool_error_m']:.2e} |"]
+        for r in s["scipy"]:
+            L.append(f"| scipy solve_ivp DOP853 | {r['rtol']:.0e} | {r['time_s']:.3f} | "
+                     f"{r['error_m']:.2e} |")
+        L += ["", f"Same accuracy: solve_ivp at rtol {m['rtol']:.0e} "
+              f"({'as accurate' if s['same_accuracy'] else 'NOT as accurate even at the tightest'}"
+              f"); speed ratio {s['ratio']:.1f}x (reference: CVODES at rtol 1e-13)."]
+    c = res.get("cli")
+    if c:
+        L += ["", "## CLI end to end (fresh process, circle.yaml)", "",
+              "| command | wall time [s] | exit code |", "|---|---|---|"]
+        for k, v in c.items():
+            L.append(f"| fishocp {k} problems/circle.yaml | {v['time_s']:.2f} | {v['exit']} |")
+    return "\n".join(L) + "\n"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problem", type=Path, default=ROOT / "problems" / "circle.yaml")
+    ap.add_argument("--horizons", type=float, nargs="+", default=[10.0, 20.0, 40.0])
+    ap.add_argument("--sim-seconds", type=float, default=60.0)
+    ap.add_argument("--no-baseline", action="store_true", help="skip the Opti baseline")
+    ap.add_argument("--no-cli", action="store_true", help="skip the CLI timings")
+    ap.add_argument("--jit", action="store_true", help="also time the tool's NLP with CasADi JIT")
+    ap.add_argument("--out", type=Path, default=ROOT / "results" / "benchmarks.md")
+    args = ap.parse_args(argv)
+    res = {"machine": machine(), "date": time.strftime("%Y-%m-%d"), "nlp": []}
+    for H in args.horizons:
+        _, ocp, grid = circle_ocp(args.problem, H)
+        row = {"horizon": H, "intervals": grid.intervals}
+        print(f"horizon {H:g} s: tool ...", file=sys.stderr, flush=True)
+        row["tool"] = tool_nlp(ocp, grid)
+        if not args.no_baseline:
+            print(f"horizon {H:g} s: baseline ...", file=sys.stderr, flush=True)
+            row["baseline"] = baseline_nlp(ocp, grid)
+        if args.jit and H == args.horizons[0]:
+            print(f"horizon {H:g} s: tool + jit ...", file=sys.stderr, flush=True)
+            row["tool_jit"] = tool_nlp(ocp, grid, {"jit": True, "compiler": "shell",
+                                                   "jit_options": {"flags": ["-O1"]}})
+        res["nlp"].append(row)
+    res["ratios"] = ratios(res["nlp"])
+    if args.sim_seconds > 0:
+        print("simulation ...", file=sys.stderr, flush=True)
+        res["sim"] = simulation(args.sim_seconds)
+        res["ratios"]["simulation: solve_ivp time / tool time (same accuracy)"] = (
+            res["sim"]["ratio"] if res["sim"]["same_accuracy"] else None, ">= 30")
+    if not args.no_cli:
+        print("CLI ...", file=sys.stderr, flush=True)
+        res["cli"] = cli(args.problem)
+    text = report(res, "python benchmarks/run.py " + " ".join(argv if argv is not None
+                                                                else sys.argv[1:]))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, args.out)
+    print(text)
+    return 0
+
+
+def ratios(nlp: list) -> dict:
+    """(value, target) of each ratio the issue sets; None where a side did not converge."""
+    out = {}
+    first = nlp[0]
+    b, t = first.get("baseline"), first["tool"]
+    if b is not None:
+        both = b["success"] and t["success"]
+        out[f"NLP {first['horizon']:g} s: baseline solve / tool solve"] = (
+            b["solve_s"] / t["solve_s"] if both else None, ">= 10")
+        out[f"NLP {first['horizon']:g} s: baseline (build + solve) / tool (build + solve)"] = (
+            (b["solve_s"] + b["build_s"]) / (t["solve_s"] + t["build_s"]) if both else None, "-")
+    per = [r["tool"]["solve_s"] / max(r["tool"]["iterations"], 1) for r in nlp]
+    for (r0, p0), (r1, p1) in zip(zip(nlp, per), zip(nlp[1:], per[1:])):
+        doublings = math.log2(r1["horizon"] / r0["horizon"])
+        out[f"tool time/iteration {r1['horizon']:g} s vs {r0['horizon']:g} s, per doubling"] = (
+            (p1 / p0) ** (1 / doublings) if doublings > 0 else None, "<= 2.2")
+        out[f"tool iterations {r1['horizon']:g} s / {r0['horizon']:g} s"] = (
+            r1["tool"]["iterations"] / max(r0["tool"]["iterations"], 1), "~ 1")
+    if "tool_jit" in first:
+        j = first["tool_jit"]
+        out["jit: tool solve / jit solve"] = (t["solve_s"] / j["solve_s"], "-")
+        out["jit: compile (build) time / solve time saved"] = (
+            (j["build_s"] - t["build_s"]) / max(t["solve_s"] - j["solve_s"], 1e-9), "< 1 pays off")
+    return out
+
+
+if __name__ == "__main__":
+    sys.exit(main())
