@@ -56,6 +56,10 @@ def steady_circle(t, x, *, period_s: float | None = None, settle_fraction: float
     }
 
 
+LOMB_SCARGLE_SAMPLES = 2000  # samples the periodogram sees (the least-squares fit sees all)
+LOMB_SCARGLE_CHUNK = 2e6     # frequencies x samples per periodogram call (16 MB per array)
+
+
 def fit_sinusoid(t, y, *, frequency: float | None = None, mask=None) -> dict:
     """Least-squares fit y ≈ y0 + A sin(2π f t + φ).
 
@@ -80,9 +84,15 @@ def fit_sinusoid(t, y, *, frequency: float | None = None, mask=None) -> dict:
         from scipy.signal import lombscargle
 
         span = t[-1] - t[0]
-        nyq = 0.5 / np.median(np.diff(t))
+        # the periodogram only starts the fit: on at most LOMB_SCARGLE_SAMPLES samples (scipy
+        # builds frequencies x samples arrays: 3.9 GB for a 171 s path at 100 Hz), in chunks
+        sub = np.unique(np.linspace(0, len(t) - 1, min(len(t), LOMB_SCARGLE_SAMPLES)).astype(int))
+        ts, ys = t[sub], y[sub] - y[sub].mean()
+        nyq = 0.5 / np.median(np.diff(ts))
         freqs = np.arange(max(1.0 / span, 0.05), min(nyq, 20.0), 0.1 / span)
-        power = lombscargle(t, y - y.mean(), 2 * math.pi * freqs)
+        step = max(1, int(LOMB_SCARGLE_CHUNK // len(ts)))
+        power = np.concatenate([lombscargle(ts, ys, 2 * math.pi * freqs[i:i + step])
+                                for i in range(0, len(freqs), step)])
         f0 = freqs[np.argmax(power)]
         res = least_squares(lambda p: linear(p[0])[1], [f0], x_scale=[f0],
                             bounds=([f0 * 0.9], [f0 * 1.1]))

@@ -36,9 +36,9 @@ from .errors import ProblemError
 ACTIVE_TOL = 1e-6   # a bound counts as active within this fraction of its scale
 #: memory per NLP variable [bytes] while Ipopt runs, for the refusal before building: measured
 #: 31 kB (1.6 GB resident, 52,872 variables, a figure-eight at 20 intervals/s), with a margin.
-#: MUMPS's fill-in can be far larger (23.6 GB for 83,336 variables of another figure-eight), so
-#: :func:`limit_memory` also caps the address space: an allocation beyond it fails inside
-#: Ipopt (undecided) instead of the kernel killing the process.
+#: The estimate cannot see everything a run allocates (a periodogram of the cross-check once
+#: took 17.5 GB, and the kernel killed a run at 23.6 GB), so :func:`limit_memory` also caps the
+#: address space: an allocation beyond it fails (undecided) instead of the process being killed.
 BYTES_PER_VARIABLE = 40e3
 MEMORY_FRACTION = 0.85     # address-space cap, as a fraction of physical memory
 #: Ipopt options for a warm start from a coarser grid's solution: keep the start where it is
