@@ -68,7 +68,13 @@ def circle_ocp(problem_file: Path, horizon: float):
 def tool_nlp(ocp, grid, casadi_options=None) -> dict:
     t0 = time.perf_counter()
     tr = Transcription(ocp, grid)
-    solver = build_solver(tr, casadi_options=casadi_options)
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory() as tmp:      # CasADi's JIT writes its C files to "."
+        os.chdir(tmp)
+        try:
+            solver = build_solver(tr, casadi_options=casadi_options)
+        finally:
+            os.chdir(here)
     build = time.perf_counter() - t0
     sol = solve_nlp(tr, G.path_following_guess(tr), solver=solver)
     return {"build_s": build, "solve_s": sol.time_s, "iterations": sol.iterations,
@@ -262,7 +268,9 @@ def main(argv=None) -> int:
     ap.add_argument("--sim-seconds", type=float, default=60.0)
     ap.add_argument("--no-baseline", action="store_true", help="skip the Opti baseline")
     ap.add_argument("--no-cli", action="store_true", help="skip the CLI timings")
-    ap.add_argument("--jit", action="store_true", help="also time the tool's NLP with CasADi JIT")
+    ap.add_argument("--jit", action="store_true",
+                    help="also time the tool's first NLP with CasADi's JIT (gcc -O1); slow: "
+                         "the 10 s NLP is 18 MB of C, compiled for over 3 minutes")
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "benchmarks.md")
     args = ap.parse_args(argv)
     res = {"machine": machine(), "date": time.strftime("%Y-%m-%d"), "nlp": []}

@@ -173,7 +173,8 @@ def _solve_or_check(args, problem, out, plots) -> int:
         from .solve import NotSolved, solve_problem
 
         try:
-            rep = solve_problem(problem, verbose=args.verbose, progress=args.verbose)
+            rep = solve_problem(problem, verbose=args.verbose, progress=args.verbose,
+                                with_crosscheck=False)
         except NotSolved as exc:
             print(_verdict_line(problem, exc.summary))
             return EXIT_UNDECIDED

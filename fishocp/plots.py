@@ -176,6 +176,6 @@ def save_solution_figures(rep, problem, folder):
         ax.grid(alpha=0.3)
     law = rep.summary["tail"]["law"]
     sub = law_text(law)
-    fig.suptitle(f"{problem.name}: tail profile, {sub}")
+    fig.suptitle(f"{problem.name}: tail profile, {sub}", fontsize=10)
     fig.tight_layout()
     save(fig, folder / "tail.png")

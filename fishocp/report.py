@@ -45,9 +45,12 @@ def write_report(result_dir: Path) -> Path:
                               f"re-simulated within {e['export_resimulation_error_m'] * 1000:.3f} mm"))
         cc = s.get("crosscheck", {}).get("desired_path")
         if cc:
-            lines += ["", "## The paper's closed-form method on the same path", "",
-                      f"feasible by the paper's method: {cc['feasible_by_paper_method']} "
-                      f"({'; '.join(cc['failed_conditions']) or 'no condition failed'})."]
+            lines += ["", "## The paper's closed-form method on the same path", ""]
+            if "feasible_by_paper_method" in cc:
+                lines.append(f"feasible by the paper's method: {cc['feasible_by_paper_method']} "
+                             f"({'; '.join(cc['failed_conditions']) or 'no condition failed'}).")
+            else:     # the method itself failed (e.g. its integration at a path's corner)
+                lines.append(f"the method failed: {cc.get('message', cc.get('status'))}.")
     else:
         lines += ["## Summary", "", "```json", json.dumps({k: v for k, v in s.items()
                                                           if k not in ("fish", "coefficients")},

@@ -180,7 +180,11 @@ def solve_transcription(ocp: OcpProblem, grid: Grid, options, *, verbose=False, 
     return tr, sol
 
 
-def solve_problem(problem: Problem, *, verbose=False, progress=True) -> SolveReport:
+def solve_problem(problem: Problem, *, verbose=False, progress=True,
+                  with_crosscheck=True) -> SolveReport:
+    """Solve, re-simulate, refine, decide; ``with_crosscheck`` runs the closed-form method on
+    the desired and the closest path too (`fishocp check` skips it: 2.4 of its 4.9 s on
+    circle.yaml, for files it does not write)."""
     ocp = build_ocp(problem)
     method = problem.method
     t = output_grid(problem.horizon_s, problem.rate_hz)
@@ -226,7 +230,7 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True) -> SolveRep
     dev = np.hypot(sample["x"][:, 0] - desired.X, sample["x"][:, 1] - desired.Y)
     rep = SolveReport("undecided", "", tr, sol, t, sample, desired, dev, resim, err, grids)
     _verdict(rep, problem)
-    if sol.success:
+    if sol.success and with_crosscheck:
         rep.crosscheck = crosscheck(rep, problem)
     rep.summary = _summary(rep, problem)
     return rep

@@ -131,3 +131,17 @@ def test_report_page(solved, tmp_path, run_cli):
     code, out, _ = run_cli("report", res)
     text = (res / "report.md").read_text()
     assert code == 0 and "**feasible**" in text and "servo export" in text
+
+
+def test_report_when_the_closed_form_cross_check_failed(tmp_path, run_cli):
+    """corner.yaml's closed-form cross-check fails (its integration of (27) stops at the
+    corner): the report says so instead of failing."""
+    import shutil
+    from conftest import ROOT
+    d = tmp_path / "corner"
+    shutil.copytree(ROOT / "results" / "corner", d)
+    assert json.loads((d / "summary.json").read_text())["crosscheck"]["desired_path"][
+        "status"] == "failed"
+    code, _, err = run_cli("report", d)
+    assert code == 0, err
+    assert "the method failed" in (d / "report.md").read_text()
