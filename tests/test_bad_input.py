@@ -109,6 +109,13 @@ CASES: dict[str, list[tuple[str, str, str]]] = {
         ("unknown", "path: {type: lemniscate, size: 0.3, period_s: 60, lobes: 3}\n",
          "path.lobes"),
     ],
+    "path figure_eight": [
+        ("type", "path: {type: figure_eight, radius: r, speed: 0.02}\n", "path.radius"),
+        ("range", "path: {type: figure_eight, radius: 0.3, speed: -0.02}\n", "path.speed"),
+        ("missing", "path: {type: figure_eight, speed: 0.02}\n", "path.radius"),
+        ("unknown", "path: {type: figure_eight, radius: 0.3, speed: 0.02, period_s: 60}\n",
+         "path.period_s"),
+    ],
     "path waypoints": [
         ("type", "path: {type: waypoints, points: 5}\n", "path.points"),
         ("range", "path: {type: waypoints, points: [[0, 0, 0], [1, 1, 0], [1, 2, 0], "
@@ -291,7 +298,7 @@ VALID = {
     "output.rate_hz": "output: {rate_hz: 20}\n",
     "path.type": CIRCLE,
     "path.center": "path: {type: lemniscate, center: [0.1, 0.2], size: 0.3, period_s: 60}\n",
-    "path.radius": CIRCLE,
+    "path.radius": "path: {type: figure_eight, radius: 0.3, speed: 0.022}\n",
     "path.speed": CIRCLE,
     "path.direction": "path: {type: circle, radius: 0.3, speed: 0.02, direction: cw}\n",
     "path.start_angle_deg": "path: {type: circle, radius: 0.3, speed: 0.02, "
