@@ -218,11 +218,12 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
                       **({"presolve": sol.stats["presolve"]} if "presolve" in sol.stats else {})})
         refine = (method["refine"] and sol.success and not err <= 0.1 * problem.tolerance_m
                   and len(grids) <= method["max_refinements"])
-        if refine and not fits_in_memory(ocp, grid_for(ocp, method, factor * 2))[0]:
-            _progress("the refined grid would not fit in memory: not refining", progress)
-            grids[-1]["refinement_skipped"] = fits_in_memory(ocp, grid_for(ocp, method,
-                                                                           factor * 2))[1]
-            refine = False
+        if refine:
+            fits, why = fits_in_memory(ocp, grid_for(ocp, method, factor * 2))
+            if not fits:
+                _progress("the refined grid would not fit in memory: not refining", progress)
+                grids[-1]["refinement_skipped"] = why
+                refine = False
         if not refine:
             break
         _progress(f"re-simulation error {err:.3g} m > tolerance/10: refining the grid", progress)

@@ -89,10 +89,9 @@ class Sinusoid(TailLaw):
 
     @staticmethod
     def expr(t, offset, amplitude, frequency, phase):
-        """(θ, θ̇, θ̈) of (6) for symbolic or numeric arguments."""
-        w = 2.0 * math.pi * frequency
-        s = ca.sin(w * t + phase)
-        return offset + amplitude * s, amplitude * w * ca.cos(w * t + phase), -amplitude * w ** 2 * s
+        """(θ, θ̇, θ̈) of (6) for symbolic or numeric arguments: :func:`modulated_expr` with a
+        constant offset and amplitude."""
+        return modulated_expr(t, (offset, 0.0, 0.0, amplitude, 0.0, 0.0), frequency, phase)
 
     def symbolic(self, t, u):
         th, _, thdd = self.expr(t, u[0], u[1], u[2], u[3])
