@@ -12,6 +12,11 @@ def _row(name, value, unit=""):
     return f"| {name} | {value}{(' ' + unit) if unit else ''} |"
 
 
+def _mm(v, digits: int) -> str:
+    """A length in m as mm, or '-' where there is none (an undecided solve)."""
+    return "-" if v is None or v != v else f"{v * 1000:.{digits}f}"
+
+
 def write_report(result_dir: Path) -> Path:
     result_dir = Path(result_dir)
     f = result_dir / "summary.json"
@@ -21,16 +26,19 @@ def write_report(result_dir: Path) -> Path:
     lines = [f"# fishocp result: {s.get('problem')}", "",
              f"Command: `fishocp {s.get('command')}` on `{s.get('problem_file')}`; fishocp "
              f"{s.get('fishocp_version')}.", ""]
-    if s.get("command") == "solve":
+    if s.get("command") == "solve" and "limits" not in s:       # refused or out of memory
+        lines += ["## Verdict", "", f"**{s['status']}**: {s['message']} "
+                  f"(solver: {s['solver']['status']})"]
+    elif s.get("command") == "solve":
         lim = s["limits"]
         law = s["tail"]["law"]
         lines += ["## Verdict", "", f"**{s['status']}**: {s['message']}", "",
                   "| quantity | value |", "|---|---|",
-                  _row("max deviation from the desired path", f"{s['max_deviation_m'] * 1000:.2f}", "mm"),
-                  _row("RMS deviation", f"{s['rms_deviation_m'] * 1000:.2f}", "mm"),
+                  _row("max deviation from the desired path", _mm(s["max_deviation_m"], 2), "mm"),
+                  _row("RMS deviation", _mm(s["rms_deviation_m"], 2), "mm"),
                   _row("tolerance", f"{s['tolerance_m'] * 1000:.1f}", "mm"),
                   _row("re-simulation error (collocated vs integrated)",
-                       f"{s['resimulation_error_m'] * 1000:.3f}", "mm"),
+                       _mm(s["resimulation_error_m"], 3), "mm"),
                   _row("Ipopt", f"{s['solver']['status']}, {s['solver']['iterations']} iterations, "
                        f"{s['solver']['time_s']:.2f} s"),
                   _row("stall bounds", f"{lim['stall_deg'][0]:g} ... {lim['stall_deg'][1]:g}", "deg"),

@@ -3,6 +3,7 @@ computes, and writes one result folder atomically.  They return the summary dict
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,17 @@ from .problem import Problem
 from .results import staged_dir, write_json
 from .simulate import output_grid, simulate
 from .tail import Sinusoid
+
+
+@contextmanager
+def _result_dir(out: Path):
+    """A staged result folder (moved into place only when complete) whose report.md, the
+    one-page view of its summary.json, is written last."""
+    from .report import write_report
+
+    with staged_dir(out) as tmp:
+        yield tmp
+        write_report(tmp)
 
 TRAJECTORY_HEADER = ["t", "X", "Y", "psi", "v_cx", "v_cy", "omega_z", "theta", "theta_ddot"]
 PATH_HEADER = ["t", "X", "Y", "X_dot", "Y_dot", "X_ddot", "Y_ddot"]
@@ -47,7 +59,7 @@ def run_simulate(problem: Problem, out: Path, *, plots: bool = True) -> dict:
             summary["steady_circle_note"] = ("the motion did not settle into a circle over the "
                                              "horizon (radial residual or arc too small)")
         summary["max_abs_theta_deg"] = float(np.degrees(np.abs(sim.theta).max()))
-    with staged_dir(out) as tmp:
+    with _result_dir(out) as tmp:
         write_csv(tmp / "trajectory.csv", TRAJECTORY_HEADER,
                   [t, *sim.x.T, sim.theta, sim.theta_ddot])
         if sim.success:
@@ -138,7 +150,7 @@ def run_inverse(problem: Problem, out: Path, *, plots: bool = True) -> dict:
             "frequency_rule_samples_against_sgn_g2":
                 b.diagnostics["branch"]["samples_where_rules_disagree"],
         }
-    with staged_dir(out) as tmp:
+    with _result_dir(out) as tmp:
         write_csv(tmp / "inverse.csv", INVERSE_HEADER,
                   [t, inv.X, inv.Y, inv.psi, inv.omega_z, inv.theta, inv.theta_ddot,
                    inv.consistency])
@@ -163,11 +175,11 @@ def run_solve(problem: Problem, out: Path, *, plots: bool = True,
     try:
         rep = solve_problem(problem, verbose=verbose)
     except NotSolved as exc:           # undecided without a solution: the summary says why
-        with staged_dir(out) as tmp:
+        with _result_dir(out) as tmp:
             write_json(tmp / "summary.json", exc.summary)
         return exc.summary, None
     s = rep.sample
-    with staged_dir(out) as tmp:
+    with _result_dir(out) as tmp:
         write_csv(tmp / "solution.csv", SOLUTION_HEADER,
                   [rep.t, s["x"][:, 0], s["x"][:, 1], rep.desired.X, rep.desired.Y,
                    *s["x"][:, 2:].T, s["theta"], s["theta_dot"], s["theta_ddot"],

@@ -61,8 +61,8 @@ def test_nan_in_the_model_is_undecided_exit_3(tmp_path, run_cli, monkeypatch):
 
 def test_problem_too_large_for_the_machine_is_undecided_exit_3(tmp_path, run_cli):
     """3600 s at 1000 intervals/s is ~9e7 variables (~3.5 TB): refused before anything is
-    built, undecided, exit 3; the previous results are replaced only by the summary saying so
-    (solve) or left alone (check)."""
+    built, undecided, exit 3; the previous results are replaced only by the summary (and its
+    report) saying so (solve), or left alone (check)."""
     f = write_problem(tmp_path, SHORT.format(horizon=3600,
                                              extra="method: {intervals_per_s: 1000}"))
     code, stdout, err = run_cli("check", f)
@@ -72,7 +72,7 @@ def test_problem_too_large_for_the_machine_is_undecided_exit_3(tmp_path, run_cli
     assert code == 3
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "undecided" and s["solver"]["status"] == "Not_Run_Too_Large"
-    assert sorted(p.name for p in out.iterdir()) == ["summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == ["report.md", "summary.json"]
 
 
 def test_ctrl_c_exits_130_and_keeps_previous_results(tmp_path):
