@@ -5,6 +5,9 @@
 # with its offset and amplitude varying slowly (B-splines, 4 s breakpoints).  The path's
 # curvature flips at the crossing, which no fish can do at once: the question is how closely
 # it can swim the eight, and what the servo must do at the switch.
+# Grid: 20 intervals/s from the start.  At the default 10/s the re-simulation error is 4.0 mm
+# (> tolerance/10) and the refinement to 20/s, warm-started, took 26 + 191 Ipopt iterations
+# (7 min 27 s in all); started cold at 20/s: 139 iterations, 5 min 14 s, the same result.
 name: figure_eight
 horizon_s: 171.4
 initial_state: free
@@ -14,3 +17,4 @@ tail:
   max_rate_deg_s: 200
   law: {type: sinusoid, offset_deg: varying, amplitude_deg: varying, frequency_hz: 1.0,
         phase_deg: free, knot_spacing_s: 4}
+method: {intervals_per_s: 20}
