@@ -144,7 +144,7 @@ def steering_guess(tr: Transcription, p) -> dict:
     if "amplitude" in tr.varying:
         amp = np.clip(A * smooth(v) / max(speed, 1e-9), 0.2 * A, 0.5 * (hi - lo))
     off = np.clip(kappa / k, lo + amp, hi - amp)
-    B = [np.array(b) for b in tr._basis(t)]
+    B = [np.array(b) for b in tr.spline_basis(t)]
     fit = {"offset": off, "amplitude": amp}
     rng = tr.parameter_ranges
     return {n: np.clip(np.linalg.lstsq(B[0], fit[n], rcond=None)[0], *rng[n]) for n in tr.varying}

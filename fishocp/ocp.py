@@ -18,9 +18,9 @@ Decision variables (columns are the interval starts and collocation points, in o
   coefficients of cubic B-splines θ0(t), A(t) with breakpoints every ``knot_spacing`` s
   (:class:`~fishocp.tail.ModulatedSinusoid`).  The spline is linear in its coefficients and
   each coefficient acts on four intervals only, so θ0(t) and its derivatives at the
-  collocation points are sparse constant matrices times the coefficients (a global basis, e.g.
-  an interpolating spline through knot values, made every point depend on every knot, and
-  Ipopt's KKT matrix dense in those columns: 3.7 GB and minutes on a 90 s figure-eight).
+  collocation points are sparse constant matrices times the coefficients (with a global basis,
+  an interpolating spline through knot values, every point depends on every knot; that first
+  version ran 13 CPU-minutes at 3.7 GB on a 90 s figure-eight without finishing).
 
 Equality constraints at every collocation point, with v̇_cx, v̇_cy, ω̇_z the derivatives of
 the collocation polynomials and θ, θ̈ those of the tail the servo executes:
@@ -38,9 +38,9 @@ every collocation point and node (|θ̇| ≤ |θ0'| + |A'| + A·2πf, each sign 
 inequality; likewise |θ̈|).
 
 With ``initial_state: free`` the fish "is already swimming": the grid starts ``lead_in``
-seconds before t = 0 from a free state, and the deviation is scored from t = 0 on only, so the
-state at t = 0 is one the fish reaches by swimming (not an arbitrary, possibly sideways, state
-chosen to fit the first instants).
+seconds before t = 0 from a free state inside the fish's swimming envelope (see BOX_FACTOR),
+and the deviation is scored from t = 0 on only, so the state at t = 0 is one the fish reaches
+by swimming (not an arbitrary, possibly sideways, state chosen to fit the first instants).
 
 Objective: the mean squared distance from the desired path over the horizon, in units of
 ``tolerance_m``², plus, for the free law, 1e-6 × the mean squared jerk in units of
@@ -140,6 +140,26 @@ class OcpProblem:
 
 
 # ============================================================================ how to discretise
+def knot_times(ocp: OcpProblem) -> np.ndarray:
+    """Breakpoints [s] of the varying offset/amplitude B-spline: every ``law.knot_spacing`` s
+    (or closer) over the whole grid, lead-in included; none without a varying parameter."""
+    if not ocp.varying:
+        return np.zeros(0)
+    t0 = -ocp.lead_in
+    nk = max(2, math.ceil((ocp.horizon - t0) / ocp.law.knot_spacing - 1e-9) + 1)
+    return np.linspace(t0, ocp.horizon, nk)
+
+
+def variable_sizes(ocp: OcpProblem, grid: "Grid") -> dict:
+    """Number of NLP variables per block of the layout (the NLP need not be built): body
+    states, free tail chain, jerks, sinusoid parameters, B-spline coefficients."""
+    npts = grid.intervals * (grid.degree + 1) + 1
+    free = ocp.free_tail
+    nk = len(knot_times(ocp))
+    return {"x": NX * npts, "z": (NZ if free else 0) * npts, "jerk": grid.intervals if free else 0,
+            "p": 4, "q": len(ocp.varying) * (nk + 2 if nk else 0)}
+
+
 @dataclass(frozen=True)
 class Grid:
     intervals: int
@@ -171,18 +191,13 @@ class Transcription:
                                        [[ocp.horizon]])
         self.t_colloc = np.concatenate([self.t0 + (k + tau[1:]) * self.h for k in range(N)])
         self.varying = ocp.varying
-        nk = max(2, math.ceil((ocp.horizon - self.t0) / ocp.law.knot_spacing - 1e-9) + 1)
-        self.knots = np.linspace(self.t0, ocp.horizon, nk) if self.varying else np.zeros(0)
+        self.knots = knot_times(ocp)
         self._build()
 
     # ----------------------------------------------------------------- layout
     def _layout(self):
-        nz = NZ if self.ocp.free_tail else 0
-        nj = self.N if self.ocp.free_tail else 0
-        sizes = {"x": NX * self.npts, "z": nz * self.npts, "jerk": nj, "p": 4,
-                 "q": len(self.varying) * self.n_coef}
         off, self.slices = 0, {}
-        for k, n in sizes.items():
+        for k, n in variable_sizes(self.ocp, self.grid).items():
             self.slices[k] = slice(off, off + n)
             off += n
         self.nw = off
@@ -231,7 +246,7 @@ class Transcription:
         return w
 
     # ----------------------------------------------------------------- the tail's envelope
-    def _basis(self, t) -> list:
+    def spline_basis(self, t) -> list:
         """Value, first and second derivative at ``t`` of the B-spline as sparse linear maps
         (len(t) × n_coef) of its coefficients (the spline of ModulatedSinusoid)."""
         nc = self.n_coef
@@ -245,7 +260,7 @@ class Transcription:
     def _envelope(self, P, Q, t):
         """(θ0, θ0', θ0'', A, A', A'') at times ``t`` as a 6 × len(t) expression of the
         sinusoid parameters P and the knot values Q (both SI)."""
-        B = self._basis(np.asarray(t, float)) if self.varying else None
+        B = self.spline_basis(np.asarray(t, float)) if self.varying else None
         rows, nc = [], self.n_coef
         for n in VARYING_ROWS:
             if n in self.varying:

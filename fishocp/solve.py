@@ -27,7 +27,7 @@ import numpy as np
 from . import guess as G
 from .inverse import closed_form_inverse
 from .model import FishModel
-from .ocp import Grid, NlpSolution, OcpProblem, Transcription, solve_nlp
+from .ocp import Grid, NlpSolution, OcpProblem, Transcription, solve_nlp, variable_sizes
 from .paths import SplinePath
 from .problem import FREE, LawSpec, Problem
 from .simulate import SimulationResult, output_grid, simulate
@@ -83,11 +83,7 @@ def machine_memory_bytes() -> float:
 
 def nlp_size(ocp: OcpProblem, grid: Grid) -> int:
     """Number of NLP variables of ``ocp`` on ``grid`` (the Transcription's layout)."""
-    pts = grid.intervals * (grid.degree + 1) + 1
-    n = pts * (6 + (3 if ocp.free_tail else 0)) + (grid.intervals if ocp.free_tail else 0) + 4
-    if ocp.varying:
-        n += len(ocp.varying) * (math.ceil((ocp.horizon + ocp.lead_in) / ocp.law.knot_spacing) + 3)
-    return n
+    return sum(variable_sizes(ocp, grid).values())
 
 
 def fits_in_memory(ocp: OcpProblem, grid: Grid) -> tuple[bool, str]:

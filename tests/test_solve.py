@@ -55,6 +55,20 @@ tail:
     return load_problem(f), r
 
 
+def sinusoid_circle(tmp_path, radius):
+    """A 6 s circle at 2 cm/s, swum with (6) at 1 Hz, offset, amplitude and phase free."""
+    return write_problem(tmp_path, f"""
+        horizon_s: 6
+        initial_state: free
+        path: {{type: circle, radius: {radius}, speed: 0.02}}
+        tail:
+          stall_deg: 30
+          max_rate_deg_s: 200
+          law: {{type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0,
+                 phase_deg: free}}
+    """)
+
+
 # ----------------------------------------------------------------------------- the model inside
 def test_nlp_constraint_expressions_are_the_direct_model():
     """(16), (17), (18) and (26) as the NLP states them vanish on a simulated trajectory with
@@ -135,16 +149,7 @@ def test_round_trip_recovers_the_tail_law(tmp_path, law_yaml):
 
 
 def test_free_form_is_never_worse_than_the_sinusoid(tmp_path):
-    f = write_problem(tmp_path, """
-        horizon_s: 6
-        initial_state: free
-        path: {type: circle, radius: 0.25, speed: 0.02}
-        tail:
-          stall_deg: 30
-          max_rate_deg_s: 200
-          law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0,
-                phase_deg: free}
-    """)
+    f = sinusoid_circle(tmp_path, 0.25)
     prob = load_problem(f)
     ocp = build_ocp(prob)
     grid = grid_for(ocp, prob.method)
@@ -179,16 +184,7 @@ def test_circle_yaml_recovers_the_paper_stroke(run_cli, tmp_path):
 
 
 def test_too_tight_circle_is_infeasible_with_a_closest_path_within_limits(tmp_path, run_cli):
-    f = write_problem(tmp_path, """
-        horizon_s: 6
-        initial_state: free
-        path: {type: circle, radius: 0.08, speed: 0.02}
-        tail:
-          stall_deg: 30
-          max_rate_deg_s: 200
-          law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0,
-                phase_deg: free}
-    """)
+    f = sinusoid_circle(tmp_path, 0.08)
     rep = solve_problem(load_problem(f), progress=False)
     assert rep.status == "infeasible", rep.message
     s = rep.sample
