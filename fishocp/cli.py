@@ -142,9 +142,10 @@ def _dispatch(args) -> int:
 
 
 def _print_export(meta, where):
-    line = (f"servo export: {meta['frames']} frames at {meta['rate_hz']:g} Hz, open-loop "
-            f"re-simulation within {meta['export_resimulation_error_m']:.3g} m of the plan "
-            f"-> {where}")
+    verdict = "certified" if meta.get("certified") else "not certified"
+    line = (f"servo export: {meta['frames']} frames at {meta['rate_hz']:g} Hz, {verdict}: "
+            f"re-simulated open loop within {meta['max_deviation_from_path_m']:.3g} m of the "
+            f"desired path ({meta['export_resimulation_error_m']:.3g} m of the plan) -> {where}")
     print(line)
     if "warning" in meta:
         rec = meta.get("recommended_rate_hz")
@@ -159,9 +160,12 @@ def _verdict_line(problem, s) -> str:
     law = s["tail"]["law"]
     if law["type"] == "sinusoid" and (law["free"] or law.get("varying")):
         extra = f"; tail {law_text(law)}"
-    return (f"{problem.name}: {s['status']}: {s['message']}; resimulation error "
-            f"{s['resimulation_error_m']:.3g} m; Ipopt {s['solver']['status']} "
-            f"({s['solver']['iterations']} iterations, {s['solver']['time_s']:.1f} s){extra}")
+    search = s.get("search") or {}
+    n = search.get("solves", 0)
+    work = (f"{search['ipopt_iterations']} Ipopt iterations in {n} solve{'s' * (n != 1)}, "
+            f"{search['ipopt_time_s']:.1f} s" if search else
+            f"Ipopt {s['solver']['status']} ({s['solver']['iterations']} iterations)")
+    return f"{problem.name}: {s['status']}: {s['message']}; {work}{extra}"
 
 
 def _solve_or_check(args, problem, out, plots) -> int:

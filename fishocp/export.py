@@ -1,40 +1,40 @@
-"""Servo angle export a firmware can load, verified by open-loop re-simulation.
+"""Servo angle export a firmware can load, certified by open-loop re-simulation.
 
-The tail profile of a solution (``solution.csv``: θ at the output rate, interpolated by a
-not-a-knot cubic spline, error ~1e-8 rad) is sampled at the servo frame rate.  Frames are
-checked against the stall bounds, the servo speed limit (between consecutive frames) and the
-pulse range of the calibration; a violation is an error naming the time and the limit, unless
+The frames are sampled from the solve's tail law itself (rebuilt from summary.json: the
+sinusoid's parameters, or the B-spline's knots and coefficients; a result folder without them
+falls back to a not-a-knot spline through solution.csv's θ) at the servo frame rate, from
+t = 0 until the first frame at or after the horizon (:mod:`fishocp.servo`).  They are checked
+against the stall bounds, the servo speed limit (between consecutive frames) and the pulse
+range of the calibration; a violation is an error naming the time and the limit, unless
 clipping was asked for, in which case every clipped frame is reported.  (A servo-rate
-violation cannot be clipped away without changing the profile: it is always an error.)
+violation cannot be clipped away without changing the profile: it is always an error.)  When
+`fishocp solve` exports, a violation is never an error (the solve is not lost): frames are
+clipped and the clipping reported.
 
-Verification: the frames are re-simulated with the direct integrator from the solution's state
-at t = 0.  The model's thrust is driven by θ̈, so a zero-order hold (impulsive θ̈) is not a model
-of a servo; the servo is modelled as following a not-a-knot cubic spline through its frames
-(θ̈ continuous), which is what a smoothly interpolating servo loop approximates.  The largest
-distance of the re-simulated path from the planned one is ``export_resimulation_error_m``.
+Verification: the certificate (:func:`fishocp.certificate.certify`) — the frames through the
+servo model (:data:`fishocp.servo.SERVO_MODEL`) re-simulated from the solution's state at
+t = 0 — measured against the *desired path*: ``within_tolerance`` says the executed path stays
+within the tolerance of it, ``max_deviation_from_path_m`` by how much.  The distance from the
+planned path is ``export_resimulation_error_m``.
 
-Sign convention: θ > 0 turns the tail (which points backwards) to the fish's right, i.e. the
-fin counter-clockwise seen from above (eq. (11)); θ = 0 is the tail straight behind the body.
+Sign convention: :data:`fishocp.servo.SIGN_CONVENTION`.
 """
 from __future__ import annotations
 
 import json
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
+from .certificate import certify
 from .csvio import read_table, write_csv
 from .errors import ProblemError
-from .model import FishModel
 from .params import FishParams
 from .results import staged_dir, write_json
-from .simulate import simulate
-from .tail import PiecewiseCubic
-
-SIGN_CONVENTION = ("theta > 0: tail turned counter-clockwise seen from above (towards the "
-                   "fish's right side); theta = 0: tail straight behind the body")
-SERVO_MODEL = "not-a-knot cubic spline through the frames (theta_ddot continuous)"
+from .servo import DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION
+from .tail import ModulatedSinusoid, PiecewiseCubic, Sinusoid
 
 
 def pulse_map(cal: dict | None):
@@ -62,10 +62,10 @@ def load_solution(result_dir: Path) -> tuple[dict, dict]:
     return summary, cols
 
 
-DEFAULT_EXPORT = {"rate_hz": 50.0, "format": ["csv"], "clip": False, "calibration": None}
+DEFAULT_EXPORT = {"rate_hz": DEFAULT_RATE_HZ, "format": ["csv"], "clip": False, "calibration": None}
 
 
-def export_servo(result_dir: Path, *, rate_hz: float = 50.0, formats=("csv",),
+def export_servo(result_dir: Path, *, rate_hz: float = DEFAULT_RATE_HZ, formats=("csv",),
                  calibration: dict | None = None, clip: bool = False,
                  out: Path | None = None) -> dict:
     """`fishocp export`: write the servo files into ``result_dir`` (whose summary.json then
@@ -78,27 +78,66 @@ def export_servo(result_dir: Path, *, rate_hz: float = 50.0, formats=("csv",),
                             formats=formats, calibration=calibration, clip=clip)
 
 
+def law_from_summary(summary: dict, cols: dict):
+    """The tail law of a solve, from its summary.json (``tail.law``); for a result folder that
+    predates it, a not-a-knot spline through solution.csv's θ."""
+    law = (summary.get("tail") or {}).get("law") or {}
+    r = math.radians
+    try:
+        if law.get("type") == "free" and "knots_s" in law:
+            return PiecewiseCubic.from_bspline(law["knots_s"], np.radians(law["coefficients_deg"]),
+                                               "solve")
+        if law.get("type") == "sinusoid" and law.get("varying"):
+            coefs = {}
+            for n in ("offset", "amplitude"):
+                coefs[n] = (np.radians(law[f"{n}_coefficients_deg"]) if n in law["varying"] else
+                            np.full(len(law["knots_s"]) + 2, r(law[f"{n}_deg"])))
+            return ModulatedSinusoid(law["knots_s"], coefs["offset"], coefs["amplitude"],
+                                     law["frequency_hz"], r(law["phase_deg"]))
+        if law.get("type") == "sinusoid":
+            return Sinusoid(r(law["offset_deg"]), r(law["amplitude_deg"]), law["frequency_hz"],
+                            r(law["phase_deg"]))
+    except (KeyError, TypeError, ValueError):
+        pass
+    return PiecewiseCubic(cols["t"], cols["theta"], source="solution.csv")
+
+
 def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float, formats,
-                 calibration: dict | None, clip: bool) -> dict:
-    """Sample, check, verify and write the servo files of the solve in ``result_dir`` into
-    ``folder`` (the two may be the same); with ``record`` update ``folder``/summary.json."""
+                 calibration: dict | None, clip: bool, strict: bool = True,
+                 certificate=None) -> dict:
+    """Sample, check, certify and write the servo files of the solve in ``result_dir`` into
+    ``folder`` (the two may be the same); with ``record`` update ``folder``/summary.json.
+    ``strict`` = False (the export of `fishocp solve`): limit violations are clipped and
+    reported, never errors.  ``certificate``: the solve's own, reused when its frame rate is
+    ``rate_hz`` (the frames written are then exactly those certified)."""
     summary, cols = load_solution(result_dir)
-    if summary.get("status") == "undecided":
+    if summary.get("status") == "undecided" and strict:
         raise ProblemError(result_dir, "status", "the solve was undecided; nothing to export")
-    t_plan = cols["t"]
-    horizon = float(t_plan[-1])
-    source = PiecewiseCubic(t_plan, cols["theta"], source="solution.csv")
-    n = int(math.floor(horizon * rate_hz + 1e-9))
-    t = np.arange(n + 1) / rate_hz
-    theta = np.degrees(source.theta(t))
+    horizon = float(cols["t"][-1])
+    if horizon * rate_hz > MAX_FRAMES:
+        raise ProblemError(result_dir, "--rate", f"{rate_hz:g} Hz over {horizon:g} s is "
+                           f"{horizon * rate_hz:.3g} frames, more than {MAX_FRAMES:,}")
     lim = summary["limits"]
+    if certificate is None or certificate.rate_hz != rate_hz:
+        law = law_from_summary(summary, cols)
+        desired = SimpleNamespace(X=cols["X_desired"], Y=cols["Y_desired"]) \
+            if "X_desired" in cols else SimpleNamespace(X=cols["X"], Y=cols["Y"])
+        deg = lambda v: None if v is None else math.radians(v)     # noqa: E731
+        certificate = certify(FishParams(**summary["fish"]), law, summary["initial_state"],
+                              desired, cols["t"], tolerance=summary["tolerance_m"],
+                              stall=tuple(math.radians(v) for v in lim["stall_deg"]),
+                              max_rate=deg(lim.get("max_rate_deg_s")),
+                              max_accel=deg(lim.get("max_accel_deg_s2")), rate_hz=rate_hz)
+    t = certificate.t_frames
+    theta = np.degrees(certificate.theta_frames)
     lo, hi = lim["stall_deg"]
-    clipped = []
+    clipped, warnings = [], []
+    soft = clip or not strict
 
     def bounded(values, lo, hi, *, name, unit, limit, key):
         """Frames outside [lo, hi]: an error naming the first, or (clip) each one reported."""
         bad = np.nonzero((values < lo - 1e-9) | (values > hi + 1e-9))[0]
-        if bad.size and not clip:
+        if bad.size and not soft:
             i = bad[0]
             raise ProblemError(result_dir, key, f"frame at t = {t[i]:.3f} s: {name} = "
                                f"{values[i]:.3f} {unit} is outside the {limit} [{lo:g}, {hi:g}] "
@@ -113,57 +152,73 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
         over = np.nonzero(rate > lim["max_rate_deg_s"] * (1 + 1e-9))[0]
         if over.size:
             i = over[0]
-            raise ProblemError(result_dir, "export", f"frames at t = {t[i]:.3f}...{t[i + 1]:.3f} s "
-                               f"need {rate[i]:.1f} deg/s > tail.max_rate_deg_s = "
-                               f"{lim['max_rate_deg_s']:g}")
+            msg = (f"frames at t = {t[i]:.3f}...{t[i + 1]:.3f} s need {rate[i]:.1f} deg/s > "
+                   f"tail.max_rate_deg_s = {lim['max_rate_deg_s']:g}")
+            if strict:
+                raise ProblemError(result_dir, "export", msg)
+            warnings.append(msg)
     pulses = None
     f = pulse_map(calibration)
     if f is not None:
         pulses = bounded(f(theta), calibration["min_us"], calibration["max_us"], name="pulse_us",
                          unit="us", limit="pulse range", key="export.calibration")
         pulses = np.rint(pulses).astype(int)
-    err = resimulation_error(summary, cols, t, theta)
     tol = summary["tolerance_m"]
+    sim = certificate.resim
+    err = (float(np.max(np.hypot(sim.x[:, 0] - cols["X"], sim.x[:, 1] - cols["Y"])))
+           if sim.success else math.inf)
+    x0 = np.asarray(summary["initial_state"], float)
     meta = {"rate_hz": rate_hz, "frames": len(t), "t_end_s": float(t[-1]),
             "units": {"t": "s", "theta_deg": "deg", "pulse_us": "microseconds"},
             "sign_convention": SIGN_CONVENTION, "source_problem": summary.get("problem"),
-            "source": "solution.csv", "servo_model": SERVO_MODEL,
+            "source": "tail law of summary.json", "servo_model": SERVO_MODEL,
             "calibration": calibration, "clipped": clipped,
+            "initial_state": {"X_m": x0[0], "Y_m": x0[1], "psi_deg": math.degrees(x0[2]),
+                              "v_cx_m_s": x0[3], "v_cy_m_s": x0[4], "omega_z_rad_s": x0[5]},
+            "starts_from_rest": bool(np.all(np.abs(x0[3:]) < 1e-12)),
+            "certified": bool(certificate.ok and not clipped and not warnings),
+            "certificate": certificate.message,
+            "max_deviation_from_path_m": certificate.max_deviation_m,
             "export_resimulation_error_m": err, "tolerance_m": tol,
-            "within_tolerance": bool(err <= tol)}
-    if not err <= tol:
-        meta["warning"] = (f"the exported frames re-simulate {err:.3g} m from the planned path, "
-                           f"more than the tolerance {tol:g} m")
-        meta["recommended_rate_hz"] = recommend_rate(summary, cols, source, rate_hz, tol)
+            "within_tolerance": certificate.within_tolerance}
+    if not meta["starts_from_rest"]:
+        warnings.append("the frames assume the fish already swimming at the first frame "
+                        "(initial_state in this file), not at rest")
+    if not certificate.within_tolerance:
+        warnings.append(f"the exported frames, re-simulated, leave the desired path by "
+                        f"{certificate.max_deviation_m:.3g} m, more than the tolerance {tol:g} m")
+        if err > tol:
+            meta["recommended_rate_hz"] = recommend_rate(summary, cols, rate_hz, tol)
+    if warnings:
+        meta["warning"] = "; ".join(warnings)
     for fmt in formats:
         write_format(folder, fmt, t, theta, pulses, meta)
     write_json(folder / "servo_meta.json", meta)
     if record:
         s = json.loads((folder / "summary.json").read_text())
         s["export"] = {k: meta[k] for k in ("rate_hz", "frames", "export_resimulation_error_m",
-                                           "within_tolerance", "servo_model", "clipped")}
+                                           "max_deviation_from_path_m", "within_tolerance",
+                                           "certified", "servo_model", "clipped")}
         s["export_resimulation_error_m"] = err
         write_json(folder / "summary.json", s)
     return meta
 
 
-def resimulation_error(summary, cols, t_frames, theta_deg) -> float:
-    """Largest distance [m] between the planned path and the open-loop re-simulation of the
-    frames through the servo model."""
-    law = PiecewiseCubic(t_frames, np.radians(theta_deg), source="servo frames")
-    x0 = np.asarray(summary["initial_state"], float)
-    sim = simulate(FishModel(FishParams(**summary["fish"])), law, x0, cols["t"])
-    if not sim.success:
-        return math.inf
-    return float(np.max(np.hypot(sim.x[:, 0] - cols["X"], sim.x[:, 1] - cols["Y"])))
+def recommend_rate(summary, cols, rate_hz, tol) -> float | None:
+    """The lowest doubling of ``rate_hz`` (up to 32x) whose frames re-simulate within ``tol``
+    of the planned path."""
+    from .model import FishModel
+    from .simulate import simulate
+    from .servo import frames, servo_law
 
-
-def recommend_rate(summary, cols, source, rate_hz, tol) -> float | None:
+    law = law_from_summary(summary, cols)
+    model = FishModel(FishParams(**summary["fish"]))
     r = rate_hz
     for _ in range(5):
         r *= 2
-        t = np.arange(int(math.floor(cols["t"][-1] * r + 1e-9)) + 1) / r
-        if resimulation_error(summary, cols, t, np.degrees(source.theta(t))) <= tol:
+        sim = simulate(model, servo_law(*frames(law, float(cols["t"][-1]), r)),
+                       summary["initial_state"], cols["t"])
+        if sim.success and np.max(np.hypot(sim.x[:, 0] - cols["X"], sim.x[:, 1] - cols["Y"])) <= tol:
             return r
     return None
 

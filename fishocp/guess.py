@@ -28,6 +28,7 @@ import numpy as np
 
 from .ocp import SIN_PARAMS, Transcription
 from .problem import FREE, VARYING
+from .tail import Sinusoid
 
 
 def default_sinusoid(tr: Transcription) -> np.ndarray:
@@ -95,15 +96,9 @@ def path_following_guess(tr: Transcription, p: np.ndarray | None = None) -> np.n
     if p is None:
         p = default_sinusoid(tr)
     coefs = steering_guess(tr, p) if tr.varying else None
-    th0, A, f, ph = p
-    w = 2 * math.pi * f
-    ZS = np.vstack([th0 + A * np.sin(w * t + ph), A * w * np.cos(w * t + ph),
-                    -A * w ** 2 * np.sin(w * t + ph)])
-    lo, hi = ocp.stall
-    ZS[0] = np.clip(ZS[0], lo, hi)
-    tm = tr.t_nodes[:-1] + 0.5 * tr.h
-    jerk = -A * w ** 3 * np.cos(w * tm + ph)
-    return tr.join(XS, ZS, jerk, p, coefs)
+    if ocp.free_tail:
+        coefs = {"theta": tr.fit_theta(Sinusoid(*p))}
+    return tr.join(XS, p, coefs)
 
 
 def steering_map(ocp, offset: float, amplitude: float) -> tuple[float, float]:
@@ -152,20 +147,19 @@ def steering_guess(tr: Transcription, p) -> dict:
 
 def from_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.ndarray:
     """Warm start: the old solution's polynomials sampled at the new grid's points (grid
-    refinement, or a free-form tail started from a sinusoid optimum)."""
-    t = tr_new.t_points
-    s = tr_old.sample(w_old, t)
-    XS = s["x"].T
-    ZS = np.vstack([s["theta"], s["theta_dot"], s["theta_ddot"]])
-    law = tr_old.tail_law(w_old)
-    tm = tr_new.t_nodes[:-1] + 0.5 * tr_new.h
-    eps = 1e-4 * tr_new.h
-    jerk = (law.theta_ddot(tm + eps) - law.theta_ddot(tm - eps)) / (2 * eps)
-    p = tr_old.split(w_old)[3]
-    knots = None
-    if tr_old.ocp.free_tail:
+    refinement, a free-form tail started from a sinusoid optimum, or the minimax problem
+    started from the mean-square optimum); the tail's coefficients copied where the splines
+    are the same, else fitted to the old tail."""
+    XS = tr_old.sample(w_old, tr_new.t_points)["x"].T
+    p = tr_old.split(w_old)[1]
+    coefs = None
+    if tr_new.ocp.free_tail:
+        same = tr_old.ocp.free_tail and np.array_equal(tr_new.knots, tr_old.knots)
+        coefs = {"theta": tr_old.spline_coefs(w_old)["theta"] if same
+                 else tr_new.fit_theta(tr_old.tail_law(w_old))}
+    elif tr_old.ocp.free_tail:
         p = default_sinusoid(tr_new)
     elif tr_new.varying and tr_old.varying:   # same knots (they do not depend on the grid)
         assert np.array_equal(tr_new.knots, tr_old.knots)
-        knots = tr_old.spline_coefs(w_old)
-    return tr_new.join(XS, ZS, jerk, p, knots)
+        coefs = tr_old.spline_coefs(w_old)
+    return tr_new.join(XS, p, coefs)

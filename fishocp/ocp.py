@@ -11,16 +11,20 @@ Three things are kept apart, as in rockit:
 Decision variables (columns are the interval starts and collocation points, in order):
 
 * body states [X, Y, ψ, v_cx, v_cy, ω_z] (fishocp.model's table);
-* for the ``free`` tail law, the tail chain [θ, θ̇, θ̈] with the jerk θ''' constant on each
-  interval, so the collocated θ(t) is a C² piecewise cubic — exactly what the servo is given and
-  what the re-simulation integrates; for the ``sinusoid`` law (6), its parameters
+* for the ``free`` tail law, the coefficients of a clamped cubic B-spline θ(t) whose
+  breakpoints are ``knot_spacing`` s apart *independently of the state grid*
+  (:func:`knot_times`), so that refining the state grid only buys accuracy and converges to
+  one tail; θ(t) is C² (θ̈ continuous, the jerk piecewise constant), exactly what the servo is
+  given and what the re-simulation integrates.  For the ``sinusoid`` law (6), its parameters
   [θ0, A, f, φ], each fixed or free; with the offset and/or amplitude ``varying``, the
   coefficients of cubic B-splines θ0(t), A(t) with breakpoints every ``knot_spacing`` s
-  (:class:`~fishocp.tail.ModulatedSinusoid`).  The spline is linear in its coefficients and
-  each coefficient acts on four intervals only, so θ0(t) and its derivatives at the
+  (:class:`~fishocp.tail.ModulatedSinusoid`).  A spline is linear in its coefficients and
+  each coefficient acts on four intervals only, so θ(t), θ0(t) and their derivatives at the
   collocation points are sparse constant matrices times the coefficients (with a global basis,
   an interpolating spline through knot values, every point depends on every knot; that first
-  version ran 13 CPU-minutes at 3.7 GB on a 90 s figure-eight without finishing).
+  version ran 13 CPU-minutes at 3.7 GB on a 90 s figure-eight without finishing);
+* with ``minimax``, the epigraph variable e >= (deviation / tolerance)² at every scored
+  collocation point.
 
 Equality constraints at every collocation point, with v̇_cx, v̇_cy, ω̇_z the derivatives of
 the collocation polynomials and θ, θ̈ those of the tail the servo executes:
@@ -32,10 +36,17 @@ the collocation polynomials and θ, θ̈ those of the tail the servo executes:
 
 Together these are (13)-(15) rearranged: a trajectory of the direct model satisfies them
 exactly.  Inequalities: the stall bounds on θ, the servo speed |θ̇|, optionally |θ̈|, and
-forward swimming v_cx ≥ 0.  For the sinusoid they are stated on its envelope, which makes them
-exact for (6) (θ0 ± A, A·2πf, A(2πf)²) and, for a varying offset or amplitude, sufficient at
-every collocation point and node (|θ̇| ≤ |θ0'| + |A'| + A·2πf, each sign combination a smooth
-inequality; likewise |θ̈|).
+forward swimming v_cx >= 0.  **The tail limits hold at every instant, not only at the
+collocation points**: for the constant sinusoid they are exact (θ0 ± A, A·2πf, A(2πf)²); for
+the free law and a varying offset or amplitude every limited quantity is a piecewise cubic
+polynomial of time, and the Bernstein coefficients of each piece (at most
+:data:`BERNSTEIN_PIECE_S` long, :func:`~fishocp.tail.bernstein_points`) are bounded — a
+sufficient condition (a cubic lies within the hull of its Bernstein coefficients) that is
+tight to O(piece²).  For a varying offset or amplitude the limited quantities are the
+envelope bounds |θ̇| <= |θ0'| + |A'| + A·2πf (each sign combination a smooth inequality;
+likewise |θ̈|).  The limits are tightened by :data:`LIMIT_BACKOFF` so that Ipopt's
+constraint tolerance and the servo's interpolation of its frames stay inside the true limits,
+which the certificate (:mod:`fishocp.certificate`) checks exactly.
 
 With ``initial_state: free`` the fish "is already swimming": the grid starts ``lead_in``
 seconds before t = 0 from a free state inside the fish's swimming envelope (see BOX_FACTOR),
@@ -45,7 +56,10 @@ by swimming (not an arbitrary, possibly sideways, state chosen to fit the first 
 Objective: the mean squared distance from the desired path over the horizon, in units of
 ``tolerance_m``², plus, for the free law, 1e-6 × the mean squared jerk in units of
 (2πf)³ × (half the stall range): the regularisation is negligible wherever the deviation is
-above ~1e-3 tolerance.
+above ~1e-3 tolerance.  With ``minimax`` the objective is e (the largest squared deviation at
+the collocation points, in tolerance² units) plus :data:`MINIMAX_MS_WEIGHT` × the mean
+square, so that the verdict (a largest deviation) and the optimum agree, and among paths of
+the same largest deviation the closest on average is chosen.
 """
 from __future__ import annotations
 
@@ -61,9 +75,9 @@ from .collocation import Collocation
 from .model import NX, FishModel
 from .paths import Path
 from .problem import FREE, LawSpec
-from .tail import ModulatedSinusoid, PiecewiseCubic, Sinusoid, modulated_expr
+from .tail import (ModulatedSinusoid, PiecewiseCubic, Sinusoid, bernstein_points, bspline_design,
+                   bspline_fit, modulated_expr)
 
-NZ = 3            # tail chain [θ, θ̇, θ̈] of the free law
 SIN_PARAMS = ("offset", "amplitude", "frequency", "phase")
 VARYING_ROWS = {"offset": 0, "amplitude": 3}   # rows of the envelope (θ0, θ0', θ0'', A, A', A'')
 REG_WEIGHT = 1e-6
@@ -75,6 +89,16 @@ REG_WEIGHT = 1e-6
 #: means a state a swimming fish has, not a violent start that 2 s of drag erase.
 BOX_FACTOR = 2.0
 FREQ_BOUNDS_HZ = (0.2, 5.0)
+#: longest piece on which the Bernstein bound of a tail limit is stated [s] (each knot interval
+#: is split into at least two): 0.05 s pieces for the free tail's 0.1 s knots.
+BERNSTEIN_PIECE_S = 0.25
+#: the tail limits the NLP states, tightened from the problem's by these fractions (of half
+#: the stall range, of the rate and of the acceleration limit): above Ipopt's constraint
+#: tolerance, and above what a not-a-knot spline through 50 Hz frames of a 1 Hz, 15° stroke
+#: departs from the plan (θ 2e-7 rad, θ̇ 4e-5 and θ̈ 1.3e-3 of their peaks).
+LIMIT_BACKOFF = {"stall": 2e-5, "rate": 1e-3, "accel": 5e-3}
+#: weight of the mean square in the minimax objective (both in tolerance² units)
+MINIMAX_MS_WEIGHT = 0.05
 
 
 # ============================================================================ what to achieve
@@ -94,6 +118,8 @@ class OcpProblem:
     forward_only: bool = True
     frequency_guess: float = 1.0       # Hz, tail frequency for scales and guesses
     lead_in: float = 0.0               # s of unscored swimming before t = 0 (initial 'free')
+    knot_spacing: float = 0.1          # s between the free tail's B-spline breakpoints
+    minimax: bool = False              # objective: the largest deviation (epigraph)
 
     @property
     def free_tail(self) -> bool:
@@ -123,6 +149,12 @@ class OcpProblem:
         """Sinusoid parameters that are splines in time ('offset', 'amplitude')."""
         return () if self.free_tail else self.law.varying
 
+    @property
+    def spline_names(self) -> tuple[str, ...]:
+        """The B-splines among the decision variables: 'theta' (the free tail) or the varying
+        sinusoid parameters."""
+        return ("theta",) if self.free_tail else self.varying
+
     @cached_property
     def scales(self) -> dict:
         f = self.frequency_guess
@@ -141,23 +173,34 @@ class OcpProblem:
 
 # ============================================================================ how to discretise
 def knot_times(ocp: OcpProblem) -> np.ndarray:
-    """Breakpoints [s] of the varying offset/amplitude B-spline: every ``law.knot_spacing`` s
-    (or closer) over the whole grid, lead-in included; none without a varying parameter."""
+    """Breakpoints [s] of the decision B-splines (none without one).
+
+    * Free tail: the multiples of ``ocp.knot_spacing`` that cover the grid [−lead_in,
+      horizon] — anchored at t = 0 and independent of the state grid, so that servo frames at
+      a rate whose period divides the spacing reproduce θ(t) exactly (a not-a-knot spline
+      through samples of a cubic spline whose breakpoints are among the samples is that spline).
+    * Varying offset/amplitude: every ``law.knot_spacing`` s (or closer) over the whole grid,
+      lead-in included.
+    """
+    t0, H = -ocp.lead_in, ocp.horizon
+    if ocp.free_tail:
+        s = ocp.knot_spacing
+        k0 = math.floor(t0 / s + 1e-9)
+        k1 = max(math.ceil(H / s - 1e-9), k0 + 1)
+        return s * np.arange(k0, k1 + 1)
     if not ocp.varying:
         return np.zeros(0)
-    t0 = -ocp.lead_in
-    nk = max(2, math.ceil((ocp.horizon - t0) / ocp.law.knot_spacing - 1e-9) + 1)
-    return np.linspace(t0, ocp.horizon, nk)
+    nk = max(2, math.ceil((H - t0) / ocp.law.knot_spacing - 1e-9) + 1)
+    return np.linspace(t0, H, nk)
 
 
 def variable_sizes(ocp: OcpProblem, grid: "Grid") -> dict:
     """Number of NLP variables per block of the layout (the NLP need not be built): body
-    states, free tail chain, jerks, sinusoid parameters, B-spline coefficients."""
+    states, sinusoid parameters, B-spline coefficients, the epigraph variable."""
     npts = grid.intervals * (grid.degree + 1) + 1
-    free = ocp.free_tail
     nk = len(knot_times(ocp))
-    return {"x": NX * npts, "z": (NZ if free else 0) * npts, "jerk": grid.intervals if free else 0,
-            "p": 4, "q": len(ocp.varying) * (nk + 2 if nk else 0)}
+    return {"x": NX * npts, "p": 4, "q": len(ocp.spline_names) * (nk + 2 if nk else 0),
+            "e": 1 if ocp.minimax else 0}
 
 
 @dataclass(frozen=True)
@@ -203,63 +246,65 @@ class Transcription:
         self.nw = off
 
     def split(self, w):
-        """Scaled vector -> (XS 6×npts, ZS 3×npts or None, jerk N, p 4) in SI units."""
+        """Scaled vector -> (XS 6×npts, p 4) in SI units (states; [θ0, A, f, φ])."""
         s = self.ocp.scales
         w = np.asarray(w, float).ravel()
         XS = w[self.slices["x"]].reshape(NX, self.npts, order="F") * s["x"][:, None]
-        ZS = None
-        if self.ocp.free_tail:
-            ZS = w[self.slices["z"]].reshape(NZ, self.npts, order="F") * s["z"][:, None]
-        jerk = w[self.slices["jerk"]] * s["jerk"]
         p = w[self.slices["p"]] * s["p"]
-        return XS, ZS, jerk, p
+        return XS, p
 
     @property
     def n_coef(self) -> int:
-        """B-spline coefficients per varying parameter (0 without one)."""
-        return len(self.knots) + 2 if self.varying else 0
+        """Coefficients per B-spline (0 without one)."""
+        return len(self.knots) + 2 if len(self.knots) else 0
 
     def spline_coefs(self, w) -> dict:
-        """B-spline coefficients [rad] of the varying offset/amplitude, by name."""
+        """B-spline coefficients [rad] by name ('theta', 'offset', 'amplitude')."""
         q = np.asarray(w, float).ravel()[self.slices["q"]] * self.ocp.scales["z"][0]
-        return {n: q[i * self.n_coef:(i + 1) * self.n_coef] for i, n in enumerate(self.varying)}
+        return {n: q[i * self.n_coef:(i + 1) * self.n_coef]
+                for i, n in enumerate(self.ocp.spline_names)}
 
-    def join(self, XS, ZS, jerk, p, coefs: dict | None = None) -> np.ndarray:
+    def join(self, XS, p, coefs: dict | None = None) -> np.ndarray:
         """SI arrays -> scaled vector (inverse of :meth:`split` and :meth:`spline_coefs`).
         ``p`` = [θ0, A, f, φ]; a varying parameter's coefficients default to its value in
-        ``p`` (a constant)."""
+        ``p`` (a constant); the epigraph variable (minimax only) is set to the largest squared
+        deviation of the result, so that the start is feasible for its constraints."""
         s = self.ocp.scales
         w = np.zeros(self.nw)
         w[self.slices["x"]] = (np.asarray(XS) / s["x"][:, None]).ravel(order="F")
-        if self.ocp.free_tail:
-            w[self.slices["z"]] = (np.asarray(ZS) / s["z"][:, None]).ravel(order="F")
-            w[self.slices["jerk"]] = np.asarray(jerk) / s["jerk"]
         p = np.array(p, float)
         q = []
-        for n in self.varying:
+        for n in self.ocp.spline_names:
+            if n == "theta":
+                q.append(np.asarray((coefs or {})["theta"], float))
+                continue
             i = SIN_PARAMS.index(n)
             q.append(np.broadcast_to((coefs or {}).get(n, p[i]), (self.n_coef,)))
             p[i] = 0.0                      # unused: the spline holds it
+        if self.ocp.free_tail:
+            p[:] = 0.0
         w[self.slices["p"]] = p / s["p"]
         if q:
             w[self.slices["q"]] = np.concatenate(q) / s["z"][0]
+        if self.ocp.minimax:
+            w[self.slices["e"]] = float(np.max(np.array(self.dev2_fun(w))))
         return w
 
-    # ----------------------------------------------------------------- the tail's envelope
+    def fit_theta(self, law) -> np.ndarray:
+        """Coefficients [rad] of the free tail's B-spline closest (least squares, four samples
+        per knot interval) to the tail law ``law``."""
+        t = bernstein_points(self.knots, BERNSTEIN_PIECE_S)[0]
+        return bspline_fit(self.knots, t, law.theta(t))
+
+    # ----------------------------------------------------------------- the tail's splines
     def spline_basis(self, t) -> list:
         """Value, first and second derivative at ``t`` of the B-spline as sparse linear maps
-        (len(t) × n_coef) of its coefficients (the spline of ModulatedSinusoid)."""
-        nc = self.n_coef
-        B = np.zeros((3, len(t), nc))
-        for i in range(nc):
-            sp = PiecewiseCubic.from_bspline(self.knots, np.eye(nc)[i], "basis").spline
-            B[:, :, i] = [sp(t), sp(t, 1), sp(t, 2)]
-        B[np.abs(B) < 1e-14] = 0.0
-        return [ca.sparsify(ca.DM(b)) for b in B]
+        (len(t) × n_coef) of its coefficients."""
+        return [_to_dm(bspline_design(self.knots, np.asarray(t, float), nu)) for nu in range(3)]
 
     def _envelope(self, P, Q, t):
         """(θ0, θ0', θ0'', A, A', A'') at times ``t`` as a 6 × len(t) expression of the
-        sinusoid parameters P and the knot values Q (both SI)."""
+        sinusoid parameters P and the B-spline coefficients Q (both SI)."""
         B = self.spline_basis(np.asarray(t, float)) if self.varying else None
         rows, nc = [], self.n_coef
         for n in VARYING_ROWS:
@@ -271,6 +316,11 @@ class Transcription:
                 rows += [ca.repmat(P[SIN_PARAMS.index(n)], 1, len(t)),
                          ca.MX(1, len(t)), ca.MX(1, len(t))]
         return ca.vertcat(*rows)
+
+    def _free_tail(self, Q, t):
+        """(θ, θ̇, θ̈) of the free tail at times ``t`` as a 3 × len(t) expression of its
+        B-spline coefficients Q [rad]."""
+        return ca.vertcat(*[(B @ Q).T for B in self.spline_basis(t)])
 
     def envelope_limits(self, E, f):
         """The sinusoid's limits as expressions of its envelope E (6 × n, symbolic or numeric)
@@ -293,38 +343,75 @@ class Transcription:
                 "amplitude": [E[3, :]],
                 "rate": combos(d1, E[3, :] * w), "accel": combos(d2, E[3, :] * w ** 2)}
 
-    # ----------------------------------------------------------------- the interval function
-    def _tail_at(self, t, z, p, env):
-        """(θ, θ̇, θ̈) at time t, from the free chain z or the sinusoid's frequency and phase
-        p[2:4] and envelope ``env`` (θ0, θ0', θ0'', A, A', A'')."""
-        if self.ocp.free_tail:
-            return z[0], z[1], z[2]
-        return modulated_expr(t, env, p[2], p[3])
+    def limit_rows(self, P, Q, t):
+        """The limited quantities at times ``t`` (expressions, one row each) with their bounds,
+        tightened by :data:`LIMIT_BACKOFF`: a list of (row, lower, upper, name), ``name`` the
+        problem key of the limit."""
+        ocp = self.ocp
+        lo, hi = ocp.stall
+        b = LIMIT_BACKOFF["stall"] * 0.5 * (hi - lo)
+        r = None if ocp.max_rate is None else ocp.max_rate * (1 - LIMIT_BACKOFF["rate"])
+        a = None if ocp.max_accel is None else ocp.max_accel * (1 - LIMIT_BACKOFF["accel"])
+        out = []
+        if ocp.free_tail:
+            th = self._free_tail(Q, t)
+            out.append((th[0, :], lo + b, hi - b, "tail.stall_deg"))
+            if r is not None:
+                out.append((th[1, :], -r, r, "tail.max_rate_deg_s"))
+            if a is not None:
+                out.append((th[2, :], -a, a, "tail.max_accel_deg_s2"))
+            return out
+        lim = self.envelope_limits(self._envelope(P, Q, t), P[2])
+        bounds = {"stall_max": (-np.inf, hi - b, "tail.stall_deg (max)"),
+                  "stall_min": (lo + b, np.inf, "tail.stall_deg (min)"),
+                  "rate": (-np.inf, r, "tail.max_rate_deg_s"),
+                  "accel": (-np.inf, a, "tail.max_accel_deg_s2")}
+        if "amplitude" in self.varying:
+            bounds["amplitude"] = (0.0, np.inf, "tail.law.amplitude_deg >= 0")
+        for key, (lo_k, hi_k, name) in bounds.items():
+            if hi_k is not None:
+                out += [(row, lo_k, hi_k, name) for row in lim[key]]
+        return out
 
+    def active_limits(self, w, rel: float = 1e-6) -> list[str]:
+        """Names of the tail limits whose constraints (at some instant) are within ``rel`` of
+        the stated bound, relative to the bound's scale."""
+        g = np.array(self.g_fun(w)).ravel()
+        out = []
+        for name, sl, scale in self.limit_blocks:
+            gi, lo, hi = g[sl], self.lbg[sl], self.ubg[sl]
+            at_lo = np.isfinite(lo) & (gi <= lo + rel * scale)
+            at_hi = np.isfinite(hi) & (gi >= hi - rel * scale)
+            if name == "tail.stall_deg":           # one row, both bounds
+                out += ["tail.stall_deg (max)"] * bool(at_hi.any())
+                out += ["tail.stall_deg (min)"] * bool(at_lo.any())
+            elif at_lo.any() or at_hi.any():
+                out.append(name)
+        return list(dict.fromkeys(out))
+
+    # ----------------------------------------------------------------- the interval function
     def _interval_function(self) -> ca.Function:
         ocp, d, h = self.ocp, self.d, self.h
         cl = self.grid.colloc
         m = ocp.model
         s = ocp.scales
         xs = ca.SX.sym("xs", NX, d + 1)
-        nz = NZ if ocp.free_tail else 0
-        zs = ca.SX.sym("zs", nz, d + 1)
-        jerk = ca.SX.sym("jerk", 1 if ocp.free_tail else 0)
         p = ca.SX.sym("p", 4)
         t0 = ca.SX.sym("t0")
         ref = ca.SX.sym("ref", 3, d)     # desired X, Y [m] and weight (0 in the lead-in)
-        env = ca.SX.sym("env", 0 if nz else 6, d)   # sinusoid envelope at the points (SI)
+        # the tail at the points (SI): (θ, θ̇, θ̈) of the free law, or the sinusoid's envelope
+        tail = ca.SX.sym("tail", 3 if ocp.free_tail else 6, d)
         Xs = ca.diag(ca.DM(s["x"])) @ xs
-        Zs = ca.diag(ca.DM(s["z"])) @ zs if nz else zs
-        J = jerk * s["jerk"] if ocp.free_tail else jerk
         P = p * ca.DM(s["p"])
-        g, cost = [], 0
+        g, cost, dev2 = [], 0, []
         for j in range(1, d + 1):
             tj = t0 + cl.tau[j] * h
             xp = sum(cl.C[r, j] * Xs[:, r] for r in range(d + 1)) / h
             x = Xs[:, j]
-            th, thd, thdd = self._tail_at(tj, Zs[:, j] if nz else None, P,
-                                          None if nz else env[:, j - 1])
+            if ocp.free_tail:
+                th, thdd = tail[0, j - 1], tail[2, j - 1]
+            else:
+                th, _, thdd = modulated_expr(tj, tail[:, j - 1], P[2], P[3])
             psi, vx, vy, w = x[2], x[3], x[4], x[5]
             vel = ca.vertcat(vx, vy, w)
             acc = xp[3:6]
@@ -337,18 +424,13 @@ class Transcription:
                              m.residual_26(vel, acc, thdd))                        # (26)
             g.append(kin / ca.DM(s["x"][[3, 3, 5]]))
             g.append(dyn / s["acc"])
-            if nz:
-                zp = sum(cl.C[r, j] * Zs[:, r] for r in range(d + 1)) / h
-                g.append((zp - ca.vertcat(Zs[1, j], Zs[2, j], J)) / ca.DM(s["z"][[1, 2, 2]]))
-            dev2 = (x[0] - ref[0, j - 1]) ** 2 + (x[1] - ref[1, j - 1]) ** 2
-            cost = cost + ref[2, j - 1] * cl.B[j] * h * dev2 / (ocp.tolerance ** 2 * ocp.horizon)
+            e2 = ((x[0] - ref[0, j - 1]) ** 2 + (x[1] - ref[1, j - 1]) ** 2) / ocp.tolerance ** 2
+            dev2.append(ref[2, j - 1] * e2)
+            cost = cost + ref[2, j - 1] * cl.B[j] * h * e2 / ocp.horizon
         x_end = sum(cl.D[r] * xs[:, r] for r in range(d + 1))
-        z_end = sum(cl.D[r] * zs[:, r] for r in range(d + 1)) if nz else zs[:, 0]
-        reg = (REG_WEIGHT * h * jerk[0] ** 2 / ocp.horizon) if ocp.free_tail else ca.SX(0)
-        return ca.Function("interval", [xs, zs, jerk, p, t0, ref, env],
-                           [ca.vertcat(*g), x_end, z_end, cost, reg],
-                           ["xs", "zs", "jerk", "p", "t0", "ref", "env"],
-                           ["g", "x_end", "z_end", "cost", "reg"])
+        return ca.Function("interval", [xs, p, t0, ref, tail],
+                           [ca.vertcat(*g), x_end, cost, ca.horzcat(*dev2)],
+                           ["xs", "p", "t0", "ref", "tail"], ["g", "x_end", "cost", "dev2"])
 
     # ----------------------------------------------------------------- the NLP
     def _build(self):
@@ -356,9 +438,6 @@ class Transcription:
         ocp, N, d = self.ocp, self.N, self.d
         w = ca.MX.sym("w", self.nw)
         XS = ca.reshape(w[self.slices["x"]], NX, self.npts)
-        nz = NZ if ocp.free_tail else 0
-        ZS = ca.reshape(w[self.slices["z"]], nz, self.npts) if nz else ca.MX(0, self.npts)
-        JK = ca.reshape(w[self.slices["jerk"]], 1, N) if nz else ca.MX(0, N)
         p = w[self.slices["p"]]
         P = p * ca.DM(ocp.scales["p"])
         Q = w[self.slices["q"]] * ocp.scales["z"][0]
@@ -367,38 +446,51 @@ class Transcription:
         ref = self.ocp.path(np.where(scored, self.t_colloc, 0.0))
         self.ref = np.vstack([ref.X, ref.Y, scored.astype(float)])
         cols = XS[:, : N * (d + 1)]
-        zcols = ZS[:, : N * (d + 1)] if nz else ca.MX(0, N * (d + 1))
-        env = ca.MX(0, N * d) if nz else self._envelope(P, Q, self.t_colloc)
-        out = F(cols, zcols, JK, ca.repmat(p, 1, N), ca.DM(self.t_nodes[:-1]).T, ca.DM(self.ref),
-                env)
-        g_col, x_end, z_end, cost, reg = out
+        tail = (self._free_tail(Q, self.t_colloc) if ocp.free_tail
+                else self._envelope(P, Q, self.t_colloc))
+        g_col, x_end, cost, dev2 = F(cols, ca.repmat(p, 1, N), ca.DM(self.t_nodes[:-1]).T,
+                                     ca.DM(self.ref), tail)
         nodes = [(k + 1) * (d + 1) for k in range(N)]
         g = [ca.vec(g_col), ca.vec(x_end - XS[:, nodes])]
-        if nz:
-            g.append(ca.vec(z_end - ZS[:, nodes]))
         self.n_eq = sum(gi.shape[0] for gi in g)
         lbg, ubg = [np.zeros(self.n_eq)], [np.zeros(self.n_eq)]
-        # sinusoid limits on its envelope: once for constant parameters, else at every point
-        if not nz:
-            tb = self.t_points if self.varying else np.zeros(1)
-            lim = self.envelope_limits(self._envelope(P, Q, tb), P[2])
-            bounds = {"stall_max": (-np.inf, ocp.stall[1]), "stall_min": (ocp.stall[0], np.inf),
-                      "rate": (-np.inf, ocp.max_rate), "accel": (-np.inf, ocp.max_accel)}
-            if "amplitude" in self.varying:
-                bounds["amplitude"] = (0.0, np.inf)
-            for key, (lo, hi) in bounds.items():
-                if hi is None:
-                    continue
-                for row in lim[key]:
-                    g.append(row.T)
-                    lbg.append(np.full(len(tb), lo))
-                    ubg.append(np.full(len(tb), hi))
+        # tail limits at every instant: exact once for a constant sinusoid, else on the
+        # Bernstein coefficients of every piece
+        if ocp.free_tail or self.varying:
+            tb, H = bernstein_points(self.knots, BERNSTEIN_PIECE_S)
+            H = _to_dm(H)
+        else:
+            tb, H = np.zeros(1), None
+        self.limit_blocks = []            # (limit name, slice of g, scale)
+        scale = {"tail.max_rate_deg_s": ocp.scales["z"][1],
+                 "tail.max_accel_deg_s2": ocp.scales["z"][2]}
+        at = sum(len(lb) for lb in lbg)
+        for row, lo, hi, name in self.limit_rows(P, Q, tb):
+            g.append(row.T if H is None else H @ row.T)
+            lbg.append(np.full(len(tb), lo))
+            ubg.append(np.full(len(tb), hi))
+            self.limit_blocks.append((name, slice(at, at + len(tb)),
+                                      scale.get(name, ocp.scales["z"][0])))
+            at += len(tb)
         self.cost_dev = ca.sum2(cost)
-        self.cost_reg = ca.sum2(reg)
-        self.nlp = {"x": w, "f": self.cost_dev + self.cost_reg, "g": ca.vertcat(*g)}
+        self.cost_reg = ca.MX(0)
+        if ocp.free_tail:               # the jerk, constant on each knot interval
+            mid = 0.5 * (self.knots[1:] + self.knots[:-1])
+            jerk = _to_dm(bspline_design(self.knots, mid, 3)) @ Q / ocp.scales["jerk"]
+            self.cost_reg = REG_WEIGHT * ca.sum1(ca.DM(np.diff(self.knots)) * jerk ** 2) / ocp.horizon
+        f = self.cost_dev + self.cost_reg
+        if ocp.minimax:                 # e >= (deviation / tolerance)^2 at every scored point
+            e = w[self.slices["e"]]
+            sel = np.flatnonzero(scored)
+            g.append(ca.vec(dev2)[sel] - e)
+            lbg.append(np.full(len(sel), -np.inf))
+            ubg.append(np.zeros(len(sel)))
+            f = e + MINIMAX_MS_WEIGHT * self.cost_dev + self.cost_reg
+        self.nlp = {"x": w, "f": f, "g": ca.vertcat(*g)}
         self.lbg, self.ubg = np.concatenate(lbg), np.concatenate(ubg)
         self.f_parts = ca.Function("parts", [w], [self.cost_dev, self.cost_reg])
         self.g_fun = ca.Function("g", [w], [self.nlp["g"]])
+        self.dev2_fun = ca.Function("dev2", [w], [ca.vec(dev2)])
         self._bounds()
 
     def _bounds(self):
@@ -420,38 +512,32 @@ class Transcription:
             lbx[:, 0] = ubx[:, 0] = np.asarray(init, float)
         lb = [lbx / s["x"][:, None]]
         ub = [ubx / s["x"][:, None]]
-        if ocp.free_tail:
-            lbz = np.empty((NZ, self.npts))
-            ubz = np.empty((NZ, self.npts))
-            lbz[0], ubz[0] = ocp.stall
-            r = np.inf if ocp.max_rate is None else ocp.max_rate
-            a = np.inf if ocp.max_accel is None else ocp.max_accel
-            lbz[1], ubz[1] = -r, r
-            lbz[2], ubz[2] = -a, a
-            lb.append(lbz / s["z"][:, None])
-            ub.append(ubz / s["z"][:, None])
-            lb.append(np.full(self.N, -np.inf))
-            ub.append(np.full(self.N, np.inf))
         plo, phi = self.sinusoid_bounds()
         lb.append(plo / s["p"])
         ub.append(phi / s["p"])
-        for n in self.varying:
+        for n in ocp.spline_names:
             r = self.parameter_ranges[n]
             lb.append(np.full(self.n_coef, r[0] / s["z"][0]))
             ub.append(np.full(self.n_coef, r[1] / s["z"][0]))
+        if ocp.minimax:
+            lb.append([0.0])
+            ub.append([np.inf])
         self.lbx = np.concatenate([np.ravel(a, order="F") for a in lb])
         self.ubx = np.concatenate([np.ravel(a, order="F") for a in ub])
 
     @property
     def parameter_ranges(self) -> dict:
-        """Physical ranges of the sinusoid parameters (SI)."""
+        """Physical ranges of the sinusoid parameters (SI); for the free tail's B-spline
+        coefficients twice the stall range about its middle (a coefficient may lie outside the
+        stall bounds while the spline does not: the bounds on θ are the Bernstein limits)."""
         st = self.ocp.stall
-        return {"offset": st, "amplitude": (0.0, 0.5 * (st[1] - st[0])),
+        mid, half = 0.5 * (st[0] + st[1]), 0.5 * (st[1] - st[0])
+        return {"offset": st, "amplitude": (0.0, half), "theta": (mid - 2 * half, mid + 2 * half),
                 "frequency": FREQ_BOUNDS_HZ, "phase": (-2 * math.pi, 2 * math.pi)}
 
     def sinusoid_bounds(self):
         """Bounds of [θ0, A, f, φ]: equal for fixed values; physical ranges for free ones; 0 for
-        varying ones (their knots hold them)."""
+        varying ones (their splines hold them) and for the free tail."""
         ocp = self.ocp
         lo = np.zeros(4)
         hi = np.zeros(4)
@@ -468,7 +554,7 @@ class Transcription:
     def sample(self, w, t) -> dict:
         """The collocation polynomials evaluated at times ``t`` [s] (SI), with (26)'s residual
         between the nodes."""
-        XS, ZS, jerk, p = self.split(w)
+        XS, p = self.split(w)
         t = np.clip(np.asarray(t, float), self.t0, self.ocp.horizon)
         cl, d = self.grid.colloc, self.d
         k = np.clip(((t - self.t0) / self.h).astype(int), 0, self.N - 1)
@@ -486,23 +572,34 @@ class Transcription:
         return {"t": t, "x": x, "theta": th, "theta_dot": thd, "theta_ddot": thdd,
                 "residual_26": r26}
 
+    def max_deviation_at_points(self, w) -> float:
+        """Largest distance [m] from the desired path at the scored collocation points."""
+        return float(np.sqrt(max(float(np.max(np.array(self.dev2_fun(w)))), 0.0))
+                     * self.ocp.tolerance)
+
     def tail_law(self, w):
-        """The optimal tail as a TailLaw: the C² piecewise cubic of the free chain, (6), or (6)
-        with a varying offset/amplitude."""
-        XS, ZS, jerk, p = self.split(w)
+        """The optimal tail as a TailLaw: the free law's C² B-spline, (6), or (6) with a
+        varying offset/amplitude."""
+        XS, p = self.split(w)
+        q = self.spline_coefs(w)
         if self.ocp.free_tail:
-            nodes = np.arange(self.N + 1) * (self.d + 1)
-            return PiecewiseCubic.from_derivatives(self.t_nodes, ZS[0, nodes], ZS[1, nodes],
-                                                   ZS[2, nodes], source="collocation")
+            return PiecewiseCubic.from_bspline(self.knots, q["theta"], "collocation")
         if not self.varying:
             return Sinusoid(*p)
-        q = self.spline_coefs(w)
         full = {n: q.get(n, np.full(self.n_coef, p[i])) for i, n in enumerate(SIN_PARAMS[:2])}
         return ModulatedSinusoid(self.knots, full["offset"], full["amplitude"], p[2], p[3])
 
     def initial_state(self, w) -> np.ndarray:
         """The body state at t = 0 (after the lead-in, if any)."""
         return self.sample(w, np.array([0.0]))["x"][0]
+
+
+def _to_dm(S) -> ca.DM:
+    """A scipy sparse matrix as a CasADi sparse DM."""
+    S = S.tocsc()
+    S.sort_indices()
+    sp = ca.Sparsity(S.shape[0], S.shape[1], S.indptr.tolist(), S.indices.tolist())
+    return ca.DM(sp, S.data.tolist())
 
 
 # ============================================================================ how to solve
@@ -533,46 +630,120 @@ class NlpSolution:
     stats: dict = field(default_factory=dict)
 
 
+class Monitor(ca.Callback):
+    """Ipopt's iteration callback: stops the solve (``User_Requested_Stop``) when the wall-clock
+    ``deadline`` (time.monotonic() seconds) has passed or ``should_stop()`` says so (an
+    interrupt), and reports each iteration to ``progress(iteration, objective)``.  The
+    attributes may change between solves of one built solver."""
+
+    def __init__(self, nx: int, ng: int):
+        ca.Callback.__init__(self)
+        self.nx, self.ng = nx, ng
+        self.deadline = math.inf
+        self.should_stop = lambda: False
+        self.progress = None
+        self.iterations, self.stopped = 0, None
+        self.construct("fishocp_monitor", {"enable_fd": False})
+
+    def reset(self):
+        self.iterations, self.stopped = 0, None
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = ca.nlpsol_out(i)
+        if n == "f":
+            return ca.Sparsity.scalar()
+        if n in ("x", "lam_x"):
+            return ca.Sparsity.dense(self.nx)
+        if n in ("g", "lam_g"):
+            return ca.Sparsity.dense(self.ng)
+        return ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        self.iterations += 1
+        if self.progress is not None:
+            self.progress(self.iterations, float(arg[ca.nlpsol_out().index("f")]))
+        if self.should_stop():
+            self.stopped = "interrupt"
+        elif time.monotonic() > self.deadline:
+            self.stopped = "time_budget"
+        return [1 if self.stopped else 0]
+
+
+@dataclass
+class NlpSolver:
+    """A built Ipopt solver of one transcription, with its :class:`Monitor`."""
+
+    function: ca.Function
+    monitor: Monitor
+
+
 def build_solver(tr: Transcription, options: dict | None = None, *, verbose=False,
-                 casadi_options: dict | None = None) -> ca.Function:
+                 casadi_options: dict | None = None) -> NlpSolver:
     """The Ipopt solver of the transcription's NLP, its MX graph expanded to SX (one flat
     expression graph: evaluations several times faster than MX function calls).
-    ``options``: Ipopt's (over :data:`DEFAULT_IPOPT`); ``casadi_options``: nlpsol's (e.g. jit)."""
+    ``options``: Ipopt's (over :data:`DEFAULT_IPOPT`); ``casadi_options``: nlpsol's (e.g. jit).
+    Ipopt reads no ``ipopt.opt`` file from the working directory (``option_file_name``)."""
     opts = dict(DEFAULT_IPOPT)
     opts.update(options or {})
     if verbose:
         opts["print_level"] = max(opts.get("print_level", 0), 5)
-    return ca.nlpsol("fishocp", "ipopt", tr.nlp, {"ipopt": {**opts, "sb": "yes"},
-                                                  "print_time": False, "error_on_fail": False,
-                                                  "expand": True, **(casadi_options or {})})
+    opts.setdefault("option_file_name", "")
+    monitor = Monitor(tr.nw, tr.lbg.size)
+    try:
+        fn = ca.nlpsol("fishocp", "ipopt", tr.nlp, {"ipopt": {**opts, "sb": "yes"},
+                                                    "print_time": False, "error_on_fail": False,
+                                                    "expand": True, "iteration_callback": monitor,
+                                                    **(casadi_options or {})})
+    except RuntimeError as exc:     # CasADi reports a failed allocation as bad_alloc
+        if "bad_alloc" in str(exc):
+            raise MemoryError("building the NLP's derivatives ran out of memory") from exc
+        raise
+    return NlpSolver(fn, monitor)
 
 
 def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=False,
-              lam_x0=None, lam_g0=None, solver: ca.Function | None = None) -> NlpSolution:
+              lam_x0=None, lam_g0=None, solver: NlpSolver | None = None,
+              deadline: float = math.inf, should_stop=None, progress=None) -> NlpSolution:
     """Solve the transcription's NLP with Ipopt from ``w0`` (scaled); ``solver`` from
-    :func:`build_solver` (built here if not given)."""
+    :func:`build_solver` (built here if not given).  The solve stops at ``deadline``
+    (time.monotonic() seconds; status ``Time_Budget_Exceeded``) or when ``should_stop()``
+    (status ``Interrupted``), returning the last iterate."""
     if solver is None:
-        try:
-            solver = build_solver(tr, options, verbose=verbose)
-        except RuntimeError as exc:     # CasADi reports a failed allocation as bad_alloc
-            if "bad_alloc" in str(exc):
-                raise MemoryError("building the NLP's derivatives ran out of memory") from exc
-            raise
+        solver = build_solver(tr, options, verbose=verbose)
+    mon = solver.monitor
+    mon.reset()
+    mon.deadline = deadline
+    mon.should_stop = should_stop or (lambda: False)
+    mon.progress = progress
     args = {"x0": w0, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
     if lam_x0 is not None:
         args.update(lam_x0=lam_x0, lam_g0=lam_g0)
     t0 = time.perf_counter()
     try:
-        res = solver(**args)
+        res = solver.function(**args)
     except RuntimeError as exc:   # evaluation errors that escape Ipopt
         if "bad_alloc" in str(exc):
             raise MemoryError("Ipopt ran out of memory") from exc
         return NlpSolution(False, "Evaluation_Error", str(exc).splitlines()[-1], np.asarray(w0),
                            0, time.perf_counter() - t0, math.nan, math.nan, math.nan)
     elapsed = time.perf_counter() - t0
-    st = solver.stats()
+    st = solver.function.stats()
     w = np.array(res["x"]).ravel()
     status = st.get("return_status", "unknown")
+    if status == "User_Requested_Stop" and mon.stopped:
+        status = {"time_budget": "Time_Budget_Exceeded", "interrupt": "Interrupted"}[mon.stopped]
     g = np.array(tr.g_fun(w)).ravel()
     viol = float(np.max(np.concatenate([np.maximum(tr.lbg - g, 0), np.maximum(g - tr.ubg, 0),
                                         [0.0]])))

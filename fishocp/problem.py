@@ -53,9 +53,12 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
                                "[deg]; varying as for the offset"),
     "tail.law.frequency_hz": ("number > 0 or free", "required", "sinusoid frequency f [Hz]"),
     "tail.law.phase_deg": ("number or free", "0", "sinusoid phase [deg]"),
-    "tail.law.knot_spacing_s": ("number > 0", "2", "time between the breakpoints of the "
-                                "B-spline of a varying offset or amplitude [s] (only with one "
-                                "of them varying)"),
+    "tail.law.knot_spacing_s": ("number > 0 (free: 0.01..10)", "2 (free: 0.1)", "time between "
+                                "the breakpoints of the B-spline of a varying offset or "
+                                "amplitude, or of the free tail θ(t) [s] (sinusoid: only with "
+                                "one of them varying); the free tail's default is the multiple "
+                                "of the servo frame period nearest 0.1 s, independent of the "
+                                "collocation grid"),
     "tail.law.file": ("path", "required for table", "CSV t,theta_deg, relative to the YAML file; "
                       "interpolated by a not-a-knot cubic spline (theta_ddot piecewise linear)"),
     "output.rate_hz": ("number > 0", "100", "sample rate of trajectory.csv and inverse.csv [Hz]"),
@@ -91,6 +94,14 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
     "method.refine": ("bool", "true", "double the grid until the re-simulation error is below "
                       "a tenth of tolerance_m (at most method.max_refinements times)"),
     "method.max_refinements": ("integer 0..4", "2", "grid doublings allowed by method.refine"),
+    "method.starts": ("integer 1..32", "8", "solve/check: at most this many initial guesses "
+                      "(the tool's, a coarse-grid solution, other sinusoid phases, offsets and "
+                      "amplitudes) before a path is called infeasible; the search stops at the "
+                      "first certified tail"),
+    "method.time_budget_s": ("number > 0", "600", "solve/check: wall-clock budget of the whole "
+                             "search [s]; when it runs out the best answer so far is returned (a "
+                             "certified tail is kept; nothing certified and nothing converged is "
+                             "undecided)"),
     "method.eps_v": ("number > 0", "1e-3", "smoothing of |v_c| in the NLP [m/s]"),
     "method.eps_w": ("number > 0", "1e-2", "smoothing of |omega_z| in the NLP [rad/s]"),
     "solver.<ipopt option>": ("number or string", "see README", "passed to Ipopt: max_iter, tol, "
@@ -261,7 +272,7 @@ class LawSpec:
     phase: float | str = 0.0       # rad
     file: FsPath | None = None
     table: dict | None = None
-    knot_spacing: float = 2.0      # s
+    knot_spacing: float | None = 2.0   # s; free law: None = from the servo frame rate
 
     @property
     def varying(self) -> tuple[str, ...]:
@@ -486,8 +497,9 @@ def _check_sinusoid_in_stall(law: LawSpec, lo, hi, file):
 def _law(sec: _Section, file) -> LawSpec:
     kind = sec.choice("type", ("sinusoid", "table", "free"), required=True)
     if kind == "free":
-        sec.finish(["type"])
-        return LawSpec("free")
+        spacing = sec.number("knot_spacing_s", None, lo=0.01, hi=10)
+        sec.finish(["type", "knot_spacing_s"])
+        return LawSpec("free", knot_spacing=spacing)
     if kind == "table":
         rel = sec.string("file", required=True)
         path = (file.parent / rel)
@@ -581,7 +593,8 @@ def _path(sec: _Section, file, horizon) -> P.Path:
 
 def _method(sec: _Section | None) -> dict:
     m = {"sign": "state", "consistency_rel_tol": 0.05, "scheme": "legendre", "degree": 3, "intervals_per_s": 10.0,
-         "refine": True, "max_refinements": 2, "eps_v": 1e-3, "eps_w": 1e-2}
+         "refine": True, "max_refinements": 2, "eps_v": 1e-3, "eps_w": 1e-2, "starts": 8,
+         "time_budget_s": 600.0}
     if sec is None:
         return m
     m["sign"] = sec.choice("sign", ("frequency", "state"), m["sign"])
@@ -594,6 +607,9 @@ def _method(sec: _Section | None) -> dict:
     m["refine"] = sec.boolean("refine", m["refine"])
     m["max_refinements"] = sec.number("max_refinements", m["max_refinements"], lo=0, hi=4,
                                       integer=True)
+    m["starts"] = sec.number("starts", m["starts"], lo=1, hi=32, integer=True)
+    m["time_budget_s"] = sec.number("time_budget_s", m["time_budget_s"], lo=0, lo_open=True,
+                                    hi=7 * 86400)
     m["eps_v"] = sec.number("eps_v", m["eps_v"], lo=0, lo_open=True, hi=1)
     m["eps_w"] = sec.number("eps_w", m["eps_w"], lo=0, lo_open=True, hi=1)
     sec.finish()

@@ -193,5 +193,6 @@ def run_solve(problem: Problem, out: Path, *, plots: bool = True,
         if rep.status != "undecided":
             e = problem.export or DEFAULT_EXPORT
             meta = write_export(tmp, tmp, record=True, rate_hz=e["rate_hz"], formats=e["format"],
-                                calibration=e["calibration"], clip=e["clip"])
+                                calibration=e["calibration"], clip=e["clip"], strict=False,
+                                certificate=rep.certificate)
     return rep.summary, meta

@@ -24,14 +24,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import guess as G
+from .certificate import Certificate
+from .feasibility import Search, Study
 from .inverse import closed_form_inverse
 from .model import FishModel
-from .ocp import Grid, NlpSolution, OcpProblem, Transcription, solve_nlp, variable_sizes
+from .ocp import Grid, NlpSolution, OcpProblem, Transcription, variable_sizes
 from .paths import SplinePath
 from .problem import FREE, LawSpec, Problem
-from .simulate import SimulationResult, output_grid, simulate
+from .simulate import SimulationResult, output_grid
 from .errors import ProblemError
+from .export import DEFAULT_EXPORT
 
 ACTIVE_TOL = 1e-6   # a bound counts as active within this fraction of its scale
 #: memory per NLP variable [bytes] while Ipopt runs, for the refusal before building: measured
@@ -40,11 +42,11 @@ ACTIVE_TOL = 1e-6   # a bound counts as active within this fraction of its scale
 #: took 17.5 GB, and the kernel killed a run at 23.6 GB), so :func:`limit_memory` also caps the
 #: address space: an allocation beyond it fails (undecided) instead of the process being killed.
 BYTES_PER_VARIABLE = 40e3
+#: breakpoint spacing of the free tail's B-spline [s]: ten changes of the jerk per second, which
+#: resolves tail motion up to ~5 Hz, above the fish's ~1 Hz stroke and near a hobby servo's
+#: small-signal bandwidth; independent of the collocation grid (see :func:`free_knot_spacing`).
+FREE_KNOT_SPACING_S = 0.1
 MEMORY_FRACTION = 0.85     # address-space cap, as a fraction of physical memory
-#: Ipopt options for a warm start from a coarser grid's solution: keep the start where it is
-#: (Ipopt's default pushes it 1 % into the bounds).  Measured on corner.yaml refined from 10 to
-#: 20 intervals/s: 32 -> 21 iterations; a smaller mu_init, monotone or not, did not help.
-WARM_IPOPT = {"bound_push": 1e-9, "bound_frac": 1e-9}
 
 
 class NotSolved(Exception):
@@ -108,6 +110,8 @@ class SolveReport:
     grids: list = field(default_factory=list)
     crosscheck: dict = field(default_factory=dict)
     summary: dict = field(default_factory=dict)
+    certificate: Certificate | None = None
+    study: Study | None = None
 
     @property
     def feasible(self) -> bool:
@@ -127,10 +131,19 @@ def build_ocp(problem: Problem) -> OcpProblem:
     model = FishModel(problem.fish, eps_v=m["eps_v"], eps_w=m["eps_w"])
     free_init = isinstance(problem.initial_state, str) and problem.initial_state == "free"
     lead = max(2.0, 2.0 / f) if free_init else 0.0
+    spacing = law.knot_spacing if law.type == "free" and law.knot_spacing else \
+        free_knot_spacing(export_rate(problem))
     return OcpProblem(model, problem.horizon_s, path, problem.tolerance_m,
                       problem.initial_state, (problem.tail.stall_min, problem.tail.stall_max),
                       problem.tail.max_rate, problem.tail.max_accel, law, problem.forward_only,
-                      f, lead_in=lead)
+                      f, lead_in=lead, knot_spacing=spacing)
+
+
+def free_knot_spacing(rate_hz: float) -> float:
+    """Default breakpoint spacing [s] of the free tail: the multiple (at least two) of the servo
+    frame period 1/``rate_hz`` nearest :data:`FREE_KNOT_SPACING_S`, so that the frames
+    reproduce the planned θ(t) exactly (see :func:`fishocp.ocp.knot_times`)."""
+    return max(2, round(FREE_KNOT_SPACING_S * rate_hz)) / rate_hz
 
 
 def grid_for(ocp: OcpProblem, method: dict, factor: int = 1) -> Grid:
@@ -138,99 +151,40 @@ def grid_for(ocp: OcpProblem, method: dict, factor: int = 1) -> Grid:
     return Grid(max(n, 2), method["degree"], method["scheme"])
 
 
-def _progress(msg, enabled):
-    if enabled:
-        print(f"fishocp: {msg}", file=sys.stderr, flush=True)
-
-
-def solve_transcription(ocp: OcpProblem, grid: Grid, options, *, verbose=False, progress=True,
-                        warm=None):
-    """Build and solve one grid; a free tail is started from the sinusoid optimum.
-    ``warm`` = (old transcription, old w) starts from a previous solution instead."""
-    tr = Transcription(ocp, grid)
-    presolve = None
-    if warm is not None:
-        w0 = G.from_solution(tr, *warm)
-    elif ocp.free_tail:
-        pre = dataclasses.replace(ocp, law=LawSpec("sinusoid", FREE, FREE, ocp.frequency_guess,
-                                                   FREE))
-        tr_s = Transcription(pre, grid)
-        stage = "sinusoid (offset, amplitude, phase free)"
-        _progress(f"{grid.intervals} intervals: {stage}", progress)
-        sol_s = solve_nlp(tr_s, G.path_following_guess(tr_s), options, verbose=verbose)
-        w0 = (G.from_solution(tr, tr_s, sol_s.w) if sol_s.success
-              else G.path_following_guess(tr))
-        ps = tr_s.split(sol_s.w)[3]
-        presolve = {"stage": stage, "status": sol_s.status,
-                    "iterations": sol_s.iterations, "time_s": sol_s.time_s,
-                    "sinusoid_deg_hz": [math.degrees(ps[0]), math.degrees(ps[1]), float(ps[2])]}
-    else:
-        w0 = G.path_following_guess(tr)
-    kind = "free" if ocp.free_tail else ("sinusoid, varying " + " and ".join(ocp.varying)
-                                         if ocp.varying else "sinusoid")
-    _progress(f"{grid.intervals} intervals x degree {grid.degree}: {tr.nw} variables, "
-              f"{kind} tail", progress)
-    sol = solve_nlp(tr, w0, options, verbose=verbose)
-    if presolve is not None:
-        sol.stats["presolve"] = presolve
-    return tr, sol
-
-
 def solve_problem(problem: Problem, *, verbose=False, progress=True,
-                  with_crosscheck=True) -> SolveReport:
-    """Solve, re-simulate, refine, decide; ``with_crosscheck`` runs the closed-form method on
-    the desired and the closest path too (`fishocp check` skips it: 2.4 of its 4.9 s on
-    circle.yaml, for files it does not write)."""
+                  with_crosscheck=True, should_stop=None) -> SolveReport:
+    """The feasibility study (:mod:`fishocp.feasibility`) and its report; ``with_crosscheck``
+    runs the closed-form method on the desired and the closest path too (`fishocp check`
+    skips it: 2.4 of its 4.9 s on circle.yaml, for files it does not write)."""
     ocp = build_ocp(problem)
-    method = problem.method
     t = output_grid(problem.horizon_s, problem.rate_hz)
     desired = ocp.path(t)
-    sim_model = FishModel(problem.fish)
-    grids, warm, factor = [], None, 1
-    while True:
-        grid = grid_for(ocp, method, factor)
-        ok, why = fits_in_memory(ocp, grid)
-        if not ok:
-            _not_solved(problem, f"not solved: {why}; shorten horizon_s or lower "
-                        "method.intervals_per_s", "Not_Run_Too_Large")
-        options = problem.solver if warm is None else {**WARM_IPOPT, **problem.solver}
-        try:
-            tr, sol = solve_transcription(ocp, grid, options, verbose=verbose,
-                                          progress=progress, warm=warm)
-        except MemoryError:
-            _not_solved(problem, f"out of memory building or solving {grid.intervals} "
-                        "intervals; shorten horizon_s or lower method.intervals_per_s",
-                        "Out_Of_Memory")
-        sample = tr.sample(sol.w, t)
-        resim, err = None, math.nan
-        if sol.success:
-            resim = simulate(sim_model, tr.tail_law(sol.w), tr.initial_state(sol.w), t)
-            if resim.success:
-                err = float(np.max(np.hypot(resim.x[:, 0] - sample["x"][:, 0],
-                                            resim.x[:, 1] - sample["x"][:, 1])))
-        grids.append({"intervals": grid.intervals, "degree": grid.degree, "scheme": grid.scheme,
-                      "ipopt_status": sol.status, "iterations": sol.iterations,
-                      "time_s": sol.time_s, "resimulation_error_m": err,
-                      **({"presolve": sol.stats["presolve"]} if "presolve" in sol.stats else {})})
-        refine = (method["refine"] and sol.success and not err <= 0.1 * problem.tolerance_m
-                  and len(grids) <= method["max_refinements"])
-        if refine:
-            fits, why = fits_in_memory(ocp, grid_for(ocp, method, factor * 2))
-            if not fits:
-                _progress("the refined grid would not fit in memory: not refining", progress)
-                grids[-1]["refinement_skipped"] = why
-                refine = False
-        if not refine:
-            break
-        _progress(f"re-simulation error {err:.3g} m > tolerance/10: refining the grid", progress)
-        warm, factor = (tr, sol.w), factor * 2
-    dev = np.hypot(sample["x"][:, 0] - desired.X, sample["x"][:, 1] - desired.Y)
-    rep = SolveReport("undecided", "", tr, sol, t, sample, desired, dev, resim, err, grids)
-    _verdict(rep, problem)
-    if sol.success and with_crosscheck:
+    ok, why = fits_in_memory(ocp, grid_for(ocp, problem.method))
+    if not ok:
+        _not_solved(problem, f"not solved: {why}; shorten horizon_s or lower "
+                    "method.intervals_per_s", "Not_Run_Too_Large")
+    search = Search(problem, ocp, t, desired, grid_for=grid_for, fits=fits_in_memory,
+                    rate_hz=export_rate(problem), progress=progress, verbose=verbose,
+                    should_stop=should_stop)
+    try:
+        study = search.run()
+    except MemoryError:
+        _not_solved(problem, "out of memory building or solving the NLP; shorten horizon_s "
+                    "or lower method.intervals_per_s", "Out_Of_Memory")
+    c = study.chosen
+    resim = c.cert.resim if c.cert is not None and c.cert.resim.success else None
+    rep = SolveReport(study.status, study.message, c.tr, c.sol, t, c.sample, desired,
+                      c.deviation, resim, c.resimulation_error, study.grids,
+                      certificate=c.cert, study=study)
+    if c.sol.success and with_crosscheck:
         rep.crosscheck = crosscheck(rep, problem)
     rep.summary = _summary(rep, problem)
     return rep
+
+
+def export_rate(problem: Problem) -> float:
+    """The servo frame rate [Hz] the verdict is certified at (``export.rate_hz``)."""
+    return (problem.export or DEFAULT_EXPORT)["rate_hz"]
 
 
 def _not_solved(problem: Problem, message: str, status: str):
@@ -241,53 +195,11 @@ def _not_solved(problem: Problem, message: str, status: str):
     raise NotSolved(message, s)
 
 
-def _verdict(rep: SolveReport, problem: Problem):
-    tol = problem.tolerance_m
-    sol = rep.nlp
-    if not sol.success:
-        rep.status, rep.message = "undecided", f"Ipopt did not converge ({sol.status})"
-        return
-    if not (rep.resimulation_error <= tol):
-        rep.status = "undecided"
-        rep.message = (f"converged, but the open-loop re-simulation departs from the collocated "
-                       f"path by {rep.resimulation_error:.3g} m > tolerance {tol:g} m: refine "
-                       "the grid (method.intervals_per_s)")
-        return
-    mx = float(rep.deviation.max())
-    if mx <= tol:
-        rep.status = "feasible"
-        rep.message = f"max deviation {mx:.4g} m <= tolerance {tol:g} m"
-    else:
-        rep.status = "infeasible"
-        worst = float(rep.t[np.argmax(rep.deviation)])
-        rep.message = (f"max deviation {mx:.4g} m > tolerance {tol:g} m (largest at t = "
-                       f"{worst:.2f} s); the closest feasible path is in the solution")
-
-
 def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     """Limits the optimal solution touches (within ACTIVE_TOL of their scale)."""
     tr, s = rep.tr, rep.sample
     ocp = tr.ocp
-    out = []
-    lo, hi = ocp.stall
-    half = 0.5 * (hi - lo)
-    if ocp.free_tail:
-        th_max, th_min = s["theta"].max(), s["theta"].min()
-        rate, acc = np.abs(s["theta_dot"]).max(), np.abs(s["theta_ddot"]).max()
-    else:   # on the envelope the constraints were stated on (exact for constant parameters)
-        law = tr.tail_law(rep.nlp.w)
-        lim = tr.envelope_limits(law.envelope(tr.t_points), law.frequency)
-        th_max, th_min = np.max(lim["stall_max"]), np.min(lim["stall_min"])
-        rate, acc = np.max(lim["rate"]), np.max(lim["accel"])
-    if th_max >= hi - ACTIVE_TOL * half:
-        out.append("tail.stall_deg (max)")
-    if th_min <= lo + ACTIVE_TOL * half:
-        out.append("tail.stall_deg (min)")
-    sc = ocp.scales["z"]
-    if ocp.max_rate is not None and rate >= ocp.max_rate - ACTIVE_TOL * sc[1]:
-        out.append("tail.max_rate_deg_s")
-    if ocp.max_accel is not None and acc >= ocp.max_accel - ACTIVE_TOL * sc[2]:
-        out.append("tail.max_accel_deg_s2")
+    out = tr.active_limits(rep.nlp.w, ACTIVE_TOL)
     if ocp.forward_only and s["x"][:, 3].min() <= 1e-4 * ocp.scales["x"][3]:
         out.append("forward_only (v_cx >= 0)")
     XS = tr.split(rep.nlp.w)[0]
@@ -298,13 +210,14 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
             np.abs(XS[3:6, 0]) >= (1 - 1e-3) * ocp.swim_envelope):
         out.append("initial_state free: lead-in start at the swimming envelope")
     if not ocp.free_tail:
-        p = tr.split(rep.nlp.w)[3]
+        p = tr.split(rep.nlp.w)[1]
         plo, phi = tr.sinusoid_bounds()
         names = ("offset_deg", "amplitude_deg", "frequency_hz", "phase_deg")
         for i, name in enumerate(names):
             if plo[i] < phi[i] and (p[i] <= plo[i] + 1e-6 or p[i] >= phi[i] - 1e-6):
                 out.append(f"tail.law.{name} bound")
         rng = tr.parameter_ranges
+        half = 0.5 * (ocp.stall[1] - ocp.stall[0])
         for name, q in tr.spline_coefs(rep.nlp.w).items():
             lo_q, hi_q = rng[name]
             if np.any(q <= lo_q + ACTIVE_TOL * half) or np.any(q >= hi_q - ACTIVE_TOL * half):
@@ -322,7 +235,7 @@ def crosscheck(rep: SolveReport, problem: Problem) -> dict:
     sign = problem.method["sign"]
     f, ph = problem.tail.frequency, problem.tail.phase
     if not ocp.free_tail:
-        p = tr.split(rep.nlp.w)[3]
+        p = tr.split(rep.nlp.w)[1]
         f, ph = float(p[2]), float(p[3])
     if sign == "frequency" and not f:
         sign = "state"
@@ -382,9 +295,10 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "tolerance_m": problem.tolerance_m,
         "resimulation_error_m": rep.resimulation_error,
         "resimulation_ok": bool(rep.resimulation_error <= 0.1 * problem.tolerance_m),
-        "max_deviation_resimulated_m": (float(np.max(np.hypot(rep.resim.x[:, 0] - rep.desired.X,
-                                                              rep.resim.x[:, 1] - rep.desired.Y)))
-                                        if rep.resim is not None and rep.resim.success else None),
+        "max_deviation_resimulated_m": (rep.certificate.max_deviation_m
+                                        if rep.certificate is not None else None),
+        "certificate": rep.certificate.summary() if rep.certificate is not None else None,
+        "search": rep.study.record() if rep.study is not None else None,
         "solver": {"status": sol.status, "iterations": sol.iterations, "time_s": sol.time_s,
                    "success": sol.success, "objective_deviation": sol.cost_deviation,
                    "objective_regularisation": sol.cost_regularisation,
@@ -427,9 +341,13 @@ def _outside(t, dev, tol) -> list[dict]:
 def _law_summary(rep: SolveReport) -> dict:
     tr = rep.tr
     if tr.ocp.free_tail:
-        return {"type": "free", "representation": "C2 piecewise cubic (constant jerk per "
-                "interval)", "intervals": tr.N}
-    p = tr.split(rep.nlp.w)[3]
+        law = tr.tail_law(rep.nlp.w)
+        return {"type": "free", "representation": "C2 cubic B-spline (clamped), jerk constant "
+                "between breakpoints", "knot_spacing_s": tr.ocp.knot_spacing,
+                "knots_s": tr.knots.tolist(),
+                "coefficients_deg": np.degrees(tr.spline_coefs(rep.nlp.w)["theta"]).tolist(),
+                "breakpoints": int(len(law.breakpoints))}
+    p = tr.split(rep.nlp.w)[1]
     law = tr.ocp.law
     out = {"type": "sinusoid", "offset_deg": math.degrees(p[0]),
            "amplitude_deg": math.degrees(p[1]), "frequency_hz": float(p[2]),

@@ -264,3 +264,84 @@ class ModulatedSinusoid(TailLaw):
                 "offset_coefficients_deg": np.degrees(self.offset_coefs).tolist(),
                 "amplitude_coefficients_deg": np.degrees(self.amplitude_coefs).tolist(),
                 "frequency_hz": self.frequency, "phase_deg": math.degrees(self.phase)}
+
+
+# ============================================================================ B-spline algebra
+def clamped_knots(breakpoints) -> np.ndarray:
+    """The knot vector of a clamped cubic B-spline with these breakpoints (ends repeated four
+    times): ``len(breakpoints) + 2`` coefficients."""
+    k = np.asarray(breakpoints, float)
+    return np.concatenate([[k[0]] * 3, k, [k[-1]] * 3])
+
+
+def bspline_design(breakpoints, t, nu: int = 0):
+    """Sparse (len(t) × n_coef) matrix of the ``nu``-th derivative (0..3) of the clamped cubic
+    B-spline basis on ``breakpoints`` at times ``t``: ``bspline_design(k, t, nu) @ c`` is the
+    ``nu``-th derivative of the spline with coefficients ``c``.  Each row has at most four
+    non-zeros (a coefficient acts on four intervals).  Derivatives use the B-spline derivative
+    recurrence s' = Σ p (c_{i+1} − c_i)/(t_{i+p+1} − t_{i+1}) B_{i+1,p−1}."""
+    from scipy import sparse
+    from scipy.interpolate import BSpline
+
+    tk = clamped_knots(breakpoints)
+    t = np.clip(np.asarray(t, float), tk[0], tk[-1])
+    nc = len(tk) - 4
+    D = sparse.identity(nc, format="csr")
+    p, knots = 3, tk
+    for _ in range(nu):
+        span = knots[p + 1:-1] - knots[1:-p - 1]            # t_{i+p+1} - t_{i+1}, i = 0..n-2
+        n = len(span)
+        diff = sparse.diags([-np.ones(n), np.ones(n)], [0, 1], shape=(n, n + 1), format="csr")
+        D = sparse.diags(p / span) @ diff @ D
+        knots, p = knots[1:-1], p - 1
+    return (BSpline.design_matrix(t, knots, p) @ D).tocsr()
+
+
+def bspline_fit(breakpoints, t, values) -> np.ndarray:
+    """Least-squares coefficients of the clamped cubic B-spline on ``breakpoints`` through
+    ``values`` at ``t`` (several samples per interval)."""
+    from scipy.sparse.linalg import spsolve
+
+    B = bspline_design(breakpoints, t)
+    return np.atleast_1d(spsolve((B.T @ B).tocsc(), B.T @ np.asarray(values, float)))
+
+
+def bernstein_points(breakpoints, max_piece: float, min_split: int = 2):
+    """Times at which to evaluate a piecewise cubic on ``breakpoints`` (each interval split into
+    pieces of at most ``max_piece`` s, at least ``min_split`` of them), and the sparse matrix
+    that maps its values there to the Bernstein coefficients of every piece.
+
+    A cubic on a piece lies within the range of its four Bernstein coefficients (convex hull),
+    so bounding the coefficients bounds the polynomial at *every* instant of the piece; the
+    bound is tight to O(piece²): for A sin(2π f t) the largest coefficient exceeds A by
+    A (2π f h)² / 24 (h the piece length; 0.06° for 15° at 1 Hz on 0.05 s pieces).
+    Points are shared between neighbouring pieces (a piece's last coefficient is its value at
+    its end), so no coefficient is constrained twice."""
+    from scipy import sparse
+
+    k = np.asarray(breakpoints, float)
+    ends = [k[0]]
+    for a, b in zip(k[:-1], k[1:]):
+        m = max(min_split, math.ceil((b - a) / max_piece - 1e-9))
+        ends.extend(a + (b - a) * np.arange(1, m + 1) / m)
+    ends = np.asarray(ends)
+    u = np.array([0.0, 1 / 3, 2 / 3, 1.0])
+    M = np.array([[math.comb(3, j) * ui ** j * (1 - ui) ** (3 - j) for j in range(4)] for ui in u])
+    Minv = np.linalg.inv(M)                               # values at u -> Bernstein coefficients
+    n = len(ends) - 1
+    t = np.concatenate([(ends[:-1, None] + np.diff(ends)[:, None] * u[None, :3]).ravel(),
+                        ends[-1:]])
+    rows, cols, vals = [], [], []
+    for j in range(n):
+        for r in range(3):                                # coefficients b0, b1, b2 of piece j
+            for c in range(4):
+                rows.append(3 * j + r)
+                cols.append(3 * j + c)
+                vals.append(Minv[r, c])
+    rows.append(3 * n)                                    # b3 of the last piece: its end value
+    cols.append(3 * n)
+    vals.append(1.0)
+    H = sparse.csr_matrix((vals, (rows, cols)), shape=(3 * n + 1, 3 * n + 1))
+    H.data[np.abs(H.data) < 1e-14] = 0.0
+    H.eliminate_zeros()
+    return t, H

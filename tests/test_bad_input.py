@@ -69,6 +69,9 @@ CASES: dict[str, list[tuple[str, str, str]]] = {
         ("missing", "tail: {law: {amplitude_deg: 5, frequency_hz: 1}}\n", "tail.law.type"),
         ("unknown", "tail: {law: {type: sinusoid, amplitude_deg: 5, frequency_hz: 1, "
                     "ofset_deg: 1}}\n", "tail.law.ofset_deg"),
+        ("range", "tail: {law: {type: free, knot_spacing_s: 0.001}}\n",
+         "tail.law.knot_spacing_s"),
+        ("type", "tail: {law: {type: free, knot_spacing_s: fine}}\n", "tail.law.knot_spacing_s"),
         ("type", "tail: {law: {type: sine, amplitude_deg: 5, frequency_hz: 1}}\n", "tail.law.type"),
         ("type", "tail: {law: {type: sinusoid, amplitude_deg: 5, frequency_hz: varying}}\n",
          "tail.law.frequency_hz"),
@@ -148,6 +151,10 @@ CASES: dict[str, list[tuple[str, str, str]]] = {
         ("type", CIRCLE + "method: {scheme: gauss}\n", "method.scheme"),
         ("type", CIRCLE + "method: {refine: often}\n", "method.refine"),
         ("range", CIRCLE + "method: {max_refinements: 9}\n", "method.max_refinements"),
+        ("range", CIRCLE + "method: {starts: 0}\n", "method.starts"),
+        ("type", CIRCLE + "method: {starts: 2.5}\n", "method.starts"),
+        ("range", CIRCLE + "method: {time_budget_s: 0}\n", "method.time_budget_s"),
+        ("type", CIRCLE + "method: {time_budget_s: soon}\n", "method.time_budget_s"),
         ("unknown", CIRCLE + "method: {intervals: 100}\n", "method.intervals"),
     ],
     "solver": [
@@ -319,6 +326,8 @@ VALID = {
     "method.refine": CIRCLE + "method: {refine: false}\n",
     "method.max_refinements": CIRCLE + "method: {max_refinements: 1}\n",
     "method.eps_v": CIRCLE + "method: {eps_v: 0.002}\n",
+    "method.starts": CIRCLE + "method: {starts: 3}\n",
+    "method.time_budget_s": CIRCLE + "method: {time_budget_s: 120}\n",
     "method.eps_w": CIRCLE + "method: {eps_w: 0.02}\n",
     "solver.<ipopt option>": CIRCLE + "solver: {max_iter: 50, tol: 1e-6, acceptable_tol: 1e-4, "
                              "acceptable_iter: 5, constr_viol_tol: 1e-6, max_cpu_time: 60, "

@@ -42,7 +42,7 @@ def test_nan_in_the_model_is_undecided_exit_3(tmp_path, run_cli, monkeypatch):
         F = real(self)
         ins = [ca.SX.sym(n, F.size_in(i)) for i, n in enumerate(F.name_in())]
         outs = list(F(*ins))
-        outs[3] = outs[3] * ca.sqrt(-1 - ins[0][0, 0] ** 2)
+        outs[2] = outs[2] * ca.sqrt(-1 - ins[0][0, 0] ** 2)    # the cost
         return ca.Function("interval", ins, outs, F.name_in(), F.name_out())
 
     monkeypatch.setattr(OCP.Transcription, "_interval_function", poisoned)

@@ -11,7 +11,7 @@ from fishocp.model import FishModel
 from fishocp.ocp import Grid, Transcription
 from fishocp.problem import load_problem
 from fishocp.simulate import output_grid, simulate
-from fishocp.solve import build_ocp, grid_for, solve_problem, solve_transcription
+from fishocp.solve import build_ocp, export_rate, fits_in_memory, grid_for, solve_problem
 from fishocp.tail import PiecewiseCubic, Sinusoid
 
 FIG3 = Sinusoid(math.radians(-9.5), math.radians(15.5), 1.0)
@@ -88,8 +88,8 @@ def test_nlp_constraint_expressions_are_the_direct_model():
 
 
 def _transcription_on_simulation(ips, horizon=4.0):
-    """The NLP's equality constraints evaluated on a simulated trajectory whose tail is a C2
-    cubic with knots at the transcription nodes (so the tail chain is exact).  Returns the
+    """The NLP's equality constraints evaluated on a simulated trajectory whose tail is the
+    transcription's own B-spline (so the tail is exact).  Returns the
     95th percentile over intervals of the largest residual, and the overall largest."""
     prob = load_problem(PROBLEMS / "circle.yaml")
     ocp = build_ocp(prob)
@@ -99,12 +99,11 @@ def _transcription_on_simulation(ips, horizon=4.0):
     ocp = dataclasses.replace(ocp, horizon=horizon, lead_in=0.0, initial="free",
                               law=LawSpec("free"))
     tr = Transcription(ocp, Grid(int(horizon * ips)))
-    law = PiecewiseCubic(tr.t_nodes, FIG3.theta(tr.t_nodes))
+    coefs = tr.fit_theta(FIG3)         # the free tail's B-spline closest to the Fig. 3 stroke
+    law = PiecewiseCubic.from_bspline(tr.knots, coefs, "test")
     # the NLP's model is smoothed (eps_v, eps_w); simulate that same model
     r = simulate(ocp.model, law, swimming_state(), tr.t_points)
-    jerk = 6 * law.spline.c[0, : tr.N]
-    w = tr.join(r.x.T, np.vstack([law.theta(tr.t_points), law.theta_dot(tr.t_points),
-                                  law.theta_ddot(tr.t_points)]), jerk, np.zeros(4))
+    w = tr.join(r.x.T, np.zeros(4), {"theta": coefs})
     g = np.abs(np.array(tr.g_fun(w)).ravel()[: tr.n_eq])
     per_interval = g[: 9 * tr.d * tr.N].reshape(tr.N, -1).max(axis=1)
     return np.percentile(per_interval, 95), g.max()
@@ -148,23 +147,30 @@ def test_round_trip_recovers_the_tail_law(tmp_path, law_yaml):
     assert cc["median_abs_theta_difference_deg"] < 0.1
 
 
+def search_for(prob, ocp):
+    """The feasibility study of ``prob`` with the problem variant ``ocp``, silent."""
+    from fishocp.feasibility import Search
+
+    t = output_grid(prob.horizon_s, prob.rate_hz)
+    return Search(prob, ocp, t, ocp.path(t), grid_for=grid_for, fits=fits_in_memory,
+                  rate_hz=export_rate(prob), progress=False)
+
+
 def test_free_form_is_never_worse_than_the_sinusoid(tmp_path):
-    f = sinusoid_circle(tmp_path, 0.25)
-    prob = load_problem(f)
+    prob = load_problem(sinusoid_circle(tmp_path, 0.25))
     ocp = build_ocp(prob)
     grid = grid_for(ocp, prob.method)
-    tr_s, sol_s = solve_transcription(ocp, grid, {}, progress=False)
+    c_s = search_for(prob, ocp).solve_start(grid)
     import dataclasses
 
     from fishocp.problem import LawSpec
-    ocp_f = dataclasses.replace(ocp, law=LawSpec("free"))
-    tr_f, sol_f = solve_transcription(ocp_f, grid, {}, progress=False, warm=(tr_s, sol_s.w))
-    assert sol_s.success and sol_f.success
+    c_f = search_for(prob, dataclasses.replace(ocp, law=LawSpec("free"))).solve_start(grid,
+                                                                                      warm=c_s)
+    assert c_s.sol.success and c_f.sol.success
     # regularisation is <= 1e-6 per unit of scaled jerk^2: well below the deviation costs
-    assert sol_f.cost_deviation <= sol_s.cost_deviation * (1 + 1e-6) + 1e-6
+    assert c_f.sol.cost_deviation <= c_s.sol.cost_deviation * (1 + 1e-6) + 1e-6
 
 
-# ----------------------------------------------------------------------------- verdicts
 def test_circle_yaml_recovers_the_paper_stroke(run_cli, tmp_path):
     """The main job: the fish's own circle with the paper's sinusoid, offset/amplitude free."""
     code, out, err = run_cli("solve", PROBLEMS / "circle.yaml", "--out", tmp_path / "c",
@@ -184,7 +190,9 @@ def test_circle_yaml_recovers_the_paper_stroke(run_cli, tmp_path):
 
 
 def test_too_tight_circle_is_infeasible_with_a_closest_path_within_limits(tmp_path, run_cli):
-    f = sinusoid_circle(tmp_path, 0.08)
+    """A 5 cm circle at 2 cm/s: no sinusoid within 1 cm in any of the starts (13 mm at best).
+    (An 8 cm circle was the example here until the minimax stage found a certified 8.9 mm.)"""
+    f = sinusoid_circle(tmp_path, 0.05)
     rep = solve_problem(load_problem(f), progress=False)
     assert rep.status == "infeasible", rep.message
     s = rep.sample

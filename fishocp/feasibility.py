@@ -1,0 +1,408 @@
+"""The feasibility study behind `fishocp solve` / `check`: grids, refinement, starts, budget.
+
+A verdict is decided on what the fish will execute, not on what the optimiser says:
+
+1. **First solve.**  The NLP (:mod:`fishocp.ocp`, mean-square objective) on the grid of
+   ``method``, from the tool's guess (:mod:`fishocp.guess`; a free tail is started from the
+   optimum of the sinusoid (6) with offset, amplitude and phase free).  Its tail is certified
+   (:func:`fishocp.certificate.certify`).  While the certificate fails, or the plan and its
+   re-simulation differ by more than a tenth of the tolerance, the state grid is doubled
+   (``method.refine``, at most ``method.max_refinements`` times), warm-started.  The tail's
+   own parametrisation does not change with the grid, so refinement only buys accuracy.
+2. **Minimax.**  If no tail is certified, the NLP whose objective is the largest deviation
+   (epigraph form, ``OcpProblem.minimax``) is solved from the best plan so far: so that
+   ``infeasible`` means "the smallest largest deviation found exceeds the tolerance".
+3. **More starts.**  If still none is certified, up to ``method.starts`` − 1 further starts
+   on the final grid: a coarse-grid solution (half the intervals) carried over, then guesses
+   with other sinusoid phases, offsets and amplitudes (those the law leaves free), each solved
+   with both objectives.  The search stops at the first certified tail.
+4. **Budget.**  Every Ipopt call stops at the wall-clock deadline ``method.time_budget_s``
+   after the study started, and no new solve starts after it; the verdict is then made from
+   the solves that finished.  A certified tail is never replaced by an uncertified one.
+
+Verdict (:func:`decide`): ``feasible`` — the tail of some converged solve is certified (the
+best is reported; the iterate of a failed or stopped solve never makes a verdict);
+``infeasible`` — none is, and the best converged plan (smallest largest deviation) and its
+re-simulation both leave the tolerance: evidence from a *local* search, whose starts are
+listed; ``undecided`` — anything else (no converged plan; a plan within the tolerance whose
+executed frames are not).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import guess as G
+from .certificate import Certificate, certify
+from .ocp import Grid, NlpSolution, OcpProblem, Transcription, build_solver, solve_nlp
+from .problem import FREE, LawSpec, Problem
+
+#: Ipopt options for a warm start from another solution: keep the start where it is (Ipopt's
+#: default pushes it 1 % into the bounds).  Measured on corner.yaml refined from 10 to 20
+#: intervals/s: 32 -> 21 iterations; a smaller mu_init, monotone or not, did not help.
+WARM_IPOPT = {"bound_push": 1e-9, "bound_frac": 1e-9}
+#: refine while the plan and its re-simulation differ by more than this fraction of tolerance
+REFINE_FRACTION = 0.1
+#: when the best tail's executed frames leave the path by more than FAR_FACTOR × tolerance,
+#: at most FAR_STARTS starts are made (another local optimum that many times closer is not
+#: what the extra starts look for; on a line at 0.15 m/s, 105 x the tolerance, six more starts
+#: at 400 intervals took 2 min 40 s and all found the same 1.05 m)
+FAR_FACTOR = 3.0
+FAR_STARTS = 3
+
+
+@dataclass
+class Candidate:
+    """One solve of the study and what its tail does when executed."""
+
+    label: str
+    objective: str                      # "mean-square" | "minimax"
+    tr: Transcription
+    sol: NlpSolution
+    sample: dict                        # the plan at the output times
+    deviation: np.ndarray               # plan vs desired path [m]
+    cert: Certificate | None            # None: the iterate is not finite
+    resimulation_error: float           # plan vs its re-simulation [m]
+
+    @property
+    def max_deviation(self) -> float:
+        return float(self.deviation.max())
+
+    @property
+    def executed_deviation(self) -> float:
+        """Largest distance [m] of the re-simulated servo frames from the desired path."""
+        return self.cert.max_deviation_m if self.cert is not None else math.inf
+
+    @property
+    def certified(self) -> bool:
+        return self.cert is not None and self.cert.ok
+
+    def record(self) -> dict:
+        return {"start": self.label, "objective": self.objective,
+                "intervals": self.tr.N, "ipopt_status": self.sol.status,
+                "iterations": self.sol.iterations, "time_s": self.sol.time_s,
+                "max_deviation_m": self.max_deviation,
+                "max_deviation_resimulated_m": None if self.cert is None
+                else self.cert.max_deviation_m,
+                "resimulation_error_m": self.resimulation_error,
+                "certified": self.certified}
+
+
+@dataclass
+class Study:
+    """Everything the search did; ``chosen`` is the candidate the verdict speaks of."""
+
+    status: str
+    message: str
+    chosen: Candidate | None
+    candidates: list = field(default_factory=list)
+    grids: list = field(default_factory=list)
+    starts: int = 0
+    budget_s: float = math.inf
+    elapsed_s: float = 0.0
+    budget_exhausted: bool = False
+    best_max_deviation_m: float | None = None   # infeasible: the smallest largest deviation
+
+    def record(self) -> dict:
+        devs = [c.max_deviation for c in self.candidates if c.sol.success]
+        return {"starts": self.starts, "solves": len(self.candidates),
+                "converged": len(devs),
+                "certified": sum(c.certified for c in self.candidates),
+                "smallest_max_deviation_resimulated_m": self.best_max_deviation_m,
+                "best_max_deviation_m": min(devs) if devs else None,
+                "spread_max_deviation_m": [min(devs), max(devs)] if devs else None,
+                "time_budget_s": self.budget_s, "elapsed_s": self.elapsed_s,
+                "budget_exhausted": self.budget_exhausted,
+                "ipopt_iterations": sum(c.sol.iterations for c in self.candidates),
+                "ipopt_time_s": sum(c.sol.time_s for c in self.candidates),
+                "local_search": True,
+                "candidates": [c.record() for c in self.candidates]}
+
+
+class Search:
+    """Runs the study of one problem (module docstring)."""
+
+    def __init__(self, problem: Problem, ocp: OcpProblem, t, desired, *, grid_for, fits,
+                 rate_hz: float, progress=True, verbose=False, should_stop=None):
+        self.problem, self.ocp, self.t, self.desired = problem, ocp, t, desired
+        self.method, self.options = problem.method, problem.solver
+        self.grid_for, self.fits = grid_for, fits
+        self.rate_hz = rate_hz
+        self.progress, self.verbose = progress, verbose
+        self.should_stop = should_stop
+        self.budget = float(self.method["time_budget_s"])
+        self.t_start = time.monotonic()
+        self.deadline = self.t_start + self.budget
+        self.candidates: list[Candidate] = []
+        self.grids: list[dict] = []
+        self.starts = 0
+        self.far = None            # best executed deviation / tolerance, when starts were cut
+        self._built: dict = {}
+
+    # ------------------------------------------------------------------ plumbing
+    def say(self, msg):
+        if self.progress:
+            print(f"fishocp: {msg}", file=sys.stderr, flush=True)
+
+    def out_of_time(self) -> bool:
+        return time.monotonic() >= self.deadline
+
+    def transcription(self, ocp: OcpProblem, grid: Grid):
+        """The transcription and its built solver, built once per (problem variant, grid)."""
+        key = (ocp.law.type, str(ocp.law), ocp.minimax, grid)
+        if key not in self._built:
+            tr = Transcription(ocp, grid)
+            self._built[key] = (tr, build_solver(tr, self.options, verbose=self.verbose))
+        return self._built[key]
+
+    def nlp(self, ocp: OcpProblem, grid: Grid, w0_fn, *, warm: bool):
+        tr, solver = self.transcription(ocp, grid)
+        opts = None
+        if warm:     # a warm start's options need their own solver (options are built in)
+            key = ("warm",) + (ocp.law.type, str(ocp.law), ocp.minimax, grid)
+            if key not in self._built:
+                self._built[key] = (tr, build_solver(tr, {**WARM_IPOPT, **self.options},
+                                                     verbose=self.verbose))
+            solver = self._built[key][1]
+        sol = solve_nlp(tr, w0_fn(tr), opts, solver=solver, deadline=self.deadline,
+                        should_stop=self.should_stop)
+        return tr, sol
+
+    def evaluate(self, label: str, tr: Transcription, sol: NlpSolution) -> Candidate:
+        """Sample the plan and certify its tail."""
+        sample = tr.sample(sol.w, self.t)
+        dev = np.hypot(sample["x"][:, 0] - self.desired.X, sample["x"][:, 1] - self.desired.Y)
+        cert, err = None, math.nan
+        if np.all(np.isfinite(sol.w)):
+            ocp = tr.ocp
+            cert = certify(self.problem.fish, tr.tail_law(sol.w), tr.initial_state(sol.w),
+                           self.desired, self.t, tolerance=ocp.tolerance, stall=ocp.stall,
+                           max_rate=ocp.max_rate, max_accel=ocp.max_accel, rate_hz=self.rate_hz)
+            if cert.resim.success:
+                err = float(np.max(np.hypot(cert.resim.x[:, 0] - sample["x"][:, 0],
+                                            cert.resim.x[:, 1] - sample["x"][:, 1])))
+        c = Candidate(label, "minimax" if tr.ocp.minimax else "mean-square", tr, sol, sample,
+                      dev, cert, err)
+        self.candidates.append(c)
+        verdict = ("certified" if c.certified else
+                   f"not certified ({'converged' if sol.success else sol.status})")
+        self.say(f"  {label}, {c.objective}: {sol.iterations} iterations, max deviation "
+                 f"{c.max_deviation * 1e3:.3g} mm (re-simulated "
+                 f"{(cert.max_deviation_m if cert else math.inf) * 1e3:.3g} mm), {verdict}")
+        return c
+
+    # ------------------------------------------------------------------ one start
+    def solve_start(self, grid: Grid, p=None, label="start 1 (the tool's guess)",
+                    warm: Candidate | None = None) -> Candidate:
+        """Mean-square solve on ``grid`` from a guess with sinusoid parameters ``p`` (None:
+        the default) or warm from ``warm``; a free tail goes through the sinusoid first."""
+        ocp = self.ocp
+        if warm is not None:
+            tr, sol = self.nlp(ocp, grid, lambda tr: G.from_solution(tr, warm.tr, warm.sol.w),
+                               warm=True)
+            return self.evaluate(label, tr, sol)
+        if ocp.free_tail:
+            pre = dataclasses.replace(ocp, law=LawSpec("sinusoid", FREE, FREE,
+                                                       ocp.frequency_guess, FREE))
+            tr_s, sol_s = self.nlp(pre, grid, lambda tr: G.path_following_guess(tr, p), warm=False)
+            if sol_s.success:
+                w0 = lambda tr: G.from_solution(tr, tr_s, sol_s.w)      # noqa: E731
+            else:
+                w0 = lambda tr: G.path_following_guess(tr, p)            # noqa: E731
+            tr, sol = self.nlp(ocp, grid, w0, warm=sol_s.success)
+            ps = tr_s.split(sol_s.w)[1]
+            sol.stats["presolve"] = {"stage": "sinusoid (offset, amplitude, phase free)",
+                                     "status": sol_s.status, "iterations": sol_s.iterations,
+                                     "time_s": sol_s.time_s,
+                                     "sinusoid_deg_hz": [math.degrees(ps[0]), math.degrees(ps[1]),
+                                                         float(ps[2])]}
+            return self.evaluate(label, tr, sol)
+        tr, sol = self.nlp(ocp, grid, lambda tr: G.path_following_guess(tr, p), warm=False)
+        return self.evaluate(label, tr, sol)
+
+    def minimax_from(self, c: Candidate) -> Candidate:
+        mm = dataclasses.replace(self.ocp, minimax=True)
+        tr, sol = self.nlp(mm, c.tr.grid, lambda tr: G.from_solution(tr, c.tr, c.sol.w), warm=True)
+        return self.evaluate(c.label, tr, sol)
+
+    def start_guesses(self, tr: Transcription) -> list[tuple[str, np.ndarray]]:
+        """Other sinusoid parameters for the guess: phases, offsets and amplitudes the law
+        leaves free (for a free tail, those of its sinusoid first stage), in a fixed order."""
+        ocp = self.ocp
+        law = LawSpec("sinusoid", FREE, FREE, ocp.frequency_guess, FREE) if ocp.free_tail \
+            else ocp.law
+        base = G.default_sinusoid(tr)
+        lo, hi = ocp.stall
+        half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
+        free = {n for n in ("offset", "amplitude", "phase")
+                if getattr(law, n) in (FREE, "varying")}
+        variants = []
+        if "phase" in free:
+            variants += [("phase 180 deg", {"phase": math.pi})]
+        if "offset" in free:
+            variants += [("offset -half-stall/2", {"offset": mid - 0.5 * half}),
+                         ("offset +half-stall/2", {"offset": mid + 0.5 * half})]
+        if "phase" in free:
+            variants += [("phase 90 deg", {"phase": 0.5 * math.pi}),
+                         ("phase 270 deg", {"phase": 1.5 * math.pi})]
+        if "amplitude" in free:
+            variants += [("amplitude 3/4 half-stall", {"amplitude": 0.75 * half})]
+        if "offset" in free and "phase" in free:
+            variants += [("offset -half-stall/2, phase 180 deg",
+                          {"offset": mid - 0.5 * half, "phase": math.pi}),
+                         ("offset +half-stall/2, phase 180 deg",
+                          {"offset": mid + 0.5 * half, "phase": math.pi})]
+        out = []
+        for name, change in variants:
+            p = base.copy()
+            for k, v in change.items():
+                p[("offset", "amplitude", "frequency", "phase").index(k)] = v
+            out.append((name, p))
+        return out
+
+    # ------------------------------------------------------------------ the study
+    def run(self) -> Study:
+        tol, m = self.ocp.tolerance, self.method
+        factor, warm = 1, None
+        self.starts = 1
+        while True:
+            grid = self.grid_for(self.ocp, m, factor)
+            self.say(f"{grid.intervals} intervals x degree {grid.degree}, "
+                     f"{_kind(self.ocp)} tail")
+            c = self.solve_start(grid, warm=warm, label="start 1 (the tool's guess)" +
+                                 (f", refined to {grid.intervals} intervals" if warm else ""))
+            self.grids.append({"intervals": grid.intervals, "degree": grid.degree,
+                               "scheme": grid.scheme, "ipopt_status": c.sol.status,
+                               "iterations": c.sol.iterations, "time_s": c.sol.time_s,
+                               "resimulation_error_m": c.resimulation_error,
+                               "certified": c.certified,
+                               **({"presolve": c.sol.stats["presolve"]}
+                                  if "presolve" in c.sol.stats else {})})
+            accurate = c.resimulation_error <= REFINE_FRACTION * tol
+            # a finer grid buys accuracy: worth it when the plan is not accurate, or when it is
+            # within the tolerance but its executed frames are not (an accurate plan outside
+            # the tolerance stays outside on a finer grid)
+            worth = not accurate or (not c.certified and c.max_deviation <= tol)
+            if not worth or not c.sol.success or self.out_of_time():
+                break
+            if not (m["refine"] and len(self.grids) <= m["max_refinements"]):
+                break
+            ok, why = self.fits(self.ocp, self.grid_for(self.ocp, m, factor * 2))
+            if not ok:
+                self.say("the refined grid would not fit in memory: not refining")
+                self.grids[-1]["refinement_skipped"] = why
+                break
+            self.say(f"{'certified, but the ' if c.certified else 'the '}re-simulation departs "
+                     f"{c.resimulation_error:.3g} m from the plan: refining the grid")
+            warm, factor = c, factor * 2
+        final = grid
+        if not self.any_certified() and not self.out_of_time():
+            best = self.best_converged(final)
+            if best is not None:
+                self.say("no certified tail yet: minimising the largest deviation")
+                self.minimax_from(best)
+        self.more_starts(final)
+        return decide(self)
+
+    def more_starts(self, grid: Grid):
+        n = int(self.method["starts"])
+        best = self.best_converged()
+        if best is not None and best.executed_deviation > FAR_FACTOR * self.ocp.tolerance:
+            n = min(n, FAR_STARTS)
+            self.far = best.executed_deviation / self.ocp.tolerance
+        if self.any_certified() or n <= 1:
+            return
+        tr, _ = self.transcription(self.ocp, grid)
+        plans = []
+        if grid.intervals >= 4:
+            plans.append(("coarse grid", None))
+        plans += self.start_guesses(tr)
+        for name, p in plans:
+            if self.starts >= n or self.any_certified() or self.out_of_time():
+                return
+            self.starts += 1
+            label = f"start {self.starts} ({name})"
+            self.say(f"{label}, {grid.intervals} intervals")
+            if p is None:
+                coarse = dataclasses.replace(grid, intervals=max(2, grid.intervals // 2))
+                c0 = self.solve_start(coarse, label=label + f", {coarse.intervals} intervals")
+                if not np.all(np.isfinite(c0.sol.w)) or c0.certified or self.out_of_time():
+                    continue
+                c = self.solve_start(grid, label=label, warm=c0)
+            else:
+                c = self.solve_start(grid, p, label=label)
+            if c.sol.success and not c.certified and not self.out_of_time():
+                self.minimax_from(c)
+
+    def any_certified(self) -> bool:
+        """A converged solve whose tail is certified (a failed solve's iterate never makes a
+        verdict, certified or not)."""
+        return any(c.certified and c.sol.success for c in self.candidates)
+
+    def best_converged(self, grid: Grid | None = None) -> Candidate | None:
+        """The converged candidate whose executed frames come closest to the path."""
+        ok = [c for c in self.candidates if c.sol.success and
+              (grid is None or c.tr.grid == grid)]
+        return min(ok, key=lambda c: (c.executed_deviation, c.max_deviation)) if ok else None
+
+
+def _kind(ocp: OcpProblem) -> str:
+    if ocp.free_tail:
+        return f"free (breakpoints every {ocp.knot_spacing:g} s)"
+    return "sinusoid, varying " + " and ".join(ocp.varying) if ocp.varying else "sinusoid"
+
+
+def decide(s: Search) -> Study:
+    """The verdict of a finished search (module docstring)."""
+    tol = s.ocp.tolerance
+    elapsed = time.monotonic() - s.t_start
+    study = Study("undecided", "", None, s.candidates, s.grids, s.starts, s.budget, elapsed,
+                  elapsed >= s.budget)
+    searched = (f"{s.starts} start{'s' if s.starts > 1 else ''}"
+                + (", stopped by the time budget method.time_budget_s = "
+                   f"{s.budget:g} s" if study.budget_exhausted else "")
+                + (f"; no more starts: the best is {s.far:.0f} x the tolerance" if s.far else ""))
+    certified = [c for c in s.candidates if c.certified and c.sol.success]
+    if certified:
+        c = min(certified, key=lambda c: c.cert.max_deviation_m)
+        study.status, study.chosen = "feasible", c
+        study.message = (f"max deviation {c.cert.max_deviation_m:.4g} m <= tolerance {tol:g} m; "
+                         f"{c.cert.message}")
+        return study
+    best = s.best_converged()
+    if best is None:
+        finite = [c for c in s.candidates if c.cert is not None]
+        study.chosen = finite[-1] if finite else (s.candidates[-1] if s.candidates else None)
+        statuses = sorted({c.sol.status for c in s.candidates})
+        study.message = f"Ipopt did not converge ({', '.join(statuses)}) in {searched}"
+        return study
+    executed = best.executed_deviation
+    if best.max_deviation > tol and executed > tol:
+        # evidence: the smallest largest deviation found (often a minimax solve, which spreads
+        # its deviation up to that level everywhere); what is reported as the closest path is
+        # the best mean-square solve, whose deviation stays low where the path is swimmable
+        ms = [c for c in s.candidates if c.sol.success and c.objective == "mean-square"]
+        shown = min(ms, key=lambda c: (c.executed_deviation, c.max_deviation)) if ms else best
+        study.status, study.chosen = "infeasible", shown
+        worst_t = float(s.t[np.argmax(shown.deviation)])
+        study.message = (f"no tail within {tol * 1e3:g} mm in {searched} (local search); the "
+                         f"smallest largest deviation found is {executed * 1e3:.3g} mm "
+                         f"re-simulated ({best.objective}, plan {best.max_deviation * 1e3:.3g} mm)")
+        if shown is not best:
+            study.message += (f"; the closest path in the mean leaves the desired one by "
+                              f"{shown.max_deviation * 1e3:.3g} mm at t = {worst_t:.2f} s")
+        else:
+            study.message += f", largest at t = {worst_t:.2f} s"
+        study.best_max_deviation_m = executed
+    else:
+        study.chosen = best
+        study.message = (f"the best plan stays within {best.max_deviation * 1e3:.3g} mm of the "
+                         f"path, but it is {best.cert.message if best.cert else 'not finite'}; "
+                         f"searched {searched}: refine the grid (method.intervals_per_s) or "
+                         "raise export.rate_hz")
+    return study
