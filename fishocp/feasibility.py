@@ -319,7 +319,8 @@ class Search:
             return
         tr, _ = self.transcription(self.ocp, grid)
         plans = []
-        if grid.intervals >= 4:
+        solved = {g["intervals"] for g in self.grids}
+        if grid.intervals >= 4 and max(2, grid.intervals // 2) not in solved:
             plans.append(("coarse grid", None))
         plans += self.start_guesses(tr)
         for name, p in plans:

@@ -333,6 +333,7 @@ def test_a_corner_is_infeasible_there_and_feasible_elsewhere(tmp_path, run_cli):
           stall_deg: 30
           law: {type: sinusoid, offset_deg: varying, amplitude_deg: free, frequency_hz: 1.0,
                 phase_deg: free, knot_spacing_s: 2}
+        method: {starts: 2}     # what is asserted is where it fails, not how hard it looked
     """)
     out = tmp_path / "o"
     code, stdout, err = run_cli("solve", f, "--out", out, "--no-plots")
