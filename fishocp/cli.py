@@ -1,7 +1,8 @@
 """Command line: ``fishocp simulate | inverse | solve | check | export | report | keys``.
 
 Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``), 2 bad input,
-3 undecided (solver did not converge), 130 interrupted.
+3 undecided (solver did not converge), 4 the result could not be written, 130 interrupted
+(SIGINT), 143 terminated (SIGTERM).
 """
 from __future__ import annotations
 
@@ -11,8 +12,17 @@ from pathlib import Path
 
 from .errors import ProblemError
 from .report import law_text
+from .results import check_target
 
-EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_UNDECIDED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_UNDECIDED = 0, 1, 2, 3
+EXIT_WRITE_FAILED = 4          # the work was done, writing its result failed (disk full, ...)
+EXIT_INTERRUPTED = 130         # SIGINT; SIGTERM is 143 (fishocp.interrupt.EXIT_CODES)
+MAX_RATE_HZ = 10000.0          # the largest servo frame rate accepted [Hz]
+
+
+def _printable(text: str) -> str:
+    """One line without control characters (a name or path from the user may hold some)."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text.replace("\n", " "))
 
 
 def _add_problem(p, out=True):
@@ -75,14 +85,24 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    from .interrupt import Interrupted, install
+    from .results import WriteError
+
     args = build_parser().parse_args(argv)
+    install()
     try:
         return _dispatch(args)
     except ProblemError as exc:
-        print(f"fishocp: error: {exc}", file=sys.stderr)
+        print(f"fishocp: error: {_printable(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    except WriteError as exc:
+        print(f"fishocp: error: {_printable(str(exc))}", file=sys.stderr)
+        return EXIT_WRITE_FAILED
+    except Interrupted as exc:
+        print(f"fishocp: interrupted ({exc}); previous results left unchanged", file=sys.stderr)
+        return exc.exit_code
     except KeyboardInterrupt:
-        print("fishocp: interrupted; previous results left unchanged", file=sys.stderr)
+        print("fishocp: interrupted (SIGINT); previous results left unchanged", file=sys.stderr)
         return EXIT_INTERRUPTED
 
 
@@ -100,8 +120,11 @@ def _dispatch(args) -> int:
     if args.command == "export":
         from .export import export_servo
 
-        if not args.rate > 0:
-            raise ProblemError(args.result_dir, "--rate", f"must be > 0 Hz, got {args.rate:g}")
+        if not 0 < args.rate <= MAX_RATE_HZ:
+            raise ProblemError(args.result_dir, "--rate", f"must be a number in (0, "
+                               f"{MAX_RATE_HZ:g}] Hz, got {args.rate:g}")
+        if args.out is not None:
+            check_target(args.out)
         meta = export_servo(args.result_dir, rate_hz=args.rate, formats=args.format or ["csv"],
                             clip=args.clip, out=args.out)
         _print_export(meta, args.out or args.result_dir)
@@ -110,6 +133,8 @@ def _dispatch(args) -> int:
     problem = load_problem(args.problem)
     out = getattr(args, "out", None) or problem.results_dir(
         suffix="-closed-form" if args.command == "inverse" else "")
+    if args.command != "check":
+        check_target(out)                # refused before any work, nothing touched
     plots = not getattr(args, "no_plots", True)
     if args.command == "simulate":
         from .runs import run_simulate

@@ -71,6 +71,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from . import interrupt
 from .collocation import Collocation
 from .model import NX, FishModel
 from .paths import Path
@@ -672,12 +673,16 @@ class Monitor(ca.Callback):
 
     def eval(self, arg):
         self.iterations += 1
-        if self.progress is not None:
-            self.progress(self.iterations, float(arg[ca.nlpsol_out().index("f")]))
-        if self.should_stop():
+        try:
+            if self.progress is not None:
+                self.progress(self.iterations, float(arg[ca.nlpsol_out().index("f")]))
+            if self.should_stop():
+                self.stopped = "interrupt"
+            elif time.monotonic() > self.deadline:
+                self.stopped = "time_budget"
+        except KeyboardInterrupt:           # CasADi would swallow it: stop, raise it later
+            interrupt.record()
             self.stopped = "interrupt"
-        elif time.monotonic() > self.deadline:
-            self.stopped = "time_budget"
         return [1 if self.stopped else 0]
 
 
@@ -725,14 +730,15 @@ def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=Fal
     mon = solver.monitor
     mon.reset()
     mon.deadline = deadline
-    mon.should_stop = should_stop or (lambda: False)
+    mon.should_stop = lambda: interrupt.pending() or bool(should_stop and should_stop())
     mon.progress = progress
     args = {"x0": w0, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
     if lam_x0 is not None:
         args.update(lam_x0=lam_x0, lam_g0=lam_g0)
     t0 = time.perf_counter()
     try:
-        res = solver.function(**args)
+        with interrupt.deferred():      # a signal stops Ipopt, then raises Interrupted
+            res = solver.function(**args)
     except RuntimeError as exc:   # evaluation errors that escape Ipopt
         if "bad_alloc" in str(exc):
             raise MemoryError("Ipopt ran out of memory") from exc

@@ -29,7 +29,8 @@ tail:
 
 def _previous_results(folder):
     folder.mkdir()
-    (folder / "summary.json").write_text('{"status": "feasible", "previous": true}\n')
+    (folder / "summary.json").write_text('{"fishocp_version": "0.1.0", "status": "feasible", '
+                                           '"previous": true}\n')
     return (folder / "summary.json").read_bytes()
 
 
@@ -72,7 +73,8 @@ def test_problem_too_large_for_the_machine_is_undecided_exit_3(tmp_path, run_cli
     assert code == 3
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "undecided" and s["solver"]["status"] == "Not_Run_Too_Large"
-    assert sorted(p.name for p in out.iterdir()) == ["report.md", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".fishocp-result.json", "report.md",
+                                                     "summary.json"]
 
 
 def test_ctrl_c_exits_130_and_keeps_previous_results(tmp_path):
@@ -89,7 +91,8 @@ def test_ctrl_c_exits_130_and_keeps_previous_results(tmp_path):
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=300)
     assert p.returncode == 130, (p.returncode, first, err)
-    assert err.strip().splitlines() == ["fishocp: interrupted; previous results left unchanged"]
+    assert err.strip().splitlines() == ["fishocp: interrupted (SIGINT); previous results left "
+                                        "unchanged"]
     assert (out / "summary.json").read_bytes() == before
     assert sorted(q.name for q in tmp_path.iterdir()) == listing
 

@@ -1,0 +1,67 @@
+"""Interrupts (SIGINT, SIGTERM) that never leave a half-written result or a misreported solve.
+
+The command line installs :func:`install`.  A signal then raises :class:`Interrupted` at once
+in Python code — wherever the run is (building the NLP, re-simulating, writing), the staged
+result folder is removed by :func:`fishocp.results.staged_dir` and earlier results stay as they
+were.  Inside Ipopt a Python exception would be swallowed by CasADi (it reports
+``NonIpopt_Exception_Thrown`` and the run would go on as "undecided"), so while a solve runs
+(:func:`deferred`) the signal is only recorded; Ipopt's iteration callback sees it
+(:func:`pending`) and stops the solve, and :class:`Interrupted` is raised as soon as Ipopt has
+returned.  Without :func:`install` (the library used from Python), Ctrl-C inside Ipopt is a
+``KeyboardInterrupt`` caught by the callback and raised the same way.
+"""
+from __future__ import annotations
+
+import contextlib
+import signal
+
+#: exit codes: 128 + the signal number, as a shell reports a process killed by it
+EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+_state = {"pending": None, "deferring": 0}
+
+
+class Interrupted(BaseException):
+    """The run was interrupted by signal ``signum`` (not an error: nothing was written)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES.get(self.signum, 128 + self.signum)
+
+
+def _handler(signum, frame):
+    _state["pending"] = signum
+    if not _state["deferring"]:
+        raise Interrupted(signum)
+
+
+def install() -> None:
+    """Handle SIGINT and SIGTERM as interrupts (the command line's choice)."""
+    for s in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(s, _handler)
+
+
+def record(signum: int = signal.SIGINT) -> None:
+    """Note an interrupt seen elsewhere (a KeyboardInterrupt inside a callback)."""
+    _state["pending"] = signum
+
+
+def pending() -> bool:
+    return _state["pending"] is not None
+
+
+@contextlib.contextmanager
+def deferred():
+    """While inside: signals are recorded, not raised; on leaving, a recorded one is raised."""
+    _state["deferring"] += 1
+    try:
+        yield
+    finally:
+        _state["deferring"] -= 1
+    if _state["pending"] is not None and not _state["deferring"]:
+        signum, _state["pending"] = _state["pending"], None
+        raise Interrupted(signum)
