@@ -30,7 +30,14 @@ def read_table(path: Path, *, key: str, problem_file, required: tuple, optional:
     if not lines:
         raise ProblemError(problem_file, where, "the file is empty; expected a header line "
                            f"with columns {','.join(required)}")
-    header = [h.strip() for h in next(csv.reader([lines[0]]))]
+    try:
+        header = [h.strip() for h in next(csv.reader([lines[0]]))]
+    except csv.Error as exc:
+        raise ProblemError(problem_file, where, f"row 1 (header): {exc}") from None
+    dup = sorted({h for h in header if header.count(h) > 1})
+    if dup:
+        raise ProblemError(problem_file, where, f"column(s) {','.join(dup)} appear more than "
+                           "once in the header; give each column once")
     if len(header) == 1 and any(d in lines[0] for d in (";", "\t", " ")):
         raise ProblemError(problem_file, where, f"header {lines[0]!r} is not comma-separated; "
                            f"expected columns {','.join(required)}")
@@ -43,7 +50,14 @@ def read_table(path: Path, *, key: str, problem_file, required: tuple, optional:
         raise ProblemError(problem_file, where, f"unknown column(s) {','.join(unknown)}; allowed: "
                            f"{','.join(required + optional)}")
     rows = []
-    for i, row in enumerate(csv.reader(lines[1:]), start=2):
+    reader = enumerate(csv.reader(lines[1:]), start=2)
+    while True:
+        try:
+            i, row = next(reader)
+        except StopIteration:
+            break
+        except csv.Error as exc:        # e.g. a field longer than the csv module's limit
+            raise ProblemError(problem_file, where, f"row {len(rows) + 2}: {exc}") from None
         if len(row) != len(header):
             raise ProblemError(problem_file, where, f"row {i} has {len(row)} fields, "
                                f"the header has {len(header)}")

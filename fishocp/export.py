@@ -32,7 +32,7 @@ from .certificate import certify
 from .csvio import read_table, write_csv
 from .errors import ProblemError
 from .params import FishParams
-from .results import staged_dir, write_json
+from .results import read_summary, staged_dir, write_json
 from .servo import DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION
 from .tail import ModulatedSinusoid, PiecewiseCubic, Sinusoid
 
@@ -54,7 +54,10 @@ def load_solution(result_dir: Path) -> tuple[dict, dict]:
     if not (result_dir / "solution.csv").is_file() or not summary_file.is_file():
         raise ProblemError(result_dir, "", "not a `fishocp solve` result folder (needs "
                            "solution.csv and summary.json)")
-    summary = json.loads(summary_file.read_text())
+    summary = read_summary(result_dir, need=("limits", "tolerance_m", "fish", "initial_state"))
+    lim = summary["limits"]
+    if not isinstance(lim, dict) or not isinstance(lim.get("stall_deg"), list):
+        raise ProblemError(summary_file, "limits", "must hold stall_deg [min, max]")
     cols = read_table(result_dir / "solution.csv", key="solution.csv", problem_file=result_dir,
                       required=("t", "X", "Y", "theta"),
                       optional=("X_desired", "Y_desired", "psi", "v_cx", "v_cy", "omega_z",

@@ -46,15 +46,19 @@ def default_sinusoid(tr: Transcription) -> np.ndarray:
     return np.array(out)
 
 
+def moving_average(v, n: int) -> np.ndarray:
+    """The centred moving average of ``v`` over ``n`` samples (at most len(v)), same length."""
+    n = max(1, min(int(n), len(v)))
+    return np.convolve(v, np.ones(n) / n, mode="same")
+
+
 def travel_heading(ocp, t, psi0=None) -> np.ndarray:
     """Unwrapped heading guess [rad] at times ``t`` (module docstring)."""
     period = 1.0 / ocp.frequency_guess
     fine = np.arange(0.0, ocp.horizon + 1e-9, min(period / 20, ocp.horizon / 50))
     ps = ocp.path(fine)
     n = max(1, int(round(period / (fine[1] - fine[0]))))
-    kernel = np.ones(n) / n
-    vx = np.convolve(ps.X_dot, kernel, mode="same")
-    vy = np.convolve(ps.Y_dot, kernel, mode="same")
+    vx, vy = moving_average(ps.X_dot, n), moving_average(ps.Y_dot, n)
     speed = np.hypot(vx, vy)
     fast = speed > 0.2 * np.median(speed)
     if not fast.any():
@@ -132,7 +136,7 @@ def steering_guess(tr: Transcription, p) -> dict:
     t = np.linspace(tr.t0, ocp.horizon, max(200, int(20 * (ocp.horizon - tr.t0) / period)))
     ps = ocp.path(np.maximum(t, 0.0))
     n = max(1, int(round(period / (t[1] - t[0]))))
-    smooth = lambda v: np.convolve(v, np.ones(n) / n, mode="same")   # noqa: E731
+    smooth = lambda v: moving_average(v, n)   # noqa: E731
     v = np.hypot(ps.X_dot, ps.Y_dot)
     kappa = smooth((ps.X_dot * ps.Y_ddot - ps.Y_dot * ps.X_ddot) / np.maximum(v, 1e-6) ** 3)
     amp = np.full_like(t, A)

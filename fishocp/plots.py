@@ -3,10 +3,20 @@ calls ``show()``.  Units are on every axis."""
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 
-import matplotlib
 
-matplotlib.use("Agg")
+def _config_dir():
+    """matplotlib writes a cache under $HOME/.config: with no HOME, or one that cannot be
+    written, it would create folders elsewhere or fail; use a temporary folder instead."""
+    home = os.environ.get("HOME")
+    if "MPLCONFIGDIR" not in os.environ and not (home and os.access(home, os.W_OK)):
+        os.environ["MPLCONFIGDIR"] = tempfile.mkdtemp(prefix="fishocp-matplotlib-")
+
+
+_config_dir()
+import matplotlib  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -97,6 +107,7 @@ def states_figure(t, x, theta, theta_ddot, *, title, stall=None):
 
 
 def save(fig, path):
+    """Write ``fig`` to ``path`` (any backend: no display is needed to save) and close it."""
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -138,12 +149,12 @@ def save_solution_figures(rep, problem, folder):
     tol = problem.tolerance_m
     extra = []
     if rep.resim is not None and rep.resim.success:
-        extra.append((rep.resim.x[:, 0], rep.resim.x[:, 1], "open-loop re-simulation", "C2:"))
+        extra.append((rep.resim.x[:, 0], rep.resim.x[:, 1], "servo frames, re-simulated", "C2:"))
     fig = path_figure(t, s["x"], s["theta"], desired=(rep.desired.X, rep.desired.Y),
                       extra=extra, params=problem.fish,
                       title=f"{problem.name}: {rep.status} (max deviation "
                             f"{rep.deviation.max() * 1000:.1f} mm, tolerance {tol * 1000:.0f} mm)")
-    fig.axes[0].lines[1].set_label("closest feasible path (collocation)")
+    fig.axes[0].lines[1].set_label("plan (collocation)")
     i = int(np.argmax(rep.deviation))
     fig.axes[0].plot([rep.desired.X[i], s["x"][i, 0]], [rep.desired.Y[i], s["x"][i, 1]], "r-",
                      lw=2, label=f"largest deviation, t = {t[i]:.2f} s")

@@ -9,8 +9,9 @@ key is :data:`SCHEMA`, from which the README's table is generated (``fishocp key
 from __future__ import annotations
 
 import difflib
-import re
 import math
+import re
+import reprlib
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 
@@ -114,24 +115,68 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
                            "min_us, max_us, trim_deg; or a monotone table"),
 }
 
-IPOPT_OPTIONS = {"max_iter": int, "tol": float, "acceptable_tol": float, "acceptable_iter": int,
-                 "constr_viol_tol": float, "max_cpu_time": float, "linear_solver": str,
-                 "mu_strategy": str, "print_level": int, "hessian_approximation": str}
+#: the Ipopt options a problem may set, with what is allowed: a type and a range, or the
+#: values (checked before anything is built; the linear solvers are those the casadi wheel
+#: ships)
+IPOPT_OPTIONS = {"max_iter": (int, 0, 2 ** 31 - 1), "tol": (float, 0, 1e10),
+                 "acceptable_tol": (float, 0, 1e10), "acceptable_iter": (int, 0, 2 ** 31 - 1),
+                 "constr_viol_tol": (float, 0, 1e10), "max_cpu_time": (float, 0, 1e10),
+                 "linear_solver": ("mumps",), "mu_strategy": ("monotone", "adaptive"),
+                 "print_level": (int, 0, 12),
+                 "hessian_approximation": ("exact", "limited-memory")}
 
 
 class _Loader(yaml.SafeLoader):
-    """YAML 1.1's safe loader, except that ``1e-6`` is a number (YAML 1.1 wants ``1.0e-6``; a
-    user writing ``tol: 1e-6`` means the number)."""
+    """YAML's safe loader with plain numbers only, and no key twice in a mapping.
+
+    * ``1e-6`` is a number (YAML 1.1 wants ``1.0e-6``; a user writing ``tol: 1e-6`` means it);
+    * YAML 1.1's other number forms — sexagesimal ``1:30`` (= 90), ``0x10``, ``0o17``, ``1_0`` —
+      are not numbers here but strings, which every numeric key then rejects by name;
+    * a key that appears twice in one mapping is an error (YAML keeps the last one silently).
+    """
+
+    def construct_mapping(self, node, deep=False):
+        seen = {}
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=True)
+            try:
+                first = seen.get(key)
+            except TypeError:           # an unhashable key: the base class reports it
+                break
+            if first is not None:
+                raise DuplicateKey(key, first.line + 1, key_node.start_mark.line + 1)
+            seen[key] = key_node.start_mark
+        return super().construct_mapping(node, deep=deep)
 
 
+class DuplicateKey(Exception):
+    def __init__(self, key, first: int, again: int):
+        self.key, self.first, self.again = key, first, again
+
+
+_NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
+_Loader.yaml_implicit_resolvers = {
+    c: [r for r in rs if r[0] not in _NUMBER_TAGS]
+    for c, rs in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+_Loader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^[-+]?(?:0|[1-9][0-9]*)$"),
+                              list("-+0123456789"))
 _Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
-    re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-                    |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-                    |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    re.compile(r"""^(?:[-+]?[0-9]+\.[0-9]*(?:[eE][-+]?[0-9]+)?
+                    |[-+]?[0-9]+[eE][-+]?[0-9]+
+                    |[-+]?\.[0-9]+(?:[eE][-+]?[0-9]+)?
                     |[-+]?\.(?:inf|Inf|INF)
                     |\.(?:nan|NaN|NAN))$""", re.X),
     list("-+0123456789."))
+#: the largest magnitude a number in a problem file may have (beyond it float() overflows or
+#: the value means nothing physical); integers of hundreds of digits are refused by name
+MAX_MAGNITUDE = 1e15
+#: the longest problem name (it names a folder; most file systems allow 255 bytes, and the
+#: staging folder adds a prefix and a suffix)
+MAX_NAME_BYTES = 200
+#: the most rows an output table may have (output.rate_hz × horizon_s): 2e6 rows of
+#: trajectory.csv are ~300 MB
+MAX_OUTPUT_ROWS = 2_000_000
 
 
 # ---------------------------------------------------------------------------- validation helpers
@@ -183,6 +228,9 @@ class _Section:
             kind += "".join(f" or '{w}'" for w in words)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
             raise self.error(k, f"must be {kind}, got {_show(v)}")
+        if isinstance(v, int) and abs(v) > MAX_MAGNITUDE:
+            raise self.error(k, f"must be {kind} of at most {MAX_MAGNITUDE:g} in size, got an "
+                             f"integer of {len(str(abs(v)))} digits")
         v = int(v) if integer else float(v)
         if not math.isfinite(v):
             raise self.error(k, f"must be finite, got {v}")
@@ -239,7 +287,13 @@ class _Section:
 
 
 def _is_finite_number(v) -> bool:
-    return (not isinstance(v, bool)) and isinstance(v, (int, float)) and math.isfinite(v)
+    """A bool-free int or float that is finite and at most :data:`MAX_MAGNITUDE` in size
+    (an int of hundreds of digits is not: float() of it overflows)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    if isinstance(v, int):
+        return abs(v) <= MAX_MAGNITUDE
+    return math.isfinite(v) and abs(v) <= MAX_MAGNITUDE
 
 
 def _range(lo, hi, lo_open, hi_open):
@@ -248,8 +302,16 @@ def _range(lo, hi, lo_open, hi_open):
     return f" (allowed {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'})"
 
 
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxdict, _REPR.maxstring, _REPR.maxother = 2, 4, 4, 40, 40
+_REPR.maxlong = 20
+
+
 def _show(v) -> str:
-    s = repr(v)
+    """A short repr of a user's value: bounded work however large or nested it is (a YAML
+    alias bomb is a few lines that expand to billions of elements)."""
+    s = _REPR.repr(v)
+    s = "".join(c if c.isprintable() else repr(c)[1:-1] for c in s)
     return s if len(s) <= 60 else s[:57] + "..."
 
 
@@ -374,6 +436,9 @@ def parse_problem(text: str, file) -> Problem:
     file = FsPath(file)
     try:
         doc = yaml.load(text, Loader=_Loader)
+    except DuplicateKey as exc:
+        raise ProblemError(file, _show(exc.key).strip("'"), f"appears twice in one mapping (lines "
+                           f"{exc.first} and {exc.again}); give it once") from None
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
@@ -383,8 +448,11 @@ def parse_problem(text: str, file) -> Problem:
         raise ProblemError(file, "", f"unreadable YAML: {exc}") from None
     top = _Section(doc, "", file)
     name = top.string("name", file.stem)
-    if any(c in name for c in "/\\") or name in (".", ".."):
-        raise top.error("name", f"must be a plain folder name without '/', got {name!r}")
+    if (any(c in name for c in "/\\") or name.startswith(".") or
+            not all(c.isprintable() for c in name) or len(name.encode("utf-8")) > MAX_NAME_BYTES):
+        raise top.error("name", f"must be a plain folder name: printable characters, no '/' or "
+                        f"'\\', not starting with '.', at most {MAX_NAME_BYTES} bytes; got "
+                        f"{_show(name)}")
     description = top.string("description", "")
     fish = _fish(top.sub("fish"), file)
     horizon = top.number("horizon_s", required=True, lo=0, lo_open=True, hi=3600)
@@ -394,6 +462,10 @@ def parse_problem(text: str, file) -> Problem:
     rate = 100.0
     if out is not None:
         rate = out.number("rate_hz", 100.0, lo=0, lo_open=True, hi=10000)
+        if rate * horizon > MAX_OUTPUT_ROWS:
+            raise out.error("rate_hz", f"{rate:g} Hz over horizon_s = {horizon:g} s is "
+                            f"{rate * horizon:.3g} output rows, more than {MAX_OUTPUT_ROWS:,}; "
+                            "lower the rate")
         out.finish()
     path_sec = top.sub("path")
     path = _path(path_sec, file, horizon) if path_sec is not None else None
@@ -403,6 +475,8 @@ def parse_problem(text: str, file) -> Problem:
     solver = _solver(top.sub("solver"))
     export = _export(top.sub("export"))
     top.finish()
+    if export is not None and export["calibration"] is not None:
+        _check_calibration_covers_stall(export["calibration"], tail, file)
     return Problem(file, name, description, fish, horizon, init, tail, rate, path, tol, forward,
                    method, solver, export, raw=doc)
 
@@ -582,8 +656,13 @@ def _path(sec: _Section, file, horizon) -> P.Path:
                                "or none")
         derivs = [cols[d] for d in dnames] if all(present) else None
         fit = sec.choice("fit", ("smooth", "interpolate"), "smooth")
-        p = P.SplinePath(cols["t"], cols["X"], cols["Y"], derivs=derivs, fit=fit, kind="csv",
-                         source=rel)
+        try:
+            p = P.SplinePath(cols["t"], cols["X"], cols["Y"], derivs=derivs, fit=fit, kind="csv",
+                             source=rel)
+        except (ValueError, np.linalg.LinAlgError) as exc:    # scipy's fit refused the data
+            raise ProblemError(file, "path.fit", f"the {fit} fit of {rel} "
+                               f"({len(cols['t'])} rows) failed: {exc}; try fit: interpolate, "
+                               "or fewer rows") from None
     sec.finish()
     if p.t_start > 1e-9 or p.t_end < horizon - 1e-9:
         raise ProblemError(file, "path", f"covers t = {p.t_start:g}...{p.t_end:g} s; it must "
@@ -620,21 +699,15 @@ def _solver(sec: _Section | None) -> dict:
     if sec is None:
         return {}
     out = {}
-    for k, typ in IPOPT_OPTIONS.items():
+    for k, allowed in IPOPT_OPTIONS.items():
         if not sec.has(k):
             continue
-        v = sec.raw(k)
-        if typ is str:
-            if not isinstance(v, str):
-                raise sec.error(k, f"must be a string, got {_show(v)}")
-        elif typ is int:
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise sec.error(k, f"must be a non-negative integer, got {_show(v)}")
+        if allowed[0] is int:
+            out[k] = sec.number(k, lo=allowed[1], hi=allowed[2], integer=True)
+        elif allowed[0] is float:
+            out[k] = sec.number(k, lo=allowed[1], lo_open=True, hi=allowed[2])
         else:
-            if not _is_finite_number(v) or v <= 0:
-                raise sec.error(k, f"must be a number > 0, got {_show(v)}")
-            v = float(v)
-        out[k] = v
+            out[k] = sec.choice(k, allowed)
     sec.finish(list(IPOPT_OPTIONS))
     return out
 
@@ -655,6 +728,20 @@ def _export(sec: _Section | None) -> dict | None:
                                                                   sec.path("calibration"))
     sec.finish()
     return e
+
+
+def _check_calibration_covers_stall(cal: dict, tail: TailSpec, file):
+    """The servo calibration must map the whole stall range into its pulse range: otherwise a
+    plan that uses the stall range could not be exported (found now, not after the solve)."""
+    from .export import pulse_map
+
+    th = np.linspace(math.degrees(tail.stall_min), math.degrees(tail.stall_max), 181)
+    us = pulse_map(cal)(th)
+    if us.min() < cal["min_us"] - 1e-9 or us.max() > cal["max_us"] + 1e-9:
+        raise ProblemError(file, "export.calibration", f"maps the stall bounds "
+                           f"[{th[0]:g}, {th[-1]:g}] deg to pulses {us.min():.0f}...{us.max():.0f} "
+                           f"us, outside its range [{cal['min_us']:g}, {cal['max_us']:g}] us; "
+                           "narrow tail.stall_deg or widen min_us/max_us")
 
 
 def parse_calibration(cal, file, key="export.calibration") -> dict:

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 from .errors import ProblemError
+from .results import read_summary
 
 
 def _row(name, value, unit=""):
@@ -19,10 +20,19 @@ def _mm(v, digits: int) -> str:
 
 def write_report(result_dir: Path) -> Path:
     result_dir = Path(result_dir)
-    f = result_dir / "summary.json"
-    if not f.is_file():
-        raise ProblemError(result_dir, "", "no summary.json: not a fishocp result folder")
-    s = json.loads(f.read_text())
+    s = read_summary(result_dir)
+    try:
+        lines = _lines(result_dir, s)
+    except (KeyError, TypeError, ValueError, IndexError) as exc:
+        raise ProblemError(result_dir / "summary.json", str(exc).strip("'"), "missing or "
+                           "malformed: this summary.json was not written by fishocp (or was "
+                           "edited)") from None
+    out = result_dir / "report.md"
+    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return out
+
+
+def _lines(result_dir: Path, s: dict) -> list[str]:
     lines = [f"# fishocp result: {s.get('problem')}", "",
              f"Command: `fishocp {s.get('command')}` on `{s.get('problem_file')}`; fishocp "
              f"{s.get('fishocp_version')}.", ""]
@@ -39,6 +49,11 @@ def write_report(result_dir: Path) -> Path:
                   _row("tolerance", f"{s['tolerance_m'] * 1000:.1f}", "mm"),
                   _row("re-simulation error (collocated vs integrated)",
                        _mm(s["resimulation_error_m"], 3), "mm"),
+                  _row("servo frames re-simulated: max deviation from the desired path",
+                       _mm((s.get("certificate") or {}).get("max_deviation_resimulated_m"), 2),
+                       "mm"),
+                  _row("certificate", (s.get("certificate") or {}).get("message", "-")),
+                  _row("search", _search_text(s.get("search"))),
                   _row("Ipopt", f"{s['solver']['status']}, {s['solver']['iterations']} iterations, "
                        f"{s['solver']['time_s']:.2f} s"),
                   _row("stall bounds", f"{lim['stall_deg'][0]:g} ... {lim['stall_deg'][1]:g}", "deg"),
@@ -66,9 +81,15 @@ def write_report(result_dir: Path) -> Path:
     lines += ["", "## Figures", ""]
     for png in sorted(result_dir.glob("*.png")):
         lines.append(f"![{png.stem}]({png.name})")
-    out = result_dir / "report.md"
-    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return out
+    return lines
+
+
+def _search_text(search: dict | None) -> str:
+    if not search:
+        return "-"
+    return (f"{search['starts']} start(s), {search['solves']} solve(s), "
+            f"{search['ipopt_iterations']} Ipopt iterations, {search['ipopt_time_s']:.1f} s; "
+            f"{search['elapsed_s']:.1f} s of the {search['time_budget_s']:g} s budget")
 
 
 def law_text(law: dict) -> str:

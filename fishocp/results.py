@@ -74,6 +74,25 @@ def write_json(path: Path, data: dict) -> None:
                     encoding="utf-8")
 
 
+def read_summary(result_dir: Path, *, need: tuple = ()) -> dict:
+    """summary.json of a result folder as a dict holding the keys ``need``; anything else
+    (missing, not JSON, not a mapping, keys missing) is a ProblemError naming the file."""
+    f = Path(result_dir) / "summary.json"
+    if not f.is_file():
+        raise ProblemError(result_dir, "", "no summary.json: not a fishocp result folder")
+    try:
+        s = json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ProblemError(f, "", f"not a readable JSON file ({exc})") from None
+    if not isinstance(s, dict):
+        raise ProblemError(f, "", f"must hold a JSON object, got a {type(s).__name__}")
+    missing = [k for k in need if k not in s]
+    if missing:
+        raise ProblemError(f, missing[0], "missing: this summary.json was not written by "
+                           "`fishocp solve` (or was edited)")
+    return s
+
+
 def is_result_dir(path: Path) -> bool:
     """A folder written by fishocp (its marker, or an older folder's summary.json)."""
     path = Path(path)
