@@ -85,13 +85,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    from .interrupt import Interrupted, install
+    from .interrupt import Interrupted, installed
     from .results import WriteError
 
     args = build_parser().parse_args(argv)
-    install()
     try:
-        return _dispatch(args)
+        with installed():
+            return _dispatch(args)
     except ProblemError as exc:
         print(f"fishocp: error: {_printable(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT

@@ -1,13 +1,13 @@
 """Interrupts (SIGINT, SIGTERM) that never leave a half-written result or a misreported solve.
 
-The command line installs :func:`install`.  A signal then raises :class:`Interrupted` at once
+The command line runs inside :func:`installed`.  A signal then raises :class:`Interrupted` at once
 in Python code — wherever the run is (building the NLP, re-simulating, writing), the staged
 result folder is removed by :func:`fishocp.results.staged_dir` and earlier results stay as they
 were.  Inside Ipopt a Python exception would be swallowed by CasADi (it reports
 ``NonIpopt_Exception_Thrown`` and the run would go on as "undecided"), so while a solve runs
 (:func:`deferred`) the signal is only recorded; Ipopt's iteration callback sees it
 (:func:`pending`) and stops the solve, and :class:`Interrupted` is raised as soon as Ipopt has
-returned.  Without :func:`install` (the library used from Python), Ctrl-C inside Ipopt is a
+returned.  Outside :func:`installed` (the library used from Python), Ctrl-C inside Ipopt is a
 ``KeyboardInterrupt`` caught by the callback and raised the same way.
 """
 from __future__ import annotations
@@ -39,10 +39,18 @@ def _handler(signum, frame):
         raise Interrupted(signum)
 
 
-def install() -> None:
-    """Handle SIGINT and SIGTERM as interrupts (the command line's choice)."""
-    for s in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(s, _handler)
+@contextlib.contextmanager
+def installed():
+    """Handle SIGINT and SIGTERM as interrupts while inside (the command line's choice); the
+    previous handlers are restored on leaving."""
+    old = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    _state["pending"] = None
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        _state["pending"] = None
 
 
 def record(signum: int = signal.SIGINT) -> None:

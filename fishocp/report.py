@@ -20,7 +20,7 @@ def _mm(v, digits: int) -> str:
 
 def write_report(result_dir: Path) -> Path:
     result_dir = Path(result_dir)
-    s = read_summary(result_dir)
+    s = read_summary(result_dir, need=("command", "status"))
     try:
         lines = _lines(result_dir, s)
     except (KeyError, TypeError, ValueError, IndexError) as exc:

@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import interrupt
 from .errors import ProblemError
 
 #: the marker file of a result folder: what wrote it and which files are its own
@@ -200,10 +201,11 @@ def staged_dir(target: Path, *, update: bool = False):
         (tmp / MARKER).write_text(json.dumps({"fishocp_version": __version__,
                                               "files": written}, indent=1) + "\n",
                                   encoding="utf-8")
-        if target.exists():
-            old = target.parent / f".{target.name}.old-{os.getpid()}"
-            os.replace(target, old)
-        os.replace(tmp, target)
+        with interrupt.deferred():           # the two renames are never cut apart
+            if target.exists():
+                old = target.parent / f".{target.name}.old-{os.getpid()}"
+                os.replace(target, old)
+            os.replace(tmp, target)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
     except OSError as exc:

@@ -1,0 +1,301 @@
+"""Nothing lost, nothing crashes: the fault matrix.
+
+Each row is a fault a user can cause (an --out that points somewhere it should not, a signal at
+some stage, a hostile input) with what the user must see (exit code, one line on stderr, no
+traceback) and what must be kept (earlier results byte for byte, the user's files).  The
+README's "Faults" table is this matrix in words.
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from conftest import ROOT, write_problem
+
+SHORT = """
+name: short
+horizon_s: 2
+initial_state: free
+path: {type: circle, radius: 0.3413, speed: 0.0206}
+tail: {stall_deg: 30, law: {type: sinusoid, offset_deg: free, amplitude_deg: free,
+                            frequency_hz: 1.0, phase_deg: free}}
+"""
+
+
+def fishocp(*args, cwd=None, env=None, preexec_fn=None, timeout=600):
+    r = subprocess.run([sys.executable, "-m", "fishocp", *map(str, args)], capture_output=True,
+                       text=True, cwd=cwd or ROOT, env=env, preexec_fn=preexec_fn,
+                       timeout=timeout)
+    return r.returncode, r.stdout, r.stderr
+
+
+def snapshot(folder):
+    """Every file below ``folder`` with its bytes (folders as None)."""
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        out[str(p.relative_to(folder))] = None if p.is_dir() else p.read_bytes()
+    return out
+
+
+def one_clean_line(err):
+    """The one line that says what went wrong (progress lines may come before it)."""
+    lines = [ln for ln in err.strip().splitlines()
+             if ln.startswith(("fishocp: error", "fishocp: interrupted")) or
+             not ln.startswith("fishocp: ")]
+    assert len(lines) == 1 and "Traceback" not in err and "\x1b" not in err, err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def earlier(tmp_path_factory):
+    """A finished solve to be protected."""
+    d = tmp_path_factory.mktemp("earlier")
+    f = write_problem(d, SHORT)
+    code, _, err = fishocp("solve", f, "--out", d / "res", "--no-plots")
+    assert code == 0, err
+    return f, d / "res"
+
+
+# ----------------------------------------------------------------------------- --out
+def test_out_at_a_folder_of_other_files_is_refused_and_untouched(tmp_path, earlier):
+    f, _ = earlier
+    thesis = tmp_path / "thesis"
+    (thesis / "sub").mkdir(parents=True)
+    (thesis / "thesis.tex").write_text("\\chapter{Fish}\n")
+    (thesis / "sub" / "fig.pdf").write_bytes(b"%PDF")
+    before = snapshot(tmp_path)
+    code, _, err = fishocp("solve", f, "--out", thesis)
+    assert code == 2 and "--out" in one_clean_line(err) and "thesis.tex" in err
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("which", ["a file", "the problem file"])
+def test_out_at_a_regular_file_is_refused_and_the_file_kept(tmp_path, earlier, which):
+    f, _ = earlier
+    g = write_problem(tmp_path, SHORT, "q.yaml")
+    target = g if which == "the problem file" else tmp_path / "notes.txt"
+    if which == "a file":
+        target.write_text("mine\n")
+    before = snapshot(tmp_path)
+    code, _, err = fishocp("solve", g, "--out", target)
+    assert code == 2 and "not a folder" in one_clean_line(err)
+    assert snapshot(tmp_path) == before
+
+
+def test_a_rerun_replaces_its_result_and_keeps_the_users_note(tmp_path, earlier):
+    f, res = earlier
+    import shutil
+    d = tmp_path / "res"
+    shutil.copytree(res, d)
+    (d / "my_notes.md").write_text("tank run 3: good\n")
+    code, _, err = fishocp("solve", f, "--out", d, "--no-plots")
+    assert code == 0, err
+    assert (d / "my_notes.md").read_text() == "tank run 3: good\n"
+    assert json.loads((d / "summary.json").read_text())["status"] == "feasible"
+    assert "my_notes.md" not in json.loads((d / ".fishocp-result.json").read_text())["files"]
+
+
+def test_out_where_nothing_can_be_written_is_refused_before_any_work(tmp_path, earlier):
+    f, _ = earlier
+    code, out, err = fishocp("solve", f, "--out", "/proc/fishocp-x")
+    assert code == 2 and "--out" in one_clean_line(err) and out == ""
+
+
+def test_a_write_failure_after_the_solve_says_so_and_keeps_earlier_results(tmp_path, earlier):
+    """ulimit -f: the solve finishes, writing its files fails.  One line naming the failure
+    and where the partial files are, exit 4; the earlier result unchanged."""
+    import resource
+    import shutil
+    f, res = earlier
+    d = tmp_path / "res"
+    shutil.copytree(res, d)
+    before = snapshot(d)
+
+    def small_files():
+        resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
+
+    code, _, err = fishocp("solve", f, "--out", d, "--no-plots", preexec_fn=small_files)
+    line = one_clean_line(err)
+    assert code == 4 and "writing" in line and ".res.partial-" in line, err
+    assert snapshot(d) == before
+
+
+# ----------------------------------------------------------------------------- signals
+RUNNER = textwrap.dedent("""
+    import os, signal, sys
+    stage, sig = sys.argv[1], getattr(signal, sys.argv[2])
+    fire = lambda: os.kill(os.getpid(), sig)
+    import fishocp.ocp as O, fishocp.feasibility as F, fishocp.runs as R
+    if stage == "building":
+        real_tr = O.Transcription.__init__
+        def tr(self, *a, **k):
+            fire(); real_tr(self, *a, **k)
+        O.Transcription.__init__ = tr
+    elif stage == "ipopt":
+        real_eval = O.Monitor.eval
+        def ev(self, arg):
+            if self.iterations == 3:
+                fire()
+            return real_eval(self, arg)
+        O.Monitor.eval = ev
+    elif stage == "resimulation":
+        real_cert = F.certify
+        def cert(*a, **k):
+            fire(); return real_cert(*a, **k)
+        F.certify = cert
+    elif stage == "writing":
+        real_csv = R.write_csv
+        def wcsv(*a, **k):
+            real_csv(*a, **k); fire()
+        R.write_csv = wcsv
+    from fishocp.cli import main
+    sys.exit(main(sys.argv[3:]))
+""")
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+@pytest.mark.parametrize("stage", ["building", "ipopt", "resimulation", "writing"])
+def test_a_signal_at_any_stage_keeps_earlier_results(tmp_path, earlier, stage, sig, code):
+    """The signal is sent from inside the stage (deterministic: no sleeps); inside Ipopt it
+    arrives at iteration 3, where CasADi used to turn it into NonIpopt_Exception_Thrown and
+    the run replaced the earlier result with an 'undecided' one."""
+    import shutil
+    f, res = earlier
+    d = tmp_path / "res"
+    shutil.copytree(res, d)
+    before = snapshot(tmp_path)
+    runner = tmp_path.parent / f"runner-{stage}-{sig}.py"
+    runner.write_text(RUNNER)
+    r = subprocess.run([sys.executable, str(runner), stage, sig, "solve", str(f), "--out",
+                        str(d), "--no-plots"], capture_output=True, text=True, cwd=ROOT,
+                       timeout=600)
+    assert r.returncode == code, (r.returncode, r.stderr[-2000:])
+    assert one_clean_line(r.stderr) == (f"fishocp: interrupted ({sig}); previous results left "
+                                        "unchanged")
+    assert snapshot(tmp_path) == before          # no staging folder left either
+
+
+def test_the_staging_folder_of_a_killed_run_is_removed_next_time(tmp_path, earlier):
+    """SIGKILL cannot be caught: the staging folder stays, and the next run into the same
+    place removes it (its process is gone); a swap cut between its renames is completed."""
+    f, res = earlier
+    runner = tmp_path / "runner.py"
+    runner.write_text(RUNNER)
+    d = tmp_path / "res"
+    r = subprocess.run([sys.executable, str(runner), "writing", "SIGKILL", "solve", str(f),
+                        "--out", str(d), "--no-plots"], cwd=ROOT, capture_output=True)
+    assert r.returncode == -signal.SIGKILL
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".res.tmp-")]
+    # an earlier result moved aside by a killed swap ("old"), with no result in place
+    import shutil
+    shutil.copytree(res, tmp_path / ".other.old-999999999")
+    code, _, err = fishocp("solve", f, "--out", d, "--no-plots")
+    assert code == 0, err
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == ["other", "res", "runner.py"], left
+    assert json.loads((tmp_path / "other" / "summary.json").read_text())["status"] == "feasible"
+
+
+# ----------------------------------------------------------------------------- hostile inputs
+BIG = "9" * 300
+HOSTILE = {
+    "duplicate key": ("horizon_s: 5\nhorizon_s: 3000\n", "horizon_s"),
+    "sexagesimal": ("horizon_s: 1:30\n", "horizon_s"),
+    "hexadecimal": ("horizon_s: 0x10\n", "horizon_s"),
+    "underscore": ("horizon_s: 1_0\n", "horizon_s"),
+    "huge horizon": (f"horizon_s: {BIG}\n", "horizon_s"),
+    "huge center": (f"horizon_s: 5\npath: {{type: circle, center: [{BIG}, 0], radius: 1, "
+                    "speed: 0.1}\n", "path.center"),
+    "huge max_iter": (f"horizon_s: 5\nsolver: {{max_iter: {BIG}}}\n", "solver.max_iter"),
+    "bogus linear solver": ("horizon_s: 5\nsolver: {linear_solver: bogus}\n",
+                            "solver.linear_solver"),
+    "bogus mu strategy": ("horizon_s: 5\nsolver: {mu_strategy: bogus}\n", "solver.mu_strategy"),
+    "print level 100": ("horizon_s: 5\nsolver: {print_level: 100}\n", "solver.print_level"),
+    "name with NUL": ('horizon_s: 5\nname: "a\\0b"\n', "name"),
+    "name with escape": ('horizon_s: 5\nname: "a\\e[31mred"\n', "name"),
+    "name too long": ("horizon_s: 5\nname: " + "n" * 300 + "\n", "name"),
+    "name hidden": ("horizon_s: 5\nname: .hidden\n", "name"),
+    "output too large": ("horizon_s: 3600\noutput: {rate_hz: 10000}\n", "output.rate_hz"),
+    "calibration out of range": ("horizon_s: 5\nexport: {calibration: {us_per_deg: 30}}\n",
+                                 "export.calibration"),
+    "alias bomb": ("a: &a [x, x, x, x, x, x, x, x, x]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
+                   "c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b]\nd: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c]\n"
+                   "e: &e [*d, *d, *d, *d, *d, *d, *d, *d, *d]\nf: &f [*e, *e, *e, *e, *e, *e, *e, *e, *e]\n"
+                   "g: &g [*f, *f, *f, *f, *f, *f, *f, *f, *f]\nh: &h [*g, *g, *g, *g, *g, *g, *g, *g, *g]\n"
+                   "horizon_s: *h\n", "horizon_s"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(HOSTILE))
+def test_a_hostile_problem_is_one_line_exit_2_and_writes_nothing(tmp_path, run_cli, case):
+    text, key = HOSTILE[case]
+    f = tmp_path / "p.yaml"
+    f.write_text(text + ("" if "path:" in text or "alias" in case else
+                         "path: {type: line, speed: 0.02}\n"))
+    before = snapshot(tmp_path)
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "out")
+    line = one_clean_line(err)
+    assert code == 2 and f"{key}:" in line, line
+    assert snapshot(tmp_path) == before
+
+
+def test_a_horizon_shorter_than_a_tail_period_is_solved(tmp_path, run_cli):
+    """0.9 s (the guess's one-period averages used to index past the end)."""
+    f = write_problem(tmp_path, SHORT.replace("horizon_s: 2", "horizon_s: 0.9"))
+    code, out, err = run_cli("check", f)
+    assert code in (0, 1, 3) and "Traceback" not in err and out.startswith("short: ")
+
+
+@pytest.mark.parametrize("case, body, key", [
+    ("duplicate column", "t,X,Y,X\n" + "".join(f"{i},{i * 0.01},0,0\n" for i in range(10)),
+     "appear more than once"),
+    ("oversize field", "t,X,Y\n0," + "1" * 200_000 + ",0\n", "row 2"),
+])
+def test_a_hostile_csv_is_one_line_exit_2(tmp_path, run_cli, case, body, key):
+    (tmp_path / "track.csv").write_text(body)
+    f = write_problem(tmp_path, "horizon_s: 5\npath: {type: csv, file: track.csv}\n")
+    code, _, err = run_cli("check", f)
+    assert code == 2 and key in one_clean_line(err) and "path.file" in err
+
+
+def test_ipopt_opt_in_the_working_directory_is_never_read(tmp_path, earlier):
+    """An ipopt.opt with max_iter 1 next to the user: the solve is the same as without it."""
+    f, res = earlier
+    (tmp_path / "ipopt.opt").write_text("max_iter 1\nprint_level 12\noutput_file leak.txt\n")
+    code, out, err = fishocp("check", f.resolve(), cwd=tmp_path)
+    assert code == 0 and out.startswith("short: feasible"), (out, err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ipopt.opt"]
+
+
+@pytest.mark.parametrize("rate", ["1e9", "inf", "0", "-5", "nan"])
+def test_export_rates_out_of_range_are_refused(earlier, run_cli, rate):
+    _, res = earlier
+    before = snapshot(res)
+    code, _, err = run_cli("export", res, "--rate", rate)
+    assert code == 2 and "--rate" in one_clean_line(err)
+    assert snapshot(res) == before
+
+
+@pytest.mark.parametrize("text", ["{not json", "[1, 2]", '{"fishocp_version": "0.1.0"}'])
+@pytest.mark.parametrize("command", ["export", "report"])
+def test_export_and_report_of_a_broken_summary_are_refused(tmp_path, run_cli, text, command):
+    d = tmp_path / "res"
+    d.mkdir()
+    (d / "summary.json").write_text(text)
+    (d / "solution.csv").write_text("t,X,Y,theta\n0,0,0,0\n1,0,0,0\n")
+    code, _, err = run_cli(command, d)
+    assert code == 2 and "summary.json" in one_clean_line(err)
+
+
+def test_plots_without_a_home_create_no_folders(tmp_path, earlier):
+    f, _ = earlier
+    env = {k: v for k, v in os.environ.items() if k not in ("HOME", "MPLCONFIGDIR")}
+    code, _, err = fishocp("solve", f.resolve(), "--out", tmp_path / "res", cwd=tmp_path,
+                           env=env)
+    assert code == 0, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+    assert (tmp_path / "res" / "path.png").is_file()
