@@ -41,6 +41,7 @@ from . import guess as G
 from .certificate import Certificate, certify
 from .ocp import Grid, NlpSolution, OcpProblem, Transcription, build_solver, solve_nlp
 from .problem import FREE, LawSpec, Problem
+from .simulate import output_grid
 
 #: Ipopt options for a warm start from another solution: keep the start where it is (Ipopt's
 #: default pushes it 1 % into the bounds).  Measured on corner.yaml refined from 10 to 20
@@ -48,6 +49,8 @@ from .problem import FREE, LawSpec, Problem
 WARM_IPOPT = {"bound_push": 1e-9, "bound_frac": 1e-9}
 #: refine while the plan and its re-simulation differ by more than this fraction of tolerance
 REFINE_FRACTION = 0.1
+#: the certificate's path samples are at least this dense [Hz]
+CERTIFY_RATE_HZ = 100.0
 #: when the best tail's executed frames leave the path by more than FAR_FACTOR × tolerance,
 #: at most FAR_STARTS starts are made (another local optimum that many times closer is not
 #: what the extra starts look for; on a line at 0.15 m/s, 105 x the tolerance, six more starts
@@ -130,6 +133,14 @@ class Search:
     def __init__(self, problem: Problem, ocp: OcpProblem, t, desired, *, grid_for, fits,
                  rate_hz: float, progress=True, verbose=False, should_stop=None):
         self.problem, self.ocp, self.t, self.desired = problem, ocp, t, desired
+        # the certificate samples the path at least at CERTIFY_RATE_HZ: between 100 Hz samples
+        # the largest deviation can grow by ~3 µm (the wiggle's curvature), well below any
+        # tolerance; measured against DOP853 sampled at 1 kHz: < 10 µm
+        if problem.rate_hz >= CERTIFY_RATE_HZ:
+            self.t_cert, self.desired_cert = t, desired
+        else:
+            self.t_cert = output_grid(problem.horizon_s, CERTIFY_RATE_HZ)
+            self.desired_cert = ocp.path(self.t_cert)
         self.method, self.options = problem.method, problem.solver
         self.grid_for, self.fits = grid_for, fits
         self.rate_hz = rate_hz
@@ -181,11 +192,13 @@ class Search:
         if np.all(np.isfinite(sol.w)):
             ocp = tr.ocp
             cert = certify(self.problem.fish, tr.tail_law(sol.w), tr.initial_state(sol.w),
-                           self.desired, self.t, tolerance=ocp.tolerance, stall=ocp.stall,
-                           max_rate=ocp.max_rate, max_accel=ocp.max_accel, rate_hz=self.rate_hz)
+                           self.desired_cert, self.t_cert, tolerance=ocp.tolerance,
+                           stall=ocp.stall, max_rate=ocp.max_rate, max_accel=ocp.max_accel,
+                           rate_hz=self.rate_hz)
             if cert.resim.success:
-                err = float(np.max(np.hypot(cert.resim.x[:, 0] - sample["x"][:, 0],
-                                            cert.resim.x[:, 1] - sample["x"][:, 1])))
+                plan = sample if self.t_cert is self.t else tr.sample(sol.w, self.t_cert)
+                err = float(np.max(np.hypot(cert.resim.x[:, 0] - plan["x"][:, 0],
+                                            cert.resim.x[:, 1] - plan["x"][:, 1])))
         c = Candidate(label, "minimax" if tr.ocp.minimax else "mean-square", tr, sol, sample,
                       dev, cert, err)
         self.candidates.append(c)

@@ -247,8 +247,8 @@ def crosscheck(rep: SolveReport, problem: Problem) -> dict:
     if r is not None and r.success:
         # the closest feasible path as the direct model swims it with the collocated tail (its
         # derivatives exact), so that both methods see a path that is exactly swimmable
-        pd = np.array(model.path_derivs.map(len(t))(r.x.T, r.theta, r.theta_ddot))
-        paths.append(("closest_feasible_path", SplinePath(t, r.x[:, 0], r.x[:, 1],
+        pd = np.array(model.path_derivs.map(len(r.t))(r.x.T, r.theta, r.theta_ddot))
+        paths.append(("closest_feasible_path", SplinePath(r.t, r.x[:, 0], r.x[:, 1],
                                                           derivs=list(pd), kind="resimulated")))
     for name, path in paths:
         inv = closed_form_inverse(model, path, t, x0[2], x0[5], **kw)
