@@ -27,7 +27,7 @@ import numpy as np
 from .model import FishModel
 from .params import FishParams
 from .servo import Extremes, extremes, frames, servo_law
-from .simulate import SimulationResult, simulate
+from .simulate import Trajectory, simulate
 
 #: a limit counts as kept when the executed extreme exceeds it by at most this fraction of the
 #: limit (rounding of the root finding; 1e-9 of 30 deg is 3e-8 deg)
@@ -43,7 +43,7 @@ class Certificate:
     rate_hz: float
     t_frames: np.ndarray                 # [s]
     theta_frames: np.ndarray             # [rad]
-    resim: SimulationResult
+    resim: Trajectory
     deviation: np.ndarray                # [m] at the output samples
     max_deviation_m: float
     time_of_max_deviation_s: float

@@ -136,10 +136,12 @@ def _dispatch(args) -> int:
     if args.command != "check":
         check_target(out)                # refused before any work, nothing touched
     plots = not getattr(args, "no_plots", True)
-    if args.command == "simulate":
-        from .runs import run_simulate
+    from . import api
 
-        s = run_simulate(problem, out, plots=plots)
+    if args.command == "simulate":
+        result = api.simulate(problem)
+        api.write_results(result, out, plots=plots)
+        s = result.summary
         c = s.get("steady_circle")
         extra = (f"; steady circle R = {c['radius_m']:.4f} m, progression "
                  f"{c['progression_speed_m_s']:.4f} m/s, yaw rate {c['mean_yaw_rate_rad_s']:.4f} rad/s"
@@ -147,9 +149,9 @@ def _dispatch(args) -> int:
         print(f"{problem.name}: {s['status']}{extra} -> {out}")
         return EXIT_OK if s["status"] == "done" else EXIT_UNDECIDED
     if args.command == "inverse":
-        from .runs import run_inverse
-
-        s = run_inverse(problem, out, plots=plots)
+        result = api.inverse(problem)
+        api.write_results(result, out, plots=plots)
+        s = result.summary
         d = s["diagnostics"]
         if s["status"] != "done":
             print(f"{problem.name}: undecided: {s['message']}")
@@ -194,28 +196,23 @@ def _verdict_line(problem, s) -> str:
 
 
 def _solve_or_check(args, problem, out, plots) -> int:
+    from . import api
+    from .runs import write_solution
     from .solve import limit_memory
 
     limit_memory()
     codes = {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE, "undecided": EXIT_UNDECIDED}
-    if args.command == "check":
-        from .solve import NotSolved, solve_problem
-
-        try:
-            rep = solve_problem(problem, verbose=args.verbose, progress=args.verbose,
-                                with_crosscheck=False)
-        except NotSolved as exc:
-            print(_verdict_line(problem, exc.summary))
-            return EXIT_UNDECIDED
-        print(_verdict_line(problem, rep.summary))
-        return codes[rep.status]
-    from .runs import run_solve
-
-    s, meta = run_solve(problem, out, plots=plots, verbose=args.verbose)
-    print(_verdict_line(problem, s) + f" -> {out}")
+    check = args.command == "check"
+    result = api.solve(problem, progress=args.verbose if check else True, verbose=args.verbose,
+                       crosscheck=not check)
+    if check:
+        print(_verdict_line(problem, result.summary))
+        return codes[result.status]
+    meta = write_solution(result, out, plots=plots)
+    print(_verdict_line(problem, result.summary) + f" -> {out}")
     if meta is not None:
         _print_export(meta, out)
-    return codes[s["status"]] if s["status"] == "undecided" else EXIT_OK
+    return codes[result.status] if result.status == "undecided" else EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -157,7 +157,11 @@ class Search:
 
     # ------------------------------------------------------------------ plumbing
     def say(self, msg):
-        if self.progress:
+        """Progress: ``progress`` is a callable (given each line), True (lines on stderr) or
+        False/None (silent)."""
+        if callable(self.progress):
+            self.progress(msg)
+        elif self.progress:
             print(f"fishocp: {msg}", file=sys.stderr, flush=True)
 
     def out_of_time(self) -> bool:

@@ -36,7 +36,7 @@ PERTURBATION_RAD = 1e-6
 
 
 @dataclass
-class InverseResult:
+class ClosedFormSolution:
     """Outcome of :func:`closed_form_inverse`; arrays on the output grid ``t`` (SI)."""
 
     status: int                 # 0 integrated, -1 integrator failure
@@ -108,7 +108,7 @@ def closed_form_inverse(model: FishModel, path: Path, t_out, psi0: float, omega0
                         sign: str = "state", frequency: float | None = None, phase: float = 0.0,
                         stall=(-math.radians(30), math.radians(30)),
                         consistency_rel_tol: float = 0.05, rtol: float = 1e-10,
-                        atol: float = 1e-12) -> InverseResult:
+                        atol: float = 1e-12) -> ClosedFormSolution:
     """Run the closed-form method of section III.B on ``path``.
 
     Parameters
@@ -144,7 +144,7 @@ def closed_form_inverse(model: FishModel, path: Path, t_out, psi0: float, omega0
     except RuntimeError as exc:
         msg = str(exc).strip().splitlines()[-1]
         nan = np.full_like(t_out, np.nan)
-        return InverseResult(-1, f"integration of (27) failed: {msg}", t_out, ps.X, ps.Y, nan,
+        return ClosedFormSolution(-1, f"integration of (27) failed: {msg}", t_out, ps.X, ps.Y, nan,
                              nan, nan, nan, nan, nan, nan, np.zeros_like(t_out, bool),
                              {"status": "failed", "message": msg})
     sol, pert = sol[keep], pert[keep]
@@ -259,7 +259,7 @@ def closed_form_inverse(model: FishModel, path: Path, t_out, psi0: float, omega0
         failed.append("compatibility (26) residual not zero")
     diag["feasible_by_paper_method"] = not failed
     diag["failed_conditions"] = failed
-    return InverseResult(0, "integrated", t_out, ps.X, ps.Y, psi, omega, theta, theta_raw,
+    return ClosedFormSolution(0, "integrated", t_out, ps.X, ps.Y, psi, omega, theta, theta_raw,
                          theta_ddot, consistency, r26, trusted, diag)
 
 

@@ -552,26 +552,14 @@ class Transcription:
         return lo, hi
 
     # ----------------------------------------------------------------- reading a solution
+    def states(self, w) -> "CollocatedStates":
+        """The body-state polynomials of the solution ``w`` (plain numbers: picklable)."""
+        return CollocatedStates(self.t0, self.h, self.N, self.grid, self.split(w)[0])
+
     def sample(self, w, t) -> dict:
         """The collocation polynomials evaluated at times ``t`` [s] (SI), with (26)'s residual
         between the nodes."""
-        XS, p = self.split(w)
-        t = np.clip(np.asarray(t, float), self.t0, self.ocp.horizon)
-        cl, d = self.grid.colloc, self.d
-        k = np.clip(((t - self.t0) / self.h).astype(int), 0, self.N - 1)
-        tau = (t - self.t0) / self.h - k
-        L = cl.basis(tau)
-        dL = cl.basis(tau, 1) / self.h
-        idx = k[:, None] * (d + 1) + np.arange(d + 1)[None, :]
-        x = np.einsum("nr,inr->ni", L, XS[:, idx])
-        xdot = np.einsum("nr,inr->ni", dL, XS[:, idx])
-        law = self.tail_law(w)
-        th, thd, thdd = law.theta(t), law.theta_dot(t), law.theta_ddot(t)
-        m = self.ocp.model
-        vel = x[:, 3:6].T
-        r26 = np.array(m.residual_26.map(len(t))(vel, xdot[:, 3:6].T, thdd)).ravel()
-        return {"t": t, "x": x, "theta": th, "theta_dot": thd, "theta_ddot": thdd,
-                "residual_26": r26}
+        return sample_plan(self.states(w), self.tail_law(w), self.ocp.model, t)
 
     def max_deviation_at_points(self, w) -> float:
         """Largest distance [m] from the desired path at the scored collocation points."""
@@ -593,6 +581,44 @@ class Transcription:
     def initial_state(self, w) -> np.ndarray:
         """The body state at t = 0 (after the lead-in, if any)."""
         return self.sample(w, np.array([0.0]))["x"][0]
+
+
+@dataclass(frozen=True)
+class CollocatedStates:
+    """The body states of a solution as the transcription's piecewise polynomials: ``XS``
+    (6 × points) on ``N`` intervals of length ``h`` from ``t0``."""
+
+    t0: float
+    h: float
+    N: int
+    grid: Grid
+    XS: np.ndarray
+
+    @property
+    def t_end(self) -> float:
+        return self.t0 + self.N * self.h
+
+    def __call__(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """States and their time derivatives at ``t`` [s] (clipped to the grid), (len(t), 6)."""
+        t = np.clip(np.asarray(t, float), self.t0, self.t_end)
+        cl, d = self.grid.colloc, self.grid.degree
+        k = np.clip(((t - self.t0) / self.h).astype(int), 0, self.N - 1)
+        tau = (t - self.t0) / self.h - k
+        idx = k[:, None] * (d + 1) + np.arange(d + 1)[None, :]
+        x = np.einsum("nr,inr->ni", cl.basis(tau), self.XS[:, idx])
+        xdot = np.einsum("nr,inr->ni", cl.basis(tau, 1) / self.h, self.XS[:, idx])
+        return x, xdot
+
+
+def sample_plan(states: CollocatedStates, law, model: FishModel, t) -> dict:
+    """A plan (state polynomials and tail law) at times ``t`` [s], with the residual of (26)
+    of ``model`` (the NLP's, smoothed) between the nodes."""
+    t = np.clip(np.asarray(t, float), states.t0, states.t_end)
+    x, xdot = states(t)
+    th, thd, thdd = law.theta(t), law.theta_dot(t), law.theta_ddot(t)
+    r26 = np.array(model.residual_26.map(len(t))(x[:, 3:6].T, xdot[:, 3:6].T, thdd)).ravel()
+    return {"t": t, "x": x, "theta": th, "theta_dot": thd, "theta_ddot": thdd,
+            "residual_26": r26}
 
 
 def _to_dm(S) -> ca.DM:

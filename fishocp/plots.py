@@ -142,51 +142,100 @@ def inverse_figure(inv, *, stall, title):
     return fig
 
 
-def save_solution_figures(rep, problem, folder):
-    """`solve` figures: desired vs closest path with fish outlines (and the open-loop
-    re-simulation), the tail against its limits, and the deviation over time."""
-    t, s = rep.t, rep.sample
+def figures(result) -> dict:
+    """The figures of an API result (:mod:`fishocp.api`) by name, never shown."""
+    from .api import InverseResult, SimulationResult, SolveResult
+
+    if isinstance(result, SolveResult):
+        return solution_figures(result)
+    if isinstance(result, SimulationResult):
+        return simulation_figures(result)
+    if isinstance(result, InverseResult):
+        p, tail = result.problem, result.problem.tail
+        return {"inverse": inverse_figure(result.solution, stall=(tail.stall_min, tail.stall_max),
+                                          title=f"{p.name}: closed-form inverse, sign rule "
+                                                f"'{result.summary['sign_rule']}'")}
+    raise TypeError(f"no figures for {type(result).__name__}")
+
+
+def _law_line(law) -> str:
+    d = law.describe()
+    if d["type"] == "sinusoid":
+        return (f"theta0 = {d['offset_deg']:.2f} deg, A = {d['amplitude_deg']:.2f} deg, "
+                f"f = {d['frequency_hz']:.3g} Hz")
+    return f"tail table ({d['knots']} knots)"
+
+
+def simulation_figures(result) -> dict:
+    """`simulate`: the path with fish outlines (and the fitted steady circle), the states."""
+    problem, t = result.problem, result.t
+    title = f"{problem.name}: direct dynamics, {_law_line(result.tail)}"
+    fig = path_figure(t, result.x, result.theta, title=title, params=problem.fish)
+    c = result.summary.get("steady_circle")
+    if c:
+        a = np.linspace(0, 2 * math.pi, 200)
+        fig.axes[0].plot(c["center_m"][0] + c["radius_m"] * np.cos(a),
+                         c["center_m"][1] + c["radius_m"] * np.sin(a), ":", color="C1",
+                         lw=1, label=f"fitted circle R = {c['radius_m']:.3f} m")
+        fig.axes[0].legend(fontsize=8)
+    states = states_figure(t, result.x, result.theta, result.theta_ddot, title=title,
+                           stall=(problem.tail.stall_min, problem.tail.stall_max))
+    return {"path": fig, "states": states}
+
+
+def solution_figures(result) -> dict:
+    """`solve` figures: desired vs closest path with fish outlines (and the servo frames
+    re-simulated), the tail against its limits, and the deviation over time."""
+    from .simulate import output_grid
+    from .tail import ModulatedSinusoid
+
+    problem = result.problem
+    t = output_grid(problem.horizon_s, problem.rate_hz)
+    s = result.sample(t)
+    x = np.column_stack([s[k] for k in ("X", "Y", "psi", "v_cx", "v_cy", "omega_z")])
+    deviation = np.hypot(s["X"] - s["X_desired"], s["Y"] - s["Y_desired"])
     tol = problem.tolerance_m
     extra = []
-    if rep.resim is not None and rep.resim.success:
-        extra.append((rep.resim.x[:, 0], rep.resim.x[:, 1], "servo frames, re-simulated", "C2:"))
-    fig = path_figure(t, s["x"], s["theta"], desired=(rep.desired.X, rep.desired.Y),
+    cert = result.certificate
+    if cert is not None and cert.resim.success:
+        extra.append((cert.resim.x[:, 0], cert.resim.x[:, 1], "servo frames, re-simulated",
+                      "C2:"))
+    fig = path_figure(t, x, s["theta"], desired=(s["X_desired"], s["Y_desired"]),
                       extra=extra, params=problem.fish,
-                      title=f"{problem.name}: {rep.status} (max deviation "
-                            f"{rep.deviation.max() * 1000:.1f} mm, tolerance {tol * 1000:.0f} mm)")
+                      title=f"{problem.name}: {result.status} (max deviation "
+                            f"{deviation.max() * 1000:.1f} mm, tolerance {tol * 1000:.0f} mm)")
     fig.axes[0].lines[1].set_label("plan (collocation)")
-    i = int(np.argmax(rep.deviation))
-    fig.axes[0].plot([rep.desired.X[i], s["x"][i, 0]], [rep.desired.Y[i], s["x"][i, 1]], "r-",
+    i = int(np.argmax(deviation))
+    fig.axes[0].plot([s["X_desired"][i], s["X"][i]], [s["Y_desired"][i], s["Y"][i]], "r-",
                      lw=2, label=f"largest deviation, t = {t[i]:.2f} s")
     fig.axes[0].legend(fontsize=8, loc="best")
-    save(fig, folder / "path.png")
+    path_fig = fig
 
-    ocp = rep.tr.ocp
+    tail = problem.tail
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     a1.plot(t, np.degrees(s["theta"]), "C0", lw=1)
-    if rep.tr.varying:       # the varying offset and the envelope it steers the stroke with
-        env = np.degrees(rep.tr.tail_law(rep.nlp.w).envelope(t))
+    if isinstance(result.tail, ModulatedSinusoid):    # the envelope it steers the stroke with
+        env = np.degrees(result.tail.envelope(t))
         a1.plot(t, env[0], "k", lw=1.2, label="offset theta0(t)")
         a1.plot(t, env[0] + env[3], "k:", lw=0.8, label="theta0(t) +- A(t)")
         a1.plot(t, env[0] - env[3], "k:", lw=0.8)
         a1.legend(fontsize=8, loc="best")
-    for b in ocp.stall:
+    for b in (tail.stall_min, tail.stall_max):
         a1.axhline(math.degrees(b), color="r", ls="--", lw=0.8)
     a1.set_ylabel("theta [deg]")
     a2.plot(t, np.degrees(s["theta_dot"]), "C1", lw=1)
-    if ocp.max_rate is not None:
-        for b in (-ocp.max_rate, ocp.max_rate):
+    if tail.max_rate is not None:
+        for b in (-tail.max_rate, tail.max_rate):
             a2.axhline(math.degrees(b), color="r", ls="--", lw=0.8)
     a2.set_ylabel("theta_dot [deg/s]")
-    a3.plot(t, rep.deviation * 1000, "C3", lw=1, label="distance from the desired path")
+    a3.plot(t, deviation * 1000, "C3", lw=1, label="distance from the desired path")
     a3.axhline(tol * 1000, color="k", ls="--", lw=0.8, label="tolerance")
     a3.set_ylabel("deviation [mm]")
     a3.set_xlabel("t [s]")
     a3.legend(fontsize=8)
     for ax in (a1, a2, a3):
         ax.grid(alpha=0.3)
-    law = rep.summary["tail"]["law"]
-    sub = law_text(law)
-    fig.suptitle(f"{problem.name}: tail profile, {sub}", fontsize=10)
+    fig.suptitle(f"{problem.name}: tail profile, {law_text(result.summary['tail']['law'])}",
+                 fontsize=10)
     fig.tight_layout()
-    save(fig, folder / "tail.png")
+    return {"path": path_fig, "tail": fig}

@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
 import reprlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 
@@ -419,8 +421,21 @@ class Problem:
         return (root or FsPath("results")) / (self.name + suffix)
 
 
+#: what names a problem given as a dict (files it names are relative to the working folder)
+DICT_SOURCE = FsPath("<dict>")
+
+
 def load_problem(file) -> Problem:
-    """Load and validate a problem file.  Raises :class:`ProblemError` on any bad input."""
+    """Load and validate a problem: a YAML file's path, or a dict with the same keys (its
+    ``name`` defaults to "problem"; relative file paths are taken from the working folder).
+    Raises :class:`ProblemError` (a ValueError naming the key) on any bad input."""
+    if isinstance(file, Mapping):
+        doc = dict(file)
+        doc.setdefault("name", "problem")
+        return problem_from_document(doc, DICT_SOURCE)
+    if not isinstance(file, (str, os.PathLike)):
+        raise ProblemError(None, "", f"a problem is a YAML file's path or a dict, got "
+                           f"{type(file).__name__}")
     file = FsPath(file)
     if not file.is_file():
         raise ProblemError(file, "", "file not found")
@@ -446,6 +461,12 @@ def parse_problem(text: str, file) -> Problem:
         raise ProblemError(file, "", f"YAML syntax error at {where}{what}") from None
     except (ValueError, TypeError, RecursionError) as exc:  # pathological documents
         raise ProblemError(file, "", f"unreadable YAML: {exc}") from None
+    return problem_from_document(doc, file)
+
+
+def problem_from_document(doc, file) -> Problem:
+    """Validate a parsed problem document (``file`` names it and anchors relative paths)."""
+    file = FsPath(file)
     top = _Section(doc, "", file)
     name = top.string("name", file.stem)
     if (any(c in name for c in "/\\") or name.startswith(".") or

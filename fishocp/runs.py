@@ -1,5 +1,8 @@
-"""The jobs behind the CLI commands: each takes a validated :class:`~fishocp.problem.Problem`,
-computes, and writes one result folder atomically.  They return the summary dictionary."""
+"""The jobs behind the API and the CLI, in two halves: computing a result from a validated
+:class:`~fishocp.problem.Problem` (:func:`simulate_problem`, :func:`inverse_problem`; solving is
+:func:`fishocp.api.solve`), and writing a result as one atomic result folder
+(:func:`write_simulation`, :func:`write_inverse`, :func:`write_solution`, called by
+:func:`fishocp.api.write_results`)."""
 from __future__ import annotations
 
 import math
@@ -34,8 +37,10 @@ SOLUTION_HEADER = ["t", "X", "Y", "X_desired", "Y_desired", "psi", "v_cx", "v_cy
                    "theta", "theta_dot", "theta_ddot", "residual_26"]
 
 
-def run_simulate(problem: Problem, out: Path, *, plots: bool = True) -> dict:
-    """`fishocp simulate`: direct dynamics (13)-(16) for the problem's tail law."""
+def simulate_problem(problem: Problem):
+    """The direct dynamics (13)-(16) for the problem's tail law, as a SimulationResult."""
+    from .api import SimulationResult
+
     law = problem.fixed_law()
     x0 = problem.x0()
     model = FishModel(problem.fish)
@@ -59,39 +64,29 @@ def run_simulate(problem: Problem, out: Path, *, plots: bool = True) -> dict:
             summary["steady_circle_note"] = ("the motion did not settle into a circle over the "
                                              "horizon (radial residual or arc too small)")
         summary["max_abs_theta_deg"] = float(np.degrees(np.abs(sim.theta).max()))
+    return SimulationResult(summary["status"], sim.message, problem, summary, t=t, x=sim.x,
+                            theta=sim.theta, theta_ddot=sim.theta_ddot, tail=law)
+
+
+def write_simulation(result, out: Path, *, plots: bool = True) -> None:
+    """`fishocp simulate`'s folder: trajectory.csv, path.csv, summary.json, figures."""
+    problem, summary, t = result.problem, result.summary, result.t
+    ok = result.success
     with _result_dir(out) as tmp:
         write_csv(tmp / "trajectory.csv", TRAJECTORY_HEADER,
-                  [t, *sim.x.T, sim.theta, sim.theta_ddot])
-        if sim.success:
+                  [t, *result.x.T, result.theta, result.theta_ddot])
+        if ok:
             # the centre of mass path with exact derivatives (16), usable as a desired path
-            pd = np.array(model.path_derivs.map(len(t))(sim.x.T, sim.theta, sim.theta_ddot))
-            write_csv(tmp / "path.csv", PATH_HEADER, [t, sim.x[:, 0], sim.x[:, 1], *pd])
+            model = FishModel(problem.fish)
+            pd = np.array(model.path_derivs.map(len(t))(result.x.T, result.theta,
+                                                         result.theta_ddot))
+            write_csv(tmp / "path.csv", PATH_HEADER, [t, result.x[:, 0], result.x[:, 1], *pd])
         write_json(tmp / "summary.json", summary)
-        if plots and sim.success:
+        if plots and ok:
             from . import plots as pl
 
-            title = f"{problem.name}: direct dynamics, {_law_text(law)}"
-            fig = pl.path_figure(t, sim.x, sim.theta, title=title, params=problem.fish)
-            c = summary.get("steady_circle")
-            if c:
-                a = np.linspace(0, 2 * math.pi, 200)
-                fig.axes[0].plot(c["center_m"][0] + c["radius_m"] * np.cos(a),
-                                 c["center_m"][1] + c["radius_m"] * np.sin(a), ":", color="C1",
-                                 lw=1, label=f"fitted circle R = {c['radius_m']:.3f} m")
-                fig.axes[0].legend(fontsize=8)
-            pl.save(fig, tmp / "path.png")
-            pl.save(pl.states_figure(t, sim.x, sim.theta, sim.theta_ddot, title=title,
-                                     stall=(problem.tail.stall_min, problem.tail.stall_max)),
-                    tmp / "states.png")
-    return summary
-
-
-def _law_text(law) -> str:
-    d = law.describe()
-    if d["type"] == "sinusoid":
-        return (f"theta0 = {d['offset_deg']:.2f} deg, A = {d['amplitude_deg']:.2f} deg, "
-                f"f = {d['frequency_hz']:.3g} Hz")
-    return f"tail table ({d['knots']} knots)"
+            for name, fig in pl.figures(result).items():
+                pl.save(fig, tmp / f"{name}.png")
 
 
 def initial_heading(problem: Problem, path) -> tuple[float, float]:
@@ -108,9 +103,10 @@ def initial_heading(problem: Problem, path) -> tuple[float, float]:
     return float(x0[2]), float(x0[5])
 
 
-def run_inverse(problem: Problem, out: Path, *, plots: bool = True) -> dict:
-    """`fishocp inverse`: the closed-form method (23)-(29) on the problem's path, both sign
-    rules computed, the one of ``method.sign`` reported as the result."""
+def inverse_problem(problem: Problem):
+    """The closed-form method (23)-(29) on the problem's path, both sign rules computed, the
+    one of ``method.sign`` reported as the result: an InverseResult."""
+    from .api import InverseResult
     from .inverse import closed_form_inverse
 
     path = problem.require_path()
@@ -150,49 +146,47 @@ def run_inverse(problem: Problem, out: Path, *, plots: bool = True) -> dict:
             "frequency_rule_samples_against_sgn_g2":
                 b.diagnostics["branch"]["samples_where_rules_disagree"],
         }
+    return InverseResult(summary["status"], inv.message, problem, summary, solution=inv)
+
+
+def write_inverse(result, out: Path, *, plots: bool = True) -> None:
+    """`fishocp inverse`'s folder: inverse.csv, summary.json, the figure."""
+    inv, t = result.solution, result.solution.t
     with _result_dir(out) as tmp:
         write_csv(tmp / "inverse.csv", INVERSE_HEADER,
                   [t, inv.X, inv.Y, inv.psi, inv.omega_z, inv.theta, inv.theta_ddot,
                    inv.consistency])
-        write_json(tmp / "summary.json", summary)
+        write_json(tmp / "summary.json", result.summary)
         if plots and inv.success:
             from . import plots as pl
 
-            pl.save(pl.inverse_figure(inv, stall=(tail.stall_min, tail.stall_max),
-                                      title=f"{problem.name}: closed-form inverse, "
-                                            f"sign rule '{chosen}'"), tmp / "inverse.png")
-    return summary
+            for name, fig in pl.figures(result).items():
+                pl.save(fig, tmp / f"{name}.png")
 
 
-def run_solve(problem: Problem, out: Path, *, plots: bool = True,
-              verbose: bool = False) -> tuple[dict, dict | None]:
-    """`fishocp solve`: the collocation NLP, its verdict, the files and, unless undecided, the
-    servo export (``export:`` or CSV at 50 Hz), all moved into place together.  Returns the
-    summary and the export summary (None when undecided)."""
+def write_solution(result, out: Path, *, plots: bool = True) -> dict | None:
+    """`fishocp solve`'s folder: solution.csv, summary.json, figures and, unless undecided, the
+    servo export (``export:`` or CSV at 50 Hz) of the certified frames, all moved into place
+    together.  Returns the export summary (None when nothing was exported)."""
     from .export import DEFAULT_EXPORT, write_export
-    from .solve import NotSolved, solve_problem
 
-    try:
-        rep = solve_problem(problem, verbose=verbose)
-    except NotSolved as exc:           # undecided without a solution: the summary says why
-        with _result_dir(out) as tmp:
-            write_json(tmp / "summary.json", exc.summary)
-        return exc.summary, None
-    s = rep.sample
+    problem = result.problem
     with _result_dir(out) as tmp:
-        write_csv(tmp / "solution.csv", SOLUTION_HEADER,
-                  [rep.t, s["x"][:, 0], s["x"][:, 1], rep.desired.X, rep.desired.Y,
-                   *s["x"][:, 2:].T, s["theta"], s["theta_dot"], s["theta_ddot"],
-                   s["residual_26"]])
-        write_json(tmp / "summary.json", rep.summary)
-        if plots and rep.nlp.success:
-            from . import plots as pl
-
-            pl.save_solution_figures(rep, problem, tmp)
         meta = None
-        if rep.status != "undecided":
-            e = problem.export or DEFAULT_EXPORT
-            meta = write_export(tmp, tmp, record=True, rate_hz=e["rate_hz"], formats=e["format"],
-                                calibration=e["calibration"], clip=e["clip"], strict=False,
-                                certificate=rep.certificate)
-    return rep.summary, meta
+        if result.states is not None:
+            t = output_grid(problem.horizon_s, problem.rate_hz)
+            s = result.sample(t)
+            write_csv(tmp / "solution.csv", SOLUTION_HEADER, [s[k] for k in SOLUTION_HEADER])
+        write_json(tmp / "summary.json", result.summary)
+        if result.states is not None:
+            if plots and result.status != "undecided":
+                from . import plots as pl
+
+                for name, fig in pl.figures(result).items():
+                    pl.save(fig, tmp / f"{name}.png")
+            if result.status != "undecided":
+                e = problem.export or DEFAULT_EXPORT
+                meta = write_export(tmp, tmp, record=True, rate_hz=e["rate_hz"],
+                                    formats=e["format"], calibration=e["calibration"],
+                                    clip=e["clip"], strict=False, certificate=result.certificate)
+    return meta

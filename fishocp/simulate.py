@@ -20,7 +20,7 @@ DEFAULT_ATOL = 1e-12
 
 
 @dataclass
-class SimulationResult:
+class Trajectory:
     """Outcome of :func:`simulate`.  ``status`` 0 success, -1 integrator failure."""
 
     status: int
@@ -52,7 +52,7 @@ def output_grid(horizon_s: float, rate_hz: float) -> np.ndarray:
 
 def simulate(model: FishModel, law: TailLaw, x0, t_out, *, rtol: float = DEFAULT_RTOL,
              atol: float = DEFAULT_ATOL, method: str = "bdf",
-             max_steps: int = 1_000_000) -> SimulationResult:
+             max_steps: int = 1_000_000) -> Trajectory:
     """Integrate the direct model from ``x0`` (6 states, SI) and sample it at ``t_out`` [s].
 
     Parameters
@@ -95,8 +95,8 @@ def simulate(model: FishModel, law: TailLaw, x0, t_out, *, rtol: float = DEFAULT
     except RuntimeError as exc:  # CVODES failure: a result, not an exception
         msg = str(exc).strip().splitlines()[-1]
         nan = np.full((len(t_out), NX), np.nan)
-        return SimulationResult(-1, f"integrator failed: {msg}", t_out, nan, theta, theta_ddot)
+        return Trajectory(-1, f"integrator failed: {msg}", t_out, nan, theta, theta_ddot)
     xs = np.array(res["xf"]).T[keep]
     st = F.stats()
     stats = {k: int(st[k]) for k in ("nsteps", "nfevals", "netfails") if k in st}
-    return SimulationResult(0, "integration successful", t_out, xs, theta, theta_ddot, stats)
+    return Trajectory(0, "integration successful", t_out, xs, theta, theta_ddot, stats)

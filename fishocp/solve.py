@@ -31,7 +31,7 @@ from .model import FishModel
 from .ocp import Grid, NlpSolution, OcpProblem, Transcription, variable_sizes
 from .paths import SplinePath
 from .problem import FREE, LawSpec, Problem
-from .simulate import SimulationResult, output_grid
+from .simulate import Trajectory, output_grid
 from .errors import ProblemError
 from .export import DEFAULT_EXPORT
 
@@ -105,7 +105,7 @@ class SolveReport:
     sample: dict
     desired: object
     deviation: np.ndarray
-    resim: SimulationResult | None
+    resim: Trajectory | None
     resimulation_error: float
     grids: list = field(default_factory=list)
     crosscheck: dict = field(default_factory=dict)
