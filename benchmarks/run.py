@@ -51,7 +51,7 @@ from fishocp.ocp import (BOX_FACTOR, IPOPT_SUCCESS, SIN_PARAMS, Transcription,  
 from fishocp.params import FishParams  # noqa: E402
 from fishocp.problem import FREE, load_problem  # noqa: E402
 from fishocp.simulate import simulate  # noqa: E402
-from fishocp.solve import build_ocp, grid_for  # noqa: E402
+from fishocp.solution import build_ocp, grid_for  # noqa: E402
 from fishocp.tail import Sinusoid  # noqa: E402
 
 FIG3 = Sinusoid(math.radians(-9.5), math.radians(15.5), 1.0)   # the paper's Fig. 3 law

@@ -126,9 +126,10 @@ class SimulationResult(Result):
         from .model import STATE_NAMES, FishModel
         from .simulate import simulate as integrate
 
-        t = np.asarray(t, float)
-        if t.shape == self.t.shape and np.array_equal(t, self.t):
-            x, th, thdd = self.x, self.theta, self.theta_ddot
+        t = np.atleast_1d(np.asarray(t, float))
+        i = np.clip(np.searchsorted(self.t, t), 0, len(self.t) - 1)
+        if np.array_equal(self.t[i], t):             # all on the output grid: as computed
+            x, th, thdd = self.x[i], self.theta[i], self.theta_ddot[i]
         else:
             grid = np.union1d([0.0], t)
             r = integrate(FishModel(self.problem.fish), self.tail, self.x[0], grid)
@@ -164,7 +165,7 @@ def solve(problem, *, progress=None, verbose: bool = False,
     Ipopt's own log; ``crosscheck`` runs the paper's closed-form method on the desired and the
     closest path too (summary's ``crosscheck``; `fishocp check` skips it).  Never raises for a
     solver failure (status "undecided")."""
-    from .solve import NotSolved, solve_problem
+    from .solution import NotSolved, solve_problem
 
     problem = load_problem(problem)
     try:

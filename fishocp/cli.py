@@ -198,7 +198,7 @@ def _verdict_line(problem, s) -> str:
 def _solve_or_check(args, problem, out, plots) -> int:
     from . import api
     from .runs import write_solution
-    from .solve import limit_memory
+    from .solution import limit_memory
 
     limit_memory()
     codes = {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE, "undecided": EXIT_UNDECIDED}

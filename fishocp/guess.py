@@ -15,7 +15,7 @@ amplitude that swims at the path's speed.  (Started from the constant sinusoid's
 instead, a 108 s figure-eight — a circle-swimming fish on a path turning both ways — crawled
 through hundreds of Ipopt iterations with steps of ~1 %.)
 
-A free-form tail is not solved from this guess directly: :mod:`fishocp.solve` first solves the
+A free-form tail is not solved from this guess directly: :mod:`fishocp.feasibility` first solves the
 sinusoid problem with constant parameters (offset, amplitude and phase free), which converges
 from it, and starts the free-form solve from that optimum — so the free-form optimum is never
 worse than the sinusoid's.

@@ -56,8 +56,23 @@ class TailLaw:
         raise NotImplementedError
 
 
+class _Stroke(TailLaw):
+    """A law that beats at ``frequency`` [Hz] with ``phase`` [rad]: both in the units of the
+    problem file too."""
+
+    @property
+    def frequency_hz(self) -> float:
+        """f [Hz]."""
+        return self.frequency
+
+    @property
+    def phase_deg(self) -> float:
+        """φ [deg]."""
+        return math.degrees(self.phase)
+
+
 @dataclass(frozen=True)
-class Sinusoid(TailLaw):
+class Sinusoid(_Stroke):
     """θ(t) = θ0 + A sin(2π f t + φ), eq. (6).  Angles in rad, f in Hz."""
 
     offset: float       # θ0 [rad]
@@ -71,6 +86,16 @@ class Sinusoid(TailLaw):
     @property
     def omega(self) -> float:
         return 2.0 * math.pi * self.frequency
+
+    @property
+    def offset_deg(self) -> float:
+        """θ0 [deg]."""
+        return math.degrees(self.offset)
+
+    @property
+    def amplitude_deg(self) -> float:
+        """A [deg]."""
+        return math.degrees(self.amplitude)
 
     def theta(self, t):
         return self.offset + self.amplitude * np.sin(self.omega * np.asarray(t) + self.phase)
@@ -206,7 +231,7 @@ def modulated_expr(t, env, frequency, phase):
             o2 + a2 * s + 2.0 * a1 * w * c - a * w ** 2 * s)
 
 
-class ModulatedSinusoid(TailLaw):
+class ModulatedSinusoid(_Stroke):
     """θ(t) = θ0(t) + A(t) sin(2π f t + φ): eq. (6) with its offset and amplitude C² cubic
     B-splines on breakpoints ``knots`` [s], with ``len(knots) + 2`` coefficients each
     (``offset``, ``amplitude`` [rad]; see :meth:`PiecewiseCubic.from_bspline`).  Equal

@@ -17,7 +17,7 @@ def test_check_path_does_not_import_matplotlib():
     import subprocess
     import sys
 
-    code = ("import sys; from fishocp.cli import main; import fishocp.solve, fishocp.export; "
+    code = ("import sys; from fishocp.cli import main; import fishocp.solution, fishocp.export; "
             "print('matplotlib' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

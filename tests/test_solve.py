@@ -11,7 +11,7 @@ from fishocp.model import FishModel
 from fishocp.ocp import Grid, Transcription
 from fishocp.problem import load_problem
 from fishocp.simulate import output_grid, simulate
-from fishocp.solve import build_ocp, export_rate, fits_in_memory, grid_for, solve_problem
+from fishocp.solution import build_ocp, export_rate, fits_in_memory, grid_for, solve_problem
 from fishocp.tail import PiecewiseCubic, Sinusoid
 
 FIG3 = Sinusoid(math.radians(-9.5), math.radians(15.5), 1.0)

@@ -165,7 +165,7 @@ def test_refinement_keeps_the_tail_and_only_buys_accuracy(tmp_path):
     body filters fast tail motion), so the tail is not asserted to converge to a point; the
     bounds below are 3x the measured values."""
     from test_solve import search_for
-    from fishocp.solve import build_ocp, grid_for
+    from fishocp.solution import build_ocp, grid_for
     f = write_problem(tmp_path, """
         horizon_s: 8
         initial_state: free
@@ -193,7 +193,7 @@ def test_tail_limits_hold_at_every_instant_of_a_plan(tmp_path):
     the stall and rate limits are active, are inside the limits (the first version exceeded
     the stall bound by 0.091 deg between points)."""
     from fishocp.servo import extremes
-    from fishocp.solve import solve_problem
+    from fishocp.solution import solve_problem
     f = write_problem(tmp_path, """
         horizon_s: 4
         path: {type: line, speed: 0.15}

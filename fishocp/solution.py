@@ -1,19 +1,13 @@
-"""`fishocp solve` / `check`: feasibility, the closest feasible path, and the tail profile.
+"""`fishocp solve` / `check` behind :func:`fishocp.api.solve`: from a problem to a verdict.
 
-The driver around :mod:`fishocp.ocp`:
-
-1. the NLP is built on the grid of ``method`` and solved from the tool's own guess
-   (:mod:`fishocp.guess`; a free-form tail is started from the sinusoid optimum);
-2. the optimal tail θ(t) is re-simulated open loop with the direct integrator from the optimal
-   state at t = 0; the largest distance between the collocated and the re-simulated path is
-   ``resimulation_error_m``; while it exceeds a tenth of the tolerance the grid is doubled
-   (``method.refine``, at most ``method.max_refinements`` times), warm-started;
-3. the verdict: ``feasible`` if Ipopt converged and the largest deviation from the desired path
-   is within ``tolerance_m``, ``infeasible`` if it converged outside it, ``undecided`` if it did
-   not converge, or if the re-simulation does not confirm the collocated path to within the
-   tolerance — never ``feasible`` on a failed solve;
-4. the closed-form method of the paper is run on the same desired path, and on the closest
-   feasible path, and compared.
+* :func:`build_ocp` — the problem file's "what to achieve" as an :class:`~fishocp.ocp.OcpProblem`
+  (the free tail's breakpoint spacing, the lead-in of a free initial state);
+* :func:`solve_problem` — refuses an NLP too large for the machine, runs the study
+  (:mod:`fishocp.feasibility`: grids, refinement, minimax, starts, budget, certificates) and
+  returns a :class:`SolveReport` with the summary (summary.json's layout, written here once);
+* :func:`crosscheck` — the paper's closed-form method on the same desired path and on the path
+  the certified tail swims, compared with the collocation;
+* :func:`active_constraints` — the limits the chosen plan touches, by their problem keys.
 """
 from __future__ import annotations
 

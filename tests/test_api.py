@@ -1,0 +1,131 @@
+"""The Python API: the names of fishocp/__init__.py, result objects, and the CLI as a layer
+over them (the same files from the same result)."""
+import json
+import math
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import fishocp
+from conftest import PROBLEMS, ROOT, write_problem
+
+SHORT = {
+    "name": "api", "horizon_s": 4, "initial_state": "free",
+    "path": {"type": "circle", "radius": 0.3413, "speed": 0.0206},
+    "tail": {"stall_deg": 30, "max_rate_deg_s": 200,
+             "law": {"type": "sinusoid", "offset_deg": "free", "amplitude_deg": "free",
+                     "frequency_hz": 1.0, "phase_deg": "free"}},
+}
+
+
+@pytest.fixture(scope="module")
+def solved():
+    return fishocp.solve(fishocp.load_problem(SHORT))
+
+
+def test_the_public_names():
+    for name in ("load_problem", "solve", "simulate", "inverse", "servo_frames",
+                 "write_results", "plot", "SolveResult", "SimulationResult", "InverseResult",
+                 "ProblemError"):
+        assert hasattr(fishocp, name), name
+    assert callable(fishocp.simulate) and callable(fishocp.inverse)
+
+
+def test_import_and_solve_never_import_matplotlib():
+    code = ("import sys, fishocp; r = fishocp.solve(fishocp.load_problem(%r)); "
+            "print(r.status, 'matplotlib' in sys.modules)" % (SHORT,))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, check=True).stdout.split()
+    assert out == ["feasible", "False"]
+
+
+def test_a_solve_result(solved):
+    r = solved
+    assert r.status == "feasible" and r.success and "certified" in r.message
+    assert r.max_deviation_m <= 0.01
+    # the tail law: radians, vectorised, and the sinusoid's parameters in degrees
+    t = np.linspace(0, 4, 9)
+    assert r.tail.theta(t).shape == (9,)
+    assert r.tail.offset_deg == pytest.approx(math.degrees(r.tail.offset))
+    assert -30 <= r.tail.offset_deg - r.tail.amplitude_deg
+    s = r.sample(t)
+    assert set(s) >= {"X", "Y", "X_desired", "Y_desired", "psi", "v_cx", "v_cy", "omega_z",
+                      "theta", "theta_dot", "theta_ddot"}
+    assert np.allclose(s["theta"], r.tail.theta(t))
+    gap = np.hypot(s["X"] - s["X_desired"], s["Y"] - s["Y_desired"])
+    assert gap.max() <= r.max_deviation_m + 1e-4     # 9 samples of the 100 Hz maximum
+    summary = r.to_summary()
+    json.dumps(summary, allow_nan=False)
+    assert summary["status"] == "feasible" and summary["certificate"]["certified"]
+
+
+def test_results_pickle(solved):
+    r = pickle.loads(pickle.dumps(solved))
+    t = np.linspace(0, 4, 50)
+    a, b = r.sample(t), solved.sample(t)
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert r.status == solved.status and r.certificate.max_deviation_m == \
+        solved.certificate.max_deviation_m
+
+
+def test_write_results_is_what_the_cli_writes(solved, tmp_path, run_cli):
+    """The same problem solved by the CLI and by the API: solution.csv and servo.csv byte for
+    byte (the solve is deterministic), and servo_frames() are those frames."""
+    f = write_problem(tmp_path, json.dumps(SHORT))
+    code, _, err = run_cli("solve", f, "--out", tmp_path / "cli", "--no-plots")
+    assert code == 0, err
+    fishocp.write_results(solved, tmp_path / "api", plots=False)
+    for name in ("solution.csv", "servo.csv"):
+        assert (tmp_path / "api" / name).read_bytes() == (tmp_path / "cli" / name).read_bytes()
+    t, th = fishocp.servo_frames(solved)
+    data = np.loadtxt(tmp_path / "cli" / "servo.csv", delimiter=",", skiprows=1)
+    assert np.array_equal(data[:, 0], t) and np.abs(data[:, 1] - th).max() < 1e-9
+
+
+def test_servo_frames_with_a_calibration(solved):
+    cal = {"type": "linear", "center_us": 1500.0, "us_per_deg": 10.0, "min_us": 1000.0,
+           "max_us": 2000.0, "trim_deg": 0.0}
+    fr = fishocp.servo_frames(solved, rate_hz=20, calibration=cal)
+    t, th, us = fr
+    assert fr.rate_hz == 20 and len(t) == 81 and t[-1] == pytest.approx(4.0)
+    assert np.array_equal(us, np.rint(1500 + 10 * th).astype(int))
+
+
+def test_a_failed_solve_is_a_status_not_an_exception():
+    r = fishocp.solve({**SHORT, "solver": {"max_iter": 1}, "method": {"starts": 1}})
+    assert r.status == "undecided" and not r.success and "Ipopt did not converge" in r.message
+
+
+def test_bad_input_is_a_problem_error_naming_the_key():
+    with pytest.raises(fishocp.ProblemError, match="horizon_s"):
+        fishocp.load_problem({**SHORT, "horizon_s": -1})
+    with pytest.raises(fishocp.ProblemError, match="unknown key"):
+        fishocp.load_problem({**SHORT, "horizn_s": 3})
+    with pytest.raises(ValueError):                 # a ProblemError is a ValueError
+        fishocp.load_problem(42)
+
+
+def test_simulate_and_inverse_results():
+    sim = fishocp.simulate(PROBLEMS / "paper_fig3.yaml")
+    assert sim.status == "done" and sim.success
+    t = sim.t[::7][:50]                        # times on the grid: the stored samples
+    assert np.array_equal(sim.sample(t)["X"], sim.x[::7][:50, 0])
+    mid = t[1:] - 0.005                        # between them: integrated again, same motion
+    again = sim.sample(mid)
+    ref = np.interp(mid, sim.t, sim.x[:, 0])
+    assert np.abs(again["X"] - ref).max() < 1e-4     # linear interpolation of 100 Hz samples
+    inv = fishocp.inverse(PROBLEMS / "paper_inverse.yaml")
+    assert inv.status == "done" and inv.success
+    assert set(inv.sample([1.0, 2.0])) >= {"theta", "theta_ddot", "psi"}
+    assert pickle.loads(pickle.dumps(inv)).summary == inv.summary
+
+
+def test_the_example_runs(tmp_path):
+    r = subprocess.run([sys.executable, "examples/quickstart.py", str(tmp_path / "qs")],
+                       capture_output=True, text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("feasible") and (tmp_path / "qs" / "servo.csv").is_file()
+    assert (tmp_path / "qs" / "path.png").is_file()
