@@ -224,16 +224,16 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
     or after the horizon; ``calibration`` (default the problem's) adds pulse widths.  A frame
     outside the stall bounds raises ProblemError unless ``clip``."""
     from .export import DEFAULT_EXPORT, pulse_map
-    from .servo import frames
+    from .servo import MAX_RATE_HZ, MIN_RATE_HZ, frames
 
     if result.tail is None:
         raise ProblemError(result.problem.file, "status", f"the solve was {result.status} "
                            "without a plan; there are no frames")
     e = result.problem.export or DEFAULT_EXPORT
     rate = float(rate_hz if rate_hz is not None else e["rate_hz"])
-    if not 0 < rate <= 10000:
-        raise ProblemError(result.problem.file, "rate_hz", f"must be in (0, 10000] Hz, got "
-                           f"{rate:g}")
+    if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        raise ProblemError(result.problem.file, "rate_hz", f"must be in [{MIN_RATE_HZ:g}, "
+                           f"{MAX_RATE_HZ:g}] Hz, got {rate:g}")
     cal = calibration if calibration is not None else e["calibration"]
     t, th = frames(result.tail, result.problem.horizon_s, rate)
     th = np.degrees(th)

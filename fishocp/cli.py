@@ -13,11 +13,11 @@ from pathlib import Path
 from .errors import ProblemError
 from .report import law_text
 from .results import check_target
+from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_UNDECIDED = 0, 1, 2, 3
 EXIT_WRITE_FAILED = 4          # the work was done, writing its result failed (disk full, ...)
 EXIT_INTERRUPTED = 130         # SIGINT; SIGTERM is 143 (fishocp.interrupt.EXIT_CODES)
-MAX_RATE_HZ = 10000.0          # the largest servo frame rate accepted [Hz]
 
 
 def _printable(text: str) -> str:
@@ -68,7 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "servo rate, check it against the limits, re-simulate it "
                                    "open loop and write servo.csv/servo.json/servo.h.")
     p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
-    p.add_argument("--rate", type=float, default=50.0, help="servo frame rate [Hz] (default 50)")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
+                   help=f"servo frame rate [Hz] (default {DEFAULT_RATE_HZ:g})")
     p.add_argument("--format", action="append", choices=("csv", "json", "c"),
                    help="file format; repeat for several (default csv)")
     p.add_argument("--out", type=Path, default=None, help="folder to write to (default: the "
@@ -120,9 +121,9 @@ def _dispatch(args) -> int:
     if args.command == "export":
         from .export import export_servo
 
-        if not 0 < args.rate <= MAX_RATE_HZ:
-            raise ProblemError(args.result_dir, "--rate", f"must be a number in (0, "
-                               f"{MAX_RATE_HZ:g}] Hz, got {args.rate:g}")
+        if not MIN_RATE_HZ <= args.rate <= MAX_RATE_HZ:
+            raise ProblemError(args.result_dir, "--rate", f"must be a number in "
+                               f"[{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}] Hz, got {args.rate:g}")
         if args.out is not None:
             check_target(args.out)
         meta = export_servo(args.result_dir, rate_hz=args.rate, formats=args.format or ["csv"],

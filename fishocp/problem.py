@@ -24,6 +24,7 @@ from . import paths as P
 from .csvio import read_table
 from .errors import ProblemError
 from .params import FishParams
+from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
 
 FREE = "free"
 VARYING = "varying"     # a sinusoid offset/amplitude that changes slowly with time
@@ -110,7 +111,8 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
     "solver.<ipopt option>": ("number or string", "see README", "passed to Ipopt: max_iter, tol, "
                               "acceptable_tol, constr_viol_tol, max_cpu_time, linear_solver, "
                               "mu_strategy, print_level, hessian_approximation"),
-    "export.rate_hz": ("number > 0", "50", "servo frame rate [Hz]"),
+    "export.rate_hz": ("number in [1, 10000]", "50", "servo frame rate [Hz]; the verdict is "
+                       "certified on the frames at this rate"),
     "export.format": ("csv | json | c, or a list", "csv", "servo file formats"),
     "export.clip": ("bool", "false", "clip samples to the limits (and report each) instead of failing"),
     "export.calibration": ("map or [[theta_deg, pulse_us], ...]", "none", "center_us, us_per_deg, "
@@ -179,6 +181,9 @@ MAX_NAME_BYTES = 200
 #: the most rows an output table may have (output.rate_hz × horizon_s): 2e6 rows of
 #: trajectory.csv are ~300 MB
 MAX_OUTPUT_ROWS = 2_000_000
+#: the most rows of a tracked path the GCV smoothing fit is run on (a 10-minute track at
+#: 200 Hz is 120,000; 1e6 rows make scipy's fit ill-posed)
+MAX_SMOOTH_ROWS = 200_000
 
 
 # ---------------------------------------------------------------------------- validation helpers
@@ -677,6 +682,10 @@ def _path(sec: _Section, file, horizon) -> P.Path:
                                "or none")
         derivs = [cols[d] for d in dnames] if all(present) else None
         fit = sec.choice("fit", ("smooth", "interpolate"), "smooth")
+        if fit == "smooth" and derivs is None and len(cols["t"]) > MAX_SMOOTH_ROWS:
+            raise ProblemError(file, "path.fit", f"{rel} has {len(cols['t']):,} rows, more than "
+                               f"the {MAX_SMOOTH_ROWS:,} the smoothing fit takes; resample the "
+                               "track, or use fit: interpolate for noise-free data")
         try:
             p = P.SplinePath(cols["t"], cols["X"], cols["Y"], derivs=derivs, fit=fit, kind="csv",
                              source=rel)
@@ -736,7 +745,7 @@ def _solver(sec: _Section | None) -> dict:
 def _export(sec: _Section | None) -> dict | None:
     if sec is None:
         return None
-    e = {"rate_hz": sec.number("rate_hz", 50.0, lo=0, lo_open=True, hi=10000)}
+    e = {"rate_hz": sec.number("rate_hz", DEFAULT_RATE_HZ, lo=MIN_RATE_HZ, hi=MAX_RATE_HZ)}
     fmt = sec.raw("format", "csv")
     fmts = fmt if isinstance(fmt, list) else [fmt]
     for f in fmts:

@@ -183,6 +183,9 @@ def staged_dir(target: Path, *, update: bool = False):
     check_target(target)
     clean_stale(target.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-{os.getpid()}-", dir=target.parent))
+    mask = os.umask(0)                   # mkdtemp makes it private; a result folder is not
+    os.umask(mask)
+    os.chmod(tmp, 0o777 & ~mask)
     try:
         if update and target.is_dir():
             shutil.copytree(target, tmp, dirs_exist_ok=True)

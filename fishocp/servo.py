@@ -22,8 +22,9 @@ from .tail import PiecewiseCubic, TailLaw
 SERVO_MODEL = "not-a-knot cubic spline through the frames (theta_ddot continuous)"
 SIGN_CONVENTION = ("theta > 0: tail turned counter-clockwise seen from above (towards the "
                    "fish's right side); theta = 0: tail straight behind the body")
-#: the servo frame rate when the problem's ``export`` says none [Hz]
+#: the servo frame rate when the problem's ``export`` says none [Hz], and the range allowed
 DEFAULT_RATE_HZ = 50.0
+MIN_RATE_HZ, MAX_RATE_HZ = 1.0, 10000.0
 #: at most this many frames (a 10-minute run at 1 kHz) before anything is allocated
 MAX_FRAMES = 600_000
 

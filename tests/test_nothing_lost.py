@@ -12,6 +12,7 @@ import subprocess
 import sys
 import textwrap
 
+import numpy as np
 import pytest
 
 from conftest import ROOT, write_problem
@@ -262,6 +263,17 @@ def test_a_hostile_csv_is_one_line_exit_2(tmp_path, run_cli, case, body, key):
     assert code == 2 and key in one_clean_line(err) and "path.file" in err
 
 
+def test_a_track_too_long_for_the_smoothing_fit_is_refused(tmp_path, run_cli):
+    """10^6 rows with the default GCV smoothing fit (scipy called the fit ill-posed)."""
+    n = 1_000_000
+    t = np.arange(n) * 1e-3
+    (tmp_path / "track.csv").write_text("t,X,Y\n" + "\n".join(
+        f"{a:.3f},{0.02 * a:.6f},0" for a in t) + "\n")
+    f = write_problem(tmp_path, "horizon_s: 5\npath: {type: csv, file: track.csv}\n")
+    code, _, err = run_cli("check", f)
+    assert code == 2 and "path.fit" in one_clean_line(err) and "1,000,000 rows" in err
+
+
 def test_ipopt_opt_in_the_working_directory_is_never_read(tmp_path, earlier):
     """An ipopt.opt with max_iter 1 next to the user: the solve is the same as without it."""
     f, res = earlier
@@ -271,7 +283,7 @@ def test_ipopt_opt_in_the_working_directory_is_never_read(tmp_path, earlier):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ipopt.opt"]
 
 
-@pytest.mark.parametrize("rate", ["1e9", "inf", "0", "-5", "nan"])
+@pytest.mark.parametrize("rate", ["1e9", "inf", "1e-9", "0", "-5", "nan"])
 def test_export_rates_out_of_range_are_refused(earlier, run_cli, rate):
     _, res = earlier
     before = snapshot(res)
