@@ -153,7 +153,8 @@ class Search:
         self.grids: list[dict] = []
         self.starts = 0
         self.far = None            # best executed deviation / tolerance, when starts were cut
-        self._built: dict = {}
+        self._transcriptions: dict = {}
+        self._solvers: dict = {}
 
     # ------------------------------------------------------------------ plumbing
     def say(self, msg):
@@ -167,25 +168,27 @@ class Search:
     def out_of_time(self) -> bool:
         return time.monotonic() >= self.deadline
 
-    def transcription(self, ocp: OcpProblem, grid: Grid):
-        """The transcription and its built solver, built once per (problem variant, grid)."""
+    def transcription(self, ocp: OcpProblem, grid: Grid) -> Transcription:
+        """The transcription of a problem variant on a grid, built once."""
         key = (ocp.law.type, str(ocp.law), ocp.minimax, grid)
-        if key not in self._built:
-            tr = Transcription(ocp, grid)
-            self._built[key] = (tr, build_solver(tr, self.options, verbose=self.verbose))
-        return self._built[key]
+        if key not in self._transcriptions:
+            self._transcriptions[key] = Transcription(ocp, grid)
+        return self._transcriptions[key]
+
+    def solver(self, ocp: OcpProblem, grid: Grid, warm: bool):
+        """Its Ipopt solver, built once; a warm start's options (WARM_IPOPT) are built into a
+        solver of their own."""
+        key = (warm, ocp.law.type, str(ocp.law), ocp.minimax, grid)
+        if key not in self._solvers:
+            opts = {**WARM_IPOPT, **self.options} if warm else self.options
+            self._solvers[key] = build_solver(self.transcription(ocp, grid), opts,
+                                              verbose=self.verbose)
+        return self._solvers[key]
 
     def nlp(self, ocp: OcpProblem, grid: Grid, w0_fn, *, warm: bool):
-        tr, solver = self.transcription(ocp, grid)
-        opts = None
-        if warm:     # a warm start's options need their own solver (options are built in)
-            key = ("warm",) + (ocp.law.type, str(ocp.law), ocp.minimax, grid)
-            if key not in self._built:
-                self._built[key] = (tr, build_solver(tr, {**WARM_IPOPT, **self.options},
-                                                     verbose=self.verbose))
-            solver = self._built[key][1]
-        sol = solve_nlp(tr, w0_fn(tr), opts, solver=solver, deadline=self.deadline,
-                        should_stop=self.should_stop)
+        tr = self.transcription(ocp, grid)
+        sol = solve_nlp(tr, w0_fn(tr), solver=self.solver(ocp, grid, warm),
+                        deadline=self.deadline, should_stop=self.should_stop)
         return tr, sol
 
     def evaluate(self, label: str, tr: Transcription, sol: NlpSolution) -> Candidate:
@@ -334,7 +337,7 @@ class Search:
             self.far = best.executed_deviation / self.ocp.tolerance
         if self.any_certified() or n <= 1:
             return
-        tr, _ = self.transcription(self.ocp, grid)
+        tr = self.transcription(self.ocp, grid)
         plans = []
         solved = {g["intervals"] for g in self.grids}
         if grid.intervals >= 4 and max(2, grid.intervals // 2) not in solved:
