@@ -125,12 +125,12 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
         law = law_from_summary(summary, cols)
         desired = SimpleNamespace(X=cols["X_desired"], Y=cols["Y_desired"]) \
             if "X_desired" in cols else SimpleNamespace(X=cols["X"], Y=cols["Y"])
-        deg = lambda v: None if v is None else math.radians(v)     # noqa: E731
+        rad = lambda v: None if v is None else math.radians(v)     # noqa: E731
         certificate = certify(FishParams(**summary["fish"]), law, summary["initial_state"],
                               desired, cols["t"], tolerance=summary["tolerance_m"],
                               stall=tuple(math.radians(v) for v in lim["stall_deg"]),
-                              max_rate=deg(lim.get("max_rate_deg_s")),
-                              max_accel=deg(lim.get("max_accel_deg_s2")), rate_hz=rate_hz)
+                              max_rate=rad(lim.get("max_rate_deg_s")),
+                              max_accel=rad(lim.get("max_accel_deg_s2")), rate_hz=rate_hz)
     t = certificate.t_frames
     theta = np.degrees(certificate.theta_frames)
     lo, hi = lim["stall_deg"]
