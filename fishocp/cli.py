@@ -40,6 +40,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Trajectory design and feasibility checks for a carangiform robotic fish "
                     "(Makrodimitris, Nanos, Papadopoulos). Exit codes: 0 done/feasible, "
                     "1 infeasible, 2 bad input, 3 undecided, 130 interrupted.")
+    from . import __version__
+
+    ap.add_argument("--version", action="version", version=f"fishocp {__version__}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
     p = sub.add_parser("simulate", help="direct dynamics: tail law in, motion out (Fig. 3)",
                        description="Integrate eqs (13)-(16) for the problem's tail.law from its "

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from .ocp import SIN_PARAMS, Transcription
-from .problem import FREE, VARYING
+from .spec import FREE, VARYING
 from .tail import Sinusoid
 
 

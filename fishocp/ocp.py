@@ -75,7 +75,7 @@ from . import interrupt
 from .collocation import Collocation
 from .model import NX, FishModel
 from .paths import Path
-from .problem import FREE, LawSpec
+from .spec import FREE, LawSpec
 from .tail import (ModulatedSinusoid, PiecewiseCubic, Sinusoid, bernstein_points, bspline_design,
                    bspline_fit, modulated_expr)
 

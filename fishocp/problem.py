@@ -24,10 +24,9 @@ from . import paths as P
 from .csvio import read_table
 from .errors import ProblemError
 from .params import FishParams
+from .spec import FREE, VARYING, LawSpec, TailSpec  # noqa: F401 (re-exported)
 from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
 
-FREE = "free"
-VARYING = "varying"     # a sinusoid offset/amplitude that changes slowly with time
 
 #: key path -> (type / allowed, default, meaning).  The single reference of the format.
 SCHEMA: dict[str, tuple[str, str, str]] = {
@@ -203,6 +202,15 @@ class _Section:
     def error(self, k: str, msg: str) -> ProblemError:
         return ProblemError(self.file, self.path(k), msg)
 
+    def missing(self, k: str, what: str = "") -> ProblemError:
+        """A required key is absent; a key of this mapping that no reader asks for and that is
+        close to it is named ("sped" for "speed")."""
+        unread = [str(u) for u in self.data if u not in self.asked and u != k]
+        hint = _did_you_mean(k, unread).replace("did you mean", "found")
+        if hint:
+            hint = f"{hint[:-2]} — a misspelling of '{k}'?)"
+        return self.error(k, f"missing (required){what}{hint}")
+
     def has(self, k):
         self.asked.add(k)
         return k in self.data
@@ -214,7 +222,7 @@ class _Section:
     def sub(self, k, required=False) -> "_Section | None":
         if not self.has(k):
             if required:
-                raise self.error(k, "missing (required)")
+                raise self.missing(k)
             return None
         return _Section(self.raw(k), self.path(k), self.file)
 
@@ -224,7 +232,7 @@ class _Section:
         accepted instead of a number."""
         if not self.has(k):
             if required:
-                raise self.error(k, "missing (required)")
+                raise self.missing(k)
             return default
         v = self.raw(k)
         words = (FREE,) if allow_free is True else tuple(allow_free or ())
@@ -250,7 +258,7 @@ class _Section:
     def choice(self, k, options, default=None, *, required=False):
         if not self.has(k):
             if required:
-                raise self.error(k, f"missing (required); one of {', '.join(options)}")
+                raise self.missing(k, f"; one of {', '.join(options)}")
             return default
         v = self.raw(k)
         if v not in options:
@@ -269,7 +277,7 @@ class _Section:
     def string(self, k, default=None, *, required=False):
         if not self.has(k):
             if required:
-                raise self.error(k, "missing (required)")
+                raise self.missing(k)
             return default
         v = self.raw(k)
         if not isinstance(v, str) or not v.strip():
@@ -328,45 +336,6 @@ def _did_you_mean(word: str, options) -> str:
 
 
 # ---------------------------------------------------------------------------- problem objects
-@dataclass
-class LawSpec:
-    """``tail.law``: type sinusoid (each parameter a number in SI/rad or FREE; offset and
-    amplitude may be VARYING, B-splines with breakpoints every ``knot_spacing`` s), table or
-    free."""
-
-    type: str
-    offset: float | str = 0.0      # rad
-    amplitude: float | str = 0.0   # rad
-    frequency: float | str = 1.0   # Hz
-    phase: float | str = 0.0       # rad
-    file: FsPath | None = None
-    table: dict | None = None
-    knot_spacing: float | None = 2.0   # s; free law: None = from the servo frame rate
-
-    @property
-    def varying(self) -> tuple[str, ...]:
-        """Names of the sinusoid parameters that vary with time ('offset', 'amplitude')."""
-        return tuple(n for n in ("offset", "amplitude") if getattr(self, n) == VARYING)
-
-    @property
-    def is_fixed(self) -> bool:
-        if self.type == "table":
-            return True
-        vals = (self.offset, self.amplitude, self.frequency, self.phase)
-        return self.type == "sinusoid" and FREE not in vals and VARYING not in vals
-
-
-@dataclass
-class TailSpec:
-    stall_min: float          # rad
-    stall_max: float          # rad
-    max_rate: float | None    # rad/s
-    max_accel: float | None   # rad/s²
-    law: LawSpec | None
-    frequency: float | None   # Hz, for the inverse's sign rule and guesses
-    phase: float              # rad
-
-
 @dataclass
 class Problem:
     file: FsPath

@@ -352,3 +352,24 @@ def test_every_key_of_the_reference_is_accepted(tmp_path, key):
         load_problem(f)
     except ProblemError as e:        # pragma: no cover - the message is the failure
         pytest.fail(f"{key}: valid use rejected: {e}")
+
+
+@pytest.mark.parametrize("text, key, typo", [
+    ("horizon_s: 5\npath: {type: circle, radius: 0.3, sped: 0.02}\n", "path.speed", "sped"),
+    ("horizn_s: 5\npath: {type: line, speed: 0.02}\n", "horizon_s", "horizn_s"),
+    ("horizon_s: 5\npath: {typ: circle, radius: 0.3, speed: 0.02}\n", "path.type", "typ"),
+])
+def test_a_misspelt_required_key_is_named_with_its_misspelling(tmp_path, run_cli, text, key,
+                                                               typo):
+    f = tmp_path / "p.yaml"
+    f.write_text(text)
+    code, _, err = run_cli("check", f)
+    assert code == 2 and f"{key}: missing (required)" in err and f"found '{typo}'" in err
+
+
+def test_version(capsys):
+    from fishocp import __version__
+    from fishocp.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(["--version"])
+    assert e.value.code == 0 and capsys.readouterr().out.strip() == f"fishocp {__version__}"
