@@ -118,7 +118,11 @@ def _dispatch(args) -> int:
         return EXIT_OK
     if args.command == "report":
         from .report import write_report
+        from .results import is_result_dir
 
+        if not is_result_dir(args.result_dir):      # report.md is written in place
+            raise ProblemError(args.result_dir, "", "not a fishocp result folder (no marker "
+                               ".fishocp-result.json, no summary.json naming fishocp_version)")
         print(f"report -> {write_report(args.result_dir)}")
         return EXIT_OK
     if args.command == "export":

@@ -311,3 +311,11 @@ def test_plots_without_a_home_create_no_folders(tmp_path, earlier):
     assert code == 0, err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
     assert (tmp_path / "res" / "path.png").is_file()
+
+
+def test_report_never_overwrites_a_report_in_a_folder_that_is_not_a_result(tmp_path, run_cli):
+    (tmp_path / "summary.json").write_text('{"command": "solve", "status": "feasible"}')
+    (tmp_path / "report.md").write_text("my own report\n")
+    code, _, err = run_cli("report", tmp_path)
+    assert code == 2 and "not a fishocp result folder" in one_clean_line(err)
+    assert (tmp_path / "report.md").read_text() == "my own report\n"
