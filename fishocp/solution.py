@@ -29,7 +29,16 @@ from .simulate import Trajectory, output_grid
 from .errors import ProblemError
 from .export import DEFAULT_EXPORT
 
-ACTIVE_TOL = 1e-6   # a bound counts as active within this fraction of its scale
+#: when a limit counts as active (``active_constraints``): a tail limit or a spline
+#: coefficient bound within ACTIVE_TOL of its scale; the surge v_cx within FORWARD_TOL of its
+#: scale of 0; a body velocity within BOX_ACTIVE of the velocity box; the lead-in's start
+#: within ENVELOPE_ACTIVE of the swimming envelope; a sinusoid parameter within PARAM_TOL of
+#: its range (in its own unit: rad or Hz)
+ACTIVE_TOL = 1e-6
+FORWARD_TOL = 1e-4
+BOX_ACTIVE = 0.999
+ENVELOPE_ACTIVE = 1 - 1e-3
+PARAM_TOL = 1e-6
 #: memory per NLP variable [bytes] while Ipopt runs, for the refusal before building: measured
 #: 31 kB (1.6 GB resident, 52,872 variables, a figure-eight at 20 intervals/s), with a margin.
 #: The estimate cannot see everything a run allocates (a periodogram of the cross-check once
@@ -194,21 +203,21 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     tr, s = rep.tr, rep.sample
     ocp = tr.ocp
     out = tr.active_limits(rep.nlp.w, ACTIVE_TOL)
-    if ocp.forward_only and s["x"][:, 3].min() <= 1e-4 * ocp.scales["x"][3]:
+    if ocp.forward_only and s["x"][:, 3].min() <= FORWARD_TOL * ocp.scales["x"][3]:
         out.append("forward_only (v_cx >= 0)")
     XS = tr.split(rep.nlp.w)[0]
     box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
-    if np.any(np.abs(XS[3:6, 1:]) >= 0.999 * box[:, 1:]):
+    if np.any(np.abs(XS[3:6, 1:]) >= BOX_ACTIVE * box[:, 1:]):
         out.append("velocity box (2 x the full-stroke swimming speeds)")
     if isinstance(ocp.initial, str) and ocp.initial == "free" and np.any(
-            np.abs(XS[3:6, 0]) >= (1 - 1e-3) * ocp.swim_envelope):
+            np.abs(XS[3:6, 0]) >= ENVELOPE_ACTIVE * ocp.swim_envelope):
         out.append("initial_state free: lead-in start at the swimming envelope")
     if not ocp.free_tail:
         p = tr.split(rep.nlp.w)[1]
         plo, phi = tr.sinusoid_bounds()
         names = ("offset_deg", "amplitude_deg", "frequency_hz", "phase_deg")
         for i, name in enumerate(names):
-            if plo[i] < phi[i] and (p[i] <= plo[i] + 1e-6 or p[i] >= phi[i] - 1e-6):
+            if plo[i] < phi[i] and (p[i] <= plo[i] + PARAM_TOL or p[i] >= phi[i] - PARAM_TOL):
                 out.append(f"tail.law.{name} bound")
         rng = tr.parameter_ranges
         half = 0.5 * (ocp.stall[1] - ocp.stall[0])
