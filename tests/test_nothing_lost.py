@@ -319,3 +319,20 @@ def test_report_never_overwrites_a_report_in_a_folder_that_is_not_a_result(tmp_p
     code, _, err = run_cli("report", tmp_path)
     assert code == 2 and "not a fishocp result folder" in one_clean_line(err)
     assert (tmp_path / "report.md").read_text() == "my own report\n"
+
+
+def test_out_on_a_read_only_file_system_is_refused_before_any_work(tmp_path, earlier):
+    """A read-only tmpfs (mounted for the test; skipped where this machine does not allow it)."""
+    f, _ = earlier
+    mnt = tmp_path / "ro"
+    mnt.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "ro,size=1m", "tmpfs", str(mnt)],
+                       capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a read-only file system here: {r.stderr.strip()}")
+    try:
+        code, out, err = fishocp("solve", f, "--out", mnt / "res")
+        assert code == 2 and "cannot write" in one_clean_line(err) and out == ""
+        assert "Read-only file system" in err
+    finally:
+        subprocess.run(["umount", str(mnt)], check=True)
