@@ -88,14 +88,22 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
+def main(argv=None, *, supervise: bool | None = None) -> int:
+    """The command line.  ``supervise`` (default: when run as a program, ``argv`` None) runs
+    `solve` and `check` in a child process that always ends (:mod:`fishocp.supervise`)."""
+    args = build_parser().parse_args(argv)
+    return _guarded(lambda: _dispatch(args, argv is None if supervise is None else supervise))
+
+
+def _guarded(job) -> int:
+    """Run ``job`` with the interrupt handlers and map its exceptions to one line and an exit
+    code."""
     from .interrupt import Interrupted, installed
     from .results import WriteError
 
-    args = build_parser().parse_args(argv)
     try:
         with installed():
-            return _dispatch(args)
+            return job()
     except ProblemError as exc:
         print(f"fishocp: error: {_printable(str(exc))}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -108,9 +116,16 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("fishocp: interrupted (SIGINT); previous results left unchanged", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except (MemoryError, ImportError) as exc:
+        # an address-space limit too tight even to load a library ("failed to map segment")
+        if isinstance(exc, ImportError) and "map segment" not in str(exc):
+            raise
+        print(f"fishocp: error: out of memory ({_printable(str(exc))[:200]}); undecided, "
+              "previous results left unchanged", file=sys.stderr)
+        return EXIT_UNDECIDED
 
 
-def _dispatch(args) -> int:
+def _dispatch(args, supervise: bool = False) -> int:
     from .problem import load_problem, schema_markdown
 
     if args.command == "keys":
@@ -172,6 +187,12 @@ def _dispatch(args) -> int:
               f"-> {out}")
         return EXIT_OK
     if args.command in ("solve", "check"):
+        if supervise:
+            from . import supervise as sv
+
+            return sv.run(lambda: _guarded(lambda: _solve_or_check(args, problem, out, plots)),
+                          budget_s=problem.method["time_budget_s"],
+                          target=out if args.command == "solve" else None, name=problem.name)
         return _solve_or_check(args, problem, out, plots)
     raise SystemExit(f"unknown command {args.command}")
 

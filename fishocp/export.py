@@ -65,6 +65,8 @@ def load_solution(result_dir: Path) -> tuple[dict, dict]:
     return summary, cols
 
 
+#: body velocities below this count as rest [m/s, m/s, rad/s]
+REST_SPEED = 1e-6
 DEFAULT_EXPORT = {"rate_hz": DEFAULT_RATE_HZ, "format": ["csv"], "clip": False, "calibration": None}
 
 
@@ -178,7 +180,10 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
             "calibration": calibration, "clipped": clipped,
             "initial_state": {"X_m": x0[0], "Y_m": x0[1], "psi_deg": math.degrees(x0[2]),
                               "v_cx_m_s": x0[3], "v_cy_m_s": x0[4], "omega_z_rad_s": x0[5]},
-            "starts_from_rest": bool(np.all(np.abs(x0[3:]) < 1e-12)),
+            # at rest: the problem's initial state, or velocities below what Ipopt's relaxed
+            # bounds leave of a fixed zero (~1e-8 of their scale)
+            "starts_from_rest": bool(summary.get("initial_state_mode") == "rest" or
+                                     np.all(np.abs(x0[3:]) < REST_SPEED)),
             "certified": bool(certificate.ok and not clipped and not warnings),
             "certificate": certificate.message,
             "max_deviation_from_path_m": certificate.max_deviation_m,

@@ -18,7 +18,7 @@ import signal
 #: exit codes: 128 + the signal number, as a shell reports a process killed by it
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
-_state = {"pending": None, "deferring": 0}
+_state = {"pending": None, "deferring": 0, "raised": False}
 
 
 class Interrupted(BaseException):
@@ -33,9 +33,14 @@ class Interrupted(BaseException):
         return EXIT_CODES.get(self.signum, 128 + self.signum)
 
 
-def _handler(signum, frame):
+def handler(signum, frame):
+    """The interrupt handler: raise :class:`Interrupted`, or only record the signal inside
+    :func:`deferred`; once raised, further signals (Ctrl-C reaches a whole process group) are
+    only recorded, so that the cleanup they interrupt is not cut short."""
+    first = _state["pending"] is None and not _state["raised"]
     _state["pending"] = signum
-    if not _state["deferring"]:
+    if first and not _state["deferring"]:
+        _state["raised"] = True
         raise Interrupted(signum)
 
 
@@ -43,14 +48,14 @@ def _handler(signum, frame):
 def installed():
     """Handle SIGINT and SIGTERM as interrupts while inside (the command line's choice); the
     previous handlers are restored on leaving."""
-    old = {s: signal.signal(s, _handler) for s in (signal.SIGINT, signal.SIGTERM)}
-    _state["pending"] = None
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    _state["pending"], _state["raised"] = None, False
     try:
         yield
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        _state["pending"] = None
+        _state["pending"], _state["raised"] = None, False
 
 
 def record(signum: int = signal.SIGINT) -> None:
@@ -70,6 +75,6 @@ def deferred():
         yield
     finally:
         _state["deferring"] -= 1
-    if _state["pending"] is not None and not _state["deferring"]:
-        signum, _state["pending"] = _state["pending"], None
-        raise Interrupted(signum)
+    if _state["pending"] is not None and not _state["deferring"] and not _state["raised"]:
+        _state["raised"] = True
+        raise Interrupted(_state["pending"])

@@ -336,3 +336,60 @@ def test_out_on_a_read_only_file_system_is_refused_before_any_work(tmp_path, ear
         assert "Read-only file system" in err
     finally:
         subprocess.run(["umount", str(mnt)], check=True)
+
+
+HANG = textwrap.dedent("""
+    import sys, time
+    import fishocp.ocp as O, fishocp.supervise as S
+    S.GRACE_S, S.BUDGET_GRACE_S = float(sys.argv[1]), float(sys.argv[2])
+    real_eval = O.Monitor.eval
+    def ev(self, arg):
+        if self.iterations == 3:            # a solve stuck in C code: no signal ends the sleep
+            print("fishocp: HANG", file=sys.stderr, flush=True)
+            while True:
+                time.sleep(3600)
+        return real_eval(self, arg)
+    O.Monitor.eval = ev
+    from fishocp.cli import main
+    sys.exit(main(sys.argv[3:], supervise=True))
+""")
+
+
+def _hang(tmp_path, earlier, grace, budget_grace, extra=""):
+    import shutil
+    f, res = earlier
+    g = write_problem(tmp_path, SHORT + extra, "hang.yaml")
+    d = tmp_path / "res"
+    shutil.copytree(res, d)
+    runner = tmp_path.parent / f"hang-{tmp_path.name}.py"
+    runner.write_text(HANG)
+    before = snapshot(tmp_path)
+    p = subprocess.Popen([sys.executable, str(runner), str(grace), str(budget_grace), "solve",
+                          str(g), "--out", str(d), "--no-plots"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    return p, before
+
+
+def test_a_solve_stuck_in_c_code_ends_undecided_after_its_budget(tmp_path, earlier):
+    """The child runs past method.time_budget_s (1 s) + the grace (patched to 1 s): killed,
+    its staging folder removed, undecided (exit 3), the earlier result untouched."""
+    p, before = _hang(tmp_path, earlier, 60, 1, "method: {time_budget_s: 1}\n")
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 3, (out, err)
+    assert "undecided: the solve did not return" in out and "Traceback" not in err
+    assert snapshot(tmp_path) == before
+
+
+def test_a_sigterm_ends_a_solve_stuck_in_c_code(tmp_path, earlier):
+    """SIGTERM to the command while the child is stuck: forwarded, not honoured (the child
+    cannot run Python), so after the grace (patched to 1 s) the child is killed: exit 143,
+    one line, the earlier result untouched."""
+    p, before = _hang(tmp_path, earlier, 1, 600)
+    for line in p.stderr:
+        if "HANG" in line:
+            break
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=300)
+    assert p.returncode == 143, (out, err)
+    assert one_clean_line(err) == "fishocp: interrupted (SIGTERM); previous results left unchanged"
+    assert snapshot(tmp_path) == before

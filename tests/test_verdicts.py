@@ -152,6 +152,8 @@ def test_a_line_too_fast_for_the_servo_is_decided_with_every_frame_inside_the_li
     assert "starts" in s["message"] and s["search"]["starts"] >= 1
     assert_frames_inside_limits(out)
     assert run_cli("check", f)[0] == 1
+    meta = json.loads((out / "servo_meta.json").read_text())
+    assert meta["starts_from_rest"] and "already swimming" not in meta.get("warning", "")
 
 
 # ----------------------------------------------------------------------------- the parts

@@ -1,0 +1,116 @@
+"""A solve that always ends: the command line runs `solve` and `check` in a child process.
+
+Python handles a signal only when C code returns to it.  Ipopt returns after every iteration,
+so an interrupt normally ends a solve within one iteration (:mod:`fishocp.interrupt`); but
+Ipopt's linear solver can hang inside its allocator (seen under a tight address-space limit:
+a 60 s circle under `ulimit -v 665600` ran at 98 % CPU until killed), and then no signal and
+no time budget can end it from inside.  So the command line forks: the child does the work
+exactly as before, the parent only waits.  The parent
+
+* forwards SIGINT and SIGTERM to the child, and if the child has not ended
+  :data:`GRACE_S` seconds later, kills it, removes its staging folder and reports the
+  interrupt (exit 130 / 143): earlier results are untouched, as after any interrupt;
+* kills a child still running :data:`BUDGET_GRACE_S` seconds after ``method.time_budget_s``
+  (the search itself stops at the budget; only a solve stuck in C code runs past it), removes
+  its staging folder and reports the solve undecided (exit 3).
+
+The library (``fishocp.solve``) and in-process calls of :func:`fishocp.cli.main` with an
+argument list do not fork.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+import traceback
+
+from .interrupt import EXIT_CODES
+from .results import clean_stale
+
+#: seconds a child has to end after a forwarded SIGINT/SIGTERM before it is killed
+GRACE_S = 10.0
+#: seconds past method.time_budget_s after which a child still running is killed
+BUDGET_GRACE_S = 120.0
+#: exit code of a solve ended for running past its budget: undecided
+EXIT_UNDECIDED = 3
+
+
+def run(job, *, budget_s: float, target=None, name: str = "solve") -> int:
+    """Run ``job()`` (it returns an exit code) in a forked child and return its exit code;
+    ``target`` is the result folder, whose staging folders are removed if the child is
+    killed (module docstring)."""
+    from . import interrupt
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    signals = {signal.SIGINT, signal.SIGTERM}
+    # blocked across the fork, so that each side has its own handler before one can arrive
+    signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+    pid = os.fork()
+    if pid == 0:                                   # the child: the work, as without a fork
+        for s in signals:
+            signal.signal(s, interrupt.handler)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, signals)
+        code = 1
+        try:
+            code = job()
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else 1
+        except BaseException:                      # noqa: BLE001 - reported, then exit 1
+            traceback.print_exc()
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+    got = {"signum": None, "at": None}
+
+    def forward(signum, frame):
+        if got["signum"] is None:
+            got["signum"], got["at"] = signum, time.monotonic()
+        try:
+            os.kill(pid, signum)
+        except ProcessLookupError:
+            pass
+
+    old = {s: signal.signal(s, forward) for s in signals}
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, signals)
+    start = time.monotonic()
+    try:
+        while True:
+            done, status = os.waitpid(pid, os.WNOHANG)
+            if done:
+                code = os.waitstatus_to_exitcode(status)
+                return code if code >= 0 else 128 - code
+            now = time.monotonic()
+            if got["signum"] is not None and now - got["at"] > GRACE_S:
+                _kill(pid, target)
+                sig = signal.Signals(got["signum"]).name
+                print(f"fishocp: interrupted ({sig}); previous results left unchanged",
+                      file=sys.stderr, flush=True)
+                return EXIT_CODES.get(got["signum"], 128 + got["signum"])
+            if now - start > budget_s + BUDGET_GRACE_S:
+                _kill(pid, target)
+                print(f"{name}: undecided: the solve did not return within "
+                      f"method.time_budget_s = {budget_s:g} s + {BUDGET_GRACE_S:g} s (stuck "
+                      "inside the linear solver, as under a tight address-space limit); it was "
+                      "ended, previous results left unchanged", flush=True)
+                return EXIT_UNDECIDED
+            time.sleep(0.05)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _kill(pid: int, target) -> None:
+    try:
+        os.kill(pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    try:
+        os.waitpid(pid, 0)
+    except ChildProcessError:
+        pass
+    if target is not None:
+        from pathlib import Path
+        clean_stale(Path(target).parent)
