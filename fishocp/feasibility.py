@@ -40,7 +40,8 @@ import numpy as np
 from . import guess as G
 from .certificate import Certificate, certify
 from .ocp import Grid, NlpSolution, OcpProblem, Transcription, build_solver, solve_nlp
-from .problem import FREE, LawSpec, Problem
+from .problem import Problem
+from .spec import FREE, LawSpec
 from .simulate import output_grid
 
 #: Ipopt options for a warm start from another solution: keep the start where it is (Ipopt's

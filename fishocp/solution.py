@@ -11,9 +11,7 @@
 """
 from __future__ import annotations
 
-import dataclasses
 import math
-import sys
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,7 +22,8 @@ from .inverse import closed_form_inverse
 from .model import FishModel
 from .ocp import Grid, NlpSolution, OcpProblem, Transcription, variable_sizes
 from .paths import SplinePath
-from .problem import FREE, LawSpec, Problem
+from .problem import Problem
+from .spec import FREE, LawSpec
 from .simulate import Trajectory, output_grid
 from .errors import ProblemError
 from .export import DEFAULT_EXPORT
