@@ -32,8 +32,6 @@ from .results import clean_stale
 GRACE_S = 10.0
 #: seconds past method.time_budget_s after which a child still running is killed
 BUDGET_GRACE_S = 120.0
-#: exit code of a solve ended for running past its budget: undecided
-EXIT_UNDECIDED = 3
 
 
 def run(job, *, budget_s: float, target=None, name: str = "solve") -> int:
@@ -95,6 +93,7 @@ def run(job, *, budget_s: float, target=None, name: str = "solve") -> int:
                       f"method.time_budget_s = {budget_s:g} s + {BUDGET_GRACE_S:g} s (stuck "
                       "inside the linear solver, as under a tight address-space limit); it was "
                       "ended, previous results left unchanged", flush=True)
+                from .cli import EXIT_UNDECIDED
                 return EXIT_UNDECIDED
             time.sleep(0.05)
     finally:
