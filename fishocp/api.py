@@ -197,7 +197,7 @@ def inverse(problem) -> InverseResult:
 
 class ServoFrames:
     """Servo frames: ``t`` [s], ``theta_deg`` [deg] and, with a calibration, ``pulse_us``
-    [µs]; ``rate_hz``; ``clipped`` (times of frames clipped to the stall bounds).  Unpacks as
+    [µs]; ``rate_hz``; ``clipped`` (the frames clipped: time, value, limit).  Unpacks as
     ``t, theta_deg`` (and ``pulse_us`` when calibrated) and reads as a mapping."""
 
     def __init__(self, t, theta_deg, pulse_us, rate_hz, clipped):
@@ -221,9 +221,11 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
                  calibration: dict | None = None, clip: bool = False) -> ServoFrames:
     """The servo frames of a solve's tail law (not re-read from a file): at ``rate_hz``
     (default the problem's ``export.rate_hz``, else 50 Hz), from t = 0 to the first frame at
-    or after the horizon; ``calibration`` (default the problem's) adds pulse widths.  A frame
-    outside the stall bounds raises ProblemError unless ``clip``."""
-    from .export import DEFAULT_EXPORT, pulse_map
+    or after the horizon; ``calibration`` (default the problem's) adds pulse widths.  Checked as
+    `fishocp export` checks them (:func:`fishocp.export.check_frames`): a frame outside the
+    stall bounds or the pulse range raises ProblemError unless ``clip``; one that needs more
+    than the servo speed limit always does."""
+    from .export import DEFAULT_EXPORT, check_frames
     from .servo import MAX_RATE_HZ, MIN_RATE_HZ, frames
 
     if result.tail is None:
@@ -236,18 +238,12 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
                            f"{MAX_RATE_HZ:g}] Hz, got {rate:g}")
     cal = calibration if calibration is not None else e["calibration"]
     t, th = frames(result.tail, result.problem.horizon_s, rate)
-    th = np.degrees(th)
-    lo, hi = (math.degrees(v) for v in (result.problem.tail.stall_min,
-                                         result.problem.tail.stall_max))
-    bad = np.nonzero((th < lo - 1e-9) | (th > hi + 1e-9))[0]
-    if bad.size and not clip:
-        raise ProblemError(result.problem.file, "tail.stall_deg", f"frame at t = "
-                           f"{t[bad[0]]:.3f} s: {th[bad[0]]:.3f} deg is outside [{lo:g}, {hi:g}]")
-    th = np.clip(th, lo, hi)
-    f = pulse_map(cal)
-    pulses = None if f is None else np.rint(np.clip(f(th), cal["min_us"],
-                                                    cal["max_us"])).astype(int)
-    return ServoFrames(t, th, pulses, rate, t[bad].tolist())
+    tail = result.problem.tail
+    th, pulses, clipped, _ = check_frames(
+        t, np.degrees(th), stall_deg=[math.degrees(tail.stall_min), math.degrees(tail.stall_max)],
+        max_rate_deg_s=None if tail.max_rate is None else math.degrees(tail.max_rate),
+        calibration=cal, clip=clip, where=result.problem.file)
+    return ServoFrames(t, th, pulses, rate, clipped)
 
 
 def write_results(result: Result, folder, *, plots: bool = True) -> Path:

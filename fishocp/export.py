@@ -107,6 +107,48 @@ def law_from_summary(summary: dict, cols: dict):
     return PiecewiseCubic(cols["t"], cols["theta"], source="solution.csv")
 
 
+def check_frames(t, theta_deg, *, stall_deg, max_rate_deg_s, calibration, clip: bool,
+                 strict: bool = True, where=None):
+    """Check servo frames against the stall bounds, the servo speed limit (between consecutive
+    frames) and the calibration's pulse range.  A frame outside a bound is a ProblemError
+    naming the first, unless ``clip`` (or not ``strict``): then it is clipped and reported.  A
+    rate violation cannot be clipped away: an error when ``strict``, else a warning.  Returns
+    (θ [deg], pulses [µs] or None, clipped frames, warnings)."""
+    rate_hz = 1.0 / (t[1] - t[0])
+    clipped, warnings = [], []
+    soft = clip or not strict
+
+    def bounded(values, lo, hi, *, name, unit, limit, key):
+        bad = np.nonzero((values < lo - 1e-9) | (values > hi + 1e-9))[0]
+        if bad.size and not soft:
+            i = bad[0]
+            raise ProblemError(where, key, f"frame at t = {t[i]:.3f} s: {name} = "
+                               f"{values[i]:.3f} {unit} is outside the {limit} [{lo:g}, {hi:g}] "
+                               f"{unit}")
+        clipped.extend({"t_s": float(t[i]), name: float(values[i]), "limit": limit} for i in bad)
+        return np.clip(values, lo, hi)
+
+    theta = bounded(np.asarray(theta_deg, float), *stall_deg, name="theta_deg", unit="deg",
+                    limit="stall bounds", key="export")
+    if max_rate_deg_s is not None:
+        rate = np.abs(np.diff(theta)) * rate_hz
+        over = np.nonzero(rate > max_rate_deg_s * (1 + 1e-9))[0]
+        if over.size:
+            i = over[0]
+            msg = (f"frames at t = {t[i]:.3f}...{t[i + 1]:.3f} s need {rate[i]:.1f} deg/s > "
+                   f"tail.max_rate_deg_s = {max_rate_deg_s:g}")
+            if strict:
+                raise ProblemError(where, "export", msg)
+            warnings.append(msg)
+    pulses = None
+    f = pulse_map(calibration)
+    if f is not None:
+        pulses = bounded(f(theta), calibration["min_us"], calibration["max_us"], name="pulse_us",
+                         unit="us", limit="pulse range", key="export.calibration")
+        pulses = np.rint(pulses).astype(int)
+    return theta, pulses, clipped, warnings
+
+
 def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float, formats,
                  calibration: dict | None, clip: bool, strict: bool = True,
                  certificate=None) -> dict:
@@ -134,40 +176,10 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
                               max_rate=rad(lim.get("max_rate_deg_s")),
                               max_accel=rad(lim.get("max_accel_deg_s2")), rate_hz=rate_hz)
     t = certificate.t_frames
-    theta = np.degrees(certificate.theta_frames)
-    lo, hi = lim["stall_deg"]
-    clipped, warnings = [], []
-    soft = clip or not strict
-
-    def bounded(values, lo, hi, *, name, unit, limit, key):
-        """Frames outside [lo, hi]: an error naming the first, or (clip) each one reported."""
-        bad = np.nonzero((values < lo - 1e-9) | (values > hi + 1e-9))[0]
-        if bad.size and not soft:
-            i = bad[0]
-            raise ProblemError(result_dir, key, f"frame at t = {t[i]:.3f} s: {name} = "
-                               f"{values[i]:.3f} {unit} is outside the {limit} [{lo:g}, {hi:g}] "
-                               f"{unit}")
-        clipped.extend({"t_s": float(t[i]), name: float(values[i]), "limit": limit} for i in bad)
-        return np.clip(values, lo, hi)
-
-    theta = bounded(theta, lo, hi, name="theta_deg", unit="deg", limit="stall bounds",
-                    key="export")
-    if lim.get("max_rate_deg_s") is not None:
-        rate = np.abs(np.diff(theta)) * rate_hz
-        over = np.nonzero(rate > lim["max_rate_deg_s"] * (1 + 1e-9))[0]
-        if over.size:
-            i = over[0]
-            msg = (f"frames at t = {t[i]:.3f}...{t[i + 1]:.3f} s need {rate[i]:.1f} deg/s > "
-                   f"tail.max_rate_deg_s = {lim['max_rate_deg_s']:g}")
-            if strict:
-                raise ProblemError(result_dir, "export", msg)
-            warnings.append(msg)
-    pulses = None
-    f = pulse_map(calibration)
-    if f is not None:
-        pulses = bounded(f(theta), calibration["min_us"], calibration["max_us"], name="pulse_us",
-                         unit="us", limit="pulse range", key="export.calibration")
-        pulses = np.rint(pulses).astype(int)
+    theta, pulses, clipped, warnings = check_frames(
+        t, np.degrees(certificate.theta_frames), stall_deg=lim["stall_deg"],
+        max_rate_deg_s=lim.get("max_rate_deg_s"), calibration=calibration, clip=clip,
+        strict=strict, where=result_dir)
     tol = summary["tolerance_m"]
     sim = certificate.resim
     err = (float(np.max(np.hypot(sim.x[:, 0] - cols["X"], sim.x[:, 1] - cols["Y"])))

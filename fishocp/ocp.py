@@ -561,11 +561,6 @@ class Transcription:
         between the nodes."""
         return sample_plan(self.states(w), self.tail_law(w), self.ocp.model, t)
 
-    def max_deviation_at_points(self, w) -> float:
-        """Largest distance [m] from the desired path at the scored collocation points."""
-        return float(np.sqrt(max(float(np.max(np.array(self.dev2_fun(w)))), 0.0))
-                     * self.ocp.tolerance)
-
     def tail_law(self, w):
         """The optimal tail as a TailLaw: the free law's C² B-spline, (6), or (6) with a
         varying offset/amplitude."""
