@@ -4,9 +4,13 @@ Model and methods from M. Makrodimitris, K. Nanos, E. Papadopoulos, "A Novel Tra
 Method for a Robotic Fish".  Equation numbers in the docstrings refer to that paper.
 
 The public API (:mod:`fishocp.api`): :func:`load_problem`, :func:`solve`, :func:`simulate`,
-:func:`inverse`, :func:`servo_frames`, :func:`write_results`, :func:`plot`, the results
+:func:`inverse`, :func:`servo_frames`, :func:`write_results`, :func:`plot`,
+:func:`export_servo`, :func:`write_report`, :func:`keys` (each command of the CLI), the results
 :class:`SolveResult`, :class:`SimulationResult`, :class:`InverseResult`, and
 :class:`ProblemError`.  ``import fishocp`` does not import matplotlib.
+
+The architecture is :data:`ARCHITECTURE`: layers from the bottom up, a module importing only
+from its own layer or those below (a test checks every import, lazy ones included).
 """
 import os
 
@@ -15,16 +19,37 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-__version__ = "0.1.0"
+from ._version import __version__  # noqa: E402
+
+#: the layers of the package, bottom up: (name, what it does, its modules)
+ARCHITECTURE = (
+    ("base", "errors, parameters, the problem's numerical parts, paths, tail laws, collocation "
+     "bases, tables, folders", ("_version", "errors", "params", "spec", "paths", "tail",
+                                "collocation", "interrupt", "csvio", "folders")),
+    ("model", "the symbolic model (1)-(16) in CasADi", ("model",)),
+    ("numerics", "direct dynamics, steady-state analysis, the servo", ("simulate", "analysis",
+                                                                       "servo")),
+    ("methods", "the closed-form inverse (23)-(29), the certificate, the collocation NLP and "
+     "its guesses", ("inverse", "certificate", "ocp", "guess")),
+    ("study", "the feasibility search: grids, refinement, starts, verdict", ("feasibility",)),
+    ("input", "problem files: YAML, validation", ("problem",)),
+    ("output", "result objects, servo export, reports", ("results", "export", "report")),
+    ("orchestration", "a problem's solve, simulation and inverse, their files and figures",
+     ("solution", "runs", "plots")),
+    ("api", "the public Python API", ("api",)),
+    ("cli", "the command line and its supervisor", ("cli", "supervise", "__main__",
+                                                     "__init__")),
+)
 
 # the submodules named like API functions are imported first, so that the names below are the
 # functions (importing a submodule binds its name in the package)
 from . import inverse as _inverse_module, simulate as _simulate_module  # noqa: E402,F401
 from .api import (InverseResult, SimulationResult, SolveResult, ServoFrames,  # noqa: E402
-                  load_problem, plot, servo_frames, solve, write_results)
+                  export_servo, keys, load_problem, plot, servo_frames, solve, write_report,
+                  write_results)
 from .api import inverse, simulate  # noqa: E402
 from .errors import ProblemError  # noqa: E402
 
 __all__ = ["load_problem", "solve", "simulate", "inverse", "servo_frames", "write_results",
-           "plot", "SolveResult", "SimulationResult", "InverseResult", "ServoFrames",
+           "plot", "export_servo", "write_report", "keys", "SolveResult", "SimulationResult", "InverseResult", "ServoFrames",
            "ProblemError", "__version__"]

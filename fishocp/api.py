@@ -8,26 +8,14 @@
 >>> frames = fishocp.servo_frames(result)                       # t [s], theta_deg
 >>> fishocp.write_results(result, "results/circle")            # the folder `fishocp solve` writes
 
-Every method returns a result with one shape (as scipy's ``OdeResult``): ``status`` (a word),
-``success``, ``message``, ``sample(t)`` (a mapping of numpy arrays at the times ``t`` [s]) and
-``to_summary()`` (what summary.json holds).  A solver or integrator failure is a status,
-never an exception; bad input raises :class:`~fishocp.errors.ProblemError` (a ValueError).
-Results are plain data (numpy arrays, tail-law objects, the problem) and pickle, so a
-distributed executor can ship them between processes.
-
-=================  =========================================  ==================================
-result             ``status``                                 ``success``
-=================  =========================================  ==================================
-SolveResult        "feasible" | "infeasible" | "undecided"    the verdict was decided (not
-                                                              "undecided")
-SimulationResult   "done" | "failed"                          integrated
-InverseResult      "done" | "failed"                          (27) integrated
-=================  =========================================  ==================================
+Every method returns a result of :mod:`fishocp.results` (status / success / message /
+``sample(t)`` / ``to_summary()``, as scipy's ``OdeResult``): a solver or integrator failure is
+a status, never an exception; bad input raises :class:`~fishocp.errors.ProblemError` (a
+ValueError).
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +23,8 @@ import numpy as np
 from .errors import ProblemError
 from .problem import Problem
 from .problem import load_problem as _load
+from .results import (InverseResult, Result, ServoFrames, SimulationResult,  # noqa: F401
+                      SolveResult)
 
 
 def load_problem(source) -> Problem:
@@ -43,117 +33,6 @@ def load_problem(source) -> Problem:
     if isinstance(source, Problem):
         return source
     return _load(source)
-
-
-# ============================================================================ result objects
-@dataclass
-class Result:
-    """What every method returns (module docstring)."""
-
-    status: str
-    message: str
-    problem: Problem
-    summary: dict = field(repr=False)
-
-    @property
-    def success(self) -> bool:
-        return self.status not in ("undecided", "failed")
-
-    def to_summary(self) -> dict:
-        """What summary.json holds (JSON types; a copy)."""
-        import copy
-
-        from .results import to_jsonable
-        return to_jsonable(copy.deepcopy(self.summary))
-
-    def sample(self, t) -> dict:
-        raise NotImplementedError
-
-
-@dataclass
-class SolveResult(Result):
-    """The verdict of :func:`solve` and the plan behind it.
-
-    ``tail`` is the tail law (``theta(t)``, ``theta_dot(t)``, ``theta_ddot(t)`` in rad,
-    vectorised; a sinusoid also has ``offset_deg``, ``amplitude_deg``, ``frequency_hz``,
-    ``phase_deg``); ``initial_state`` the state at t = 0 [X, Y, ψ, v_cx, v_cy, ω_z];
-    ``certificate`` the re-simulation of its servo frames (:mod:`fishocp.certificate`).  A
-    problem refused before solving (too large for the machine) has no plan: ``tail`` is None.
-    """
-
-    max_deviation_m: float = math.nan
-    rms_deviation_m: float = math.nan
-    tail: object = None
-    initial_state: np.ndarray | None = None
-    states: object = None                   # fishocp.ocp.CollocatedStates
-    certificate: object = None              # fishocp.certificate.Certificate
-
-    def sample(self, t) -> dict:
-        """The plan at times ``t`` [s]: X, Y (the closest path), X_desired, Y_desired, psi,
-        v_cx, v_cy, omega_z, theta, theta_dot, theta_ddot, residual_26 (SI, rad)."""
-        if self.states is None:
-            raise ValueError(f"an {self.status} solve without a plan has nothing to sample "
-                             f"({self.message})")
-        from .model import FishModel
-        from .ocp import sample_plan
-
-        m = self.problem.method
-        s = sample_plan(self.states, self.tail, FishModel(self.problem.fish, eps_v=m["eps_v"],
-                                                          eps_w=m["eps_w"]), t)
-        desired = self.problem.path(s["t"])
-        out = {"t": s["t"], "X": s["x"][:, 0], "Y": s["x"][:, 1], "X_desired": desired.X,
-               "Y_desired": desired.Y}
-        out.update({n: s["x"][:, i] for i, n in enumerate(("psi", "v_cx", "v_cy", "omega_z"),
-                                                          start=2)})
-        out.update({k: s[k] for k in ("theta", "theta_dot", "theta_ddot", "residual_26")})
-        return out
-
-
-@dataclass
-class SimulationResult(Result):
-    """The direct dynamics (13)-(16) of :func:`simulate`: ``t`` [s], ``x`` (len(t) × 6),
-    ``theta``, ``theta_ddot`` on the output grid; ``tail`` the law that drove it."""
-
-    t: np.ndarray = None
-    x: np.ndarray = None
-    theta: np.ndarray = None
-    theta_ddot: np.ndarray = None
-    tail: object = None
-
-    def sample(self, t) -> dict:
-        """The motion at times ``t`` [s] within the horizon: on the output grid as computed,
-        elsewhere integrated again from the initial state (exact, not interpolated)."""
-        from .model import STATE_NAMES, FishModel
-        from .simulate import simulate as integrate
-
-        t = np.atleast_1d(np.asarray(t, float))
-        i = np.clip(np.searchsorted(self.t, t), 0, len(self.t) - 1)
-        if np.array_equal(self.t[i], t):             # all on the output grid: as computed
-            x, th, thdd = self.x[i], self.theta[i], self.theta_ddot[i]
-        else:
-            grid = np.union1d([0.0], t)
-            r = integrate(FishModel(self.problem.fish), self.tail, self.x[0], grid)
-            keep = np.searchsorted(grid, t)
-            x, th, thdd = r.x[keep], r.theta[keep], r.theta_ddot[keep]
-        out = {"t": t, **{n: x[:, i] for i, n in enumerate(STATE_NAMES)}}
-        out.update(theta=th, theta_dot=self.tail.theta_dot(t), theta_ddot=thdd)
-        return out
-
-
-@dataclass
-class InverseResult(Result):
-    """The paper's closed-form inverse (23)-(29) of :func:`inverse` on the desired path;
-    ``solution`` the arrays on the output grid (``fishocp.inverse.ClosedFormSolution``)."""
-
-    solution: object = None
-
-    def sample(self, t) -> dict:
-        """θ (23), θ̈ (24), ψ and ω_z of (27) and the path at times ``t`` [s], interpolated
-        linearly between the output-grid samples."""
-        s = self.solution
-        t = np.asarray(t, float)
-        names = ("X", "Y", "psi", "omega_z", "theta", "theta_ddot", "consistency")
-        return {"t": t, **{n: np.interp(t, s.t, getattr(s, n)) for n in names}}
 
 
 # ============================================================================ the methods
@@ -193,28 +72,6 @@ def inverse(problem) -> InverseResult:
     from .runs import inverse_problem
 
     return inverse_problem(load_problem(problem))
-
-
-class ServoFrames:
-    """Servo frames: ``t`` [s], ``theta_deg`` [deg] and, with a calibration, ``pulse_us``
-    [µs]; ``rate_hz``; ``clipped`` (the frames clipped: time, value, limit).  Unpacks as
-    ``t, theta_deg`` (and ``pulse_us`` when calibrated) and reads as a mapping."""
-
-    def __init__(self, t, theta_deg, pulse_us, rate_hz, clipped):
-        self.t, self.theta_deg, self.pulse_us = t, theta_deg, pulse_us
-        self.rate_hz, self.clipped = rate_hz, clipped
-
-    def __iter__(self):
-        yield self.t
-        yield self.theta_deg
-        if self.pulse_us is not None:
-            yield self.pulse_us
-
-    def __getitem__(self, key):
-        return getattr(self, key)
-
-    def keys(self):
-        return ["t", "theta_deg"] + (["pulse_us"] if self.pulse_us is not None else [])
 
 
 def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
@@ -265,3 +122,53 @@ def plot(result: Result) -> dict:
     from . import plots
 
     return plots.figures(result)
+
+
+def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), clip: bool = False,
+                 out=None) -> dict:
+    """`fishocp export`: the servo files (servo.csv, servo.json, servo.h for ``formats`` "csv",
+    "json", "c") of a solve's result folder at ``rate_hz`` [Hz] (default 50), checked against
+    its limits and re-simulated open loop; written into ``result_dir`` (whose summary.json then
+    records the export) or into ``out``, atomically.  Returns the export's summary
+    (servo_meta.json).  Bad input (rate, folder) raises ProblemError before anything is
+    written."""
+    from .export import export_servo as export
+    from .folders import check_target
+    from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
+
+    rate = DEFAULT_RATE_HZ if rate_hz is None else rate_hz
+    if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not \
+            MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
+        raise ProblemError(result_dir, "rate_hz", f"must be a number in [{MIN_RATE_HZ:g}, "
+                           f"{MAX_RATE_HZ:g}] Hz, got {rate!r}")
+    formats = [formats] if isinstance(formats, str) else list(formats)
+    bad = [f for f in formats if f not in ("csv", "json", "c")]
+    if bad or not formats:
+        raise ProblemError(result_dir, "formats", f"must be csv, json or c (or several), got "
+                           f"{bad[0] if bad else 'none'!r}")
+    if out is not None:
+        check_target(Path(out))
+    return export(Path(result_dir), rate_hz=float(rate), formats=list(dict.fromkeys(formats)),
+                  clip=clip, out=None if out is None else Path(out))
+
+
+def write_report(result_dir) -> Path:
+    """`fishocp report`: RESULT_DIR/report.md, one Markdown page of a result folder (verdict,
+    limits, deviations, export, figures); the folder must be one fishocp wrote.  Returns the
+    report's path."""
+    from .folders import is_result_dir
+    from .report import write_report as write
+
+    result_dir = Path(result_dir)
+    if not is_result_dir(result_dir):           # report.md is written in place
+        raise ProblemError(result_dir, "", "not a fishocp result folder (no marker "
+                           ".fishocp-result.json, no summary.json naming fishocp_version)")
+    return write(result_dir)
+
+
+def keys() -> str:
+    """`fishocp keys`: the reference of every problem-file key (type / allowed values, default,
+    meaning with units) as a Markdown table; the README's table is this text."""
+    from .problem import schema_markdown
+
+    return schema_markdown()

@@ -24,14 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .spec import LIMIT_SLACK
 from .model import FishModel
 from .params import FishParams
 from .servo import Extremes, extremes, frames, servo_law
 from .simulate import Trajectory, simulate
 
-#: a limit counts as kept when the executed extreme exceeds it by at most this fraction of the
-#: limit (rounding of the root finding; 1e-9 of 30 deg is 3e-8 deg)
-LIMIT_SLACK = 1e-9
 
 
 @dataclass

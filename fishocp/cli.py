@@ -12,8 +12,8 @@ from pathlib import Path
 
 from .errors import ProblemError
 from .report import law_text
-from .results import check_target
-from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
+from .folders import check_target
+from .servo import DEFAULT_RATE_HZ
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_UNDECIDED = 0, 1, 2, 3
 EXIT_WRITE_FAILED = 4          # the work was done, writing its result failed (disk full, ...)
@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Trajectory design and feasibility checks for a carangiform robotic fish "
                     "(Makrodimitris, Nanos, Papadopoulos). Exit codes: 0 done/feasible, "
                     "1 infeasible, 2 bad input, 3 undecided, 130 interrupted.")
-    from . import __version__
+    from ._version import __version__
 
     ap.add_argument("--version", action="version", version=f"fishocp {__version__}")
     sub = ap.add_subparsers(dest="command", metavar="COMMAND", required=True)
@@ -99,7 +99,7 @@ def _guarded(job) -> int:
     """Run ``job`` with the interrupt handlers and map its exceptions to one line and an exit
     code."""
     from .interrupt import Interrupted, installed
-    from .results import WriteError
+    from .folders import WriteError
 
     try:
         with installed():
@@ -126,40 +126,31 @@ def _guarded(job) -> int:
 
 
 def _dispatch(args, supervise: bool = False) -> int:
-    from .problem import load_problem, schema_markdown
+    from . import api
 
     if args.command == "keys":
-        print(schema_markdown(), end="")
+        print(api.keys(), end="")
         return EXIT_OK
     if args.command == "report":
-        from .report import write_report
-        from .results import is_result_dir
-
-        if not is_result_dir(args.result_dir):      # report.md is written in place
-            raise ProblemError(args.result_dir, "", "not a fishocp result folder (no marker "
-                               ".fishocp-result.json, no summary.json naming fishocp_version)")
-        print(f"report -> {write_report(args.result_dir)}")
+        print(f"report -> {api.write_report(args.result_dir)}")
         return EXIT_OK
     if args.command == "export":
-        from .export import export_servo
-
-        if not MIN_RATE_HZ <= args.rate <= MAX_RATE_HZ:
-            raise ProblemError(args.result_dir, "--rate", f"must be a number in "
-                               f"[{MIN_RATE_HZ:g}, {MAX_RATE_HZ:g}] Hz, got {args.rate:g}")
-        if args.out is not None:
-            check_target(args.out)
-        meta = export_servo(args.result_dir, rate_hz=args.rate, formats=args.format or ["csv"],
-                            clip=args.clip, out=args.out)
+        try:
+            meta = api.export_servo(args.result_dir, rate_hz=args.rate,
+                                    formats=args.format or ["csv"], clip=args.clip, out=args.out)
+        except ProblemError as exc:                 # the API's argument is the CLI's option
+            if exc.key != "rate_hz":
+                raise
+            raise ProblemError(exc.file, "--rate", exc.message) from None
         _print_export(meta, args.out or args.result_dir)
         return EXIT_OK
 
-    problem = load_problem(args.problem)
+    problem = api.load_problem(args.problem)
     out = getattr(args, "out", None) or problem.results_dir(
         suffix="-closed-form" if args.command == "inverse" else "")
     if args.command != "check":
         check_target(out)                # refused before any work, nothing touched
     plots = not getattr(args, "no_plots", True)
-    from . import api
 
     if args.command == "simulate":
         result = api.simulate(problem)

@@ -28,25 +28,15 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .spec import LIMIT_SLACK
 from .certificate import certify
 from .csvio import read_table, write_csv
 from .errors import ProblemError
 from .params import FishParams
-from .results import read_summary, staged_dir, write_json
-from .servo import DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION
+from .folders import read_summary, staged_dir, write_json
+from .servo import (DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  # noqa: F401
+                    pulse_map)
 from .tail import ModulatedSinusoid, PiecewiseCubic, Sinusoid
-
-
-def pulse_map(cal: dict | None):
-    """θ [deg] -> pulse width [µs] for a calibration (linear, or a monotone PCHIP table)."""
-    if cal is None:
-        return None
-    if cal["type"] == "linear":
-        return lambda th: cal["center_us"] + cal["us_per_deg"] * (np.asarray(th) + cal["trim_deg"])
-    from scipy.interpolate import PchipInterpolator
-
-    f = PchipInterpolator(cal["theta_deg"], cal["pulse_us"], extrapolate=True)
-    return lambda th: f(np.asarray(th, float))
 
 
 def load_solution(result_dir: Path) -> tuple[dict, dict]:
@@ -119,7 +109,8 @@ def check_frames(t, theta_deg, *, stall_deg, max_rate_deg_s, calibration, clip: 
     soft = clip or not strict
 
     def bounded(values, lo, hi, *, name, unit, limit, key):
-        bad = np.nonzero((values < lo - 1e-9) | (values > hi + 1e-9))[0]
+        slack = LIMIT_SLACK * max(abs(lo), abs(hi), 1.0)
+        bad = np.nonzero((values < lo - slack) | (values > hi + slack))[0]
         if bad.size and not soft:
             i = bad[0]
             raise ProblemError(where, key, f"frame at t = {t[i]:.3f} s: {name} = "
@@ -132,7 +123,7 @@ def check_frames(t, theta_deg, *, stall_deg, max_rate_deg_s, calibration, clip: 
                     limit="stall bounds", key="export")
     if max_rate_deg_s is not None:
         rate = np.abs(np.diff(theta)) * rate_hz
-        over = np.nonzero(rate > max_rate_deg_s * (1 + 1e-9))[0]
+        over = np.nonzero(rate > max_rate_deg_s * (1 + LIMIT_SLACK))[0]
         if over.size:
             i = over[0]
             msg = (f"frames at t = {t[i]:.3f}...{t[i + 1]:.3f} s need {rate[i]:.1f} deg/s > "

@@ -40,8 +40,7 @@ import numpy as np
 from . import guess as G
 from .certificate import Certificate, certify
 from .ocp import Grid, NlpSolution, OcpProblem, Transcription, build_solver, solve_nlp
-from .problem import Problem
-from .spec import FREE, LawSpec
+from .spec import FREE, TIME_EPS_S, LawSpec
 from .simulate import output_grid
 
 #: Ipopt options for a warm start from another solution: keep the start where it is (Ipopt's
@@ -131,18 +130,21 @@ class Study:
 class Search:
     """Runs the study of one problem (module docstring)."""
 
-    def __init__(self, problem: Problem, ocp: OcpProblem, t, desired, *, grid_for, fits,
-                 rate_hz: float, progress=True, verbose=False, should_stop=None):
-        self.problem, self.ocp, self.t, self.desired = problem, ocp, t, desired
+    def __init__(self, ocp: OcpProblem, t, desired, *, method: dict, options: dict, grid_for,
+                 fits, rate_hz: float, progress=True, verbose=False, should_stop=None):
+        """``t`` [s] and ``desired`` (the path there) are the output grid the deviations are
+        reported on; ``method`` the problem's ``method:`` keys, ``options`` Ipopt's;
+        ``rate_hz`` the servo frame rate the certificate executes."""
+        self.ocp, self.t, self.desired = ocp, t, desired
         # the certificate samples the path at least at CERTIFY_RATE_HZ: between 100 Hz samples
         # the largest deviation can grow by ~3 µm (the wiggle's curvature), well below any
         # tolerance; measured against DOP853 sampled at 1 kHz: < 10 µm
-        if problem.rate_hz >= CERTIFY_RATE_HZ:
+        if len(t) > 1 and np.max(np.diff(t)) <= 1.0 / CERTIFY_RATE_HZ + TIME_EPS_S:
             self.t_cert, self.desired_cert = t, desired
         else:
-            self.t_cert = output_grid(problem.horizon_s, CERTIFY_RATE_HZ)
+            self.t_cert = output_grid(ocp.horizon, CERTIFY_RATE_HZ)
             self.desired_cert = ocp.path(self.t_cert)
-        self.method, self.options = problem.method, problem.solver
+        self.method, self.options = method, options
         self.grid_for, self.fits = grid_for, fits
         self.rate_hz = rate_hz
         self.progress, self.verbose = progress, verbose
@@ -199,7 +201,7 @@ class Search:
         cert, err = None, math.nan
         if np.all(np.isfinite(sol.w)):
             ocp = tr.ocp
-            cert = certify(self.problem.fish, tr.tail_law(sol.w), tr.initial_state(sol.w),
+            cert = certify(self.ocp.model.params, tr.tail_law(sol.w), tr.initial_state(sol.w),
                            self.desired_cert, self.t_cert, tolerance=ocp.tolerance,
                            stall=ocp.stall, max_rate=ocp.max_rate, max_accel=ocp.max_accel,
                            rate_hz=self.rate_hz)

@@ -27,7 +27,7 @@ import math
 import numpy as np
 
 from .ocp import SIN_PARAMS, Transcription
-from .spec import FREE, VARYING
+from .spec import FREE, TIME_EPS_S, VARYING
 from .tail import Sinusoid
 
 
@@ -55,7 +55,7 @@ def moving_average(v, n: int) -> np.ndarray:
 def travel_heading(ocp, t, psi0=None) -> np.ndarray:
     """Unwrapped heading guess [rad] at times ``t`` (module docstring)."""
     period = 1.0 / ocp.frequency_guess
-    fine = np.arange(0.0, ocp.horizon + 1e-9, min(period / 20, ocp.horizon / 50))
+    fine = np.arange(0.0, ocp.horizon + TIME_EPS_S, min(period / 20, ocp.horizon / 50))
     ps = ocp.path(fine)
     n = max(1, int(round(period / (fine[1] - fine[0]))))
     vx, vy = moving_average(ps.X_dot, n), moving_average(ps.Y_dot, n)
@@ -114,7 +114,7 @@ def steering_map(ocp, offset: float, amplitude: float) -> tuple[float, float]:
     from .tail import Sinusoid
 
     f = ocp.frequency_guess
-    t = np.arange(0.0, 40.0 + 1e-9, 0.05)
+    t = np.arange(0.0, 40.0 + TIME_EPS_S, 0.05)
     r = simulate(ocp.model, Sinusoid(offset, amplitude, f), np.zeros(6), t)
     c = steady_circle(t, r.x, period_s=1.0 / f)
     speed = c["progression_speed_m_s"]

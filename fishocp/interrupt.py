@@ -2,7 +2,7 @@
 
 The command line runs inside :func:`installed`.  A signal then raises :class:`Interrupted` at once
 in Python code — wherever the run is (building the NLP, re-simulating, writing), the staged
-result folder is removed by :func:`fishocp.results.staged_dir` and earlier results stay as they
+result folder is removed by :func:`fishocp.folders.staged_dir` and earlier results stay as they
 were.  Inside Ipopt a Python exception would be swallowed by CasADi (it reports
 ``NonIpopt_Exception_Thrown`` and the run would go on as "undecided"), so while a solve runs
 (:func:`deferred`) the signal is only recorded; Ipopt's iteration callback sees it

@@ -75,7 +75,7 @@ from . import interrupt
 from .collocation import Collocation
 from .model import NX, FishModel
 from .paths import Path
-from .spec import FREE, LawSpec
+from .spec import FREE, ROUND_EPS, TIME_EPS_S, LawSpec
 from .tail import (ModulatedSinusoid, PiecewiseCubic, Sinusoid, bernstein_points, bspline_design,
                    bspline_fit, modulated_expr)
 
@@ -140,7 +140,7 @@ class OcpProblem:
             A = min(A, self.max_rate / w)
         if self.max_accel is not None:
             A = min(A, self.max_accel / w ** 2)
-        t = np.arange(0.0, 30.0 + 1e-9, 0.01)
+        t = np.arange(0.0, 30.0 + TIME_EPS_S, 0.01)
         r = simulate(self.model, Sinusoid(0.5 * (lo + hi), A, self.frequency_guess), np.zeros(6),
                      t)
         return np.abs(r.x[:, 3:6]).max(axis=0)
@@ -186,12 +186,12 @@ def knot_times(ocp: OcpProblem) -> np.ndarray:
     t0, H = -ocp.lead_in, ocp.horizon
     if ocp.free_tail:
         s = ocp.knot_spacing
-        k0 = math.floor(t0 / s + 1e-9)
-        k1 = max(math.ceil(H / s - 1e-9), k0 + 1)
+        k0 = math.floor(t0 / s + ROUND_EPS)
+        k1 = max(math.ceil(H / s - ROUND_EPS), k0 + 1)
         return s * np.arange(k0, k1 + 1)
     if not ocp.varying:
         return np.zeros(0)
-    nk = max(2, math.ceil((H - t0) / ocp.law.knot_spacing - 1e-9) + 1)
+    nk = max(2, math.ceil((H - t0) / ocp.law.knot_spacing - ROUND_EPS) + 1)
     return np.linspace(t0, H, nk)
 
 

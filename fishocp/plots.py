@@ -20,6 +20,7 @@ import matplotlib  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .spec import TIME_EPS_S  # noqa: E402
 from .model import STATE_NAMES, STATE_UNITS  # noqa: E402
 from .report import law_text  # noqa: E402
 
@@ -49,7 +50,7 @@ def draw_fish(ax, t, x, theta, every_s, params=None, color="0.3"):
     l2 = params.l2 if params else 0.05
     if every_s <= 0:
         return
-    idx = np.unique(np.searchsorted(t, np.arange(t[0], t[-1] + 1e-9, every_s)))
+    idx = np.unique(np.searchsorted(t, np.arange(t[0], t[-1] + TIME_EPS_S, every_s)))
     idx = idx[idx < len(t)]
     for i in idx:
         (bx, by), (tx, ty) = fish_outline(x[i, 0], x[i, 1], x[i, 2], theta[i], l1, l2)
@@ -144,7 +145,7 @@ def inverse_figure(inv, *, stall, title):
 
 def figures(result) -> dict:
     """The figures of an API result (:mod:`fishocp.api`) by name, never shown."""
-    from .api import InverseResult, SimulationResult, SolveResult
+    from .results import InverseResult, SimulationResult, SolveResult
 
     if isinstance(result, SolveResult):
         return solution_figures(result)

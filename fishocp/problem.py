@@ -24,8 +24,9 @@ from . import paths as P
 from .csvio import read_table
 from .errors import ProblemError
 from .params import FishParams
-from .spec import FREE, VARYING, LawSpec, TailSpec  # noqa: F401 (re-exported)
-from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
+from .spec import (FREE, LIMIT_SLACK, TIME_EPS_S, VARYING, LawSpec,  # noqa: F401 (re-exported)
+                   TailSpec)
+from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
 
 
 #: key path -> (type / allowed, default, meaning).  The single reference of the format.
@@ -384,7 +385,7 @@ class Problem:
 
     def header(self) -> dict:
         """What was run: the problem, its fish parameters and the derived coefficients."""
-        from . import __version__
+        from ._version import __version__
 
         return {"fishocp_version": __version__, "problem": self.name,
                 "problem_file": self.file.name, "description": self.description,
@@ -544,7 +545,7 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
         if bad.size:
             raise ProblemError(file, "tail.law.file", f"row {bad[0] + 2}: theta_deg = {th[bad[0]]:g} "
                                f"is outside the stall bounds [{lo:g}, {hi:g}] deg")
-        if law.table["t"][-1] < horizon - 1e-9 or law.table["t"][0] > 1e-9:
+        if law.table["t"][-1] < horizon - TIME_EPS_S or law.table["t"][0] > TIME_EPS_S:
             raise ProblemError(file, "tail.law.file", f"covers t = {law.table['t'][0]:g}..."
                                f"{law.table['t'][-1]:g} s; it must cover 0...horizon_s = {horizon:g} s")
     return TailSpec(math.radians(lo), math.radians(hi),
@@ -558,7 +559,8 @@ def _check_sinusoid_in_stall(law: LawSpec, lo, hi, file):
         return
     top = math.degrees(law.offset + law.amplitude)
     bot = math.degrees(law.offset - law.amplitude)
-    if top > hi + 1e-9 or bot < lo - 1e-9:
+    slack = LIMIT_SLACK * max(abs(lo), abs(hi), 1.0)
+    if top > hi + slack or bot < lo - slack:
         raise ProblemError(file, "tail.law", f"offset ± amplitude spans [{bot:g}, {top:g}] deg, "
                            f"outside the stall bounds [{lo:g}, {hi:g}] deg (tail.stall_deg)")
 
@@ -663,7 +665,7 @@ def _path(sec: _Section, file, horizon) -> P.Path:
                                f"({len(cols['t'])} rows) failed: {exc}; try fit: interpolate, "
                                "or fewer rows") from None
     sec.finish()
-    if p.t_start > 1e-9 or p.t_end < horizon - 1e-9:
+    if p.t_start > TIME_EPS_S or p.t_end < horizon - TIME_EPS_S:
         raise ProblemError(file, "path", f"covers t = {p.t_start:g}...{p.t_end:g} s; it must "
                            f"cover 0...horizon_s = {horizon:g} s")
     return p
@@ -732,11 +734,9 @@ def _export(sec: _Section | None) -> dict | None:
 def _check_calibration_covers_stall(cal: dict, tail: TailSpec, file):
     """The servo calibration must map the whole stall range into its pulse range: otherwise a
     plan that uses the stall range could not be exported (found now, not after the solve)."""
-    from .export import pulse_map
-
     th = np.linspace(math.degrees(tail.stall_min), math.degrees(tail.stall_max), 181)
     us = pulse_map(cal)(th)
-    if us.min() < cal["min_us"] - 1e-9 or us.max() > cal["max_us"] + 1e-9:
+    if us.min() < cal["min_us"] * (1 - LIMIT_SLACK) or us.max() > cal["max_us"] * (1 + LIMIT_SLACK):
         raise ProblemError(file, "export.calibration", f"maps the stall bounds "
                            f"[{th[0]:g}, {th[-1]:g}] deg to pulses {us.min():.0f}...{us.max():.0f} "
                            f"us, outside its range [{cal['min_us']:g}, {cal['max_us']:g}] us; "

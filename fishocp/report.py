@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 from .errors import ProblemError
-from .results import read_summary
+from .folders import read_summary
 
 
 def _row(name, value, unit=""):

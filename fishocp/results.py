@@ -1,224 +1,160 @@
-"""Writing result folders atomically, without ever losing a file the user had.
+"""Result objects: what every method returns, with one shape (as scipy's ``OdeResult``).
 
-Files are written into a temporary sibling folder ``.NAME.tmp-PID-XXXX``, which replaces the
-target only when every file is complete: an interrupted or failed run leaves the previous
-results intact and no half-written folder.  The target may only be
+``status`` (a word), ``success``, ``message``, ``sample(t)`` (a mapping of numpy arrays at
+the times ``t`` [s]), ``to_summary()`` (what summary.json holds) and ``problem`` (what was
+solved, as python-control's results keep theirs).  A solver or integrator failure is a status,
+never an exception.  Results are plain data (numpy arrays, tail-law objects, the problem) and
+pickle, so a distributed executor can ship them between processes.
 
-* a path that does not exist yet (its parent is created, and must be writable),
-* an empty folder, or
-* an earlier fishocp result folder, recognised by its marker file :data:`MARKER` (or, for a
-  folder written before the marker existed, a summary.json that names a ``fishocp_version``).
-
-Anything else — a regular file, a folder holding other files — is refused before any work
-(:func:`check_target`, a :class:`~fishocp.errors.ProblemError`).  When an earlier result is
-replaced, every entry in it that fishocp did not write (not in its marker's list) is carried
-over into the new folder, so a note a user left in a result folder survives a re-run.
-Staging folders of runs that were killed (their process is gone) are removed by the next run
-into the same parent folder; a swap cut short between its two renames is completed.
+=================  =========================================  ==================================
+result             ``status``                                 ``success``
+=================  =========================================  ==================================
+SolveResult        "feasible" | "infeasible" | "undecided"    the verdict was decided (not
+                                                              "undecided")
+SimulationResult   "done" | "failed"                          integrated
+InverseResult      "done" | "failed"                          (27) integrated
+=================  =========================================  ==================================
 """
 from __future__ import annotations
 
-import contextlib
-import json
 import math
-import os
-import re
-import shutil
-import tempfile
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import interrupt
-from .errors import ProblemError
+from .problem import Problem
 
-#: the marker file of a result folder: what wrote it and which files are its own
-MARKER = ".fishocp-result.json"
-#: files fishocp writes (for result folders older than the marker)
-KNOWN_OUTPUTS = {"summary.json", "report.md", "solution.csv", "trajectory.csv", "path.csv",
-                 "inverse.csv", "servo.csv", "servo.json", "servo.h", "servo_meta.json",
-                 "path.png", "tail.png", "states.png", "inverse.png"}
+#: the statuses that are not a success, whatever the method
+FAILED_STATUSES = ("undecided", "failed")
 
 
-class WriteError(Exception):
-    """Writing a result failed after the work was done (disk full, file size limit, ...):
-    ``partial`` is where what was written was kept."""
+@dataclass
+class Result:
+    """What every method returns (module docstring)."""
 
-    def __init__(self, target: Path, exc: OSError, partial: Path | None):
-        self.target, self.partial = target, partial
-        where = f"; what was written is kept in {partial}" if partial else ""
-        super().__init__(f"writing {target} failed: {exc.strerror or exc}{where}")
+    status: str
+    message: str
+    problem: Problem
+    summary: dict = field(repr=False)
 
+    @property
+    def success(self) -> bool:
+        return self.status not in FAILED_STATUSES
 
-def to_jsonable(obj):
-    """numpy scalars/arrays -> Python; non-finite floats -> None (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
+    def to_summary(self) -> dict:
+        """What summary.json holds (JSON types; a copy)."""
+        import copy
+
+        from .folders import to_jsonable
+        return to_jsonable(copy.deepcopy(self.summary))
+
+    def sample(self, t) -> dict:
+        raise NotImplementedError
 
 
-def write_json(path: Path, data: dict) -> None:
-    path.write_text(json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n",
-                    encoding="utf-8")
+@dataclass
+class SolveResult(Result):
+    """The verdict of :func:`solve` and the plan behind it.
 
-
-def read_summary(result_dir: Path, *, need: tuple = ()) -> dict:
-    """summary.json of a result folder as a dict holding the keys ``need``; anything else
-    (missing, not JSON, not a mapping, keys missing) is a ProblemError naming the file."""
-    f = Path(result_dir) / "summary.json"
-    if not f.is_file():
-        raise ProblemError(result_dir, "", "no summary.json: not a fishocp result folder")
-    try:
-        s = json.loads(f.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ProblemError(f, "", f"not a readable JSON file ({exc})") from None
-    if not isinstance(s, dict):
-        raise ProblemError(f, "", f"must hold a JSON object, got a {type(s).__name__}")
-    missing = [k for k in need if k not in s]
-    if missing:
-        raise ProblemError(f, missing[0], "missing: this summary.json was not written by "
-                           "`fishocp solve` (or was edited)")
-    return s
-
-
-def is_result_dir(path: Path) -> bool:
-    """A folder written by fishocp (its marker, or an older folder's summary.json)."""
-    path = Path(path)
-    if (path / MARKER).is_file():
-        return True
-    try:
-        s = json.loads((path / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return False
-    return isinstance(s, dict) and "fishocp_version" in s
-
-
-def own_files(path: Path) -> set[str]:
-    """The entries of result folder ``path`` that fishocp wrote."""
-    try:
-        m = json.loads((Path(path) / MARKER).read_text(encoding="utf-8"))
-        return set(m["files"]) | {MARKER}
-    except (OSError, ValueError, KeyError, TypeError):
-        return KNOWN_OUTPUTS | {MARKER}
-
-
-def check_target(target: Path, key: str = "--out") -> None:
-    """Refuse, before any work, a target that may not receive a result (module docstring),
-    and one whose parent cannot be written."""
-    target = Path(target)
-    if target.is_symlink() or (target.exists() and not target.is_dir()):
-        raise ProblemError(target, key, "is not a folder (an existing file is never "
-                           "replaced); give a new folder, an empty one or an earlier result")
-    if target.is_dir():
-        entries = sorted(p.name + ("/" if p.is_dir() else "") for p in target.iterdir())
-        if entries and not is_result_dir(target):
-            shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more"
-                                              if len(entries) > 4 else "")
-            raise ProblemError(target, key, f"holds files that are not a fishocp result "
-                               f"({shown}); give a new folder, an empty one or an earlier result")
-    parent = target.parent
-    try:
-        parent.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.mkdtemp(prefix=f".{target.name}.probe-", dir=parent)
-        os.rmdir(probe)
-    except OSError as exc:
-        raise ProblemError(target, key, f"cannot write into {parent}: "
-                           f"{exc.strerror or exc}") from None
-
-
-_STAGING = re.compile(r"^\.(?P<name>.+)\.(?P<kind>tmp|old)-(?P<pid>\d+)(-.*)?$")
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
-def clean_stale(parent: Path) -> None:
-    """Remove the staging folders of killed runs in ``parent``; complete a cut swap (the old
-    result moved aside, the new one not yet in place: the old one goes back)."""
-    try:
-        entries = list(Path(parent).iterdir())
-    except OSError:
-        return
-    for p in entries:
-        m = _STAGING.match(p.name)
-        if not m or not p.is_dir() or _alive(int(m["pid"])):
-            continue
-        target = p.parent / m["name"]
-        if m["kind"] == "old" and not target.exists():
-            os.replace(p, target)
-        else:
-            shutil.rmtree(p, ignore_errors=True)
-
-
-@contextlib.contextmanager
-def staged_dir(target: Path, *, update: bool = False):
-    """Yield a temporary folder; on success it replaces ``target`` (module docstring).
-
-    With ``update=True`` the temporary folder starts as a copy of the existing ``target``, so a
-    command can add or replace some files of a result folder (``fishocp export``) atomically.
-    An OSError while writing (disk full, file size limit) keeps what was written in a
-    ``.NAME.partial-PID`` folder and raises :class:`WriteError`.
+    ``tail`` is the tail law (``theta(t)``, ``theta_dot(t)``, ``theta_ddot(t)`` in rad,
+    vectorised; a sinusoid also has ``offset_deg``, ``amplitude_deg``, ``frequency_hz``,
+    ``phase_deg``); ``initial_state`` the state at t = 0 [X, Y, ψ, v_cx, v_cy, ω_z];
+    ``certificate`` the re-simulation of its servo frames (:mod:`fishocp.certificate`).  A
+    problem refused before solving (too large for the machine) has no plan: ``tail`` is None.
     """
-    target = Path(target)
-    check_target(target)
-    clean_stale(target.parent)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-{os.getpid()}-", dir=target.parent))
-    mask = os.umask(0)                   # mkdtemp makes it private; a result folder is not
-    os.umask(mask)
-    os.chmod(tmp, 0o777 & ~mask)
-    try:
-        if update and target.is_dir():
-            shutil.copytree(target, tmp, dirs_exist_ok=True)
-        yield tmp
-        written = sorted(p.name for p in tmp.iterdir())
-        old = None
-        if target.exists():
-            mine = own_files(target)
-            for p in target.iterdir():           # the user's entries travel with the result
-                if p.name not in mine and not (tmp / p.name).exists():
-                    if p.is_dir():
-                        shutil.copytree(p, tmp / p.name, symlinks=True)
-                    else:
-                        shutil.copy2(p, tmp / p.name, follow_symlinks=False)
-        from . import __version__
-        (tmp / MARKER).write_text(json.dumps({"fishocp_version": __version__,
-                                              "files": written}, indent=1) + "\n",
-                                  encoding="utf-8")
-        with interrupt.deferred():           # the two renames are never cut apart
-            if target.exists():
-                old = target.parent / f".{target.name}.old-{os.getpid()}"
-                os.replace(target, old)
-            os.replace(tmp, target)
-        if old is not None:
-            shutil.rmtree(old, ignore_errors=True)
-    except OSError as exc:
-        partial = target.parent / f".{target.name}.partial-{os.getpid()}"
-        try:
-            os.replace(tmp, partial)
-        except OSError:
-            shutil.rmtree(tmp, ignore_errors=True)
-            partial = None
-        raise WriteError(target, exc, partial) from None
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+
+    max_deviation_m: float = math.nan
+    rms_deviation_m: float = math.nan
+    tail: object = None
+    initial_state: np.ndarray | None = None
+    states: object = None                   # fishocp.ocp.CollocatedStates
+    certificate: object = None              # fishocp.certificate.Certificate
+
+    def sample(self, t) -> dict:
+        """The plan at times ``t`` [s]: X, Y (the closest path), X_desired, Y_desired, psi,
+        v_cx, v_cy, omega_z, theta, theta_dot, theta_ddot, residual_26 (SI, rad)."""
+        if self.states is None:
+            raise ValueError(f"an {self.status} solve without a plan has nothing to sample "
+                             f"({self.message})")
+        from .model import FishModel
+        from .ocp import sample_plan
+
+        m = self.problem.method
+        s = sample_plan(self.states, self.tail, FishModel(self.problem.fish, eps_v=m["eps_v"],
+                                                          eps_w=m["eps_w"]), t)
+        desired = self.problem.path(s["t"])
+        out = {"t": s["t"], "X": s["x"][:, 0], "Y": s["x"][:, 1], "X_desired": desired.X,
+               "Y_desired": desired.Y}
+        out.update({n: s["x"][:, i] for i, n in enumerate(("psi", "v_cx", "v_cy", "omega_z"),
+                                                          start=2)})
+        out.update({k: s[k] for k in ("theta", "theta_dot", "theta_ddot", "residual_26")})
+        return out
+
+
+@dataclass
+class SimulationResult(Result):
+    """The direct dynamics (13)-(16) of :func:`simulate`: ``t`` [s], ``x`` (len(t) × 6),
+    ``theta``, ``theta_ddot`` on the output grid; ``tail`` the law that drove it."""
+
+    t: np.ndarray = None
+    x: np.ndarray = None
+    theta: np.ndarray = None
+    theta_ddot: np.ndarray = None
+    tail: object = None
+
+    def sample(self, t) -> dict:
+        """The motion at times ``t`` [s] within the horizon: on the output grid as computed,
+        elsewhere integrated again from the initial state (exact, not interpolated)."""
+        from .model import STATE_NAMES, FishModel
+        from .simulate import simulate as integrate
+
+        t = np.atleast_1d(np.asarray(t, float))
+        i = np.clip(np.searchsorted(self.t, t), 0, len(self.t) - 1)
+        if np.array_equal(self.t[i], t):             # all on the output grid: as computed
+            x, th, thdd = self.x[i], self.theta[i], self.theta_ddot[i]
+        else:
+            grid = np.union1d([0.0], t)
+            r = integrate(FishModel(self.problem.fish), self.tail, self.x[0], grid)
+            keep = np.searchsorted(grid, t)
+            x, th, thdd = r.x[keep], r.theta[keep], r.theta_ddot[keep]
+        out = {"t": t, **{n: x[:, i] for i, n in enumerate(STATE_NAMES)}}
+        out.update(theta=th, theta_dot=self.tail.theta_dot(t), theta_ddot=thdd)
+        return out
+
+
+@dataclass
+class InverseResult(Result):
+    """The paper's closed-form inverse (23)-(29) of :func:`inverse` on the desired path;
+    ``solution`` the arrays on the output grid (``fishocp.inverse.ClosedFormSolution``)."""
+
+    solution: object = None
+
+    def sample(self, t) -> dict:
+        """θ (23), θ̈ (24), ψ and ω_z of (27) and the path at times ``t`` [s], interpolated
+        linearly between the output-grid samples."""
+        s = self.solution
+        t = np.asarray(t, float)
+        names = ("X", "Y", "psi", "omega_z", "theta", "theta_ddot", "consistency")
+        return {"t": t, **{n: np.interp(t, s.t, getattr(s, n)) for n in names}}
+
+
+class ServoFrames:
+    """Servo frames: ``t`` [s], ``theta_deg`` [deg] and, with a calibration, ``pulse_us``
+    [µs]; ``rate_hz``; ``clipped`` (the frames clipped: time, value, limit).  Unpacks as
+    ``t, theta_deg`` (and ``pulse_us`` when calibrated) and reads as a mapping."""
+
+    def __init__(self, t, theta_deg, pulse_us, rate_hz, clipped):
+        self.t, self.theta_deg, self.pulse_us = t, theta_deg, pulse_us
+        self.rate_hz, self.clipped = rate_hz, clipped
+
+    def __iter__(self):
+        yield self.t
+        yield self.theta_deg
+        if self.pulse_us is not None:
+            yield self.pulse_us
+
+    def __getitem__(self, key):
+        return getattr(self, key)
+
+    def keys(self):
+        return ["t", "theta_deg"] + (["pulse_us"] if self.pulse_us is not None else [])

@@ -15,7 +15,7 @@ from .analysis import steady_circle
 from .csvio import write_csv
 from .model import FishModel
 from .problem import Problem
-from .results import staged_dir, write_json
+from .folders import staged_dir, write_json
 from .simulate import output_grid, simulate
 from .tail import Sinusoid
 
@@ -39,7 +39,7 @@ SOLUTION_HEADER = ["t", "X", "Y", "X_desired", "Y_desired", "psi", "v_cx", "v_cy
 
 def simulate_problem(problem: Problem):
     """The direct dynamics (13)-(16) for the problem's tail law, as a SimulationResult."""
-    from .api import SimulationResult
+    from .results import SimulationResult
 
     law = problem.fixed_law()
     x0 = problem.x0()
@@ -106,7 +106,7 @@ def initial_heading(problem: Problem, path) -> tuple[float, float]:
 def inverse_problem(problem: Problem):
     """The closed-form method (23)-(29) on the problem's path, both sign rules computed, the
     one of ``method.sign`` reported as the result: an InverseResult."""
-    from .api import InverseResult
+    from .results import InverseResult
     from .inverse import closed_form_inverse
 
     path = problem.require_path()

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .spec import ROUND_EPS
 from .tail import PiecewiseCubic, TailLaw
 
 SERVO_MODEL = "not-a-knot cubic spline through the frames (theta_ddot continuous)"
@@ -31,7 +32,7 @@ MAX_FRAMES = 600_000
 
 def frame_times(horizon_s: float, rate_hz: float) -> np.ndarray:
     """0, 1/rate, ... up to the first frame at or after ``horizon_s`` [s]."""
-    n = max(math.ceil(horizon_s * rate_hz - 1e-9), 1)
+    n = max(math.ceil(horizon_s * rate_hz - ROUND_EPS), 1)
     return np.arange(n + 1) / rate_hz
 
 
@@ -81,3 +82,15 @@ def extremes(law: PiecewiseCubic, t0: float, t1: float) -> Extremes:
     i, j, k, m = np.argmin(th), np.argmax(th), np.argmax(rate), np.argmax(acc)
     return Extremes(float(th[i]), float(th[j]), float(rate[k]), float(acc[m]),
                     float(tt[i]), float(tt[j]), float(tr[k]), float(base[m]))
+
+
+def pulse_map(cal: dict | None):
+    """θ [deg] -> pulse width [µs] for a calibration (linear, or a monotone PCHIP table)."""
+    if cal is None:
+        return None
+    if cal["type"] == "linear":
+        return lambda th: cal["center_us"] + cal["us_per_deg"] * (np.asarray(th) + cal["trim_deg"])
+    from scipy.interpolate import PchipInterpolator
+
+    f = PchipInterpolator(cal["theta_deg"], cal["pulse_us"], extrapolate=True)
+    return lambda th: f(np.asarray(th, float))

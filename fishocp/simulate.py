@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
+from .spec import ROUND_EPS, TIME_EPS_S
 from .model import NX, FishModel
 from .tail import TailLaw
 
@@ -43,9 +44,9 @@ class Trajectory:
 
 def output_grid(horizon_s: float, rate_hz: float) -> np.ndarray:
     """Sample times 0, 1/rate, ..., horizon [s] (the horizon itself always included)."""
-    n = int(np.floor(horizon_s * rate_hz + 1e-9))
+    n = int(np.floor(horizon_s * rate_hz + ROUND_EPS))
     t = np.arange(n + 1) / rate_hz
-    if horizon_s - t[-1] > 1e-9:
+    if horizon_s - t[-1] > TIME_EPS_S:
         t = np.append(t, horizon_s)
     return t
 

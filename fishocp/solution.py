@@ -23,7 +23,7 @@ from .model import FishModel
 from .ocp import Grid, NlpSolution, OcpProblem, Transcription, variable_sizes
 from .paths import SplinePath
 from .problem import Problem
-from .spec import FREE, LawSpec
+from .spec import FREE, ROUND_EPS, LawSpec
 from .simulate import Trajectory, output_grid
 from .errors import ProblemError
 from .export import DEFAULT_EXPORT
@@ -149,7 +149,7 @@ def free_knot_spacing(rate_hz: float) -> float:
 
 
 def grid_for(ocp: OcpProblem, method: dict, factor: int = 1) -> Grid:
-    n = math.ceil((ocp.horizon + ocp.lead_in) * method["intervals_per_s"] - 1e-9) * factor
+    n = math.ceil((ocp.horizon + ocp.lead_in) * method["intervals_per_s"] - ROUND_EPS) * factor
     return Grid(max(n, 2), method["degree"], method["scheme"])
 
 
@@ -165,7 +165,8 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     if not ok:
         _not_solved(problem, f"not solved: {why}; shorten horizon_s or lower "
                     "method.intervals_per_s", "Not_Run_Too_Large")
-    search = Search(problem, ocp, t, desired, grid_for=grid_for, fits=fits_in_memory,
+    search = Search(ocp, t, desired, method=problem.method, options=problem.solver,
+                    grid_for=grid_for, fits=fits_in_memory,
                     rate_hz=export_rate(problem), progress=progress, verbose=verbose,
                     should_stop=should_stop)
     try:

@@ -9,6 +9,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path as FsPath
 
+#: two times closer than this [s] are the same instant (t = k / rate rounds): used where a grid
+#: must reach the horizon or a table must cover it
+TIME_EPS_S = 1e-9
+#: relative rounding allowed when a count is a ratio that should be a whole number (intervals,
+#: frames, knots: ceil(H / s - ROUND_EPS))
+ROUND_EPS = 1e-9
+#: a limit counts as kept when a value exceeds it by at most this fraction of the limit (rounding
+#: of the root finding and of degree/radian conversions; 1e-9 of 30 deg is 3e-8 deg)
+LIMIT_SLACK = 1e-9
+
 #: a sinusoid parameter the solver chooses (constant over the horizon)
 FREE = "free"
 #: a sinusoid offset/amplitude that changes slowly with time (a B-spline the solver chooses)

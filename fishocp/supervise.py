@@ -26,7 +26,7 @@ import time
 import traceback
 
 from .interrupt import EXIT_CODES
-from .results import clean_stale
+from .folders import clean_stale
 
 #: seconds a child has to end after a forwarded SIGINT/SIGTERM before it is killed
 GRACE_S = 10.0

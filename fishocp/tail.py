@@ -23,6 +23,8 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
+from .spec import ROUND_EPS
+
 
 class TailLaw:
     """Contract of a tail law.
@@ -347,7 +349,7 @@ def bernstein_points(breakpoints, max_piece: float, min_split: int = 2):
     k = np.asarray(breakpoints, float)
     ends = [k[0]]
     for a, b in zip(k[:-1], k[1:]):
-        m = max(min_split, math.ceil((b - a) / max_piece - 1e-9))
+        m = max(min_split, math.ceil((b - a) / max_piece - ROUND_EPS))
         ends.extend(a + (b - a) * np.arange(1, m + 1) / m)
     ends = np.asarray(ends)
     u = np.array([0.0, 1 / 3, 2 / 3, 1.0])

@@ -28,7 +28,7 @@ def solved():
 
 def test_the_public_names():
     for name in ("load_problem", "solve", "simulate", "inverse", "servo_frames",
-                 "write_results", "plot", "SolveResult", "SimulationResult", "InverseResult",
+                 "write_results", "plot", "export_servo", "write_report", "keys", "SolveResult", "SimulationResult", "InverseResult",
                  "ProblemError"):
         assert hasattr(fishocp, name), name
     assert callable(fishocp.simulate) and callable(fishocp.inverse)
@@ -83,6 +83,32 @@ def test_write_results_is_what_the_cli_writes(solved, tmp_path, run_cli):
     t, th = fishocp.servo_frames(solved)
     data = np.loadtxt(tmp_path / "cli" / "servo.csv", delimiter=",", skiprows=1)
     assert np.array_equal(data[:, 0], t) and np.abs(data[:, 1] - th).max() < 1e-9
+
+
+def test_each_command_is_an_api_call(solved, tmp_path, run_cli):
+    """export, report and keys from Python give what the CLI gives: the same servo file at a
+    rate from the same result folder, a report.md, the key table; bad arguments are a
+    ProblemError naming them, and nothing is written."""
+    res = tmp_path / "res"
+    fishocp.write_results(solved, res, plots=False)
+    meta = fishocp.export_servo(res, rate_hz=25, formats="json", out=tmp_path / "py")
+    code, _, err = run_cli("export", res, "--rate", "25", "--format", "json", "--out",
+                           tmp_path / "cli")
+    assert code == 0, err
+    assert meta["rate_hz"] == 25
+    a = json.loads((tmp_path / "py" / "servo.json").read_text())
+    b = json.loads((tmp_path / "cli" / "servo.json").read_text())
+    assert a["theta_deg"] == b["theta_deg"] and len(a["theta_deg"]) == 101   # 4 s at 25 Hz
+    for bad in ({"rate_hz": 0.5}, {"rate_hz": "50"}, {"formats": ["csv", "xml"]}):
+        with pytest.raises(fishocp.ProblemError, match=next(iter(bad))):
+            fishocp.export_servo(res, out=tmp_path / "never", **bad)
+    assert not (tmp_path / "never").exists()
+    report = fishocp.write_report(res)
+    assert report == res / "report.md" and "feasible" in report.read_text()
+    with pytest.raises(fishocp.ProblemError, match="not a fishocp result folder"):
+        fishocp.write_report(tmp_path)
+    code, out, _ = run_cli("keys")
+    assert code == 0 and out == fishocp.keys() and "`path.radius`" in out
 
 
 def test_servo_frames_with_a_calibration(solved):

@@ -152,8 +152,9 @@ def search_for(prob, ocp):
     from fishocp.feasibility import Search
 
     t = output_grid(prob.horizon_s, prob.rate_hz)
-    return Search(prob, ocp, t, ocp.path(t), grid_for=grid_for, fits=fits_in_memory,
-                  rate_hz=export_rate(prob), progress=False)
+    return Search(ocp, t, ocp.path(t), method=prob.method, options=prob.solver,
+                  grid_for=grid_for, fits=fits_in_memory, rate_hz=export_rate(prob),
+                  progress=False)
 
 
 def test_free_form_is_never_worse_than_the_sinusoid(tmp_path):

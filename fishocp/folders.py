@@ -1,0 +1,224 @@
+"""Writing result folders atomically, without ever losing a file the user had.
+
+Files are written into a temporary sibling folder ``.NAME.tmp-PID-XXXX``, which replaces the
+target only when every file is complete: an interrupted or failed run leaves the previous
+results intact and no half-written folder.  The target may only be
+
+* a path that does not exist yet (its parent is created, and must be writable),
+* an empty folder, or
+* an earlier fishocp result folder, recognised by its marker file :data:`MARKER` (or, for a
+  folder written before the marker existed, a summary.json that names a ``fishocp_version``).
+
+Anything else — a regular file, a folder holding other files — is refused before any work
+(:func:`check_target`, a :class:`~fishocp.errors.ProblemError`).  When an earlier result is
+replaced, every entry in it that fishocp did not write (not in its marker's list) is carried
+over into the new folder, so a note a user left in a result folder survives a re-run.
+Staging folders of runs that were killed (their process is gone) are removed by the next run
+into the same parent folder; a swap cut short between its two renames is completed.
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import re
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from . import interrupt
+from .errors import ProblemError
+
+#: the marker file of a result folder: what wrote it and which files are its own
+MARKER = ".fishocp-result.json"
+#: files fishocp writes (for result folders older than the marker)
+KNOWN_OUTPUTS = {"summary.json", "report.md", "solution.csv", "trajectory.csv", "path.csv",
+                 "inverse.csv", "servo.csv", "servo.json", "servo.h", "servo_meta.json",
+                 "path.png", "tail.png", "states.png", "inverse.png"}
+
+
+class WriteError(Exception):
+    """Writing a result failed after the work was done (disk full, file size limit, ...):
+    ``partial`` is where what was written was kept."""
+
+    def __init__(self, target: Path, exc: OSError, partial: Path | None):
+        self.target, self.partial = target, partial
+        where = f"; what was written is kept in {partial}" if partial else ""
+        super().__init__(f"writing {target} failed: {exc.strerror or exc}{where}")
+
+
+def to_jsonable(obj):
+    """numpy scalars/arrays -> Python; non-finite floats -> None (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def write_json(path: Path, data: dict) -> None:
+    path.write_text(json.dumps(to_jsonable(data), indent=2, allow_nan=False) + "\n",
+                    encoding="utf-8")
+
+
+def read_summary(result_dir: Path, *, need: tuple = ()) -> dict:
+    """summary.json of a result folder as a dict holding the keys ``need``; anything else
+    (missing, not JSON, not a mapping, keys missing) is a ProblemError naming the file."""
+    f = Path(result_dir) / "summary.json"
+    if not f.is_file():
+        raise ProblemError(result_dir, "", "no summary.json: not a fishocp result folder")
+    try:
+        s = json.loads(f.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ProblemError(f, "", f"not a readable JSON file ({exc})") from None
+    if not isinstance(s, dict):
+        raise ProblemError(f, "", f"must hold a JSON object, got a {type(s).__name__}")
+    missing = [k for k in need if k not in s]
+    if missing:
+        raise ProblemError(f, missing[0], "missing: this summary.json was not written by "
+                           "`fishocp solve` (or was edited)")
+    return s
+
+
+def is_result_dir(path: Path) -> bool:
+    """A folder written by fishocp (its marker, or an older folder's summary.json)."""
+    path = Path(path)
+    if (path / MARKER).is_file():
+        return True
+    try:
+        s = json.loads((path / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(s, dict) and "fishocp_version" in s
+
+
+def own_files(path: Path) -> set[str]:
+    """The entries of result folder ``path`` that fishocp wrote."""
+    try:
+        m = json.loads((Path(path) / MARKER).read_text(encoding="utf-8"))
+        return set(m["files"]) | {MARKER}
+    except (OSError, ValueError, KeyError, TypeError):
+        return KNOWN_OUTPUTS | {MARKER}
+
+
+def check_target(target: Path, key: str = "--out") -> None:
+    """Refuse, before any work, a target that may not receive a result (module docstring),
+    and one whose parent cannot be written."""
+    target = Path(target)
+    if target.is_symlink() or (target.exists() and not target.is_dir()):
+        raise ProblemError(target, key, "is not a folder (an existing file is never "
+                           "replaced); give a new folder, an empty one or an earlier result")
+    if target.is_dir():
+        entries = sorted(p.name + ("/" if p.is_dir() else "") for p in target.iterdir())
+        if entries and not is_result_dir(target):
+            shown = ", ".join(entries[:4]) + (f" and {len(entries) - 4} more"
+                                              if len(entries) > 4 else "")
+            raise ProblemError(target, key, f"holds files that are not a fishocp result "
+                               f"({shown}); give a new folder, an empty one or an earlier result")
+    parent = target.parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        probe = tempfile.mkdtemp(prefix=f".{target.name}.probe-", dir=parent)
+        os.rmdir(probe)
+    except OSError as exc:
+        raise ProblemError(target, key, f"cannot write into {parent}: "
+                           f"{exc.strerror or exc}") from None
+
+
+_STAGING = re.compile(r"^\.(?P<name>.+)\.(?P<kind>tmp|old)-(?P<pid>\d+)(-.*)?$")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def clean_stale(parent: Path) -> None:
+    """Remove the staging folders of killed runs in ``parent``; complete a cut swap (the old
+    result moved aside, the new one not yet in place: the old one goes back)."""
+    try:
+        entries = list(Path(parent).iterdir())
+    except OSError:
+        return
+    for p in entries:
+        m = _STAGING.match(p.name)
+        if not m or not p.is_dir() or _alive(int(m["pid"])):
+            continue
+        target = p.parent / m["name"]
+        if m["kind"] == "old" and not target.exists():
+            os.replace(p, target)
+        else:
+            shutil.rmtree(p, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def staged_dir(target: Path, *, update: bool = False):
+    """Yield a temporary folder; on success it replaces ``target`` (module docstring).
+
+    With ``update=True`` the temporary folder starts as a copy of the existing ``target``, so a
+    command can add or replace some files of a result folder (``fishocp export``) atomically.
+    An OSError while writing (disk full, file size limit) keeps what was written in a
+    ``.NAME.partial-PID`` folder and raises :class:`WriteError`.
+    """
+    target = Path(target)
+    check_target(target)
+    clean_stale(target.parent)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-{os.getpid()}-", dir=target.parent))
+    mask = os.umask(0)                   # mkdtemp makes it private; a result folder is not
+    os.umask(mask)
+    os.chmod(tmp, 0o777 & ~mask)
+    try:
+        if update and target.is_dir():
+            shutil.copytree(target, tmp, dirs_exist_ok=True)
+        yield tmp
+        written = sorted(p.name for p in tmp.iterdir())
+        old = None
+        if target.exists():
+            mine = own_files(target)
+            for p in target.iterdir():           # the user's entries travel with the result
+                if p.name not in mine and not (tmp / p.name).exists():
+                    if p.is_dir():
+                        shutil.copytree(p, tmp / p.name, symlinks=True)
+                    else:
+                        shutil.copy2(p, tmp / p.name, follow_symlinks=False)
+        from ._version import __version__
+        (tmp / MARKER).write_text(json.dumps({"fishocp_version": __version__,
+                                              "files": written}, indent=1) + "\n",
+                                  encoding="utf-8")
+        with interrupt.deferred():           # the two renames are never cut apart
+            if target.exists():
+                old = target.parent / f".{target.name}.old-{os.getpid()}"
+                os.replace(target, old)
+            os.replace(tmp, target)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except OSError as exc:
+        partial = target.parent / f".{target.name}.partial-{os.getpid()}"
+        try:
+            os.replace(tmp, partial)
+        except OSError:
+            shutil.rmtree(tmp, ignore_errors=True)
+            partial = None
+        raise WriteError(target, exc, partial) from None
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
