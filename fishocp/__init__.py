@@ -37,6 +37,7 @@ ARCHITECTURE = (
     ("orchestration", "a problem's solve, simulation and inverse, their files and figures",
      ("solution", "runs", "plots")),
     ("api", "the public Python API", ("api",)),
+    ("studies", "sweeps and robustness studies on a Dask cluster", ("studies",)),
     ("cli", "the command line and its supervisor", ("cli", "supervise", "__main__",
                                                      "__init__")),
 )
@@ -49,7 +50,8 @@ from .api import (InverseResult, SimulationResult, SolveResult, ServoFrames,  # 
                   write_results)
 from .api import inverse, simulate  # noqa: E402
 from .errors import ProblemError  # noqa: E402
+from .studies import robust, sweep  # noqa: E402
 
 __all__ = ["load_problem", "solve", "simulate", "inverse", "servo_frames", "write_results",
-           "plot", "export_servo", "write_report", "keys", "SolveResult", "SimulationResult", "InverseResult", "ServoFrames",
+           "plot", "export_servo", "write_report", "keys", "sweep", "robust", "SolveResult", "SimulationResult", "InverseResult", "ServoFrames",
            "ProblemError", "__version__"]

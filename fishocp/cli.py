@@ -1,4 +1,5 @@
-"""Command line: ``fishocp simulate | inverse | solve | check | export | report | keys``.
+"""Command line: ``fishocp simulate | inverse | solve | check | export | report | keys | sweep |
+robust``.
 
 Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``), 2 bad input,
 3 undecided (solver did not converge), 4 the result could not be written, 130 interrupted
@@ -32,6 +33,17 @@ def _add_problem(p, out=True):
                        help="result folder (default: results/<name>/, or results/<name>-closed-form/ "
                             "for inverse; <name> from the problem)")
         p.add_argument("--no-plots", action="store_true", help="write no figures")
+
+
+def _add_study(p, default_out):
+    p.add_argument("--out", type=Path, default=None, help=f"study folder (default "
+                   f"{default_out}); an interrupted study in it is resumed")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                       help="a running dask scheduler (e.g. tcp://10.0.0.5:8786)")
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="local worker processes (default 2; a LocalCluster)")
+    p.add_argument("--no-plots", action="store_true", help="write no figure")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,6 +95,33 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Write RESULT_DIR/report.md: verdict, limits, deviations, "
                                    "export and the figures.")
     p.add_argument("result_dir", type=Path, help="a result folder written by fishocp")
+    p = sub.add_parser("sweep", help="solve every combination of some problem keys on a Dask "
+                       "cluster", description="Check every combination of the varied keys "
+                       "(as `fishocp check` would, one case per task) on a dask.distributed "
+                       "cluster; write sweep.csv (a row per case), sweep.json and sweep.png as "
+                       "the cases finish. An interrupted sweep is resumed by the same command.")
+    p.add_argument("problem", type=Path, help="problem file (YAML): the base case")
+    p.add_argument("--vary", action="append", required=True, metavar="KEY=VALUES",
+                   help="a dotted problem key and its values: a,b,c or start:stop:n "
+                        "(e.g. path.radius=0.2:0.6:5); repeat for a grid of several keys")
+    _add_study(p, "results/<name>-sweep/")
+    p = sub.add_parser("robust", help="re-simulate a solve's servo frames with the fish's "
+                       "parameters varied", description="Re-simulate the servo frames of a "
+                       "`fishocp solve` result open loop for each fish variant (a grid of "
+                       "--vary values, or --samples points of a Latin hypercube over --sample "
+                       "ranges) on a dask.distributed cluster; write robust.csv, robust.json "
+                       "(worst case, fraction within tolerance, the parameter that matters "
+                       "most) and robust.png (the fan of paths).")
+    p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
+    p.add_argument("--vary", action="append", default=[], metavar="KEY=VALUES",
+                   help="a fish parameter and its values, e.g. fish.C_D=2.074,2.44")
+    p.add_argument("--sample", action="append", default=[], metavar="KEY=LO:HI",
+                   help="a fish parameter's range for the Latin hypercube, e.g. "
+                        "fish.C_D=1.8:2.6")
+    p.add_argument("--samples", type=int, default=16, help="points of the Latin hypercube "
+                   "(default 16)")
+    p.add_argument("--seed", type=int, default=0, help="its seed (default 0)")
+    _add_study(p, "RESULT_DIR-robust/")
     sub.add_parser("keys", help="print the problem-file reference (Markdown)",
                    description="Print every key of the problem format as a Markdown table.")
     return ap
@@ -145,6 +184,9 @@ def _dispatch(args, supervise: bool = False) -> int:
         _print_export(meta, args.out or args.result_dir)
         return EXIT_OK
 
+    if args.command in ("sweep", "robust"):
+        return _study(args)
+
     problem = api.load_problem(args.problem)
     out = getattr(args, "out", None) or problem.results_dir(
         suffix="-closed-form" if args.command == "inverse" else "")
@@ -186,6 +228,36 @@ def _dispatch(args, supervise: bool = False) -> int:
                           target=out if args.command == "solve" else None, name=problem.name)
         return _solve_or_check(args, problem, out, plots)
     raise SystemExit(f"unknown command {args.command}")
+
+
+def _study(args) -> int:
+    """`fishocp sweep` and `fishocp robust` (fishocp.studies)."""
+    from . import api, studies
+    from .interrupt import Interrupted
+
+    if args.workers is not None and not 1 <= args.workers <= studies.MAX_WORKERS:
+        raise ProblemError(None, "--workers", f"must be 1 ... {studies.MAX_WORKERS}, got "
+                           f"{args.workers}")
+    if args.command == "sweep":
+        base = api.load_problem(args.problem)
+        out = args.out or base.results_dir(suffix="-sweep")
+        run = lambda: studies.sweep(base, args.vary, out=out, scheduler=args.scheduler,  # noqa
+                                    workers=args.workers, progress=True,
+                                    plots=not args.no_plots)
+    else:
+        out = args.out or Path(f"{args.result_dir}-robust")
+        run = lambda: studies.robust(args.result_dir, vary=args.vary, sample=args.sample,  # noqa
+                                     samples=args.samples, seed=args.seed, out=out,
+                                     scheduler=args.scheduler, workers=args.workers,
+                                     progress=True, plots=not args.no_plots)
+    try:
+        result = run()
+    except Interrupted as exc:
+        print(f"fishocp: interrupted ({exc}); the finished cases are kept in {out}; the same "
+              "command resumes", file=sys.stderr)
+        return exc.exit_code
+    print(f"{result.message} -> {result.folder}")
+    return EXIT_OK
 
 
 def _print_export(meta, where):

@@ -240,3 +240,101 @@ def solution_figures(result) -> dict:
                  fontsize=10)
     fig.tight_layout()
     return {"path": path_fig, "tail": fig}
+
+
+#: how each verdict of a sweep is drawn: (marker, colour, label)
+VERDICT_STYLE = {"feasible": ("o", "tab:green", "feasible"),
+                 "infeasible": ("x", "tab:red", "infeasible"),
+                 "undecided": ("s", "0.6", "undecided"),
+                 "error": ("^", "black", "error")}
+
+
+def _label(key: str) -> str:
+    unit = {"_m": "m", "_s": "s", "_deg": "deg", "_hz": "Hz", "_m_s": "m/s"}
+    name = key.split(".")[-1]
+    for suffix, u in sorted(unit.items(), key=lambda p: -len(p[0])):
+        if name.endswith(suffix):
+            return f"{key} [{u}]"
+    return {"path.radius": "path.radius [m]", "path.speed": "path.speed [m/s]",
+            "path.size": "path.size [m]"}.get(key, key)
+
+
+def sweep_figure(keys, values, rows, tolerance):
+    """One varied key: the largest deviation against its value, the tolerance line, each
+    verdict marked.  Two keys: the verdict map over the grid (the feasibility envelope) with
+    the boundary of the feasible region drawn.  More keys: the deviation against the case."""
+    fig, ax = plt.subplots(figsize=(7.6, 4.4), constrained_layout=True)
+    numeric = all(isinstance(r["values"][k], (int, float)) and not isinstance(
+        r["values"][k], bool) for r in rows for k in keys)
+    if len(keys) == 2 and numeric:
+        k1, k2 = keys
+        for status, (m, c, lab) in VERDICT_STYLE.items():
+            pts = [(r["values"][k1], r["values"][k2]) for r in rows if r["status"] == status]
+            if pts:
+                a = np.array(pts)
+                ax.scatter(a[:, 0], a[:, 1], marker=m, color=c, label=lab, s=40, zorder=3)
+        xs = sorted({v[k1] for v in values})
+        ys = sorted({v[k2] for v in values})
+        z = np.full((len(ys), len(xs)), np.nan)
+        for r in rows:
+            if r["status"] in ("feasible", "infeasible"):
+                z[ys.index(r["values"][k2]), xs.index(r["values"][k1])] = \
+                    1.0 if r["status"] == "feasible" else 0.0
+        if len(xs) > 1 and len(ys) > 1 and np.nanmin(z) < 0.5 < np.nanmax(z):
+            ax.contour(xs, ys, np.ma.masked_invalid(z), levels=[0.5], colors="0.3",
+                       linestyles="--", linewidths=1.2)
+            ax.plot([], [], "--", color="0.3", label="boundary of the feasible region")
+        ax.set_xlabel(_label(k1))
+        ax.set_ylabel(_label(k2))
+        ax.set_title("Verdict of each case (feasibility envelope)")
+    else:
+        if len(keys) == 1 and numeric:
+            x = lambda r: r["values"][keys[0]]          # noqa: E731
+            ax.set_xlabel(_label(keys[0]))
+        else:
+            x = lambda r: r["index"]                    # noqa: E731
+            ax.set_xlabel("case (" + ", ".join(keys) + ")")
+        pts = sorted(rows, key=x)
+        ax.plot([x(r) for r in pts], [1e3 * r["max_deviation_m"] for r in pts], "-",
+                color="0.7", zorder=1)
+        for status, (m, c, lab) in VERDICT_STYLE.items():
+            sel = [r for r in pts if r["status"] == status and
+                   math.isfinite(r["max_deviation_m"] or math.nan)]
+            if sel:
+                ax.scatter([x(r) for r in sel], [1e3 * r["max_deviation_m"] for r in sel],
+                           marker=m, color=c, label=lab, s=40, zorder=3)
+        ax.axhline(1e3 * tolerance, color="tab:blue", ls=":", label="tolerance_m")
+        ax.set_yscale("log")
+        ax.set_ylabel("largest deviation from the path [mm]")
+        ax.set_title("Largest deviation of the closest feasible path")
+    ax.margins(0.06)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def robust_figure(keys, rows, plan):
+    """The fan: the desired path and each case's open-loop re-simulation of the servo
+    frames, coloured by its largest deviation."""
+    fig, ax = plt.subplots(figsize=(6.4, 5.2), constrained_layout=True)
+    ax.plot(plan.X_desired, plan.Y_desired, "k--", lw=1.2, label="desired path", zorder=3)
+    ok = [r for r in rows if r["status"] == "done" and r.get("_path")]
+    if ok:
+        devs = np.array([r["max_deviation_m"] for r in ok]) * 1e3
+        norm = matplotlib.colors.Normalize(vmin=devs.min(), vmax=max(devs.max(),
+                                                                      devs.min() + 1e-9))
+        cmap = matplotlib.colormaps["viridis"]
+        for r, d in zip(ok, devs):
+            ax.plot(r["_path"][0], r["_path"][1], color=cmap(norm(d)), lw=0.9, alpha=0.8)
+        sm = matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap)
+        fig.colorbar(sm, ax=ax, label="largest deviation [mm]")
+        worst = max(ok, key=lambda r: r["max_deviation_m"])
+        shown = ", ".join(f"{k}={worst['values'][k]:g}" for k in keys)
+        ax.plot([], [], color=cmap(1.0), label=f"worst: {shown}")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_xlabel("X [m]")
+    ax.set_ylabel("Y [m]")
+    ax.set_title(f"Servo frames re-simulated open loop, {len(rows)} fish variants")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    return fig

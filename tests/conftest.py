@@ -15,6 +15,22 @@ PROBLEMS = ROOT / "problems"
 FIG3_LAW = dict(offset=math.radians(-9.5), amplitude=math.radians(15.5), frequency=1.0)
 
 
+def paper_circle(horizon_s: float, extra: str = "") -> str:
+    """The circle the paper's fish swims (problems/circle.yaml) over ``horizon_s``, the fish
+    already swimming, the 1 Hz sinusoid's offset, amplitude and phase free; ``extra`` YAML
+    lines are appended."""
+    return f"""
+horizon_s: {horizon_s}
+initial_state: free
+path: {{type: circle, radius: 0.3413, speed: 0.0206}}
+tail:
+  stall_deg: 30
+  max_rate_deg_s: 200
+  law: {{type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0, phase_deg: free}}
+{extra}
+"""
+
+
 def write_problem(folder: Path, text: str, name: str = "p.yaml") -> Path:
     f = folder / name
     f.write_text(textwrap.dedent(text), encoding="utf-8")

@@ -8,19 +8,11 @@ import subprocess
 import numpy as np
 import pytest
 
-from conftest import write_problem
+from conftest import paper_circle, write_problem
 from fishocp.errors import ProblemError
 from fishocp.export import export_servo, pulse_map
 
-PROBLEM = """
-horizon_s: 6
-initial_state: free
-path: {type: circle, radius: 0.3413, speed: 0.0206}
-tail:
-  stall_deg: 30
-  max_rate_deg_s: 200
-  law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0, phase_deg: free}
-"""
+PROBLEM = paper_circle(6)
 
 
 @pytest.fixture(scope="module")

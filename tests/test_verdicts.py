@@ -37,15 +37,16 @@ def read_servo(folder):
     return data[:, 0], data[:, 1]
 
 
-def independent_deviation(folder, problem_file) -> float:
+def independent_deviation(folder, problem_file, fish=None) -> float:
     """Largest distance [m] from the desired path of the fish driven by the written servo
     frames: a not-a-knot cubic spline through servo.csv (the documented servo model), the
     model's right-hand side (13)-(16) integrated by DOP853 from summary.json's initial state,
-    sampled at 1 kHz, against the path recomputed from the problem file."""
+    sampled at 1 kHz, against the path recomputed from the problem file; ``fish`` overrides
+    summary.json's fish parameters."""
     s = json.loads((folder / "summary.json").read_text())
     t_f, th = read_servo(folder)
     sp = CubicSpline(t_f, np.radians(th), bc_type="not-a-knot")
-    f = FishModel(FishParams(**s["fish"])).f
+    f = FishModel(FishParams(**{**s["fish"], **(fish or {})})).f
     horizon = s["horizon_s"]
 
     def rhs(t, x):

@@ -1,0 +1,784 @@
+"""Studies of many cases on a Dask cluster: sweeps of a problem's keys, robustness of a plan.
+
+A *sweep* solves every combination of some problem keys (``path.radius``, ``path.speed``,
+``tail.stall_deg``, ``fish.C_D`` ...; :func:`sweep_cases`), each case validated as a problem
+before anything runs; a *robustness study* re-simulates a solve's servo frames open loop with the
+fish's parameters varied on a grid or a Latin hypercube (:func:`robust_cases`).  The unit of
+work is a picklable :class:`~fishocp.problem.Problem` (or the frames of a result) and one call
+of the public API (:func:`fishocp.solve`, the direct dynamics); it runs on a
+``dask.distributed`` cluster — a ``LocalCluster`` of this machine by default, any running
+scheduler by its address (:func:`client`).
+
+Rows stream back as cases finish and are written as they come (:class:`StudyFolder`): a case's
+row is a file of its own, written atomically, and the table is rewritten from them in case
+order.  An interrupted study keeps what finished; the same command resumes it, skipping the
+cases already done.  A worker lost mid-case is the scheduler's to handle: the case is run again
+(it is counted once, when its row arrives).  The rows do not depend on the number of workers
+(each case is deterministic; ``worker`` and ``time_s`` say where and how long it ran).
+"""
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import io
+import itertools
+import json
+import math
+import os
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ProblemError
+
+#: the most cases one study may have (each is a solve or a simulation)
+MAX_CASES = 10_000
+#: the default number of local worker processes (one solve each; this machine has 2 cores)
+DEFAULT_WORKERS = 2
+#: the most local worker processes
+MAX_WORKERS = 64
+#: how long to wait for a scheduler given by its address [s]
+CONNECT_TIMEOUT_S = 30
+#: a worker runs one case at a time (Ipopt's MUMPS is not thread-safe): a process-wide lock
+_ONE_AT_A_TIME = threading.Lock()
+
+
+# ============================================================================ varied keys
+@dataclass(frozen=True)
+class Vary:
+    """One ``--vary KEY=VALUES``: a dotted problem key and its values (in the given order)."""
+
+    key: str
+    values: tuple
+
+    @classmethod
+    def parse(cls, text: str, option: str = "--vary") -> "Vary":
+        """``KEY=a,b,c`` (numbers or words, as YAML reads them) or ``KEY=start:stop:n`` (n
+        values evenly spaced, both ends included)."""
+        key, sep, spec = str(text).partition("=")
+        key = key.strip()
+        if not sep or not key or not spec.strip():
+            raise ProblemError(None, option, f"must be KEY=VALUES (e.g. path.radius=0.2,0.3 or "
+                               f"path.radius=0.2:0.6:5), got {text!r}")
+        if any(not part or not part.replace("_", "").isalnum() for part in key.split(".")):
+            raise ProblemError(None, option, f"{key!r} is not a dotted problem key (e.g. "
+                               "path.radius, fish.C_D)")
+        spec = spec.strip()
+        if spec.count(":") == 2 and "," not in spec:
+            a, b, n = (s.strip() for s in spec.split(":"))
+            try:
+                start, stop, count = float(a), float(b), int(n)
+            except ValueError:
+                raise ProblemError(None, option, f"{key}: start:stop:n needs two numbers and a "
+                                   f"whole number, got {spec!r}") from None
+            if not (math.isfinite(start) and math.isfinite(stop)) or not 1 <= count <= MAX_CASES:
+                raise ProblemError(None, option, f"{key}: start:stop:n needs finite ends and "
+                                   f"1 <= n <= {MAX_CASES}, got {spec!r}")
+            # rounded to 12 digits: 0.05:0.55:11 gives 0.15, not 0.15000000000000002
+            values = tuple(float(f"{v:.12g}") for v in np.linspace(start, stop, count))
+        else:
+            values = tuple(_scalar(s.strip(), option, key) for s in spec.split(","))
+        if len(set(map(repr, values))) != len(values):
+            raise ProblemError(None, option, f"{key}: a value is given twice in {spec!r}")
+        return cls(key, values)
+
+
+def _scalar(token: str, option: str, key: str):
+    """A value as a problem file would read it (numbers, true/false, words)."""
+    import yaml
+
+    from .problem import _Loader
+
+    if not token:
+        raise ProblemError(None, option, f"{key}: an empty value")
+    try:
+        v = yaml.load(token, Loader=_Loader)
+    except yaml.YAMLError:
+        raise ProblemError(None, option, f"{key}: cannot read the value {token!r}") from None
+    if isinstance(v, (dict, list)) or v is None:
+        raise ProblemError(None, option, f"{key}: a value must be a number or a word, got "
+                           f"{token!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One ``--sample KEY=LO:HI``: a fish parameter drawn in [LO, HI]."""
+
+    key: str
+    lo: float
+    hi: float
+
+    @classmethod
+    def parse(cls, text: str) -> "Sample":
+        key, sep, spec = str(text).partition("=")
+        parts = spec.split(":")
+        try:
+            lo, hi = (float(p) for p in parts) if len(parts) == 2 else (None, None)
+        except ValueError:
+            lo = hi = None
+        if not sep or lo is None or not (math.isfinite(lo) and math.isfinite(hi)) or lo >= hi:
+            raise ProblemError(None, "--sample", f"must be KEY=LO:HI with LO < HI (e.g. "
+                               f"fish.C_D=1.8:2.6), got {text!r}")
+        return cls(key.strip(), lo, hi)
+
+
+def set_key(doc: dict, key: str, value) -> dict:
+    """A copy of the problem document ``doc`` with the dotted ``key`` set to ``value``
+    (mappings on the way are created; a value on the way that is not a mapping is an error)."""
+    import copy
+
+    out = copy.deepcopy(doc)
+    node, parts = out, key.split(".")
+    for i, part in enumerate(parts[:-1]):
+        nxt = node.get(part)
+        if nxt is None:
+            nxt = node[part] = {}
+        if not isinstance(nxt, dict):
+            raise ProblemError(None, "--vary", f"{key}: {'.'.join(parts[:i + 1])} is "
+                               f"{nxt!r} in the problem, not a mapping of keys")
+        node = nxt
+    node[parts[-1]] = value
+    return out
+
+
+def grid(varies: list[Vary]) -> list[dict]:
+    """Every combination of the varied values, the first key varying slowest."""
+    keys = [v.key for v in varies]
+    if len(set(keys)) != len(keys):
+        raise ProblemError(None, "--vary", f"a key is varied twice: {', '.join(keys)}")
+    n = math.prod(len(v.values) for v in varies)
+    if n > MAX_CASES:
+        raise ProblemError(None, "--vary", f"{n:,} cases, more than {MAX_CASES:,}")
+    return [dict(zip(keys, combo)) for combo in itertools.product(*(v.values for v in varies))]
+
+
+def latin_hypercube(samples: list[Sample], n: int, seed: int) -> list[dict]:
+    """``n`` points of a Latin hypercube (scipy.stats.qmc, seeded) over the sampled ranges."""
+    from scipy.stats import qmc
+
+    keys = [s.key for s in samples]
+    if len(set(keys)) != len(keys):
+        raise ProblemError(None, "--sample", f"a key is sampled twice: {', '.join(keys)}")
+    if not 1 <= n <= MAX_CASES:
+        raise ProblemError(None, "--samples", f"must be 1 ... {MAX_CASES}, got {n}")
+    u = qmc.LatinHypercube(d=len(samples), seed=seed).random(n)
+    lo = np.array([s.lo for s in samples])
+    hi = np.array([s.hi for s in samples])
+    pts = qmc.scale(u, lo, hi)
+    return [dict(zip(keys, map(float, row))) for row in pts]
+
+
+# ============================================================================ the cases
+def sweep_cases(problem, varies: list[Vary]) -> tuple[object, list[dict], list]:
+    """The base problem, the grid of varied values and a validated problem per case.  A bad
+    key or value is a ProblemError naming it and the case, raised before anything runs."""
+    from .api import load_problem
+    from .problem import problem_from_document
+
+    base = load_problem(problem)
+    values = grid(varies)
+    problems = []
+    for i, case in enumerate(values):
+        doc = dict(base.raw)
+        for k, v in case.items():
+            doc = set_key(doc, k, v)
+        doc["name"] = f"{base.name}-{i:04d}"
+        try:
+            problems.append(problem_from_document(doc, base.file))
+        except ProblemError as exc:
+            shown = ", ".join(f"{k}={v}" for k, v in case.items())
+            raise ProblemError(exc.file, exc.key, f"{exc.message} (in the case {shown} of "
+                               "--vary)") from None
+    return base, values, problems
+
+
+def solve_case(problem) -> dict:
+    """One sweep case on a worker: :func:`fishocp.solve` as `fishocp check` runs it; a row."""
+    from . import api
+
+    t0 = time.perf_counter()
+    row = {"status": "error", "max_deviation_m": math.nan, "rms_deviation_m": math.nan}
+    with _ONE_AT_A_TIME:
+        try:
+            r = api.solve(problem, crosscheck=False)
+        except Exception as exc:                  # noqa: BLE001 -- a row, the others go on
+            row["error"] = f"{type(exc).__name__}: {exc}"
+        else:
+            s = r.summary
+            row.update(status=r.status, max_deviation_m=r.max_deviation_m,
+                       rms_deviation_m=r.rms_deviation_m,
+                       ipopt_iterations=s.get("search", {}).get("ipopt_iterations"),
+                       message=r.message)
+            row.update(_law_columns(s.get("tail", {})))
+    row["time_s"] = time.perf_counter() - t0
+    row["worker"] = _worker()
+    return row
+
+
+def _law_columns(tail: dict) -> dict:
+    law = tail.get("law") or {}
+    out = {k: law.get(k) for k in ("offset_deg", "amplitude_deg", "frequency_hz", "phase_deg")}
+    rng = tail.get("range_deg") or [None, None]
+    out.update(theta_min_deg=rng[0], theta_max_deg=rng[1])
+    return out
+
+
+def _worker() -> str:
+    try:
+        from distributed import get_worker
+
+        w = get_worker()
+        return str(w.name) if str(w.name) != str(w.address) else str(w.address)
+    except (ImportError, ValueError):
+        return "local"
+
+
+SWEEP_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "offset_deg", "amplitude_deg",
+                 "frequency_hz", "phase_deg", "theta_min_deg", "theta_max_deg",
+                 "ipopt_iterations", "time_s", "worker", "message", "error")
+
+
+@dataclass
+class Plan:
+    """What a robustness study re-simulates: a solve's servo frames (``t`` [s],
+    ``theta_deg``), the state at the first frame, the fish, the desired path sampled at
+    ``t_out`` and the tolerance [m]."""
+
+    source: str
+    t: np.ndarray
+    theta_deg: np.ndarray
+    x0: np.ndarray
+    fish: dict
+    t_out: np.ndarray
+    X_desired: np.ndarray
+    Y_desired: np.ndarray
+    tolerance_m: float
+
+    @classmethod
+    def from_folder(cls, result_dir) -> "Plan":
+        from .csvio import read_table
+        from .export import load_solution
+
+        result_dir = Path(result_dir)
+        summary, cols = load_solution(result_dir)
+        servo = result_dir / "servo.csv"
+        if not servo.is_file():
+            raise ProblemError(result_dir, "servo.csv", "missing: run `fishocp export "
+                               f"{result_dir}` first (the study re-simulates the servo frames)")
+        frames = read_table(servo, key="servo.csv", problem_file=result_dir,
+                            required=("t", "theta_deg"), min_rows=4)
+        try:        # the plan's state at t = 0 [X, Y, psi, v_cx, v_cy, omega_z] (SI, rad)
+            x0 = np.asarray(summary["initial_state"], float)
+            assert x0.shape == (6,) and np.all(np.isfinite(x0))
+        except (ValueError, TypeError, AssertionError):
+            raise ProblemError(result_dir / "summary.json", "initial_state", "must be the six "
+                               "numbers of the state at the first frame") from None
+        if "X_desired" not in cols:
+            raise ProblemError(result_dir / "solution.csv", "X_desired", "missing")
+        return cls(str(result_dir), frames["t"], frames["theta_deg"], x0, dict(summary["fish"]),
+                   cols["t"], cols["X_desired"], cols["Y_desired"], float(summary["tolerance_m"]))
+
+
+def robust_cases(plan: Plan, values: list[dict]) -> list[dict]:
+    """The fish of each case: the plan's fish with the varied ``fish.<field>`` keys set, each
+    validated (a bad key or value is a ProblemError naming it)."""
+    from .problem import problem_from_document
+
+    fishes = []
+    for case in values:
+        fish = dict(plan.fish)
+        for key, v in case.items():
+            head, _, name = key.partition(".")
+            if head != "fish" or not name:
+                raise ProblemError(None, "--vary", f"{key}: a robustness study varies the "
+                                   "fish's parameters, fish.<field> (e.g. fish.C_D)")
+            fish[name] = v
+        try:   # the same validation as a problem file's fish: section
+            problem_from_document({"horizon_s": 1.0, "fish": fish}, Path("<robust>"))
+        except ProblemError as exc:
+            shown = ", ".join(f"{k}={v}" for k, v in case.items())
+            raise ProblemError(None, exc.key, f"{exc.message} (in the case {shown})") from None
+        fishes.append(fish)
+    return fishes
+
+
+def resimulate_case(fish: dict, plan: Plan, keep_path: bool = True) -> dict:
+    """One robustness case on a worker: the plan's servo frames through the servo model, the
+    direct dynamics with ``fish`` from the plan's first state; deviation from the desired
+    path at the plan's output times."""
+    from .model import FishModel
+    from .params import FishParams
+    from .servo import servo_law
+    from .simulate import simulate
+
+    t0 = time.perf_counter()
+    law = servo_law(plan.t, np.radians(plan.theta_deg))
+    sim = simulate(FishModel(FishParams(**fish)), law, plan.x0, plan.t_out)
+    row = {"status": "done" if sim.success else "failed"}
+    if sim.success:
+        dev = np.hypot(sim.x[:, 0] - plan.X_desired, sim.x[:, 1] - plan.Y_desired)
+        i = int(np.argmax(dev))
+        row.update(max_deviation_m=float(dev[i]), time_of_max_deviation_s=float(plan.t_out[i]),
+                   rms_deviation_m=float(np.sqrt(np.mean(dev ** 2))),
+                   within_tolerance=bool(dev[i] <= plan.tolerance_m))
+        if keep_path:
+            step = max(1, len(plan.t_out) // 400)          # enough for the fan figure
+            row["_path"] = [sim.x[::step, 0].tolist(), sim.x[::step, 1].tolist()]
+    else:
+        row.update(max_deviation_m=math.nan, error=sim.message)
+    row["time_s"] = time.perf_counter() - t0
+    row["worker"] = _worker()
+    return row
+
+
+ROBUST_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "time_of_max_deviation_s",
+                  "within_tolerance", "time_s", "worker", "error")
+
+
+# ============================================================================ the cluster
+@contextlib.contextmanager
+def client(scheduler: str | None = None, workers: int | None = None):
+    """A ``dask.distributed`` Client: of the scheduler at ``scheduler`` (an address, e.g.
+    tcp://10.0.0.5:8786), or of a LocalCluster of ``workers`` processes (default
+    :data:`DEFAULT_WORKERS`), one thread each, its dashboard on a free port (the link is in
+    the study's JSON); closed on leaving."""
+    import logging
+
+    from distributed import Client, LocalCluster
+
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+    if scheduler is not None:
+        try:
+            c = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+        except (OSError, TimeoutError) as exc:
+            raise ProblemError(None, "--scheduler", f"cannot reach {scheduler}: {exc}") from None
+        try:
+            yield c
+        finally:
+            c.close()
+        return
+    n = DEFAULT_WORKERS if workers is None else workers
+    with _workers_ignore_sigint():
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                               dashboard_address=":0", silence_logs=logging.ERROR)
+    c = Client(cluster)
+    try:
+        yield c
+    finally:
+        c.close()
+        cluster.close()
+
+
+@contextlib.contextmanager
+def _workers_ignore_sigint():
+    """Worker processes started inside inherit SIGINT ignored (Python then installs no
+    KeyboardInterrupt handler): a Ctrl-C reaches the whole process group, and it is the
+    client's to stop the study and close the cluster, not the workers' to die printing
+    tracebacks.  Outside the main thread (a library call) signals are left as they are."""
+    import signal
+
+    try:
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def describe(c) -> dict:
+    """The scheduler's address and its workers (address -> name, threads)."""
+    info = c.scheduler_info()
+    return {"scheduler": info.get("address"), "dashboard": getattr(c, "dashboard_link", None),
+            "workers": {a: {"name": str(w.get("name")), "threads": w.get("nthreads")}
+                        for a, w in info.get("workers", {}).items()}}
+
+
+def stream(c, fn, items: dict, *, on_row, progress=None, extra=()):
+    """Run ``fn(item, *extra)`` for each ``items`` value (index -> item) on client ``c``; call
+    ``on_row(index, row)`` as each finishes.  ``extra`` arguments are scattered once.  A case
+    whose task fails (its worker lost more than the scheduler allows) is a row with an
+    error."""
+    from distributed import as_completed
+
+    if not items:
+        return
+    shared = [c.scatter(e, broadcast=True) for e in extra]
+    futures = {}
+    for i, item in items.items():
+        f = c.submit(fn, item, *shared, key=f"fishocp-case-{i}-{_digest(item)[:12]}",
+                     pure=False)
+        futures[f] = i
+    t0 = time.monotonic()
+    done = failed = 0
+    for f in as_completed(futures):
+        i = futures[f]
+        try:
+            row = f.result()
+        except Exception as exc:                  # noqa: BLE001 -- KilledWorker and the like
+            row = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
+        on_row(i, row)
+        done += 1
+        failed += row.get("status") in ("error", "failed")
+        if progress:
+            progress(done, len(items), failed, time.monotonic() - t0)
+
+
+def _digest(obj) -> str:
+    import pickle
+
+    try:
+        return hashlib.sha256(pickle.dumps(obj)).hexdigest()
+    except Exception:                             # noqa: BLE001
+        return hashlib.sha256(repr(obj).encode()).hexdigest()
+
+
+def progress_bar(label: str, stream_=None):
+    """A progress callback: cases done / total, failures, elapsed and the estimate left, on
+    one line of stderr (redrawn on a terminal)."""
+    out = stream_ or sys.stderr
+    tty = getattr(out, "isatty", lambda: False)()
+
+    def show(done, total, failed, elapsed):
+        left = elapsed / done * (total - done) if done else math.nan
+        line = (f"fishocp {label}: {done}/{total} cases done, {failed} failed, "
+                f"{_clock(elapsed)} elapsed, ~{_clock(left)} left")
+        if tty:
+            out.write("\r" + line + ("\n" if done == total else ""))
+        else:
+            out.write(line + "\n")
+        out.flush()
+    return show
+
+
+def _clock(s: float) -> str:
+    if not math.isfinite(s):
+        return "?"
+    s = int(round(s))
+    return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
+
+
+# ============================================================================ the folder
+class StudyFolder:
+    """A study's result folder, written as the cases finish (module docstring).
+
+    ``cases/NNNNN.json`` holds a case's values and row; the table (``<kind>.csv``) is
+    rewritten from them in case order after each; ``<kind>.json`` describes the study and its
+    fingerprint (the problem or plan, and the varied keys).  A folder holding a study with the
+    same fingerprint is resumed; a new or empty folder is started; anything else is refused
+    (a user's files are never replaced)."""
+
+    def __init__(self, target, kind: str, fingerprint: str, columns: tuple):
+        from .folders import check_target, is_result_dir
+
+        self.dir, self.kind, self.fingerprint = Path(target), kind, fingerprint
+        self.columns = columns
+        check_target(self.dir)
+        meta = self.dir / f"{kind}.json"
+        entries = list(self.dir.iterdir()) if self.dir.is_dir() else []
+        if entries:
+            try:
+                old = json.loads(meta.read_text(encoding="utf-8"))["fingerprint"]
+            except (OSError, ValueError, KeyError, TypeError):
+                old = None
+            if old != fingerprint:
+                what = ("a different " + kind) if old else (
+                    "another fishocp result" if is_result_dir(self.dir) else "other files")
+                raise ProblemError(self.dir, "--out", f"holds {what}; give a new folder (an "
+                                   f"interrupted {kind} is resumed only by the same command)")
+
+    def start(self, description: dict) -> dict:
+        """Create the folder (or take up the interrupted study in it); the rows already done
+        by case index."""
+        from .folders import MARKER
+        from ._version import __version__
+
+        (self.dir / "cases").mkdir(parents=True, exist_ok=True)
+        marker = self.dir / MARKER
+        if not marker.exists():
+            self._atomic(marker, json.dumps({"fishocp_version": __version__, "files": [
+                "cases", f"{self.kind}.csv", f"{self.kind}.json", f"{self.kind}.png"]},
+                indent=1) + "\n")
+        self.write_meta({**description, "status": "running"})
+        return self.done()
+
+    def done(self) -> dict:
+        rows = {}
+        for f in sorted((self.dir / "cases").glob("*.json")):
+            try:
+                rec = json.loads(f.read_text(encoding="utf-8"))
+                rows[int(rec["index"])] = rec
+            except (OSError, ValueError, KeyError, TypeError):
+                continue        # a case file cut short is run again
+        return rows
+
+    def record(self, index: int, values: dict, row: dict) -> None:
+        from .folders import to_jsonable
+
+        rec = to_jsonable({"index": index, "values": values, **row})
+        self._atomic(self.dir / "cases" / f"{index:05d}.json",
+                     json.dumps(rec, allow_nan=False) + "\n")
+
+    def write_table(self, keys: list[str], n_cases: int) -> list[dict]:
+        """Rewrite ``<kind>.csv`` from the case files: one row per finished case, in case
+        order; the varied values under their dotted keys, then :attr:`columns`."""
+        rows = [r for i, r in sorted(self.done().items()) if i < n_cases]
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(["case", *keys, *self.columns])
+        for r in rows:
+            w.writerow([r["index"], *(_cell(r["values"].get(k)) for k in keys),
+                        *(_cell(r.get(c)) for c in self.columns)])
+        self._atomic(self.dir / f"{self.kind}.csv", buf.getvalue())
+        return rows
+
+    def write_meta(self, meta: dict) -> None:
+        from .folders import to_jsonable
+
+        self._atomic(self.dir / f"{self.kind}.json", json.dumps(
+            to_jsonable({**meta, "fingerprint": self.fingerprint}), indent=2,
+            allow_nan=False) + "\n")
+
+    @staticmethod
+    def _atomic(path: Path, text: str) -> None:
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+
+
+def _cell(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return "" if not math.isfinite(v) else f"{v:.10g}"
+    if isinstance(v, str):
+        return " ".join(v.split())            # one line per row
+    return v
+
+
+def fingerprint(*parts) -> str:
+    from .folders import to_jsonable
+
+    text = json.dumps(to_jsonable(list(parts)), sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def versions() -> dict:
+    import casadi
+    import dask
+    import distributed
+    import scipy
+
+    from ._version import __version__
+    return {"fishocp": __version__, "casadi": casadi.__version__, "numpy": np.__version__,
+            "scipy": scipy.__version__, "dask": dask.__version__,
+            "distributed": distributed.__version__,
+            "python": sys.version.split()[0]}
+
+
+# ============================================================================ the studies
+@dataclass
+class StudyResult:
+    """A finished (or interrupted) study: ``status`` "complete" | "interrupted",
+    ``success``, ``message``, ``rows`` (a dict per case: ``values`` and the row's columns, in
+    case order), ``summary`` (what ``<kind>.json`` holds) and ``folder``."""
+
+    status: str
+    message: str
+    rows: list
+    summary: dict
+    folder: Path
+
+    @property
+    def success(self) -> bool:
+        return self.status == "complete"
+
+
+def sweep(problem, varies, *, out, scheduler: str | None = None, workers: int | None = None,
+          progress=None, plots: bool = True) -> StudyResult:
+    """`fishocp sweep`: solve every combination of the varied keys (``varies``: :class:`Vary`
+    or ``"KEY=VALUES"`` strings) on a Dask cluster and write sweep.csv, sweep.json and
+    sweep.png into ``out`` as the cases finish (an interrupted sweep is resumed by the same
+    call).  Bad input raises ProblemError before anything runs or is written."""
+    varies = [v if isinstance(v, Vary) else Vary.parse(v) for v in varies]
+    if not varies:
+        raise ProblemError(None, "--vary", "give at least one KEY=VALUES")
+    base, values, problems = sweep_cases(problem, varies)
+    keys = [v.key for v in varies]
+    folder = StudyFolder(out, "sweep", fingerprint(base.raw, str(base.file),
+                                                   [[v.key, list(v.values)] for v in varies]),
+                         SWEEP_COLUMNS)
+    desc = {"command": "sweep", "problem": base.name, "problem_file": str(base.file),
+            "tolerance_m": base.tolerance_m, "varied": {v.key: list(v.values) for v in varies},
+            "cases": len(values)}
+    return _run(folder, desc, keys, values, solve_case, dict(enumerate(problems)), (),
+                scheduler, workers, progress, plots, tolerance=base.tolerance_m)
+
+
+def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, out=None,
+           scheduler: str | None = None, workers: int | None = None, progress=None,
+           plots: bool = True) -> StudyResult:
+    """`fishocp robust`: a solve's servo frames re-simulated open loop with the fish's
+    parameters varied — on the grid of ``vary`` (``"fish.C_D=2.074,2.44"``), or at
+    ``samples`` points of a Latin hypercube over ``sample`` ranges (``"fish.C_D=1.8:2.6"``,
+    seeded by ``seed``); robust.csv, robust.json (worst case, fraction within tolerance, the
+    parameter that matters most) and robust.png (the fan of paths) in ``out`` (default
+    ``RESULT_DIR-robust``)."""
+    vary = [v if isinstance(v, Vary) else Vary.parse(v) for v in vary]
+    sample = [s if isinstance(s, Sample) else Sample.parse(s) for s in sample]
+    if bool(vary) == bool(sample):
+        raise ProblemError(None, "--vary", "give --vary KEY=VALUES or --sample KEY=LO:HI "
+                           "(with --samples N), not both, not neither")
+    plan = Plan.from_folder(result_dir)
+    values = grid(vary) if vary else latin_hypercube(sample, samples, seed)
+    keys = [v.key for v in vary] if vary else [s.key for s in sample]
+    fishes = robust_cases(plan, values)
+    out = Path(out) if out is not None else Path(f"{Path(result_dir)}-robust")
+    how = ({"grid": {v.key: list(v.values) for v in vary}} if vary else
+           {"latin_hypercube": {s.key: [s.lo, s.hi] for s in sample}, "samples": samples,
+            "seed": seed})
+    folder = StudyFolder(out, "robust", fingerprint(plan.source, plan.fish, plan.x0,
+                                                    plan.theta_deg, how), ROBUST_COLUMNS)
+    desc = {"command": "robust", "result": plan.source, "tolerance_m": plan.tolerance_m,
+            "fish": plan.fish, **how, "cases": len(values)}
+    return _run(folder, desc, keys, values, resimulate_case, dict(enumerate(fishes)), (plan,),
+                scheduler, workers, progress, plots, tolerance=plan.tolerance_m, plan=plan)
+
+
+def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, workers,
+         progress, plots, *, tolerance, plan=None) -> StudyResult:
+    done = folder.start(desc)
+    todo = {i: item for i, item in items.items() if i not in done}
+    t0 = time.monotonic()
+    # progress: True (a bar on stderr), a callable (done, total, failed, elapsed_s) or None
+    show = progress_bar(folder.kind) if progress is True else progress
+    if done and progress is True:
+        print(f"fishocp {folder.kind}: resuming {folder.dir}: {len(done)} of {len(values)} "
+              "cases already done", file=sys.stderr, flush=True)
+    status, where = "interrupted", {}
+    try:
+        with client(scheduler, workers) as c:
+            where = describe(c)
+            folder.write_meta({**desc, **where, "status": "running", "resumed": len(done)})
+
+            def on_row(i, row):
+                folder.record(i, values[i], row)
+                folder.write_table(keys, len(values))
+
+            bar = None if not show else (
+                lambda n, total, failed, el: show(n + len(done), len(values), failed, el))
+            stream(c, fn, todo, on_row=on_row, progress=bar, extra=extra)
+        status = "complete"
+    finally:
+        rows = folder.write_table(keys, len(values))
+        summary = {**desc, **where, "status": status, "resumed": len(done),
+                   "wall_time_s": time.monotonic() - t0, "versions": versions(),
+                   **_findings(folder.kind, keys, values, rows, tolerance)}
+        folder.write_meta(summary)
+    if plots and rows:
+        from . import plots as pl
+
+        fig = (pl.sweep_figure(keys, values, rows, tolerance) if folder.kind == "sweep" else
+               pl.robust_figure(keys, rows, plan))
+        pl.save(fig, folder.dir / f"{folder.kind}.png")
+    msg = _message(folder.kind, summary)
+    return StudyResult(status, msg, rows, summary, folder.dir)
+
+
+def _findings(kind, keys, values, rows, tolerance) -> dict:
+    """What a study found: counts by status; a sweep's boundary, a robustness study's worst
+    case, fraction within tolerance and the parameter that matters most."""
+    counts = {}
+    for r in rows:
+        counts[r["status"]] = counts.get(r["status"], 0) + 1
+    out = {"counts": counts, "finished": len(rows)}
+    if kind == "sweep":
+        out["boundary"] = _boundary(keys, rows)
+        return out
+    ok = [r for r in rows if r["status"] == "done"]
+    if ok:
+        worst = max(ok, key=lambda r: r["max_deviation_m"])
+        out["worst_case"] = {"values": worst["values"],
+                             "max_deviation_m": worst["max_deviation_m"]}
+        out["fraction_within_tolerance"] = sum(r["within_tolerance"] for r in ok) / len(ok)
+        out["matters_most"] = _matters_most(keys, ok)
+    return out
+
+
+def _boundary(keys, rows) -> list | None:
+    """For one key: the values where the verdict changes (feasible <-> not); for two keys:
+    for each value of the second, the smallest value of the first that is feasible (the
+    envelope, e.g. the smallest swimmable radius at each speed)."""
+    if len(keys) == 1:
+        vals = sorted(((r["values"][keys[0]], r["status"] == "feasible") for r in rows
+                       if r["status"] in ("feasible", "infeasible")),
+                      key=lambda p: p[0])
+        return [{"between": [a[0], b[0]], "feasible_at": a[0] if a[1] else b[0]}
+                for a, b in zip(vals, vals[1:]) if a[1] != b[1]]
+    if len(keys) == 2:
+        k1, k2 = keys
+        out = []
+        for v2 in sorted({r["values"][k2] for r in rows}, key=str):
+            feas = sorted(r["values"][k1] for r in rows
+                          if r["values"][k2] == v2 and r["status"] == "feasible")
+            out.append({k2: v2, f"smallest_feasible_{k1}": feas[0] if feas else None})
+        return out
+    return None
+
+
+#: a sampled parameter's values are grouped in this many quantile bins for its main effect
+EFFECT_BINS = 4
+
+
+def _matters_most(keys, rows) -> dict | None:
+    """The varied parameter that moves the largest deviation most: its *main effect*, the
+    spread (max - min) of the mean largest deviation over its values — each grid value, or
+    :data:`EFFECT_BINS` quantile bins of a sampled one — the other parameters averaged over."""
+    dev = np.array([r["max_deviation_m"] for r in rows], float)
+    effects = {}
+    for k in keys:
+        x = np.array([r["values"][k] for r in rows], float)
+        uniq = np.unique(x)
+        if len(uniq) < 2:
+            continue
+        if len(uniq) <= 2 * EFFECT_BINS:
+            groups = [dev[x == u] for u in uniq]
+        else:
+            edges = np.quantile(x, np.linspace(0, 1, EFFECT_BINS + 1))
+            idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, EFFECT_BINS - 1)
+            groups = [dev[idx == b] for b in range(EFFECT_BINS)]
+        means = [g.mean() for g in groups if len(g)]
+        effects[k] = float(max(means) - min(means))
+    if not effects:
+        return None
+    key = max(effects, key=effects.get)
+    return {"key": key, "main_effect_m": effects[key], "main_effects_m": effects}
+
+
+def _message(kind, s) -> str:
+    counts = ", ".join(f"{n} {k}" for k, n in sorted(s["counts"].items()))
+    head = f"{kind} {s['status']}: {s['finished']}/{s['cases']} cases ({counts or 'none'})"
+    if kind == "robust" and "worst_case" in s:
+        w = s["worst_case"]
+        shown = ", ".join(f"{k}={v:g}" for k, v in w["values"].items())
+        head += (f"; worst max deviation {w['max_deviation_m'] * 1e3:.3g} mm at {shown}; "
+                 f"{s['fraction_within_tolerance']:.0%} within tolerance "
+                 f"{s['tolerance_m'] * 1e3:.3g} mm")
+        if s.get("matters_most"):
+            m = s["matters_most"]
+            head += (f"; {m['key']} matters most (moves it by {m['main_effect_m'] * 1e3:.3g} "
+                     "mm)")
+    if kind == "sweep" and s.get("boundary"):
+        b = s["boundary"]
+        if b and "between" in b[0]:
+            head += "; the verdict changes between " + ", ".join(
+                f"{x['between'][0]:g} and {x['between'][1]:g}" for x in b)
+    return head

@@ -1,0 +1,206 @@
+"""Studies on a Dask cluster (fishocp sweep, fishocp robust): the same verdicts as one case at a
+time, rows that do not depend on the number of workers, resumption, and a scheduler and worker
+started from the `dask` command line as a user with a cluster would."""
+import csv
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+import fishocp
+from conftest import ROOT, paper_circle, write_problem
+from fishocp.studies import Vary
+from test_verdicts import independent_deviation
+
+BASE = "name: ring\n" + paper_circle(3, "method: {starts: 1}")
+#: a swimmable speed and one the fish cannot reach (its top speed is ~0.04 m/s)
+SPEEDS = "path.speed=0.02,0.08"
+VOLATILE = ("worker", "time_s")
+
+
+def rows(folder, name="sweep"):
+    with open(folder / f"{name}.csv", newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def stable(rs):
+    return [{k: v for k, v in r.items() if k not in VOLATILE} for r in rs]
+
+
+def test_values_of_a_varied_key():
+    assert Vary.parse("path.radius=0.2:0.6:5").values == (0.2, 0.3, 0.4, 0.5, 0.6)
+    assert Vary.parse("path.radius=0.05:0.55:11").values[2] == 0.15
+    assert Vary.parse("tail.law.amplitude_deg=free,10").values == ("free", 10)
+    for bad in ("path.radius", "path.radius=", "=1,2", "path.radius=1:2:x", "path.radius=1,1",
+                "path..radius=1"):
+        with pytest.raises(fishocp.ProblemError, match="--vary"):
+            Vary.parse(bad)
+
+
+@pytest.mark.parametrize("vary, key, words", [
+    ("path.radus=0.2", "path.radus", "did you mean 'radius'"),
+    ("path.radius=-1,0.2", "path.radius", "must be > 0"),
+])
+def test_every_case_is_validated_before_anything_runs(tmp_path, run_cli, vary, key, words):
+    f = write_problem(tmp_path, BASE)
+    out = tmp_path / "sweep"
+    code, _, err = run_cli("sweep", f, "--vary", vary, "--out", out)
+    line = err.strip()
+    assert code == 2 and "\n" not in line and key in line and words in line
+    assert "Traceback" not in err and not out.exists()
+
+
+def test_a_sweep_gives_the_verdicts_of_one_case_at_a_time(tmp_path):
+    """Two local workers; each row's verdict and deviation are those of fishocp.solve run
+    in this process on the same case (as `fishocp check` runs it); the figure is drawn."""
+    f = write_problem(tmp_path, BASE)
+    r = fishocp.sweep(f, [SPEEDS], out=tmp_path / "two", workers=2)
+    assert r.success and r.summary["cases"] == 2 and len(r.summary["workers"]) == 2
+    got = rows(tmp_path / "two")
+    assert [g["path.speed"] for g in got] == ["0.02", "0.08"]
+    for g, speed in zip(got, (0.02, 0.08)):
+        one = fishocp.solve(fishocp.load_problem({**_doc(f), "path": {
+            "type": "circle", "radius": 0.3413, "speed": speed}}), crosscheck=False)
+        assert g["status"] == one.status
+        assert float(g["max_deviation_m"]) == pytest.approx(one.max_deviation_m, rel=1e-9)
+        assert g["worker"] in {w["name"] for w in r.summary["workers"].values()}
+    assert [g["status"] for g in got] == ["feasible", "infeasible"]
+    assert (tmp_path / "two" / "sweep.png").stat().st_size > 10_000
+    # the rows do not depend on the number of workers
+    one_worker = fishocp.sweep(f, [SPEEDS], out=tmp_path / "one", workers=1, plots=False)
+    assert stable(rows(tmp_path / "one")) == stable(got) and one_worker.success
+
+
+def _doc(f):
+    import yaml
+    return yaml.safe_load(f.read_text())
+
+
+def test_an_interrupted_sweep_is_resumed_by_the_same_command(tmp_path):
+    """What finished is kept and not run again; another sweep or a user's folder is never
+    written into."""
+    f = write_problem(tmp_path, BASE)
+    out = tmp_path / "s"
+    fishocp.sweep(f, ["path.radius=0.3,0.4"], out=out, workers=1, plots=False)
+    before = rows(out)
+    (out / "cases" / "00001.json").unlink()           # as if cut before its row arrived
+    seen = []
+    r = fishocp.sweep(f, ["path.radius=0.3,0.4"], out=out, workers=1, plots=False,
+                      progress=lambda *a: seen.append(a))
+    assert r.summary["resumed"] == 1 and len(seen) == 1 and seen[0][:2] == (2, 2)
+    assert stable(rows(out)) == stable(before)
+    kept = (out / "cases" / "00000.json").read_bytes()
+    with pytest.raises(fishocp.ProblemError, match="holds a different sweep"):
+        fishocp.sweep(f, ["path.radius=0.3,0.5"], out=out, workers=1)
+    assert (out / "cases" / "00000.json").read_bytes() == kept
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    with pytest.raises(fishocp.ProblemError, match="not a fishocp result"):
+        fishocp.sweep(f, ["path.radius=0.3"], out=mine, workers=1)
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+
+
+def test_ctrl_c_keeps_the_finished_cases_and_the_same_command_resumes(tmp_path):
+    """SIGINT to the whole process group (as Ctrl-C in a terminal) once a case has finished:
+    exit 130, one line, no worker tracebacks, the finished case kept; the same command then
+    runs only the others."""
+    import signal
+
+    f = write_problem(tmp_path, BASE)
+    out = tmp_path / "s"
+    cmd = [sys.executable, "-m", "fishocp", "sweep", str(f), "--vary",
+           "path.radius=0.2,0.25,0.3,0.35,0.4,0.45", "--workers", "1", "--out", str(out),
+           "--no-plots"]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    for _ in range(1200):
+        if (out / "cases" / "00000.json").exists() or p.poll() is not None:
+            break
+        time.sleep(0.05)
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130, err
+    assert "Traceback" not in err and "the same command resumes" in err
+    kept = sorted(q.name for q in (out / "cases").iterdir())
+    assert "00000.json" in kept and len(kept) < 6
+    assert json.loads((out / "sweep.json").read_text())["status"] == "interrupted"
+    first = (out / "cases" / "00000.json").read_bytes()
+    run = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert f"{len(kept)} of 6 cases already done" in run.stderr
+    assert (out / "cases" / "00000.json").read_bytes() == first     # not run again
+    assert [r["case"] for r in rows(out)] == [str(i) for i in range(6)]
+
+
+def test_a_sweep_on_a_scheduler_and_worker_started_from_the_dask_command_line(tmp_path):
+    """`dask scheduler` and `dask worker` as separate processes on 127.0.0.1; `fishocp sweep
+    --scheduler ADDRESS` runs there, the worker named in each row."""
+    f = write_problem(tmp_path, BASE)
+    dask = shutil.which("dask", path=os.path.dirname(sys.executable))
+    assert dask, "the dask command line is installed with distributed"
+    sched_file = tmp_path / "scheduler.json"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", "0",
+                               "--no-dashboard", "--scheduler-file", str(sched_file)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)]
+    try:
+        for _ in range(300):
+            if sched_file.exists() and sched_file.stat().st_size:
+                break
+            time.sleep(0.1)
+        address = json.loads(sched_file.read_text())["address"]
+        procs.append(subprocess.Popen([dask, "worker", address, "--nthreads", "1",
+                                       "--nworkers", "1", "--name", "tank-pc",
+                                       "--no-dashboard"], cwd=tmp_path,
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      env=env))
+        cmd = [sys.executable, "-m", "fishocp", "sweep", str(f), "--vary", SPEEDS, "--out",
+               str(tmp_path / "cluster"), "--scheduler", address, "--no-plots"]
+        run = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, env=env,
+                             timeout=600)
+        assert run.returncode == 0, run.stderr
+        got = rows(tmp_path / "cluster")
+        assert [g["status"] for g in got] == ["feasible", "infeasible"]
+        assert {g["worker"] for g in got} == {"tank-pc"}
+        meta = json.loads((tmp_path / "cluster" / "sweep.json").read_text())
+        assert meta["scheduler"] == address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+            p.wait(timeout=30)
+
+
+def test_robust_reports_the_deviation_an_independent_resimulation_gives(tmp_path):
+    """The circle plan's servo frames with the paper's identified C_D = 2.074 and the CFD
+    2.44: robust.csv's deviations are those of DOP853 on the written servo.csv (sampled at
+    1 kHz instead of 100 Hz: < 10 µm apart, see test_verdicts)."""
+    f = write_problem(tmp_path, "name: ring\n" + paper_circle(8, "method: {starts: 1}"))
+    res = tmp_path / "plan"
+    fishocp.write_results(fishocp.solve(f, crosscheck=False), res, plots=False)
+    r = fishocp.robust(res, vary=["fish.C_D=2.074,2.44"], workers=2)
+    assert r.success and r.folder == tmp_path / "plan-robust"
+    got = rows(r.folder, "robust")
+    for g in got:
+        cd = float(g["fish.C_D"])
+        ref = independent_deviation(res, f, fish={"C_D": cd})
+        assert float(g["max_deviation_m"]) == pytest.approx(ref, rel=1e-3, abs=1e-5)
+    s = r.summary
+    assert s["matters_most"]["key"] == "fish.C_D"
+    assert s["worst_case"]["max_deviation_m"] == pytest.approx(max(float(g["max_deviation_m"])
+                                                                  for g in got), rel=1e-9)
+    assert (r.folder / "robust.png").is_file()
+    with pytest.raises(fishocp.ProblemError, match="fish"):
+        fishocp.robust(res, vary=["path.radius=0.2"], out=tmp_path / "x")
+    with pytest.raises(fishocp.ProblemError, match="C_D"):
+        fishocp.robust(res, vary=["fish.C_D=-1"], out=tmp_path / "x")
+    lhs = fishocp.robust(res, sample=["fish.C_D=2.0:2.6"], samples=5, seed=3,
+                         out=tmp_path / "lhs", workers=1, plots=False)
+    c = sorted(float(g["fish.C_D"]) for g in rows(lhs.folder, "robust"))
+    assert len(c) == 5 and 2.0 <= c[0] and c[-1] <= 2.6
+    assert len({int((x - 2.0) / 0.12) for x in c}) == 5        # one per stratum of the LHS
