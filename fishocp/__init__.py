@@ -30,7 +30,7 @@ ARCHITECTURE = (
     ("numerics", "direct dynamics, steady-state analysis, the servo", ("simulate", "analysis",
                                                                        "servo")),
     ("methods", "the closed-form inverse (23)-(29), the certificate, the collocation NLP and "
-     "its guesses", ("inverse", "certificate", "ocp", "guess")),
+     "its guesses, identification", ("inverse", "certificate", "ocp", "guess", "identify")),
     ("study", "the feasibility search: grids, refinement, starts, verdict", ("feasibility",)),
     ("input", "problem files: YAML, validation", ("problem",)),
     ("output", "result objects, servo export, reports", ("results", "export", "report")),
@@ -44,14 +44,16 @@ ARCHITECTURE = (
 
 # the submodules named like API functions are imported first, so that the names below are the
 # functions (importing a submodule binds its name in the package)
-from . import inverse as _inverse_module, simulate as _simulate_module  # noqa: E402,F401
+from . import identify as _identify_module, inverse as _inverse_module  # noqa: E402,F401
+from . import simulate as _simulate_module  # noqa: E402,F401
 from .api import (InverseResult, SimulationResult, SolveResult, ServoFrames,  # noqa: E402
                   export_servo, keys, load_problem, plot, servo_frames, solve, write_report,
                   write_results)
-from .api import inverse, simulate  # noqa: E402
+from .api import identify, inverse, simulate, write_identification  # noqa: E402
 from .errors import ProblemError  # noqa: E402
 from .studies import robust, sweep  # noqa: E402
 
 __all__ = ["load_problem", "solve", "simulate", "inverse", "servo_frames", "write_results",
-           "plot", "export_servo", "write_report", "keys", "sweep", "robust", "SolveResult", "SimulationResult", "InverseResult", "ServoFrames",
+           "plot", "export_servo", "write_report", "keys", "sweep", "robust", "identify",
+           "write_identification", "SolveResult", "SimulationResult", "InverseResult", "ServoFrames",
            "ProblemError", "__version__"]

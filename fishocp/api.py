@@ -172,3 +172,78 @@ def keys() -> str:
     from .problem import schema_markdown
 
     return schema_markdown()
+
+
+def identify(track, *, estimate, tail=None, problem=None, fish=None):
+    """Estimate fish parameters from a tracked run (:mod:`fishocp.identify`): ``track`` a CSV
+    ``t,X,Y`` path (or a :class:`fishocp.identify.Track`), the commanded tail either ``tail``
+    (a servo CSV ``t,theta_deg``, as servo.csv, or a TailLaw) or ``problem`` (its fixed
+    ``tail.law``); ``estimate`` the FishParams names (e.g. ["C_D"]); ``fish`` the starting
+    and fixed values (a FishParams, a dict, or a YAML file with a ``fish:`` block; default the
+    problem's fish, else Table I).  Returns an Identification (status "identified" |
+    "not_identifiable" | "failed"); bad input raises ProblemError before any fitting."""
+    from .identify import Track, check_names
+    from .identify import identify as fit
+    from .params import FishParams
+
+    tr = track if isinstance(track, Track) else Track.read(track)
+    names = check_names([estimate] if isinstance(estimate, str) else list(estimate),
+                            tr.source)
+    if (tail is None) == (problem is None):
+        raise ProblemError(tr.source, "--tail", "give the commanded tail: --tail TAIL.csv or "
+                           "--problem PROBLEM.yaml (one of them)")
+    base = None
+    if problem is not None:
+        prob = load_problem(problem)
+        law, base = prob.fixed_law(), prob.fish
+    elif hasattr(tail, "theta_ddot"):
+        law = tail
+    else:
+        law = _servo_file_law(Path(tail))
+    if fish is not None:
+        base = fish if isinstance(fish, FishParams) else _fish_from(fish)
+    return fit(tr, law, base or FishParams(), names)
+
+
+def _servo_file_law(path: Path):
+    """The profile a servo executes through a ``t,theta_deg`` file (servo.csv)."""
+    from .csvio import read_table
+    from .servo import servo_law
+
+    cols = read_table(path, key="--tail", problem_file=path, required=("t", "theta_deg"),
+                      optional=("pulse_us",), min_rows=4)
+    return servo_law(cols["t"], np.radians(cols["theta_deg"]))
+
+
+def _fish_from(source):
+    """Fish parameters from a dict of fields or a YAML file holding a ``fish:`` block (or
+    the fields themselves), validated as a problem file's ``fish:`` is."""
+    from .problem import parse_problem, problem_from_document
+
+    if isinstance(source, dict):
+        block = source.get("fish", source)
+        return problem_from_document({"horizon_s": 1.0, "fish": block}, Path("<fish>")).fish
+    path = Path(source)
+    if not path.is_file():
+        raise ProblemError(path, "--fish", "file not found")
+    import yaml
+    from .problem import _Loader
+    try:
+        doc = yaml.load(path.read_text(encoding="utf-8"), Loader=_Loader)
+    except (yaml.YAMLError, OSError, UnicodeDecodeError) as exc:
+        raise ProblemError(path, "", f"not a readable YAML file ({str(exc).splitlines()[0]})") \
+            from None
+    if not isinstance(doc, dict):
+        raise ProblemError(path, "fish", "must be a mapping with a fish: block")
+    text = yaml.safe_dump({"horizon_s": 1.0, "fish": doc.get("fish", doc)})
+    return parse_problem(text, path).fish
+
+
+def write_identification(ident, folder, *, track=None, plots: bool = True) -> Path:
+    """Write an Identification as `fishocp identify` does: identify.json, identified.yaml (a
+    ``fish:`` block to paste into a problem) and identify.png, atomically."""
+    from . import runs
+
+    folder = Path(folder)
+    runs.write_identification(ident, folder, track=track, plots=plots)
+    return folder

@@ -1,5 +1,5 @@
 """Command line: ``fishocp simulate | inverse | solve | check | export | report | keys | sweep |
-robust``.
+robust | identify``.
 
 Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``), 2 bad input,
 3 undecided (solver did not converge), 4 the result could not be written, 130 interrupted
@@ -122,6 +122,26 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default 16)")
     p.add_argument("--seed", type=int, default=0, help="its seed (default 0)")
     _add_study(p, "RESULT_DIR-robust/")
+    p = sub.add_parser("identify", help="estimate fish parameters from a tracked run",
+                       description="Fit the model to a tracked centre-of-mass path (output-error "
+                       "least squares, collocation + Ipopt): the --estimate parameters and the "
+                       "unknown initial state; write identify.json (estimates, std, 95 % "
+                       "intervals, correlations, residual), identified.yaml (a fish: block) and "
+                       "identify.png. Exit 0 identified, 1 not identifiable from this track, "
+                       "3 the fit failed.")
+    p.add_argument("track", type=Path, help="CSV t,X,Y [s, m] as a tracker writes it")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--tail", type=Path, help="the commanded tail: CSV t,theta_deg "
+                     "(a servo.csv)")
+    src.add_argument("--problem", type=Path, help="the commanded tail: this problem's tail.law "
+                     "(and its fish as the starting values)")
+    p.add_argument("--estimate", required=True, metavar="KEYS",
+                   help="fish parameters to estimate, comma-separated (e.g. C_D or C_D,K_D)")
+    p.add_argument("--fish", type=Path, default=None, help="YAML with a fish: block: the "
+                   "starting and fixed values (default the problem's fish, else Table I)")
+    p.add_argument("--out", type=Path, default=None, help="result folder (default "
+                   "results/<track name>-identify/)")
+    p.add_argument("--no-plots", action="store_true", help="write no figure")
     sub.add_parser("keys", help="print the problem-file reference (Markdown)",
                    description="Print every key of the problem format as a Markdown table.")
     return ap
@@ -186,6 +206,17 @@ def _dispatch(args, supervise: bool = False) -> int:
 
     if args.command in ("sweep", "robust"):
         return _study(args)
+    if args.command == "identify":
+        out = args.out or Path("results") / f"{args.track.stem}-identify"
+        check_target(out)
+        from .identify import Track
+        track = Track.read(args.track)
+        ident = api.identify(track, estimate=args.estimate.split(","), tail=args.tail,
+                             problem=args.problem, fish=args.fish)
+        api.write_identification(ident, out, track=track, plots=not args.no_plots)
+        print(f"{args.track.name}: {ident.message} -> {out}")
+        return {"identified": EXIT_OK, "not_identifiable": EXIT_INFEASIBLE}.get(
+            ident.status, EXIT_UNDECIDED)
 
     problem = api.load_problem(args.problem)
     out = getattr(args, "out", None) or problem.results_dir(

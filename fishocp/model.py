@@ -84,11 +84,12 @@ class FishModel:
         """Angle of attack β = atan2(v_cy, v_cx) (3), half-angle form [rad]."""
         return 2.0 * ca.atan(vy / (self._norm_v(vx, vy) + vx))
 
-    def _hydro(self, vx, vy, w):
+    def _hydro(self, vx, vy, w, k: Coefficients | None = None):
         """Drag/lift/moment terms of (13)-(15) without the tail: returns
         (a_x, a_y, a_w) such that m1 v̇cx = a_x - c3 θ̈ sinθ, m2 v̇cy = a_y + c3 θ̈ cosθ and
-        ω̇ = a_w - c5 θ̈ cosθ - c6 θ̈, eqs (3), (4), (13)-(15)."""
-        k = self.coef
+        ω̇ = a_w - c5 θ̈ cosθ - c6 θ̈, eqs (3), (4), (13)-(15); ``k`` the coefficients
+        (default this model's)."""
+        k = self.coef if k is None else k
         n = self._norm_v(vx, vy)
         beta = self._beta(vx, vy)
         a_x = k.m2 * vy * w - k.c1 * vx * n + k.c2 * vy * n * beta
@@ -111,21 +112,43 @@ class FishModel:
         }
 
     # ---------------------------------------------------------------- direct dynamics
-    @cached_property
-    def f(self) -> ca.Function:
-        """ẋ = f(x, θ, θ̈): eqs (13)-(15) for the body velocities and (16) for the position."""
-        s = self._sym
-        x, th, thdd = s["x"], s["theta"], s["theta_ddot"]
+    def _rhs(self, x, th, thdd, k: Coefficients):
+        """ẋ for the coefficients ``k``: eqs (13)-(15) for the body velocities and (16) for
+        the position."""
         psi, vx, vy, w = x[2], x[3], x[4], x[5]
-        k = self.coef
-        a_x, a_y, a_w = self._hydro(vx, vy, w)
+        a_x, a_y, a_w = self._hydro(vx, vy, w, k)
         vx_dot = (a_x - k.c3 * thdd * ca.sin(th)) / k.m1                       # (13)
         vy_dot = (a_y + k.c3 * thdd * ca.cos(th)) / k.m2                       # (14)
         w_dot = a_w - k.c5 * thdd * ca.cos(th) - k.c6 * thdd                   # (15)
         X_dot = ca.cos(psi) * vx - ca.sin(psi) * vy                            # (16)
         Y_dot = ca.sin(psi) * vx + ca.cos(psi) * vy
-        xdot = ca.vertcat(X_dot, Y_dot, w, vx_dot, vy_dot, w_dot)
+        return ca.vertcat(X_dot, Y_dot, w, vx_dot, vy_dot, w_dot)
+
+    @cached_property
+    def f(self) -> ca.Function:
+        """ẋ = f(x, θ, θ̈): eqs (13)-(15) for the body velocities and (16) for the position."""
+        s = self._sym
+        x, th, thdd = s["x"], s["theta"], s["theta_ddot"]
+        xdot = self._rhs(x, th, thdd, self.coef)
         return ca.Function("f", [x, th, thdd], [xdot], ["x", "theta", "theta_ddot"], ["xdot"])
+
+    def f_with(self, names) -> ca.Function:
+        """ẋ = f(x, θ, θ̈, p): the same equations with the fish parameters ``names`` (fields
+        of :class:`~fishocp.params.FishParams`) as the symbolic input ``p`` and the others at
+        this model's values — for identification; the coefficients (30)-(38) are computed from
+        them as always."""
+        import dataclasses
+        import types
+
+        names = list(names)
+        p = ca.SX.sym("p", len(names))
+        values = {f.name: getattr(self.params, f.name) for f in dataclasses.fields(self.params)}
+        values.update({n: p[i] for i, n in enumerate(names)})
+        k = Coefficients.from_params(types.SimpleNamespace(**values))
+        s = self._sym
+        xdot = self._rhs(s["x"], s["theta"], s["theta_ddot"], k)
+        return ca.Function("f_p", [s["x"], s["theta"], s["theta_ddot"], p], [xdot],
+                           ["x", "theta", "theta_ddot", "p"], ["xdot"])
 
     @cached_property
     def path_derivs(self) -> ca.Function:

@@ -338,3 +338,28 @@ def robust_figure(keys, rows, plan):
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
     return fig
+
+
+def identify_figure(ident, track):
+    """Tracked and fitted centre-of-mass paths, and the residual (fitted - tracked) over
+    time."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
+    a.plot(track.X, track.Y, ".", ms=2.5, color="0.55", label="tracked")
+    a.plot(ident.fitted[:, 0], ident.fitted[:, 1], "-", color="tab:blue", lw=1.2,
+           label="fitted model")
+    a.plot(track.X[0], track.Y[0], "o", mfc="none", color="k", label="first sample")
+    a.set_aspect("equal", adjustable="datalim")
+    a.set_xlabel("X [m]")
+    a.set_ylabel("Y [m]")
+    shown = ", ".join(f"{n} = {ident.values[n]:.4g}" for n in ident.names)
+    a.set_title(f"Tracked and fitted path ({shown})")
+    a.legend(fontsize=8, loc="best")
+    a.grid(alpha=0.3)
+    b.plot(ident.t, 1e3 * ident.residual[:, 0], lw=0.8, label="X")
+    b.plot(ident.t, 1e3 * ident.residual[:, 1], lw=0.8, label="Y")
+    b.set_xlabel("t [s]")
+    b.set_ylabel("fitted - tracked [mm]")
+    b.set_title(f"Residual, RMS {ident.residual_rms_m * 1e3:.3g} mm")
+    b.legend(fontsize=8)
+    b.grid(alpha=0.3)
+    return fig

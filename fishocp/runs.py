@@ -190,3 +190,28 @@ def write_solution(result, out: Path, *, plots: bool = True) -> dict | None:
                                     formats=e["format"], calibration=e["calibration"],
                                     clip=e["clip"], strict=False, certificate=result.certificate)
     return meta
+
+
+def write_identification(ident, out: Path, *, track=None, plots: bool = True) -> None:
+    """`fishocp identify`'s folder: identify.json, identified.yaml, identify.png."""
+    import yaml
+
+    from ._version import __version__
+
+    summary = {"fishocp_version": __version__, "command": "identify",
+               "track": None if track is None else track.source, **ident.to_summary()}
+    if ident.fish is not None:
+        summary["fish"] = ident.fish.as_dict()
+    with staged_dir(out) as tmp:
+        write_json(tmp / "identify.json", summary)
+        if ident.fish is not None and ident.success:
+            head = "".join(f"# {n} = {ident.values[n]:.6g} (95 %: {a:.6g} ... {b:.6g})\n"
+                           for n, (a, b) in ident.ci95.items())
+            (tmp / "identified.yaml").write_text(
+                f"# identified by fishocp identify from {summary['track']} ({ident.status})\n"
+                + head + yaml.safe_dump({"fish": ident.fish.as_dict()}, sort_keys=False),
+                encoding="utf-8")
+        if plots and ident.fitted is not None and track is not None:
+            from . import plots as pl
+
+            pl.save(pl.identify_figure(ident, track), tmp / "identify.png")

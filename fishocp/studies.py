@@ -510,6 +510,14 @@ class StudyFolder:
         self.write_meta({**description, "status": "running"})
         return self.done()
 
+    def previous_wall_time(self) -> float:
+        """The wall time [s] of the earlier runs of this study (0 for a new one)."""
+        try:
+            meta = json.loads((self.dir / f"{self.kind}.json").read_text(encoding="utf-8"))
+            return float(meta.get("wall_time_total_s", meta.get("wall_time_s", 0.0)))
+        except (OSError, ValueError, TypeError, AttributeError):
+            return 0.0
+
     def done(self) -> dict:
         rows = {}
         for f in sorted((self.dir / "cases").glob("*.json")):
@@ -655,6 +663,7 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
 
 def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, workers,
          progress, plots, *, tolerance, plan=None) -> StudyResult:
+    before = folder.previous_wall_time()
     done = folder.start(desc)
     todo = {i: item for i, item in items.items() if i not in done}
     t0 = time.monotonic()
@@ -680,7 +689,8 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
     finally:
         rows = folder.write_table(keys, len(values))
         summary = {**desc, **where, "status": status, "resumed": len(done),
-                   "wall_time_s": time.monotonic() - t0, "versions": versions(),
+                   "wall_time_s": time.monotonic() - t0,
+                   "wall_time_total_s": before + time.monotonic() - t0, "versions": versions(),
                    **_findings(folder.kind, keys, values, rows, tolerance)}
         folder.write_meta(summary)
     if plots and rows:

@@ -1,0 +1,414 @@
+"""Identification of the fish from a tracked run: output-error least squares.
+
+The paper identified the drag coefficient from the tracked centre-of-mass path of its fish
+(C_D 2.44 from CFD, 2.074 identified; Fig. 3).  Here: given the tracked positions (t_i, X_i,
+Y_i), the tail profile that was commanded θ(t) and the fish parameters ``names`` to estimate
+(the others fixed), find the parameters p and the unknown state x0 at the first sample that
+minimise
+
+    Σ_i (X(t_i; p, x0) - X_i)² + (Y(t_i; p, x0) - Y_i)²,
+
+X, Y the centre of mass of the direct model (13)-(16) driven by θ(t).  The model is the same
+symbolic one (:meth:`fishocp.model.FishModel.f_with`), transcribed by orthogonal collocation on
+the track's own sample times (intervals longer than :data:`MAX_INTERVAL_S` split), and solved by
+Ipopt; θ and θ̈ at the collocation points are the commanded law's.
+
+Uncertainty: the Gauss-Newton covariance at the optimum, σ² (JᵀJ)⁻¹ with σ² the residual
+variance (RSS / (2n - n_θ)) and J the sensitivities of the residuals to (p, x0), computed by
+central differences of a second, independent evaluation — CVODES re-simulating the fitted
+motion (:func:`fishocp.simulate.simulate`).  That re-simulation is also the check that the fit
+is a motion of the model: its residual RMS must agree with the collocation's.  The interval is
+linearised: ``value ± 1.96 std``.  Two parameters whose estimates correlate beyond
+:data:`CORRELATION_LIMIT`, or a Fisher matrix whose condition number (of its correlation form)
+exceeds :data:`CONDITION_LIMIT`, cannot be told apart from the data: the result says so
+(status "not_identifiable") and names the flat direction.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from .collocation import Collocation
+from .errors import ProblemError
+from .model import NX, STATE_NAMES, FishModel
+from .params import FishParams
+
+#: the longest collocation interval [s]; a track sampled more sparsely (or with gaps) has its
+#: intervals split (30 Hz video: 33 ms intervals, degree 3: a quadrature error far below 1 mm)
+MAX_INTERVAL_S = 0.04
+#: fewest track samples: a fit of n_θ unknowns needs many more residuals than unknowns
+MIN_SAMPLES = 20
+#: bounds of a positive parameter: its starting value divided / multiplied by this factor
+RANGE_FACTOR = 20.0
+#: bounds of an added-mass ratio
+ADDED_MASS_RANGE = (0.0, 5.0)
+#: two estimates correlated beyond this cannot be told apart
+CORRELATION_LIMIT = 0.95
+#: condition number of the Fisher matrix in correlation form beyond which the fit is flat
+CONDITION_LIMIT = 1e8
+#: Ipopt for the fit
+IPOPT = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 500, "print_level": 0, "sb": "yes",
+         "mu_strategy": "adaptive"}
+#: central-difference steps of the sensitivities: a relative step for the parameters, and
+#: absolute steps for x0 [m, m, rad, m/s, m/s, rad/s]
+REL_STEP = 1e-4
+X0_STEPS = np.array([1e-4, 1e-4, 1e-4, 1e-5, 1e-5, 1e-4])
+#: scales of the states in the NLP [m, m, rad, m/s, m/s, rad/s] and of the residuals [m]
+STATE_SCALE = np.array([0.1, 0.1, 1.0, 0.02, 0.02, 1.0])
+RESIDUAL_SCALE = 1e-3
+#: physical bounds of the states in the fit [m, m, rad, m/s, m/s, rad/s] (those of a problem
+#: file's initial_state): without them a stiff transient in the first interval (a yaw rate of
+#: hundreds of rad/s damped by K_D) can absorb the initial state
+STATE_BOUNDS = np.array([math.inf, math.inf, math.inf, 1.0, 1.0, 20.0])
+#: smoothing of |v_c| [m/s] and |ω_z| [rad/s] in the fit and its re-simulation (the model's
+#: surrogates (3)-(4), section on numerical traps): a fish starting from rest has v = 0, where
+#: the unsmoothed norm's derivatives are unbounded; the bias is below (eps/|v|)² / 2 = 1e-6 at
+#: 1 cm/s
+EPS_V = 1e-5
+EPS_W = 1e-4
+
+
+def estimable() -> list[str]:
+    """The fish parameters that may be estimated: every field of FishParams."""
+    return [f.name for f in dataclasses.fields(FishParams)]
+
+
+@dataclass
+class Track:
+    """A tracked centre-of-mass path: ``t`` [s] (the commanded tail's clock), ``X``, ``Y``
+    [m]; ``source`` names it."""
+
+    t: np.ndarray
+    X: np.ndarray
+    Y: np.ndarray
+    source: str = "<track>"
+
+    @classmethod
+    def read(cls, path) -> "Track":
+        """A CSV ``t,X,Y`` as a tracker writes it (any rate, gaps allowed; ``#`` comments);
+        NaN, repeated or decreasing t and too few rows are ProblemErrors naming the row."""
+        from .csvio import read_table
+
+        path = Path(path)
+        cols = read_table(path, key="TRACK", problem_file=path, required=("t", "X", "Y"),
+                          min_rows=MIN_SAMPLES)
+        return cls(cols["t"], cols["X"], cols["Y"], str(path))
+
+
+@dataclass
+class Identification:
+    """What :func:`identify` found.  ``status``: "identified", "not_identifiable" (the
+    estimates are reported with the reason), or "failed" (Ipopt did not converge, or the fit
+    is not a motion of the model: no estimate is a result).  Estimates, their standard
+    deviations and 95 % intervals by name (SI units); ``correlation`` the estimates'
+    correlation matrix (order ``names``); ``x0`` the estimated state at the first sample
+    [X, Y, ψ, v_cx, v_cy, ω_z]; ``fish`` the whole parameter set with the estimates in."""
+
+    status: str
+    message: str
+    names: list
+    values: dict = field(default_factory=dict)
+    std: dict = field(default_factory=dict)
+    ci95: dict = field(default_factory=dict)
+    correlation: np.ndarray | None = None
+    x0: np.ndarray | None = None
+    x0_std: np.ndarray | None = None
+    residual_rms_m: float = math.nan
+    resimulated_rms_m: float = math.nan
+    iterations: int = 0
+    solver_status: str = ""
+    fish: FishParams | None = None
+    t: np.ndarray | None = None
+    fitted: np.ndarray | None = None           # (n, 2): X, Y of the fit at the track times
+    residual: np.ndarray | None = None         # (n, 2) fitted - tracked [m]
+    at_bounds: list = field(default_factory=list)
+    flat_direction: dict | None = None
+
+    @property
+    def success(self) -> bool:
+        return self.status != "failed"
+
+    def to_summary(self) -> dict:
+        est = {n: {"value": self.values[n], "std": self.std.get(n),
+                   "ci95": self.ci95.get(n), "unit": _unit(n)} for n in self.values}
+        return {
+            "status": self.status, "message": self.message, "estimates": est,
+            "correlation": {"names": self.names,
+                            "matrix": None if self.correlation is None
+                            else self.correlation.tolist()},
+            "covariance_method": "Gauss-Newton at the optimum, scaled by the residual "
+                                 "variance; sensitivities by central differences of the CVODES "
+                                 "re-simulation; ci95 = value +- 1.96 std (linearised)",
+            "initial_state": None if self.x0 is None else dict(zip(
+                [f"{n}_{u}" for n, u in zip(STATE_NAMES, ("m", "m", "rad", "m_s", "m_s",
+                                                          "rad_s"))], self.x0.tolist())),
+            "initial_state_std": None if self.x0_std is None else self.x0_std.tolist(),
+            "residual_rms_m": self.residual_rms_m,
+            "resimulated_residual_rms_m": self.resimulated_rms_m,
+            "at_bounds": self.at_bounds, "flat_direction": self.flat_direction,
+            "solver": {"status": self.solver_status, "iterations": self.iterations},
+            "samples": None if self.t is None else len(self.t),
+        }
+
+
+def _unit(name: str) -> str:
+    for f in dataclasses.fields(FishParams):
+        if f.name == name:
+            return f.metadata["unit"]
+    return ""
+
+
+def check_names(names, where=None) -> list[str]:
+    names = [n.strip() for n in names if n.strip()]
+    ok = estimable()
+    if not names:
+        raise ProblemError(where, "--estimate", f"give one or more of {', '.join(ok)}")
+    for n in names:
+        if n not in ok:
+            import difflib
+            close = difflib.get_close_matches(n, ok, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else ""
+            raise ProblemError(where, "--estimate", f"{n!r} is not a fish parameter{hint}; "
+                               f"allowed: {', '.join(ok)}")
+    if len(set(names)) != len(names):
+        raise ProblemError(where, "--estimate", f"a parameter is named twice: {', '.join(names)}")
+    return names
+
+
+def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> Identification:
+    """Estimate the fish parameters ``names`` (and the state at the first sample) from
+    ``track`` driven by the commanded tail ``law`` (a TailLaw covering the track's times);
+    ``fish`` gives the starting values and the fixed parameters (module docstring)."""
+    names = check_names(names, track.source)
+    t = np.asarray(track.t, float)
+    t0_law, t1_law = law_span(law)
+    if t[0] < t0_law - 1e-9 or t[-1] > t1_law + 1e-9:
+        raise ProblemError(track.source, "t", f"the track covers {t[0]:g} ... {t[-1]:g} s but "
+                           f"the tail commands only {t0_law:g} ... {t1_law:g} s; trim the track "
+                           "or give the whole tail")
+    p0 = np.array([_start(fish, n) for n in names])
+    lo, hi = _bounds(names, p0)
+    grid, at_sample = _grid(t)
+    fit = _collocation_fit(_model(fish), names, law, grid, at_sample, track, p0, lo, hi,
+                           degree)
+    if not fit["success"]:
+        return Identification("failed", f"not identified: Ipopt did not converge "
+                              f"({fit['status']}); no estimate", names,
+                              iterations=fit["iterations"], solver_status=fit["status"])
+    p, x0 = fit["p"], fit["x0"]
+    est_fish = dataclasses.replace(fish, **dict(zip(names, map(float, p))))
+    # the second evaluation: CVODES from x0 with the estimates, and its sensitivities
+    theta = np.concatenate([p, x0])
+    r = _residuals(est_fish, names, law, track, theta)
+    if r is None:
+        return Identification("failed", "not identified: the fitted motion cannot be "
+                              "re-simulated", names, iterations=fit["iterations"],
+                              solver_status=fit["status"])
+    n_res, n_th = r.size, theta.size
+    rms = float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2)) if n_res else math.nan
+    coll_rms = fit["rms"]
+    if not math.isclose(rms, coll_rms, rel_tol=0.05, abs_tol=1e-4):
+        return Identification("failed", f"not identified: the collocation fit (residual RMS "
+                              f"{coll_rms * 1e3:.3g} mm) is not a motion of the model "
+                              f"(re-simulated: {rms * 1e3:.3g} mm)", names,
+                              iterations=fit["iterations"], solver_status=fit["status"])
+    J = _jacobian(est_fish, names, law, track, theta)
+    dof = max(n_res - n_th, 1)
+    sigma2 = float(r @ r) / dof
+    scale = np.where(np.abs(theta) > 0, np.abs(theta), 1.0)
+    Js = J * scale                                         # columns of relative sensitivity
+    F = Js.T @ Js
+    d = np.sqrt(np.diag(F))
+    Fc = F / np.outer(d, d)                                # correlation form
+    cond = float(np.linalg.cond(Fc))
+    cov = sigma2 * np.linalg.pinv(F) * np.outer(scale, scale)
+    std = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    corr_all = cov / np.outer(np.maximum(std, 1e-300), np.maximum(std, 1e-300))
+    k = len(names)
+    values = {n: float(v) for n, v in zip(names, p)}
+    stds = {n: float(s) for n, s in zip(names, std[:k])}
+    ci = {n: [values[n] - 1.96 * stds[n], values[n] + 1.96 * stds[n]] for n in names}
+    at_bounds = [n for n, v, a, b in zip(names, p, lo, hi)
+                 if v <= a * (1 + 1e-6) or v >= b * (1 - 1e-6)]
+    problems = []
+    for i in range(k):
+        for j in range(i + 1, k):
+            if abs(corr_all[i, j]) > CORRELATION_LIMIT:
+                problems.append(f"{names[i]} and {names[j]} correlate at "
+                                f"{corr_all[i, j]:+.3f}")
+    flat = None
+    if cond > CONDITION_LIMIT:
+        w, v = np.linalg.eigh(Fc)
+        vec = v[:, 0]
+        labels = names + [f"x0.{s}" for s in STATE_NAMES]
+        big = np.argsort(-np.abs(vec))[:3]
+        flat = {"condition_number": cond,
+                "direction": {labels[i]: float(vec[i]) for i in big}}
+        problems.append(f"the data leave a flat direction (condition number {cond:.2g}): "
+                        + ", ".join(f"{labels[i]} {vec[i]:+.2f}" for i in big))
+    if at_bounds:
+        problems.append(f"{', '.join(at_bounds)} at the bound of its range: the interval "
+                        "means nothing")
+    shown = ", ".join(f"{n} = {values[n]:.4g} ± {1.96 * stds[n]:.2g}" for n in names)
+    if problems:
+        status = "not_identifiable"
+        msg = f"not identifiable from this track: {'; '.join(problems)} ({shown}, 95 %)"
+    else:
+        status = "identified"
+        msg = (f"identified {shown} (95 %), residual RMS {rms * 1e3:.3g} mm over "
+               f"{len(t)} samples")
+    fitted = np.column_stack([track.X, track.Y]) + r.reshape(-1, 2)
+    return Identification(status, msg, names, values, stds, ci, corr_all[:k, :k], x0,
+                          std[k:], rms, rms, fit["iterations"], fit["status"], est_fish, t,
+                          fitted, r.reshape(-1, 2), at_bounds, flat)
+
+
+def law_span(law) -> tuple[float, float]:
+    """The times a tail law covers: a table's (a PiecewiseCubic's breakpoints), else all."""
+    bp = getattr(law, "breakpoints", None)
+    if bp is None:
+        bp = getattr(law, "t", None)
+    if bp is None or len(bp) < 2:
+        return -math.inf, math.inf
+    return float(bp[0]), float(bp[-1])
+
+
+def _model(fish: FishParams) -> FishModel:
+    return FishModel(fish, eps_v=EPS_V, eps_w=EPS_W)
+
+
+def _start(fish: FishParams, name: str) -> float:
+    v = getattr(fish, name)
+    if v is None:                     # the per-axis added-mass ratios default to the common one
+        v = fish.added_mass_ratio
+    return float(v)
+
+
+def _bounds(names, p0):
+    lo, hi = [], []
+    for n, v in zip(names, p0):
+        if n.startswith("added_mass_ratio"):
+            lo.append(ADDED_MASS_RANGE[0])
+            hi.append(ADDED_MASS_RANGE[1])
+        else:
+            lo.append(v / RANGE_FACTOR)
+            hi.append(v * RANGE_FACTOR)
+    return np.array(lo), np.array(hi)
+
+
+def _grid(t: np.ndarray):
+    """Collocation nodes: the sample times, long intervals split; the node of each sample."""
+    nodes, at = [t[0]], [0]
+    for a, b in zip(t[:-1], t[1:]):
+        m = max(1, math.ceil((b - a) / MAX_INTERVAL_S - 1e-9))
+        nodes.extend(a + (b - a) * np.arange(1, m + 1) / m)
+        at.append(len(nodes) - 1)
+    nodes = np.array(nodes)
+    nodes[np.array(at)] = t                          # exact sample times
+    return nodes, np.array(at)
+
+
+def _guess(track: Track, grid: np.ndarray) -> np.ndarray:
+    """States at the nodes from the track: positions, the heading of the smoothed velocity,
+    the speed as surge, no sway, the heading's rate as yaw rate."""
+    from .paths import SplinePath
+
+    s = SplinePath(track.t, track.X, track.Y, fit="smooth", kind="csv")(grid)
+    psi = np.unwrap(np.arctan2(s.Y_dot, s.X_dot))
+    speed = np.hypot(s.X_dot, s.Y_dot)
+    w = np.gradient(psi, grid)
+    return np.column_stack([s.X, s.Y, psi, speed, np.zeros_like(speed), w])
+
+
+def _collocation_fit(model: FishModel, names, law, grid, at_sample, track, p0, lo, hi,
+                     degree) -> dict:
+    col = Collocation(degree, "legendre")
+    d = degree
+    N = len(grid) - 1
+    h = np.diff(grid)
+    tc = grid[:-1, None] + h[:, None] * col.tau[None, 1:]          # (N, d) collocation times
+    th = np.asarray(law.theta(tc.ravel()), float).reshape(N, d)
+    thdd = np.asarray(law.theta_ddot(tc.ravel()), float).reshape(N, d)
+    f = model.f_with(names)
+    S = STATE_SCALE
+    # one interval: scaled states z (6 × (d+1)), its tail samples, its length, the parameters
+    z = ca.SX.sym("z", NX, d + 1)
+    thk, thddk = ca.SX.sym("th", d), ca.SX.sym("thdd", d)
+    hk, q = ca.SX.sym("h"), ca.SX.sym("q", len(names))
+    x = z * ca.DM(S)
+    res = []
+    for j in range(1, d + 1):
+        xdot = f(x[:, j], thk[j - 1], thddk[j - 1], q * ca.DM(p0))
+        slope = sum(col.C[r, j] * x[:, r] for r in range(d + 1))
+        res.append((hk * xdot - slope) / ca.DM(S))
+    end = sum(col.D[r] * z[:, r] for r in range(d + 1))
+    interval = ca.Function("interval", [z, thk, thddk, hk, q], [ca.vertcat(*res), end])
+    mapped = interval.map(N, "serial")
+    Zn = ca.MX.sym("Zn", NX, N + 1)                 # scaled states at the nodes
+    Zc = ca.MX.sym("Zc", NX, d * N)                 # at the collocation points
+    Q = ca.MX.sym("Q", len(names))                  # parameters / their starting values
+    Zint = ca.horzcat(*[ca.horzcat(Zn[:, k], Zc[:, k * d:(k + 1) * d]) for k in range(N)])
+    R, E = mapped(Zint, ca.DM(th.T), ca.DM(thdd.T), ca.DM(h).T, ca.repmat(Q, 1, N))
+    g = ca.vertcat(ca.vec(R), ca.vec(E - Zn[:, 1:]))
+    pos = Zn[:2, list(at_sample)] * ca.DM(S[:2])
+    meas = ca.DM(np.vstack([track.X, track.Y]))
+    err = (pos - meas) / RESIDUAL_SCALE
+    J = 0.5 * ca.sumsqr(err)
+    w = ca.vertcat(ca.vec(Zn), ca.vec(Zc), Q)
+    solver = ca.nlpsol("identify", "ipopt", {"x": w, "f": J, "g": g},
+                       {"ipopt": IPOPT, "print_time": False, "error_on_fail": False})
+    guess = _guess(track, grid) / S                 # (N+1, 6)
+    zc0 = np.repeat(guess[:-1], d, axis=0) if d else np.zeros((0, NX))
+    w0 = np.concatenate([guess.T.ravel(order="F"), zc0.T.ravel(order="F"), np.ones(len(names))])
+    bound = np.tile(STATE_BOUNDS / S, N + 1 + d * N)
+    guess = np.clip(guess, -STATE_BOUNDS / S, STATE_BOUNDS / S)
+    zc0 = np.clip(zc0, -STATE_BOUNDS / S, STATE_BOUNDS / S)
+    w0 = np.concatenate([guess.ravel(), zc0.ravel(), np.ones(len(names))])
+    lbw = np.concatenate([-bound, lo / p0])
+    ubw = np.concatenate([bound, hi / p0])
+    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0, ubg=0)
+    st = solver.stats()
+    wv = np.asarray(sol["x"]).ravel()
+    zn = wv[:NX * (N + 1)].reshape(N + 1, NX) * S
+    p = wv[-len(names):] * p0
+    dev = zn[at_sample, :2] - np.column_stack([track.X, track.Y])
+    return {"success": bool(st.get("success")), "status": st.get("return_status", "?"),
+            "iterations": int(st.get("iter_count", 0)), "p": p, "x0": zn[0],
+            "rms": float(np.sqrt(np.mean(np.sum(dev ** 2, axis=1))))}
+
+
+def _residuals(fish: FishParams, names, law, track: Track, theta) -> np.ndarray | None:
+    """Fitted minus tracked positions [m], (X, Y) interleaved: CVODES from the state
+    theta[k:] at the first sample with the parameters theta[:k]; None if it fails."""
+    from .simulate import simulate
+
+    k = len(names)
+    try:
+        f = dataclasses.replace(fish, **dict(zip(names, map(float, theta[:k]))))
+    except (TypeError, ValueError):          # a step outside the parameter's range
+        return None
+    sim = simulate(_model(f), law, np.asarray(theta[k:], float), np.asarray(track.t, float))
+    if not sim.success:
+        return None
+    return (sim.x[:, :2] - np.column_stack([track.X, track.Y])).ravel()
+
+
+def _jacobian(fish, names, law, track, theta) -> np.ndarray:
+    k = len(names)
+    steps = np.concatenate([REL_STEP * np.maximum(np.abs(theta[:k]), 1e-12), X0_STEPS])
+    cols = []
+    for j in range(theta.size):
+        up, dn = theta.copy(), theta.copy()
+        up[j] += steps[j]
+        dn[j] -= steps[j]
+        ru, rd = (_residuals(fish, names, law, track, v) for v in (up, dn))
+        if ru is None or rd is None:
+            raise ProblemError(track.source, "", "the sensitivities could not be computed "
+                               "(a re-simulation failed near the estimate)")
+        cols.append((ru - rd) / (2 * steps[j]))
+    return np.column_stack(cols)
