@@ -52,8 +52,10 @@ CORRELATION_LIMIT = 0.95
 #: condition number of the Fisher matrix in correlation form beyond which the fit is flat
 CONDITION_LIMIT = 1e8
 #: Ipopt for the fit
-IPOPT = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 500, "print_level": 0, "sb": "yes",
-         "mu_strategy": "adaptive"}
+IPOPT = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 500, "print_level": 0, "sb": "yes"}
+#: barrier strategies tried in turn (monotone, Ipopt's default, converged on every track tried;
+#: adaptive is the second attempt when it does not)
+MU_STRATEGIES = ("monotone", "adaptive")
 #: central-difference steps of the sensitivities: a relative step for the parameters, and
 #: absolute steps for x0 [m, m, rad, m/s, m/s, rad/s]
 REL_STEP = 1e-4
@@ -360,8 +362,6 @@ def _collocation_fit(model: FishModel, names, law, grid, at_sample, track, p0, l
     err = (pos - meas) / RESIDUAL_SCALE
     J = 0.5 * ca.sumsqr(err)
     w = ca.vertcat(ca.vec(Zn), ca.vec(Zc), Q)
-    solver = ca.nlpsol("identify", "ipopt", {"x": w, "f": J, "g": g},
-                       {"ipopt": IPOPT, "print_time": False, "error_on_fail": False})
     guess = _guess(track, grid) / S                 # (N+1, 6)
     zc0 = np.repeat(guess[:-1], d, axis=0) if d else np.zeros((0, NX))
     w0 = np.concatenate([guess.T.ravel(order="F"), zc0.T.ravel(order="F"), np.ones(len(names))])
@@ -371,14 +371,22 @@ def _collocation_fit(model: FishModel, names, law, grid, at_sample, track, p0, l
     w0 = np.concatenate([guess.ravel(), zc0.ravel(), np.ones(len(names))])
     lbw = np.concatenate([-bound, lo / p0])
     ubw = np.concatenate([bound, hi / p0])
-    sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0, ubg=0)
-    st = solver.stats()
+    iterations = 0
+    for mu in MU_STRATEGIES:
+        solver = ca.nlpsol("identify", "ipopt", {"x": w, "f": J, "g": g},
+                           {"ipopt": {**IPOPT, "mu_strategy": mu}, "print_time": False,
+                            "error_on_fail": False})
+        sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0, ubg=0)
+        st = solver.stats()
+        iterations += int(st.get("iter_count", 0))
+        if st.get("success"):
+            break
     wv = np.asarray(sol["x"]).ravel()
     zn = wv[:NX * (N + 1)].reshape(N + 1, NX) * S
     p = wv[-len(names):] * p0
     dev = zn[at_sample, :2] - np.column_stack([track.X, track.Y])
     return {"success": bool(st.get("success")), "status": st.get("return_status", "?"),
-            "iterations": int(st.get("iter_count", 0)), "p": p, "x0": zn[0],
+            "iterations": iterations, "p": p, "x0": zn[0],
             "rms": float(np.sqrt(np.mean(np.sum(dev ** 2, axis=1))))}
 
 

@@ -1,0 +1,133 @@
+"""Identification from a tracked run (fishocp identify): round trips on tracks made by the
+direct dynamics with known parameters, sampled at 30 Hz with 1 mm of camera noise; honest about
+parameters the track cannot tell apart; bad tracks refused with the row."""
+import json
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+import fishocp
+from conftest import PROBLEMS, write_problem
+from fishocp.model import FishModel
+from fishocp.params import FishParams
+from fishocp.simulate import simulate
+
+FIG3 = PROBLEMS / "paper_fig3.yaml"          # the paper's tail law (6), the fish from rest
+NOISE_M = 1e-3                                # camera accuracy: 1 mm (720p over a 5 m tank)
+
+
+def make_track(folder, fish: FishParams, *, t0=0.0, t1=20.0, rate=30.0, seed=0, name="track"):
+    """The fish driven by Fig. 3's law from rest, sampled on [t0, t1] at ``rate`` with
+    Gaussian noise of NOISE_M on X and Y, written as a tracker would (4-5 decimals)."""
+    law = fishocp.load_problem(FIG3).fixed_law()
+    t_all = np.arange(0.0, t1 + 1e-9, 1.0 / rate)
+    sim = simulate(FishModel(fish), law, np.zeros(6), t_all)
+    keep = t_all >= t0 - 1e-9
+    rng = np.random.default_rng(seed)
+    t = t_all[keep]
+    X = sim.x[keep, 0] + rng.normal(0, NOISE_M, t.size)
+    Y = sim.x[keep, 1] + rng.normal(0, NOISE_M, t.size)
+    f = folder / f"{name}.csv"
+    f.write_text("t,X,Y\n" + "".join(f"{a:.4f},{b:.5f},{c:.5f}\n" for a, b, c in zip(t, X, Y)))
+    return f
+
+
+def test_the_drag_coefficient_is_recovered_with_an_interval_that_covers_it(tmp_path, run_cli):
+    """C_D = 2.15 (neither the CFD 2.44 the fit starts from, nor the paper's 2.074): within
+    ±0.03 — the issue's bar; the 95 % interval covers the truth; identified.yaml is a fish
+    block a problem file takes."""
+    track = make_track(tmp_path, FishParams(C_D=2.15), seed=1)
+    out = tmp_path / "id"
+    code, stdout, err = run_cli("identify", track, "--problem", FIG3, "--estimate", "C_D",
+                                "--out", out)
+    assert code == 0, err
+    s = json.loads((out / "identify.json").read_text())
+    e = s["estimates"]["C_D"]
+    assert s["status"] == "identified" and abs(e["value"] - 2.15) <= 0.03
+    assert e["ci95"][0] <= 2.15 <= e["ci95"][1] and e["std"] > 0
+    assert s["residual_rms_m"] == pytest.approx(NOISE_M * math.sqrt(2), rel=0.1)   # the noise
+    block = yaml.safe_load((out / "identified.yaml").read_text())
+    prob = fishocp.load_problem({"horizon_s": 1, "fish": block["fish"]})
+    assert prob.fish.C_D == pytest.approx(e["value"])
+    assert (out / "identify.png").stat().st_size > 10_000
+
+
+def test_a_track_that_starts_mid_run_and_a_servo_file_as_the_tail(tmp_path):
+    """Tracking from t = 5 s of a run (the fish already swimming: its state is estimated
+    too), the tail given as the servo frames it executed (50 Hz, servo model)."""
+    fish = FishParams(C_D=2.3)
+    track = make_track(tmp_path, fish, t0=5.0, seed=2)
+    law = fishocp.load_problem(FIG3).fixed_law()
+    tf = np.arange(0.0, 20.0 + 1e-9, 0.02)
+    servo = tmp_path / "servo.csv"
+    servo.write_text("t,theta_deg\n" + "".join(f"{a:.2f},{b:.10f}\n" for a, b in
+                                               zip(tf, np.degrees(law.theta(tf)))))
+    r = fishocp.identify(track, tail=servo, estimate=["C_D"])
+    assert r.status == "identified" and abs(r.values["C_D"] - 2.3) <= 0.03
+    assert r.ci95["C_D"][0] <= 2.3 <= r.ci95["C_D"][1]
+    truth = simulate(FishModel(fish), law, np.zeros(6), np.array([0.0, 5.0])).x[-1]
+    assert np.abs(r.x0[:2] - truth[:2]).max() < 3e-3            # within 3 noise sigmas
+
+
+def test_two_parameters_and_two_that_the_track_cannot_tell_apart(tmp_path):
+    """C_D and K_D (drag force and drag moment) are both recovered from the turning run;
+    C_D and C_L, on the same run, correlate beyond 0.95 and are reported as such."""
+    fish = FishParams(C_D=2.2, K_D=0.0008)
+    track = make_track(tmp_path, fish, seed=3)
+    prob = fishocp.load_problem(FIG3)
+    r = fishocp.identify(track, problem=prob, estimate=["C_D", "K_D"])
+    assert r.status == "identified", r.message
+    for name, true in (("C_D", 2.2), ("K_D", 0.0008)):
+        lo, hi = r.ci95[name]
+        assert lo <= true <= hi and abs(r.values[name] - true) / true < 0.02
+    assert r.correlation.shape == (2, 2)
+    track2 = make_track(tmp_path, FishParams(C_D=2.2), seed=4, name="t2")
+    r2 = fishocp.identify(track2, problem=prob, estimate=["C_D", "C_L"])
+    assert r2.status == "not_identifiable" and "C_D and C_L correlate" in r2.message
+    assert abs(r2.correlation[0, 1]) > 0.95
+
+
+@pytest.mark.parametrize("rows, key, words", [
+    ("0,0,0\n0.1,nan,0\n", "row 3", "not finite"),
+    ("0,0,0\n0.1,0,0\n0.1,0,0\n", "row 4", "does not increase"),
+    ("0,0,0\n0.2,0,0\n0.1,0,0\n", "row 4", "does not increase"),
+])
+def test_a_bad_track_is_refused_with_its_row(tmp_path, run_cli, rows, key, words):
+    good = "".join(f"{0.2 + 0.1 * i:.1f},0,0\n" for i in range(1, 30))
+    track = tmp_path / "track.csv"
+    track.write_text("t,X,Y\n" + rows + good)
+    code, _, err = run_cli("identify", track, "--problem", FIG3, "--estimate", "C_D",
+                           "--out", tmp_path / "id")
+    line = err.strip()
+    assert code == 2 and "\n" not in line and key in line and words in line
+    assert not (tmp_path / "id").exists()
+
+
+def test_bad_arguments_are_refused_before_any_fitting(tmp_path, run_cli):
+    track = make_track(tmp_path, FishParams(), t1=25.0)
+    cases = [
+        (["--problem", FIG3, "--estimate", "C_X"], "'C_X' is not a fish parameter"),
+        (["--problem", FIG3, "--estimate", "cd"], "allowed: m_b"),
+        (["--problem", FIG3, "--estimate", "C_D,C_D"], "named twice"),
+    ]
+    short = tmp_path / "few.csv"
+    short.write_text("t,X,Y\n" + "".join(f"{i / 30:.4f},0,0\n" for i in range(5)))
+    servo = tmp_path / "servo.csv"
+    servo.write_text("t,theta_deg\n" + "".join(f"{i * 0.02:.2f},0\n" for i in range(501)))
+    for args, words in cases:
+        code, _, err = run_cli("identify", track, *args, "--out", tmp_path / "x")
+        assert code == 2 and words in err, err
+    code, _, err = run_cli("identify", short, "--problem", FIG3, "--estimate", "C_D",
+                           "--out", tmp_path / "x")
+    assert code == 2 and "at least 20" in err
+    # the servo file covers 0..10 s, the track 0..25 s
+    code, _, err = run_cli("identify", track, "--tail", servo, "--estimate", "C_D",
+                           "--out", tmp_path / "x")
+    assert code == 2 and "the tail commands only 0 ... 10 s" in err
+    bad_fish = write_problem(tmp_path, "fish: {C_D: -2}\n", "fish.yaml")
+    code, _, err = run_cli("identify", track, "--problem", FIG3, "--estimate", "C_D",
+                           "--fish", bad_fish, "--out", tmp_path / "x")
+    assert code == 2 and "fish.C_D" in err
+    assert not (tmp_path / "x").exists()
