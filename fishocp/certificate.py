@@ -49,6 +49,7 @@ class Certificate:
     extremes: Extremes | None
     margins: dict = field(default_factory=dict)   # limit key -> margin (deg, deg/s, deg/s²)
     violations: list = field(default_factory=list)
+    walls: list = field(default_factory=list)      # the tank's walls crossed (TankSpec.outside)
 
     @property
     def within_tolerance(self) -> bool:
@@ -82,10 +83,12 @@ class Certificate:
 
 def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
             stall: tuple[float, float], max_rate: float | None, max_accel: float | None,
-            rate_hz: float) -> Certificate:
+            rate_hz: float, tank=None) -> Certificate:
     """Certify the tail law ``law`` from the state ``x0`` at t = 0 against the desired path
     sampled at ``t`` (a :class:`~fishocp.paths.PathSample`).  Limits in rad, rad/s, rad/s²
-    (None: no limit); ``rate_hz`` the servo frame rate; ``tolerance`` [m]."""
+    (None: no limit); ``rate_hz`` the servo frame rate; ``tolerance`` [m]; ``tank`` a
+    :class:`~fishocp.spec.TankSpec` whose allowed region the re-simulated centre of mass must
+    not leave at any sample."""
     t = np.asarray(t, float)
     tf, thf = frames(law, float(t[-1]), rate_hz)
     executed = servo_law(tf, thf)
@@ -112,6 +115,9 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
                            rate_hz, tf, thf, sim, dev, math.inf, math.nan, tolerance, ex, margins,
                            violations)
     dev = np.hypot(sim.x[:, 0] - desired.X, sim.x[:, 1] - desired.Y)
+    walls = [] if tank is None else tank.outside(t, sim.x[:, 0], sim.x[:, 1])
+    violations += [f"{w['wall']}: the re-simulated fish crosses it by {w['by_m'] * 1e3:.3g} mm "
+                   f"at t = {w['at_s']:.2f} s" for w in walls]
     i = int(np.argmax(dev))
     mx, when = float(dev[i]), float(t[i])
     ok = mx <= tolerance and not violations
@@ -122,7 +128,8 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         key = min(margins, key=lambda k: margins[k] / limit[k])      # relative to the limit
         msg = (f"certified: {frames_txt} stay within {mx * 1e3:.3g} mm of the path (tolerance "
                f"{tolerance * 1e3:g} mm) and inside every tail limit (closest: {key}, "
-               f"{margins[key]:.3g} {unit[key]} inside)")
+               f"{margins[key]:.3g} {unit[key]} inside)" +
+               (" and the tank's walls" if tank is not None else ""))
     else:
         why = []
         if mx > tolerance:
@@ -131,4 +138,4 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         why += violations
         msg = "not certified: " + "; ".join(why)
     return Certificate(ok, msg, rate_hz, tf, thf, sim, dev, mx, when, tolerance, ex, margins,
-                       violations)
+                       violations, walls)

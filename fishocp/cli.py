@@ -234,6 +234,8 @@ def _dispatch(args, supervise: bool = False) -> int:
                  f"{c['progression_speed_m_s']:.4f} m/s, yaw rate {c['mean_yaw_rate_rad_s']:.4f} rad/s"
                  if c else "")
         print(f"{problem.name}: {s['status']}{extra} -> {out}")
+        for w in s.get("warnings", []):
+            print(f"fishocp: warning: {w}", file=sys.stderr)
         return EXIT_OK if s["status"] == "done" else EXIT_UNDECIDED
     if args.command == "inverse":
         result = api.inverse(problem)

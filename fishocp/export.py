@@ -28,7 +28,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from .spec import LIMIT_SLACK
+from .spec import LIMIT_SLACK, TankSpec
 from .certificate import certify
 from .csvio import read_table, write_csv
 from .errors import ProblemError
@@ -165,7 +165,8 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
                               desired, cols["t"], tolerance=summary["tolerance_m"],
                               stall=tuple(math.radians(v) for v in lim["stall_deg"]),
                               max_rate=rad(lim.get("max_rate_deg_s")),
-                              max_accel=rad(lim.get("max_accel_deg_s2")), rate_hz=rate_hz)
+                              max_accel=rad(lim.get("max_accel_deg_s2")), rate_hz=rate_hz,
+                              tank=TankSpec.from_summary(summary.get("tank")))
     t = certificate.t_frames
     theta, pulses, clipped, warnings = check_frames(
         t, np.degrees(certificate.theta_frames), stall_deg=lim["stall_deg"],

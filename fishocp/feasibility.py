@@ -204,7 +204,7 @@ class Search:
             cert = certify(self.ocp.model.params, tr.tail_law(sol.w), tr.initial_state(sol.w),
                            self.desired_cert, self.t_cert, tolerance=ocp.tolerance,
                            stall=ocp.stall, max_rate=ocp.max_rate, max_accel=ocp.max_accel,
-                           rate_hz=self.rate_hz)
+                           rate_hz=self.rate_hz, tank=ocp.tank)
             if cert.resim.success:
                 plan = sample if self.t_cert is self.t else tr.sample(sol.w, self.t_cert)
                 err = float(np.max(np.hypot(cert.resim.x[:, 0] - plan["x"][:, 0],

@@ -75,7 +75,7 @@ from . import interrupt
 from .collocation import Collocation
 from .model import NX, FishModel
 from .paths import Path
-from .spec import FREE, ROUND_EPS, TIME_EPS_S, LawSpec
+from .spec import FREE, ROUND_EPS, TIME_EPS_S, LawSpec, TankSpec
 from .tail import (ModulatedSinusoid, PiecewiseCubic, Sinusoid, bernstein_points, bspline_design,
                    bspline_fit, modulated_expr)
 
@@ -102,6 +102,12 @@ LIMIT_BACKOFF = {"stall": 2e-5, "rate": 1e-3, "accel": 5e-3}
 MINIMAX_MS_WEIGHT = 0.05
 
 
+#: the tank's walls in the NLP are this much inside the allowed region [m], so that the
+#: re-simulated fish (within a tenth of the tolerance of the plan after refinement, 1 mm by
+#: default) between the collocation points still keeps the margin the certificate checks
+WALL_BACKOFF_M = 1e-3
+
+
 # ============================================================================ what to achieve
 @dataclass
 class OcpProblem:
@@ -121,6 +127,7 @@ class OcpProblem:
     lead_in: float = 0.0               # s of unscored swimming before t = 0 (initial 'free')
     knot_spacing: float = 0.1          # s between the free tail's B-spline breakpoints
     minimax: bool = False              # objective: the largest deviation (epigraph)
+    tank: TankSpec | None = None       # the walls the centre of mass stays inside
 
     @property
     def free_tail(self) -> bool:
@@ -507,6 +514,10 @@ class Transcription:
             ubx[3:6, 0], lbx[3:6, 0] = env, -env
         if ocp.forward_only:
             lbx[3, :] = 0.0
+        if ocp.tank is not None:       # the walls, at every node and collocation point, backed
+            x0, x1, y0, y1 = ocp.tank.allowed      # off for the re-simulation's certificate
+            b = WALL_BACKOFF_M
+            lbx[0, :], ubx[0, :], lbx[1, :], ubx[1, :] = x0 + b, x1 - b, y0 + b, y1 - b
         if isinstance(init, str) and init == "rest":
             lbx[:, 0] = ubx[:, 0] = 0.0
         elif not isinstance(init, str):

@@ -20,11 +20,13 @@ import matplotlib  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .spec import TIME_EPS_S  # noqa: E402
+from .spec import NOSE_AHEAD_M, TIME_EPS_S  # noqa: E402
 from .model import STATE_NAMES, STATE_UNITS  # noqa: E402
 from .report import law_text  # noqa: E402
 
-BODY_FRONT = 0.13   # m ahead of the centre of mass (30 cm fish, section IV.B)
+BODY_FRONT = NOSE_AHEAD_M   # m ahead of the centre of mass
+#: with a tank, the path figure shows this much around the path [m] (walls beyond are cut)
+TANK_VIEW_PAD_M = 0.25
 BODY_WIDTH = 0.08   # m
 
 
@@ -58,14 +60,18 @@ def draw_fish(ax, t, x, theta, every_s, params=None, color="0.3"):
         ax.plot(tx, ty, color=color, lw=1.5)
 
 
-def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, every_s=None):
+def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, every_s=None,
+                tank=None, label="centre of mass"):
     """The path seen from above with fish outlines at intervals (as in the paper's Fig. 6).
 
-    ``desired`` is (X, Y) of a desired path; ``extra`` a list of (X, Y, label, style)."""
+    ``desired`` is (X, Y) of a desired path; ``extra`` a list of (X, Y, label, style);
+    ``tank`` a TankSpec: its walls, and the region the centre of mass keeps to, are drawn."""
     fig, ax = plt.subplots(figsize=(7, 6))
+    if tank is not None:
+        draw_tank(ax, tank)
     if desired is not None:
         ax.plot(desired[0], desired[1], "k--", lw=1.2, label="desired path")
-    ax.plot(x[:, 0], x[:, 1], "C0", lw=1.2, label="centre of mass")
+    ax.plot(x[:, 0], x[:, 1], "C0", lw=1.2, label=label)
     for X, Y, label, style in extra:
         ax.plot(X, Y, style, lw=1.0, label=label)
     if every_s is None:
@@ -74,6 +80,12 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
     ax.plot(x[0, 0], x[0, 1], "go", ms=5, label=f"start (t = {t[0]:g} s)")
     ax.plot(x[-1, 0], x[-1, 1], "rs", ms=5, label=f"end (t = {t[-1]:g} s)")
     ax.set_aspect("equal", adjustable="datalim")
+    if tank is not None:             # the path and the walls near it, not the whole tank
+        xs = np.concatenate([x[:, 0]] + ([desired[0]] if desired is not None else []))
+        ys = np.concatenate([x[:, 1]] + ([desired[1]] if desired is not None else []))
+        pad = TANK_VIEW_PAD_M
+        ax.set_xlim(max(xs.min() - pad, tank.x[0] - 0.05), min(xs.max() + pad, tank.x[1] + 0.05))
+        ax.set_ylim(max(ys.min() - pad, tank.y[0] - 0.05), min(ys.max() + pad, tank.y[1] + 0.05))
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.set_title(title + f"\nfish outlines every {every_s:g} s")
@@ -81,6 +93,16 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
     ax.legend(fontsize=8, loc="best")
     fig.tight_layout()
     return fig
+
+
+def draw_tank(ax, tank):
+    """The tank's walls (solid) and the allowed region of the centre of mass (dashed)."""
+    (x0, x1), (y0, y1) = tank.x, tank.y
+    ax.plot([x0, x1, x1, x0, x0], [y0, y0, y1, y1, y0], "-", color="0.2", lw=2.0,
+            label="tank walls")
+    a0, a1, b0, b1 = tank.allowed
+    ax.plot([a0, a1, a1, a0, a0], [b0, b0, b1, b1, b0], ":", color="0.45", lw=1.0,
+            label=f"walls less the margin ({tank.margin:g} m)")
 
 
 def states_figure(t, x, theta, theta_ddot, *, title, stall=None):
@@ -171,7 +193,8 @@ def simulation_figures(result) -> dict:
     """`simulate`: the path with fish outlines (and the fitted steady circle), the states."""
     problem, t = result.problem, result.t
     title = f"{problem.name}: direct dynamics, {_law_line(result.tail)}"
-    fig = path_figure(t, result.x, result.theta, title=title, params=problem.fish)
+    fig = path_figure(t, result.x, result.theta, title=title, params=problem.fish,
+                      tank=problem.tank)
     c = result.summary.get("steady_circle")
     if c:
         a = np.linspace(0, 2 * math.pi, 200)
@@ -202,10 +225,10 @@ def solution_figures(result) -> dict:
         extra.append((cert.resim.x[:, 0], cert.resim.x[:, 1], "servo frames, re-simulated",
                       "C2:"))
     fig = path_figure(t, x, s["theta"], desired=(s["X_desired"], s["Y_desired"]),
-                      extra=extra, params=problem.fish,
+                      extra=extra, params=problem.fish, tank=problem.tank,
+                      label="plan (collocation)",
                       title=f"{problem.name}: {result.status} (max deviation "
                             f"{deviation.max() * 1000:.1f} mm, tolerance {tol * 1000:.0f} mm)")
-    fig.axes[0].lines[1].set_label("plan (collocation)")
     i = int(np.argmax(deviation))
     fig.axes[0].plot([s["X_desired"][i], s["X"][i]], [s["Y_desired"][i], s["Y"][i]], "r-",
                      lw=2, label=f"largest deviation, t = {t[i]:.2f} s")

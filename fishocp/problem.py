@@ -24,8 +24,9 @@ from . import paths as P
 from .csvio import read_table
 from .errors import ProblemError
 from .params import FishParams
-from .spec import (FREE, LIMIT_SLACK, TIME_EPS_S, VARYING, LawSpec,  # noqa: F401 (re-exported)
-                   TailSpec)
+from .spec import (FREE, LIMIT_SLACK, NOSE_AHEAD_M, TANK_POINTS, TIME_EPS_S,  # noqa: F401
+                   VARYING,
+                   LawSpec, TailSpec, TankSpec)
 from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
 
 
@@ -65,6 +66,15 @@ SCHEMA: dict[str, tuple[str, str, str]] = {
                                 "collocation grid"),
     "tail.law.file": ("path", "required for table", "CSV t,theta_deg, relative to the YAML file; "
                       "interpolated by a not-a-knot cubic spline (theta_ddot piecewise linear)"),
+    "tank.x": ("[xmin, xmax]", "required in tank", "the tank's walls along X [m] (the paper's "
+               "tank: 5 m)"),
+    "tank.y": ("[ymin, ymax]", "required in tank", "the tank's walls along Y [m] (the paper's: "
+               "1 m)"),
+    "tank.margin_m": ("number >= 0", "fish l1 + l2", "distance the points keep from the walls "
+                      "[m]; the default is the tail's reach behind the centre of mass (0.12 m)"),
+    "tank.points": ("center | outline", "center", "which points keep the margin: the centre of "
+                    "mass, or the whole outline (the centre of mass then keeps margin_m plus the "
+                    "fish's reach, max(0.13 m nose, l1 + l2), from each wall)"),
     "output.rate_hz": ("number > 0", "100", "sample rate of trajectory.csv and inverse.csv [Hz]"),
     "path.type": ("circle | line | lemniscate | figure_eight | waypoints | csv", "required",
                   "desired path; figure_eight: two circles of path.radius touching at "
@@ -353,6 +363,7 @@ class Problem:
     method: dict
     solver: dict
     export: dict | None
+    tank: TankSpec | None = None
     raw: dict = field(default_factory=dict, repr=False)
 
     def x0(self) -> np.ndarray:
@@ -470,11 +481,13 @@ def problem_from_document(doc, file) -> Problem:
     method = _method(top.sub("method"))
     solver = _solver(top.sub("solver"))
     export = _export(top.sub("export"))
+    tank_sec = top.sub("tank")
+    tank = _tank(tank_sec, fish) if tank_sec is not None else None
     top.finish()
     if export is not None and export["calibration"] is not None:
         _check_calibration_covers_stall(export["calibration"], tail, file)
     return Problem(file, name, description, fish, horizon, init, tail, rate, path, tol, forward,
-                   method, solver, export, raw=doc)
+                   method, solver, export, tank=tank, raw=doc)
 
 
 def _fish(sec: _Section | None, file) -> FishParams:
@@ -492,6 +505,30 @@ def _fish(sec: _Section | None, file) -> FishParams:
             kwargs[f.name] = v
     sec.finish()
     return FishParams(**kwargs)
+
+
+def _tank(sec: _Section, fish: FishParams) -> TankSpec:
+    def span(k):
+        if not sec.has(k):
+            raise sec.missing(k, f": [{k}min, {k}max] in m")
+        v = sec.raw(k)
+        if (not isinstance(v, (list, tuple)) or len(v) != 2 or
+                not all(_is_finite_number(c) for c in v) or not v[0] < v[1]):
+            raise sec.error(k, f"must be [{k}min, {k}max] in m with {k}min < {k}max, got "
+                            f"{_show(v)}")
+        return (float(v[0]), float(v[1]))
+
+    x, y = span("x"), span("y")
+    margin = sec.number("margin_m", fish.l1 + fish.l2, lo=0)
+    points = sec.choice("points", TANK_POINTS, "center")
+    sec.finish()
+    tank = TankSpec(x, y, margin, points, reach=max(NOSE_AHEAD_M, fish.l1 + fish.l2))
+    x0, x1, y0, y1 = tank.allowed
+    if x0 >= x1 or y0 >= y1:
+        what = " plus the fish's reach" if points == "outline" else ""
+        raise sec.error("margin_m", f"{margin:g} m{what} from each wall leaves no room in a "
+                        f"tank of {x[1] - x[0]:g} m x {y[1] - y[0]:g} m")
+    return tank
 
 
 def _initial_state(top: _Section, file):

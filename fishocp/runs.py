@@ -16,7 +16,7 @@ from .csvio import write_csv
 from .model import FishModel
 from .problem import Problem
 from .folders import staged_dir, write_json
-from .simulate import output_grid, simulate
+from .simulate import DEFAULT_ATOL, DEFAULT_RTOL, output_grid, simulate
 from .tail import Sinusoid
 
 
@@ -53,7 +53,8 @@ def simulate_problem(problem: Problem):
         "message": sim.message,
         "tail_law": law.describe(),
         "initial_state": x0.tolist(),
-        "integrator": {"method": "CVODES BDF", "rtol": 1e-10, "atol": 1e-12, **sim.stats},
+        "integrator": {"method": "CVODES BDF", "rtol": DEFAULT_RTOL, "atol": DEFAULT_ATOL,
+                       **sim.stats},
         "output_rate_hz": problem.rate_hz,
     })
     if sim.success:
@@ -64,6 +65,15 @@ def simulate_problem(problem: Problem):
             summary["steady_circle_note"] = ("the motion did not settle into a circle over the "
                                              "horizon (radial residual or arc too small)")
         summary["max_abs_theta_deg"] = float(np.degrees(np.abs(sim.theta).max()))
+        if problem.tank is not None:
+            hits = problem.tank.outside(t, sim.x[:, 0], sim.x[:, 1])
+            summary["tank"] = {**problem.tank.summary(), "outside": hits}
+            summary["warnings"] = [
+                f"the fish's centre of mass comes closer to {h['wall']} than the margin "
+                f"first at t = {h['first_s']:.2f} s (at most {h['by_m'] * 1e3:.3g} mm beyond "
+                f"it, at t = {h['at_s']:.2f} s"
+                f"{': through the wall itself' if h['by_m'] > problem.tank.inset else ''})"
+                for h in hits]
     return SimulationResult(summary["status"], sim.message, problem, summary, t=t, x=sim.x,
                             theta=sim.theta, theta_ddot=sim.theta_ddot, tail=law)
 

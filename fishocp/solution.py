@@ -20,7 +20,8 @@ from .certificate import Certificate
 from .feasibility import Search, Study
 from .inverse import closed_form_inverse
 from .model import FishModel
-from .ocp import Grid, NlpSolution, OcpProblem, Transcription, variable_sizes
+from .ocp import (WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
+                  variable_sizes)
 from .paths import SplinePath
 from .problem import Problem
 from .spec import FREE, ROUND_EPS, LawSpec
@@ -38,6 +39,9 @@ FORWARD_TOL = 1e-4
 BOX_ACTIVE = 0.999
 ENVELOPE_ACTIVE = 1 - 1e-3
 PARAM_TOL = 1e-6
+#: a wall of the tank is active when the plan's centre of mass comes within this of the NLP's
+#: bound for it [m] (Ipopt's bound push leaves ~1e-8 m)
+WALL_ACTIVE_M = 1e-5
 #: memory per NLP variable [bytes] while Ipopt runs, for the refusal before building: measured
 #: 31 kB (1.6 GB resident, 52,872 variables, a figure-eight at 20 intervals/s), with a margin.
 #: The estimate cannot see everything a run allocates (a periodogram of the cross-check once
@@ -138,7 +142,7 @@ def build_ocp(problem: Problem) -> OcpProblem:
     return OcpProblem(model, problem.horizon_s, path, problem.tolerance_m,
                       problem.initial_state, (problem.tail.stall_min, problem.tail.stall_max),
                       problem.tail.max_rate, problem.tail.max_accel, law, problem.forward_only,
-                      f, lead_in=lead, knot_spacing=spacing)
+                      f, lead_in=lead, knot_spacing=spacing, tank=problem.tank)
 
 
 def free_knot_spacing(rate_hz: float) -> float:
@@ -174,6 +178,14 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     except MemoryError:
         _not_solved(problem, "out of memory building or solving the NLP; shorten horizon_s "
                     "or lower method.intervals_per_s", "Out_Of_Memory")
+    if ocp.tank is not None:
+        leaves = ocp.tank.outside(t, desired.X, desired.Y)
+        if leaves:
+            w = max(leaves, key=lambda v: v["by_m"])
+            study.message += (f"; the desired path leaves the tank's allowed region "
+                              f"({w['wall']}, by {w['by_m'] * 1e3:.3g} mm at t = "
+                              f"{w['at_s']:.2f} s, first at t = {w['first_s']:.2f} s): the "
+                              "closest path inside the walls is planned")
     c = study.chosen
     resim = c.cert.resim if c.cert is not None and c.cert.resim.success else None
     rep = SolveReport(study.status, study.message, c.tr, c.sol, t, c.sample, desired,
@@ -206,6 +218,15 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     if ocp.forward_only and s["x"][:, 3].min() <= FORWARD_TOL * ocp.scales["x"][3]:
         out.append("forward_only (v_cx >= 0)")
     XS = tr.split(rep.nlp.w)[0]
+    if ocp.tank is not None:
+        x0, x1, y0, y1 = ocp.tank.allowed
+        tol = WALL_BACKOFF_M + WALL_ACTIVE_M          # the NLP's bound, backed off
+        for name, hit in (("tank.x (min wall)", XS[0] <= x0 + tol),
+                          ("tank.x (max wall)", XS[0] >= x1 - tol),
+                          ("tank.y (min wall)", XS[1] <= y0 + tol),
+                          ("tank.y (max wall)", XS[1] >= y1 - tol)):
+            if hit.any():
+                out.append(name)
     box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
     if np.any(np.abs(XS[3:6, 1:]) >= BOX_ACTIVE * box[:, 1:]):
         out.append("velocity box (2 x the full-stroke swimming speeds)")
@@ -327,6 +348,11 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "max_abs_residual_26_rad_s2": float(np.abs(s["residual_26"]).max()),
         "active_constraints": active_constraints(rep, problem) if sol.success else [],
         "crosscheck": rep.crosscheck,
+        "tank": None if ocp.tank is None else {
+            **ocp.tank.summary(),
+            "desired_path_outside": ocp.tank.outside(rep.t, rep.desired.X, rep.desired.Y),
+            "closest_path_outside": (rep.certificate.walls if rep.certificate is not None
+                                     else None)},
     })
     return out
 

@@ -64,3 +64,66 @@ class TailSpec:
     phase: float              # rad
 
 
+
+
+#: the points of the fish a tank's walls apply to: its centre of mass, or its outline
+TANK_POINTS = ("center", "outline")
+#: how far the nose is ahead of the centre of mass [m] (the 30 cm fish of section IV.B)
+NOSE_AHEAD_M = 0.13
+
+
+@dataclass(frozen=True)
+class TankSpec:
+    """``tank:``: the walls x = x[0], x[1] and y = y[0], y[1] [m] of the tank, and the margin
+    [m] the chosen points of the fish keep from them (``points``: "center" — the centre of
+    mass — or "outline" — the nose and the tail tip as well)."""
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+    margin: float
+    points: str = "center"
+    reach: float = 0.0         # m: the farthest point of the outline from the centre of mass
+
+    @property
+    def inset(self) -> float:
+        """How far inside the walls the centre of mass must stay [m]."""
+        return self.margin + (self.reach if self.points == "outline" else 0.0)
+
+    @property
+    def allowed(self) -> tuple[float, float, float, float]:
+        """The region the centre of mass must stay in: (x_min, x_max, y_min, y_max) [m], the
+        walls less the margin and, for "outline", less the fish's reach as well — sufficient
+        for every point of the outline (nose, tail tip), whatever the heading and θ."""
+        m = self.inset
+        return self.x[0] + m, self.x[1] - m, self.y[0] + m, self.y[1] - m
+
+    def outside(self, t, X, Y, slack: float = 0.0) -> list[dict]:
+        """For each wall the points (X, Y) [m] at times ``t`` [s] cross by more than
+        ``slack`` [m]: the wall's key, how far beyond the allowed region and when (the first
+        and the farthest crossing)."""
+        import numpy as np
+
+        x0, x1, y0, y1 = self.allowed
+        X, Y, t = np.asarray(X, float), np.asarray(Y, float), np.asarray(t, float)
+        out = []
+        for key, over in (("tank.x (min wall)", x0 - X), ("tank.x (max wall)", X - x1),
+                          ("tank.y (min wall)", y0 - Y), ("tank.y (max wall)", Y - y1)):
+            bad = np.flatnonzero(over > slack)
+            if bad.size:
+                i = bad[np.argmax(over[bad])]
+                out.append({"wall": key, "by_m": float(over[i]), "at_s": float(t[i]),
+                            "first_s": float(t[bad[0]]),
+                            "where_m": [float(X[i]), float(Y[i])]})
+        return out
+
+    def summary(self) -> dict:
+        """What summary.json's ``tank`` holds (and :meth:`from_summary` reads back)."""
+        return {"x_m": list(self.x), "y_m": list(self.y), "margin_m": self.margin,
+                "points": self.points, "reach_m": self.reach, "allowed_m": list(self.allowed)}
+
+    @classmethod
+    def from_summary(cls, s: dict | None) -> "TankSpec | None":
+        if not s:
+            return None
+        return cls(tuple(s["x_m"]), tuple(s["y_m"]), float(s["margin_m"]), s["points"],
+                   float(s.get("reach_m", 0.0)))
