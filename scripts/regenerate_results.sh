@@ -4,10 +4,17 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 for p in paper_fig3 paper_fig3_identified; do fishocp simulate "problems/$p.yaml"; done
 fishocp inverse problems/paper_inverse.yaml
-for p in circle line tight_circle paper_inverse corner figure_eight; do fishocp solve "problems/$p.yaml" || true; done
+for p in circle line tight_circle paper_inverse corner figure_eight tank_wall; do fishocp solve "problems/$p.yaml" || true; done
 for d in results/*/; do [ -f "$d/summary.json" ] && fishocp report "$d" > /dev/null; done
 # studies on a LocalCluster of 2 workers (README "Studies"); report.md is not written for them
 fishocp robust results/circle --vary fish.C_D=2.074,2.44
 for p in envelope envelope_free; do
   fishocp sweep "problems/$p.yaml" --vary path.radius=0.05:0.55:11 --vary path.speed=0.01:0.04:7
 done
+# the experiment loop (README "The experiment loop"); tank_wall_identified.yaml holds the fish:
+# block of results/tank_wall_run-identify/identified.yaml
+python scripts/tank_run.py results/tank_wall --fish C_D=2.074 --out problems/tracks/tank_wall_run.csv
+fishocp identify problems/tracks/tank_wall_run.csv --tail results/tank_wall/servo.csv --estimate C_D
+fishocp solve problems/tank_wall_identified.yaml
+fishocp robust results/tank_wall --vary fish.C_D=2.074,2.44
+fishocp robust results/tank_wall_identified --vary fish.C_D=2.074

@@ -338,6 +338,10 @@ VALID = {
     "export.clip": CIRCLE + "export: {clip: true}\n",
     "export.calibration": CIRCLE + "export: {calibration: {center_us: 1500, us_per_deg: 11, "
                           "min_us: 900, max_us: 2100, trim_deg: 1}}\n",
+    "tank.x": "tank: {x: [0, 5], y: [0, 1]}\n",
+    "tank.y": "tank: {x: [0, 5], y: [-0.5, 0.5]}\n",
+    "tank.margin_m": "tank: {x: [0, 5], y: [0, 1], margin_m: 0}\n",
+    "tank.points": "tank: {x: [0, 5], y: [0, 1], points: outline}\n",
 }
 
 
