@@ -247,7 +247,12 @@ def _dispatch(args, supervise: bool = False) -> int:
             return EXIT_UNDECIDED
         verdict = "feasible" if s["feasible_by_paper_method"] else "not feasible"
         why = "" if s["feasible_by_paper_method"] else f" ({'; '.join(s['failed_conditions'])})"
-        print(f"{problem.name}: {verdict} by the paper's method{why}; max |theta| "
+        fit = d.get("theta_fit") or {}
+        fitted = (f"; theta fits (6) with theta0 = {fit['offset_deg']:.2f} deg, A = "
+                  f"{fit['amplitude_deg']:.2f} deg, f = {fit['frequency_hz']:.3f} Hz (RMS "
+                  f"{fit['rms_residual_deg']:.2g} deg)" if fit.get("offset_deg") is not None
+                  else "")
+        print(f"{problem.name}: {verdict} by the paper's method{why}{fitted}; max |theta| "
               f"{d['stall']['max_abs_theta_deg']:.2f} deg, consistency RMS "
               f"{d['consistency']['rms_rad_s2']:.3g} rad/s^2, {d['reversals']['count']} reversals "
               f"-> {out}")
@@ -293,31 +298,56 @@ def _study(args) -> int:
     return EXIT_OK
 
 
-def _print_export(meta, where):
+def _print_export(meta, where, *, moving_said=False):
+    """The export's line; its warning on stderr (``moving_said``: the solve's warnings said
+    already that the frames assume a moving fish)."""
     verdict = "certified" if meta.get("certified") else "not certified"
     line = (f"servo export: {meta['frames']} frames at {meta['rate_hz']:g} Hz, {verdict}: "
             f"re-simulated open loop within {meta['max_deviation_from_path_m']:.3g} m of the "
             f"desired path ({meta['export_resimulation_error_m']:.3g} m of the plan) -> {where}")
     print(line)
-    if "warning" in meta:
+    if "warning" in meta and not (moving_said and meta.get("starts_from_rest") is False and
+                                  "already swimming" in meta["warning"]):
         rec = meta.get("recommended_rate_hz")
         print(f"fishocp: warning: {meta['warning']}" +
               (f"; use --rate {rec:g} or more" if rec else ""), file=sys.stderr)
 
 
+#: at most this many spans outside the tolerance are named in a verdict line
+MAX_SPANS = 3
+
+
 def _verdict_line(problem, s) -> str:
+    """The verdict, the largest deviation and the spans outside tolerance, the active limits
+    by their key, the warnings, and the whole search's iterations and wall time."""
     if "resimulation_error_m" not in s:       # not solved at all
         return f"{problem.name}: {s['status']}: {s['message']} (Ipopt {s['solver']['status']})"
-    extra = ""
+    parts = [f"{problem.name}: {s['status']}: {s['message']}"]
+    spans = s.get("outside_tolerance") or []
+    if spans and s["status"] != "feasible":
+        shown = ", ".join(f"{a['t_start_s']:.2f}-{a['t_end_s']:.2f} s ("
+                          f"{a['max_deviation_m'] * 1e3:.3g} mm)" for a in spans[:MAX_SPANS])
+        more = f" and {len(spans) - MAX_SPANS} more" if len(spans) > MAX_SPANS else ""
+        parts.append(f"outside the tolerance during {shown}{more}")
+    if s.get("active_constraints"):
+        parts.append("active: " + ", ".join(s["active_constraints"]))
     law = s["tail"]["law"]
     if law["type"] == "sinusoid" and (law["free"] or law.get("varying")):
-        extra = f"; tail {law_text(law)}"
+        parts.append(f"tail {law_text(law)}")
     search = s.get("search") or {}
     n = search.get("solves", 0)
-    work = (f"{search['ipopt_iterations']} Ipopt iterations in {n} solve{'s' * (n != 1)}, "
-            f"{search['ipopt_time_s']:.1f} s" if search else
-            f"Ipopt {s['solver']['status']} ({s['solver']['iterations']} iterations)")
-    return f"{problem.name}: {s['status']}: {s['message']}; {work}{extra}"
+    parts.append(f"{search['ipopt_iterations']} Ipopt iterations in {n} solve{'s' * (n != 1)}, "
+                 f"{search['elapsed_s']:.1f} s in all" if search else
+                 f"Ipopt {s['solver']['status']} ({s['solver']['iterations']} iterations)")
+    return "; ".join(parts)
+
+
+def _print_warnings(s) -> bool:
+    """The solve's warnings, one line each on stderr; True if one said the servo file assumes
+    a moving fish."""
+    for w in s.get("warnings", []):
+        print(f"fishocp: warning: {w}", file=sys.stderr)
+    return any("already swimming" in w for w in s.get("warnings", []))
 
 
 def _solve_or_check(args, problem, out, plots) -> int:
@@ -332,11 +362,13 @@ def _solve_or_check(args, problem, out, plots) -> int:
                        crosscheck=not check)
     if check:
         print(_verdict_line(problem, result.summary))
+        _print_warnings(result.summary)
         return codes[result.status]
     meta = write_solution(result, out, plots=plots)
     print(_verdict_line(problem, result.summary) + f" -> {out}")
+    moving = _print_warnings(result.summary)
     if meta is not None:
-        _print_export(meta, out)
+        _print_export(meta, out, moving_said=moving)
     return codes[result.status] if result.status == "undecided" else EXIT_OK
 
 

@@ -98,6 +98,8 @@ BERNSTEIN_PIECE_S = 0.25
 #: tolerance, and above what a not-a-knot spline through 50 Hz frames of a 1 Hz, 15° stroke
 #: departs from the plan (θ 2e-7 rad, θ̇ 4e-5 and θ̈ 1.3e-3 of their peaks).
 LIMIT_BACKOFF = {"stall": 2e-5, "rate": 1e-3, "accel": 5e-3}
+#: how long the fish swims from rest with the fullest stroke to find its envelope [s]
+FULL_STROKE_S = 30.0
 #: weight of the mean square in the minimax objective (both in tolerance² units)
 MINIMAX_MS_WEIGHT = 0.05
 
@@ -134,10 +136,10 @@ class OcpProblem:
         return self.law.type == "free"
 
     @cached_property
-    def swim_envelope(self) -> np.ndarray:
-        """Largest |v_cx| [m/s], |v_cy| [m/s], |omega_z| [rad/s] of the fish swimming from rest
-        for 30 s with the fullest stroke the limits allow: (6) with θ0 at mid-stall,
-        A = half the stall range (or less, for the servo speed limit) at the tail frequency."""
+    def full_stroke(self):
+        """The fish swimming from rest for :data:`FULL_STROKE_S` with the fullest stroke the
+        limits allow: (6) with θ0 at mid-stall, A = half the stall range (or less, for the
+        servo speed and acceleration limits) at the tail frequency (a Trajectory)."""
         from .simulate import simulate
 
         lo, hi = self.stall
@@ -147,10 +149,25 @@ class OcpProblem:
             A = min(A, self.max_rate / w)
         if self.max_accel is not None:
             A = min(A, self.max_accel / w ** 2)
-        t = np.arange(0.0, 30.0 + TIME_EPS_S, 0.01)
-        r = simulate(self.model, Sinusoid(0.5 * (lo + hi), A, self.frequency_guess), np.zeros(6),
-                     t)
-        return np.abs(r.x[:, 3:6]).max(axis=0)
+        t = np.arange(0.0, FULL_STROKE_S + TIME_EPS_S, 0.01)
+        return simulate(self.model, Sinusoid(0.5 * (lo + hi), A, self.frequency_guess),
+                        np.zeros(6), t)
+
+    @cached_property
+    def swim_envelope(self) -> np.ndarray:
+        """Largest |v_cx| [m/s], |v_cy| [m/s], |omega_z| [rad/s] of :attr:`full_stroke`."""
+        return np.abs(self.full_stroke.x[:, 3:6]).max(axis=0)
+
+    @cached_property
+    def top_speed(self) -> float:
+        """The fish's mean progression speed [m/s] with the fullest stroke, once settled: the
+        distance its centre of mass covers per stroke period, averaged over the last third of
+        :attr:`full_stroke`."""
+        r = self.full_stroke
+        n = int(round(1.0 / self.frequency_guess / 0.01))
+        i0 = int(len(r.t) * 2 / 3)
+        d = np.hypot(r.x[i0 + n:, 0] - r.x[i0:-n, 0], r.x[i0 + n:, 1] - r.x[i0:-n, 1])
+        return float(d.mean() * self.frequency_guess)
 
     @property
     def varying(self) -> tuple[str, ...]:

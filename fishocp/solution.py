@@ -348,12 +348,48 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "max_abs_residual_26_rad_s2": float(np.abs(s["residual_26"]).max()),
         "active_constraints": active_constraints(rep, problem) if sol.success else [],
         "crosscheck": rep.crosscheck,
+        "warnings": _warnings(rep, problem),
         "tank": None if ocp.tank is None else {
             **ocp.tank.summary(),
             "desired_path_outside": ocp.tank.outside(rep.t, rep.desired.X, rep.desired.Y),
             "closest_path_outside": (rep.certificate.walls if rep.certificate is not None
                                      else None)},
     })
+    return out
+
+
+#: the fish's start is "far" from the path's when farther than this many tolerances
+FAR_START_TOLERANCES = 1.0
+
+
+def _warnings(rep: SolveReport, problem: Problem) -> list[str]:
+    """What a user must know beside the verdict (each names its cause and its key)."""
+    tr, ocp, sol = rep.tr, rep.tr.ocp, rep.nlp
+    out = []
+    if sol.status == "Solved_To_Acceptable_Level":
+        out.append("the answer's Ipopt solve stopped at its acceptable level, not its "
+                   "tolerance (solver.acceptable_tol)")
+    if rep.resimulation_error > 0.1 * problem.tolerance_m:
+        out.append(f"the plan and its re-simulation differ by {rep.resimulation_error * 1e3:.3g} "
+                   f"mm, more than a tenth of tolerance_m (refine with method.intervals_per_s)")
+    x0 = tr.initial_state(sol.w)
+    p0 = ocp.path(np.array([0.0]))
+    gap = float(np.hypot(x0[0] - p0.X[0], x0[1] - p0.Y[0]))
+    mode = problem.initial_state if isinstance(problem.initial_state, str) else "given"
+    if mode != "free" and gap > FAR_START_TOLERANCES * problem.tolerance_m:
+        def xy(a, b):
+            return f"({round(a, 3) + 0.0:.3f}, {round(b, 3) + 0.0:.3f}) m"
+        out.append(f"the fish starts {gap:.3g} m from the path's start (initial_state {mode}: "
+                   f"at {xy(x0[0], x0[1])}; the path starts at {xy(p0.X[0], p0.Y[0])})")
+    if mode == "free":
+        out.append(f"the servo file assumes the fish already swimming at its first frame "
+                   f"(initial_state free: v_cx {x0[3]:.3g} m/s, v_cy {x0[4]:.3g} m/s, omega_z "
+                   f"{x0[5]:.3g} rad/s), not at rest")
+    speed = getattr(ocp.path, "speed", None)
+    if rep.status != "feasible" and speed is not None and speed > ocp.top_speed:
+        out.append(f"path.speed {speed:g} m/s is above the fish's top mean speed, "
+                   f"{ocp.top_speed:.3f} m/s with these limits (the fullest stroke at "
+                   f"{ocp.frequency_guess:g} Hz)")
     return out
 
 

@@ -1,0 +1,64 @@
+"""Verdict lines that say why: each trap a new user met produces a line naming its cause and
+its problem key (issue: what the user reads)."""
+import pytest
+
+from conftest import PROBLEMS, paper_circle, write_problem
+
+FREE_SINUSOID = ("tail:\n  max_rate_deg_s: 200\n  law: {type: sinusoid, offset_deg: free, "
+                 "amplitude_deg: free, frequency_hz: 1.0, phase_deg: free}\n")
+
+
+def check(run_cli, tmp_path, text):
+    code, out, err = run_cli("check", write_problem(tmp_path, text))
+    return code, out.strip(), err
+
+
+def test_a_line_too_fast_says_the_speed_the_fish_can_reach(tmp_path, run_cli):
+    """0.05 m/s: infeasible; the spans outside the tolerance, the stall bounds active, and
+    the top speed with these limits (the fullest stroke, 30 s from rest: 0.040 m/s)."""
+    code, out, err = check(run_cli, tmp_path, "horizon_s: 10\ninitial_state: free\npath: "
+                           "{type: line, speed: 0.05}\n" + FREE_SINUSOID + "method: {starts: 1}\n")
+    assert code == 1 and "\n" not in out
+    assert "outside the tolerance during 0.00-" in out
+    assert "active: tail.stall_deg (max), tail.stall_deg (min)" in out
+    assert "path.speed 0.05 m/s is above the fish's top mean speed, 0.040 m/s" in err
+
+
+def test_a_fish_at_rest_far_from_the_path_start_is_named(tmp_path, run_cli):
+    """The default initial_state (rest at the origin) and a circle starting 0.159 m away."""
+    code, out, err = check(run_cli, tmp_path, "horizon_s: 6\npath: {type: circle, radius: "
+                           "0.3413, speed: 0.0206, center: [0, 0.5]}\n" + FREE_SINUSOID +
+                           "method: {starts: 1}\n")
+    assert code == 1
+    assert ("the fish starts 0.159 m from the path's start (initial_state rest: at "
+            "(0.000, 0.000) m; the path starts at (0.000, 0.159) m)") in err
+
+
+def test_forward_only_is_named_when_it_shapes_the_answer(tmp_path, run_cli):
+    """The fish's own path from rest (simulate's path.csv) has a brief backward twitch
+    (v_cx down to -0.3 mm/s); under the default forward_only the answer says the limit is
+    active."""
+    sim = write_problem(tmp_path, "name: sim\nhorizon_s: 8\ntail: {law: {type: sinusoid, "
+                        "offset_deg: -9.5, amplitude_deg: 15.5, frequency_hz: 1.0}}\n", "sim.yaml")
+    code, _, _ = run_cli("simulate", sim, "--out", tmp_path / "sim", "--no-plots")
+    assert code == 0
+    code, out, err = check(run_cli, tmp_path, "horizon_s: 8\npath: {type: csv, file: "
+                           "sim/path.csv}\n" + FREE_SINUSOID + "method: {starts: 1}\n")
+    assert code in (0, 1) and "forward_only (v_cx >= 0)" in out.split("active: ")[1]
+
+
+def test_an_acceptable_level_stop_and_a_moving_fish_are_warned(tmp_path, run_cli):
+    code, out, err = check(run_cli, tmp_path, paper_circle(4, "method: {starts: 1}\nsolver: "
+                           "{tol: 1.0e-14, acceptable_tol: 1.0e-3, acceptable_iter: 2}"))
+    assert code == 0 and out.startswith("p: feasible")
+    assert "stopped at its acceptable level, not its tolerance (solver.acceptable_tol)" in err
+    assert "the servo file assumes the fish already swimming at its first frame " \
+           "(initial_state free" in err
+    assert "Ipopt iterations in 1 solve" in out and "s in all" in out
+
+
+def test_the_inverse_line_gives_the_fitted_stroke(tmp_path, run_cli):
+    code, out, _ = run_cli("inverse", PROBLEMS / "paper_inverse.yaml", "--out",
+                           tmp_path / "inv", "--no-plots")
+    assert code == 0
+    assert "theta fits (6) with theta0 = -9.50 deg, A = 15.50 deg, f = 1.000 Hz" in out
