@@ -2,7 +2,6 @@
 (verdict, limits, deviations, export) with its figures."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from .errors import ProblemError
@@ -10,7 +9,13 @@ from .folders import read_summary
 
 
 def _row(name, value, unit=""):
-    return f"| {name} | {value}{(' ' + unit) if unit else ''} |"
+    cell = f"{value}{(' ' + unit) if unit else ''}"
+    return f"| {_cell(name)} | {_cell(cell)} |"
+
+
+def _cell(text) -> str:
+    """A Markdown table cell: its pipes escaped."""
+    return str(text).replace("|", "\\|")
 
 
 def _mm(v, digits: int) -> str:
@@ -57,11 +62,23 @@ def _lines(result_dir: Path, s: dict) -> list[str]:
                   _row("Ipopt", f"{s['solver']['status']}, {s['solver']['iterations']} iterations, "
                        f"{s['solver']['time_s']:.2f} s"),
                   _row("stall bounds", f"{lim['stall_deg'][0]:g} ... {lim['stall_deg'][1]:g}", "deg"),
-                  _row("servo speed limit", lim["max_rate_deg_s"], "deg/s" if lim["max_rate_deg_s"] else ""),
+                  _row("servo speed limit", _limit(lim["max_rate_deg_s"]),
+                       "deg/s" if lim["max_rate_deg_s"] else ""),
+                  _row("tail acceleration limit", _limit(lim.get("max_accel_deg_s2")),
+                       "deg/s^2" if lim.get("max_accel_deg_s2") else ""),
+                  _row("forward_only (v_cx >= 0)", "yes" if lim.get("forward_only") else "no"),
                   _row("tail range", f"{s['tail']['range_deg'][0]:.2f} ... {s['tail']['range_deg'][1]:.2f}", "deg"),
                   _row("largest tail rate", f"{s['tail']['max_rate_deg_s']:.1f}", "deg/s"),
                   _row("active limits", ", ".join(s["active_constraints"]) or "none")]
         lines.append(_row("tail law", law_text(law)))
+        spans = s.get("outside_tolerance") or []
+        if spans:
+            lines += ["", "### Outside the tolerance", "", "| from [s] | to [s] | largest "
+                      "deviation [mm] |", "|---|---|---|"]
+            lines += [f"| {a['t_start_s']:.2f} | {a['t_end_s']:.2f} | "
+                      f"{a['max_deviation_m'] * 1000:.2f} |" for a in spans]
+        if s.get("warnings"):
+            lines += ["", "### Warnings", ""] + [f"* {w}" for w in s["warnings"]]
         if s.get("export"):
             e = s["export"]
             lines.append(_row("servo export", f"{e['frames']} frames at {e['rate_hz']:g} Hz, "
@@ -74,13 +91,100 @@ def _lines(result_dir: Path, s: dict) -> list[str]:
                              f"({'; '.join(cc['failed_conditions']) or 'no condition failed'}).")
             else:     # the method itself failed (e.g. its integration at a path's corner)
                 lines.append(f"the method failed: {cc.get('message', cc.get('status'))}.")
-    else:
-        lines += ["## Summary", "", "```json", json.dumps({k: v for k, v in s.items()
-                                                          if k not in ("fish", "coefficients")},
-                                                         indent=1)[:4000], "```"]
+    elif s.get("command") == "simulate":
+        lines += _simulate_lines(s)
+    elif s.get("command") == "inverse":
+        lines += _inverse_lines(s)
+    if s.get("command") in ("simulate", "inverse", "solve") and s.get("fish"):
+        lines += ["", "## Fish (Table I)", "", "| parameter | value |", "|---|---|"]
+        lines += [_row(k, f"{v:g}") for k, v in s["fish"].items()]
     lines += ["", "## Figures", ""]
     for png in sorted(result_dir.glob("*.png")):
         lines.append(f"![{png.stem}]({png.name})")
+    return lines
+
+
+def _limit(v) -> str:
+    return "none" if v is None else f"{v:g}"
+
+
+def _simulate_lines(s: dict) -> list[str]:
+    """`fishocp simulate`: the run, its tail law, the steady circle, the tank."""
+    law, it = s["tail_law"], s.get("integrator", {})
+    x0 = s.get("initial_state") or [0.0] * 6
+    lines = ["## Direct dynamics (13)-(16)", "", f"**{s['status']}**: {s['message']}", "",
+             "| quantity | value |", "|---|---|",
+             _row("horizon", f"{s['horizon_s']:g}", "s"),
+             _row("tail law", _law_text_simulated(law)),
+             _row("initial state X, Y", f"{x0[0]:g}, {x0[1]:g}", "m"),
+             _row("initial heading psi", f"{x0[2] * 57.29577951308232:g}", "deg"),
+             _row("initial v_cx, v_cy", f"{x0[3]:g}, {x0[4]:g}", "m/s"),
+             _row("initial omega_z", f"{x0[5]:g}", "rad/s"),
+             _row("largest |theta|", f"{s.get('max_abs_theta_deg', float('nan')):.2f}", "deg"),
+             _row("output rate", f"{s['output_rate_hz']:g}", "Hz"),
+             _row("integrator", f"{it.get('method', '-')}, rtol {it.get('rtol', '-')}, atol "
+                  f"{it.get('atol', '-')}, {it.get('nsteps', '-')} steps")]
+    c = s.get("steady_circle")
+    if c:
+        lines += ["", "### Steady circle", "", "| quantity | value |", "|---|---|",
+                  _row("radius", f"{c['radius_m']:.4f}", "m"),
+                  _row("centre", f"{c['center_m'][0]:.4f}, {c['center_m'][1]:.4f}", "m"),
+                  _row("progression speed along the circle",
+                       f"{c['progression_speed_m_s']:.4f}", "m/s"),
+                  _row("mean speed of the centre of mass", f"{c['mean_speed_m_s']:.4f}", "m/s"),
+                  _row("mean yaw rate", f"{c['mean_yaw_rate_rad_s']:.4f}", "rad/s"),
+                  _row("direction", c["direction"]),
+                  _row("fitted over", f"{c['window_s'][0]:g} ... {c['window_s'][1]:g}", "s")]
+    elif s.get("steady_circle_note"):
+        lines += ["", f"Steady circle: {s['steady_circle_note']}."]
+    if s.get("warnings"):
+        lines += ["", "### Warnings", ""] + [f"* {w}" for w in s["warnings"]]
+    return lines
+
+
+def _law_text_simulated(law: dict) -> str:
+    if law.get("type") == "sinusoid":
+        return (f"sinusoid (6): theta0 = {law['offset_deg']:g} deg, A = {law['amplitude_deg']:g} "
+                f"deg, f = {law['frequency_hz']:g} Hz, phase = {law['phase_deg']:g} deg")
+    return ", ".join(f"{k} {v}" for k, v in law.items())
+
+
+def _inverse_lines(s: dict) -> list[str]:
+    """`fishocp inverse`: the verdict of the paper's method and its diagnostics."""
+    d = s.get("diagnostics") or {}
+    verdict = ("feasible" if s.get("feasible_by_paper_method") else "not feasible") + \
+        " by the paper's method"
+    failed = "; ".join(s.get("failed_conditions") or []) or "none"
+    lines = ["## The closed-form inverse (23)-(29)", "", f"**{verdict}** ({s['status']}: "
+             f"{s['message']}); failed conditions: {failed}.", "",
+             "| quantity | value |", "|---|---|",
+             _row("sign rule for sgn(theta_ddot)", s.get("sign_rule", "-")),
+             _row("tail frequency", _limit(s.get("tail_frequency_hz")), "Hz"),
+             _row("initial psi", f"{s.get('initial_psi_deg', 0):g}", "deg"),
+             _row("initial omega_z", f"{s.get('initial_omega_z_rad_s', 0):g}", "rad/s")]
+    st, co, rv = d.get("stall"), d.get("consistency"), d.get("reversals")
+    if st:
+        lines += [_row("largest |theta|", f"{st['max_abs_theta_deg']:.2f}", "deg"),
+                  _row("stall bounds", f"{st['bounds_deg'][0]:g} ... {st['bounds_deg'][1]:g}",
+                       "deg"),
+                  _row("time outside the stall bounds", f"{st['time_outside_s']:g}", "s")]
+    if co:
+        lines += [_row("consistency RMS (d2theta/dt2 - theta_ddot)",
+                       f"{co['rms_rad_s2']:.3g}", "rad/s^2"),
+                  _row("relative to RMS theta_ddot",
+                       f"{co['relative_rms']:.3g} (allowed {co['tolerance_relative_rms']:g})")]
+    if rv:
+        lines.append(_row("sign reversals of theta_ddot", rv["count"]))
+    fit = d.get("theta_fit") or {}
+    if fit.get("offset_deg") is not None:
+        lines.append(_row("theta fitted by (6)", f"theta0 = {fit['offset_deg']:.3f} deg, A = "
+                          f"{fit['amplitude_deg']:.3f} deg, f = {fit['frequency_hz']:.4f} Hz, "
+                          f"phase = {fit['phase_deg']:.2f} deg (RMS {fit['rms_residual_deg']:.2g}"
+                          " deg)"))
+    ps = d.get("psi_sensitivity")
+    if ps and ps.get("e_folding_time_s"):
+        lines.append(_row("heading error e-folding time (27)",
+                          f"{ps['e_folding_time_s']:.3g}", "s"))
     return lines
 
 
