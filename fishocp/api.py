@@ -103,17 +103,45 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
     return ServoFrames(t, th, pulses, rate, clipped)
 
 
-def write_results(result: Result, folder, *, plots: bool = True) -> Path:
+def write_results(result: Result, folder, *, plots: bool = True, figures=("png",),
+                  tracks=()) -> Path:
     """Write ``result`` as the command line does: the same files in the same atomic folder
     (``fishocp solve``'s solution.csv byte for byte), refusing a folder that is neither new,
-    empty nor an earlier result.  Returns the folder."""
+    empty nor an earlier result.  ``figures``: the formats of the figures (png, pdf, svg);
+    ``tracks``: measured ``t,X,Y`` CSVs (or :class:`fishocp.identify.Track`) overlaid on the
+    path figure of a simulation or a solve, as the paper's Fig. 3.  Returns the folder."""
     from . import runs
 
     folder = Path(folder)
+    figures = check_figures(figures)
+    tracks = read_tracks(tracks)
+    if tracks and isinstance(result, InverseResult):
+        raise ProblemError(result.problem.file, "--track", "overlays the path figure of "
+                           "simulate and solve; the inverse draws no path")
     writer = {SolveResult: runs.write_solution, SimulationResult: runs.write_simulation,
               InverseResult: runs.write_inverse}[type(result)]
-    writer(result, folder, plots=plots)
+    writer(result, folder, plots=plots, figures=figures, tracks=tracks)
     return folder
+
+
+def check_figures(figures) -> tuple:
+    """The figure formats, validated (png, pdf, svg; a comma-separated string or a list)."""
+    from .spec import FIGURE_FORMATS as FORMATS
+
+    items = figures.split(",") if isinstance(figures, str) else list(figures)
+    items = [str(f).strip().lower() for f in items if str(f).strip()]
+    bad = [f for f in items if f not in FORMATS]
+    if bad or not items:
+        raise ProblemError(None, "--figures", f"must be one or more of {', '.join(FORMATS)} "
+                           f"(comma-separated), got {bad[0] if bad else 'none'!r}")
+    return tuple(dict.fromkeys(items))
+
+
+def read_tracks(tracks) -> list:
+    """Measured tracks (CSV paths ``t,X,Y`` or Track objects), each validated."""
+    from .identify import Track
+
+    return [t if isinstance(t, Track) else Track.read(t) for t in tracks or ()]
 
 
 def plot(result: Result) -> dict:
@@ -239,11 +267,13 @@ def _fish_from(source):
     return parse_problem(text, path).fish
 
 
-def write_identification(ident, folder, *, track=None, plots: bool = True) -> Path:
+def write_identification(ident, folder, *, track=None, plots: bool = True,
+                         figures=("png",)) -> Path:
     """Write an Identification as `fishocp identify` does: identify.json, identified.yaml (a
     ``fish:`` block to paste into a problem) and identify.png, atomically."""
     from . import runs
 
     folder = Path(folder)
-    runs.write_identification(ident, folder, track=track, plots=plots)
+    runs.write_identification(ident, folder, track=track, plots=plots,
+                              figures=check_figures(figures))
     return folder

@@ -33,6 +33,11 @@ def _add_problem(p, out=True):
                        help="result folder (default: results/<name>/, or results/<name>-closed-form/ "
                             "for inverse; <name> from the problem)")
         p.add_argument("--no-plots", action="store_true", help="write no figures")
+        p.add_argument("--figures", default="png", metavar="FORMATS",
+                       help="figure formats, comma-separated: png, pdf, svg (default png)")
+        p.add_argument("--track", action="append", default=[], type=Path, metavar="CSV",
+                       help="a measured path t,X,Y [s, m] to overlay on the path figure, with "
+                            "its RMS distance (simulate, solve; repeat for several)")
 
 
 def _add_study(p, default_out):
@@ -142,6 +147,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="result folder (default "
                    "results/<track name>-identify/)")
     p.add_argument("--no-plots", action="store_true", help="write no figure")
+    p.add_argument("--figures", default="png", metavar="FORMATS",
+                   help="figure formats, comma-separated: png, pdf, svg (default png)")
     sub.add_parser("keys", help="print the problem-file reference (Markdown)",
                    description="Print every key of the problem format as a Markdown table.")
     return ap
@@ -209,11 +216,13 @@ def _dispatch(args, supervise: bool = False) -> int:
     if args.command == "identify":
         out = args.out or Path("results") / f"{args.track.stem}-identify"
         check_target(out)
+        figures = api.check_figures(args.figures)
         from .identify import Track
         track = Track.read(args.track)
         ident = api.identify(track, estimate=args.estimate.split(","), tail=args.tail,
                              problem=args.problem, fish=args.fish)
-        api.write_identification(ident, out, track=track, plots=not args.no_plots)
+        api.write_identification(ident, out, track=track, plots=not args.no_plots,
+                                 figures=figures)
         print(f"{args.track.name}: {ident.message} -> {out}")
         return {"identified": EXIT_OK, "not_identifiable": EXIT_INFEASIBLE}.get(
             ident.status, EXIT_UNDECIDED)
@@ -224,10 +233,16 @@ def _dispatch(args, supervise: bool = False) -> int:
     if args.command != "check":
         check_target(out)                # refused before any work, nothing touched
     plots = not getattr(args, "no_plots", True)
+    figures = api.check_figures(getattr(args, "figures", "png"))
+    tracks = api.read_tracks(getattr(args, "track", []))
+    if tracks and args.command == "inverse":
+        raise ProblemError(args.problem, "--track", "overlays the path figure of simulate and "
+                           "solve; the inverse draws no path")
+    write = {"figures": figures, "tracks": tracks}
 
     if args.command == "simulate":
         result = api.simulate(problem)
-        api.write_results(result, out, plots=plots)
+        api.write_results(result, out, plots=plots, **write)
         s = result.summary
         c = s.get("steady_circle")
         extra = (f"; steady circle R = {c['radius_m']:.4f} m, progression "
@@ -239,7 +254,7 @@ def _dispatch(args, supervise: bool = False) -> int:
         return EXIT_OK if s["status"] == "done" else EXIT_UNDECIDED
     if args.command == "inverse":
         result = api.inverse(problem)
-        api.write_results(result, out, plots=plots)
+        api.write_results(result, out, plots=plots, **write)
         s = result.summary
         d = s["diagnostics"]
         if s["status"] != "done":
@@ -261,10 +276,11 @@ def _dispatch(args, supervise: bool = False) -> int:
         if supervise:
             from . import supervise as sv
 
-            return sv.run(lambda: _guarded(lambda: _solve_or_check(args, problem, out, plots)),
+            return sv.run(lambda: _guarded(lambda: _solve_or_check(args, problem, out, plots,
+                                                                   write)),
                           budget_s=problem.method["time_budget_s"],
                           target=out if args.command == "solve" else None, name=problem.name)
-        return _solve_or_check(args, problem, out, plots)
+        return _solve_or_check(args, problem, out, plots, write)
     raise SystemExit(f"unknown command {args.command}")
 
 
@@ -350,7 +366,7 @@ def _print_warnings(s) -> bool:
     return any("already swimming" in w for w in s.get("warnings", []))
 
 
-def _solve_or_check(args, problem, out, plots) -> int:
+def _solve_or_check(args, problem, out, plots, write=None) -> int:
     from . import api
     from .runs import write_solution
     from .solution import limit_memory
@@ -364,7 +380,7 @@ def _solve_or_check(args, problem, out, plots) -> int:
         print(_verdict_line(problem, result.summary))
         _print_warnings(result.summary)
         return codes[result.status]
-    meta = write_solution(result, out, plots=plots)
+    meta = write_solution(result, out, plots=plots, **(write or {}))
     print(_verdict_line(problem, result.summary) + f" -> {out}")
     moving = _print_warnings(result.summary)
     if meta is not None:

@@ -98,6 +98,7 @@ class Track:
 
         path = Path(path)
         cols = read_table(path, key="TRACK", problem_file=path, required=("t", "X", "Y"),
+                          optional=("X_dot", "Y_dot", "X_ddot", "Y_ddot"),  # path.csv
                           min_rows=MIN_SAMPLES)
         return cls(cols["t"], cols["X"], cols["Y"], str(path))
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+from pathlib import Path
 
 
 def _config_dir():
@@ -129,10 +130,41 @@ def states_figure(t, x, theta, theta_ddot, *, title, stall=None):
     return fig
 
 
-def save(fig, path):
-    """Write ``fig`` to ``path`` (any backend: no display is needed to save) and close it."""
-    fig.savefig(path, dpi=110)
+#: an overlaid track sampled faster than this [Hz] is drawn as a line (a simulation), else as
+#: dots (a camera)
+DENSE_TRACK_HZ = 60.0
+#: the resolution of the raster images [dpi] (print quality for a column-wide figure)
+PNG_DPI = 150
+
+
+def save(fig, path, formats=("png",)):
+    """Write ``fig`` to ``path`` (its suffix replaced by each of ``formats``; any backend: no
+    display is needed to save) and close it."""
+    path = Path(path)
+    for fmt in formats:
+        fig.savefig(path.with_suffix(f".{fmt}"), dpi=PNG_DPI if fmt == "png" else None)
     plt.close(fig)
+
+
+def overlay_tracks(ax, result, tracks):
+    """Measured centre-of-mass tracks (t, X, Y) over a path figure, as the paper's Fig. 3
+    shows its experiment: each with the RMS distance from the result's centre of mass at the
+    track's times within the horizon."""
+    for k, tr in enumerate(tracks):
+        inside = (tr.t >= 0) & (tr.t <= result.problem.horizon_s)
+        src = Path(tr.source)
+        label = f"{src.parent.name}/{src.stem}" if src.stem in ("path", "trajectory") else src.stem
+        if inside.sum() >= 2:
+            s = result.sample(tr.t[inside])
+            rms = float(np.sqrt(np.mean((s["X"] - tr.X[inside]) ** 2 +
+                                        (s["Y"] - tr.Y[inside]) ** 2)))
+            label += f" (RMS {rms * 1e3:.3g} mm from the centre of mass)"
+        dense = len(tr.t) > 1 and np.median(np.diff(tr.t)) < 1.0 / DENSE_TRACK_HZ
+        if dense:            # a simulation's output: a line; a camera's samples: dots
+            ax.plot(tr.X, tr.Y, "-", lw=1.0, color=f"C{3 + k}", label=label)
+        else:
+            ax.plot(tr.X, tr.Y, ".", ms=2.5, color=f"C{3 + k}", alpha=0.8, label=label)
+    ax.legend(fontsize=8, loc="best")
 
 
 def inverse_figure(inv, *, stall, title):
@@ -165,14 +197,22 @@ def inverse_figure(inv, *, stall, title):
     return fig
 
 
-def figures(result) -> dict:
-    """The figures of an API result (:mod:`fishocp.api`) by name, never shown."""
+def figures(result, tracks=()) -> dict:
+    """The figures of an API result (:mod:`fishocp.api`) by name, never shown; ``tracks``
+    (:class:`fishocp.identify.Track`) are overlaid on the path figure of a simulation or a
+    solve."""
     from .results import InverseResult, SimulationResult, SolveResult
 
     if isinstance(result, SolveResult):
-        return solution_figures(result)
-    if isinstance(result, SimulationResult):
-        return simulation_figures(result)
+        figs = solution_figures(result)
+    elif isinstance(result, SimulationResult):
+        figs = simulation_figures(result)
+    else:
+        figs = None
+    if figs is not None:
+        if tracks:
+            overlay_tracks(figs["path"].axes[0], result, tracks)
+        return figs
     if isinstance(result, InverseResult):
         p, tail = result.problem, result.problem.tail
         return {"inverse": inverse_figure(result.solution, stall=(tail.stall_min, tail.stall_max),

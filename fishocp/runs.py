@@ -78,7 +78,8 @@ def simulate_problem(problem: Problem):
                             theta=sim.theta, theta_ddot=sim.theta_ddot, tail=law)
 
 
-def write_simulation(result, out: Path, *, plots: bool = True) -> None:
+def write_simulation(result, out: Path, *, plots: bool = True, figures=("png",),
+                     tracks=()) -> None:
     """`fishocp simulate`'s folder: trajectory.csv, path.csv, summary.json, figures."""
     problem, summary, t = result.problem, result.summary, result.t
     ok = result.success
@@ -95,8 +96,8 @@ def write_simulation(result, out: Path, *, plots: bool = True) -> None:
         if plots and ok:
             from . import plots as pl
 
-            for name, fig in pl.figures(result).items():
-                pl.save(fig, tmp / f"{name}.png")
+            for name, fig in pl.figures(result, tracks).items():
+                pl.save(fig, tmp / name, figures)
 
 
 def initial_heading(problem: Problem, path) -> tuple[float, float]:
@@ -159,7 +160,8 @@ def inverse_problem(problem: Problem):
     return InverseResult(summary["status"], inv.message, problem, summary, solution=inv)
 
 
-def write_inverse(result, out: Path, *, plots: bool = True) -> None:
+def write_inverse(result, out: Path, *, plots: bool = True, figures=("png",),
+                  tracks=()) -> None:
     """`fishocp inverse`'s folder: inverse.csv, summary.json, the figure."""
     inv, t = result.solution, result.solution.t
     with _result_dir(out) as tmp:
@@ -170,11 +172,12 @@ def write_inverse(result, out: Path, *, plots: bool = True) -> None:
         if plots and inv.success:
             from . import plots as pl
 
-            for name, fig in pl.figures(result).items():
-                pl.save(fig, tmp / f"{name}.png")
+            for name, fig in pl.figures(result, tracks).items():
+                pl.save(fig, tmp / name, figures)
 
 
-def write_solution(result, out: Path, *, plots: bool = True) -> dict | None:
+def write_solution(result, out: Path, *, plots: bool = True, figures=("png",),
+                   tracks=()) -> dict | None:
     """`fishocp solve`'s folder: solution.csv, summary.json, figures and, unless undecided, the
     servo export (``export:`` or CSV at 50 Hz) of the certified frames, all moved into place
     together.  Returns the export summary (None when nothing was exported)."""
@@ -192,8 +195,8 @@ def write_solution(result, out: Path, *, plots: bool = True) -> dict | None:
             if plots and result.status != "undecided":
                 from . import plots as pl
 
-                for name, fig in pl.figures(result).items():
-                    pl.save(fig, tmp / f"{name}.png")
+                for name, fig in pl.figures(result, tracks).items():
+                    pl.save(fig, tmp / name, figures)
             if result.status != "undecided":
                 e = problem.export or DEFAULT_EXPORT
                 meta = write_export(tmp, tmp, record=True, rate_hz=e["rate_hz"],
@@ -202,7 +205,8 @@ def write_solution(result, out: Path, *, plots: bool = True) -> dict | None:
     return meta
 
 
-def write_identification(ident, out: Path, *, track=None, plots: bool = True) -> None:
+def write_identification(ident, out: Path, *, track=None, plots: bool = True,
+                         figures=("png",)) -> None:
     """`fishocp identify`'s folder: identify.json, identified.yaml, identify.png."""
     import yaml
 
@@ -224,4 +228,4 @@ def write_identification(ident, out: Path, *, track=None, plots: bool = True) ->
         if plots and ident.fitted is not None and track is not None:
             from . import plots as pl
 
-            pl.save(pl.identify_figure(ident, track), tmp / "identify.png")
+            pl.save(pl.identify_figure(ident, track), tmp / "identify", figures)

@@ -66,6 +66,8 @@ class TailSpec:
 
 
 
+#: the figure formats fishocp writes (`--figures`)
+FIGURE_FORMATS = ("png", "pdf", "svg")
 #: the points of the fish a tank's walls apply to: its centre of mass, or its outline
 TANK_POINTS = ("center", "outline")
 #: how far the nose is ahead of the centre of mass [m] (the 30 cm fish of section IV.B)

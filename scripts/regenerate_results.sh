@@ -2,7 +2,10 @@
 # Regenerate everything in results/ from problems/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-for p in paper_fig3 paper_fig3_identified; do fishocp simulate "problems/$p.yaml"; done
+fishocp simulate problems/paper_fig3_identified.yaml
+python scripts/camera.py results/paper_fig3_identified --out problems/tracks/fig3_experiment.csv
+fishocp simulate problems/paper_fig3.yaml --figures png,pdf \
+    --track problems/tracks/fig3_experiment.csv --track results/paper_fig3_identified/path.csv
 fishocp inverse problems/paper_inverse.yaml
 for p in circle line tight_circle paper_inverse corner figure_eight tank_wall; do fishocp solve "problems/$p.yaml" || true; done
 for d in results/*/; do [ -f "$d/summary.json" ] && fishocp report "$d" > /dev/null; done

@@ -1,0 +1,37 @@
+"""Figures for a paper: --figures writes each format; --track overlays measured paths with
+their RMS distance; bad values are refused before any work."""
+import numpy as np
+
+from conftest import write_problem
+
+SIM = ("name: sim\nhorizon_s: 6\ntail: {law: {type: sinusoid, offset_deg: -9.5, "
+       "amplitude_deg: 15.5, frequency_hz: 1.0}}\n")
+
+
+def test_figures_in_every_format_and_a_track_overlay(tmp_path, run_cli):
+    f = write_problem(tmp_path, SIM)
+    code, _, err = run_cli("simulate", f, "--out", tmp_path / "a", "--no-plots")
+    assert code == 0, err
+    d = np.loadtxt(tmp_path / "a" / "trajectory.csv", delimiter=",", skiprows=1, comments="#")
+    track = tmp_path / "track.csv"
+    rows = d[::10]                                           # 10 Hz of the fish itself
+    track.write_text("t,X,Y\n" + "".join(f"{a},{b + 0.002},{c}\n" for a, b, c in rows[:, :3]))
+    code, _, err = run_cli("simulate", f, "--out", tmp_path / "b", "--figures", "png,pdf,svg",
+                           "--track", track)
+    assert code == 0, err
+    for name in ("path", "states"):
+        for fmt in ("png", "pdf", "svg"):
+            assert (tmp_path / "b" / f"{name}.{fmt}").stat().st_size > 5_000
+    assert (tmp_path / "b" / "path.pdf").read_bytes()[:4] == b"%PDF"
+    # the overlay's legend carries the RMS distance: a track shifted by 2 mm is 2.0 mm away
+    assert b"RMS 2 mm" in (tmp_path / "b" / "path.svg").read_bytes()
+
+
+def test_bad_figure_formats_and_tracks_are_refused_before_any_work(tmp_path, run_cli):
+    f = write_problem(tmp_path, SIM)
+    for args, words in ((["--figures", "png,jpg"], "--figures: must be one or more of png, "
+                         "pdf, svg"),
+                        (["--track", tmp_path / "none.csv"], "file not found")):
+        code, _, err = run_cli("simulate", f, "--out", tmp_path / "x", *args)
+        assert code == 2 and words in err, err
+    assert not (tmp_path / "x").exists()
