@@ -39,6 +39,10 @@ from .servo import (DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  
 from .tail import ModulatedSinusoid, PiecewiseCubic, Sinusoid
 
 
+#: servo.csv's columns (pulse_us only with a calibration)
+SERVO_HEADER = ["t", "theta_deg", "pulse_us"]
+
+
 def load_solution(result_dir: Path) -> tuple[dict, dict]:
     summary_file = result_dir / "summary.json"
     if not (result_dir / "solution.csv").is_file() or not summary_file.is_file():
@@ -237,7 +241,7 @@ def recommend_rate(summary, cols, rate_hz, tol) -> float | None:
 
 def write_format(folder: Path, fmt: str, t, theta, pulses, meta):
     if fmt == "csv":
-        header = ["t", "theta_deg"] + (["pulse_us"] if pulses is not None else [])
+        header = SERVO_HEADER if pulses is not None else SERVO_HEADER[:2]
         columns = [t, theta] + ([pulses] if pulses is not None else [])
         write_csv(folder / "servo.csv", header, columns)
     elif fmt == "json":

@@ -13,6 +13,7 @@ import numpy as np
 
 from .analysis import steady_circle
 from .csvio import write_csv
+from .export import SERVO_HEADER
 from .model import FishModel
 from .problem import Problem
 from .folders import staged_dir, write_json
@@ -35,6 +36,36 @@ PATH_HEADER = ["t", "X", "Y", "X_dot", "Y_dot", "X_ddot", "Y_ddot"]
 INVERSE_HEADER = ["t", "X", "Y", "psi", "omega_z", "theta", "theta_ddot", "consistency"]
 SOLUTION_HEADER = ["t", "X", "Y", "X_desired", "Y_desired", "psi", "v_cx", "v_cy", "omega_z",
                    "theta", "theta_dot", "theta_ddot", "residual_26"]
+
+
+#: the unit of every column of the CSV files fishocp writes (the README's table of files is
+#: generated from it: :func:`columns_markdown`)
+COLUMN_UNITS = {"t": "s", "X": "m", "Y": "m", "X_desired": "m", "Y_desired": "m", "psi": "rad",
+                "v_cx": "m/s", "v_cy": "m/s", "omega_z": "rad/s", "theta": "rad",
+                "theta_dot": "rad/s", "theta_ddot": "rad/s^2", "residual_26": "rad/s^2",
+                "X_dot": "m/s", "Y_dot": "m/s", "X_ddot": "m/s^2", "Y_ddot": "m/s^2",
+                "consistency": "rad/s^2", "theta_deg": "deg", "pulse_us": "µs"}
+#: the CSV files and what they hold
+CSV_FILES = {
+    "trajectory.csv": (TRAJECTORY_HEADER, "`simulate`: the motion on the output grid"),
+    "path.csv": (PATH_HEADER, "`simulate`: the centre of mass path with its exact derivatives "
+                 "(16), usable as a desired path (`path.type: csv`)"),
+    "inverse.csv": (INVERSE_HEADER, "`inverse`: (23), (24), (27) along the desired path; "
+                    "consistency = d²θ/dt² − θ̈"),
+    "solution.csv": (SOLUTION_HEADER, "`solve`: the plan on the output grid; residual_26 of the "
+                     "compatibility condition (26)"),
+    "servo.csv": (SERVO_HEADER, "`solve`/`export`: the servo frames (pulse_us "
+                  "with a calibration)"),
+}
+
+
+def columns_markdown() -> str:
+    """The CSV files' columns with their units as a Markdown table (kept in README.md)."""
+    rows = ["| file | columns [unit] | what |", "|---|---|---|"]
+    for name, (header, what) in CSV_FILES.items():
+        cols = ", ".join(f"{c} [{COLUMN_UNITS[c]}]" for c in header)
+        rows.append(f"| `{name}` | {cols} | {what} |")
+    return "\n".join(rows) + "\n"
 
 
 def simulate_problem(problem: Problem):

@@ -1,11 +1,15 @@
-"""Regenerate the problem-file reference in README.md from fishocp.problem.SCHEMA."""
+"""Regenerate the generated tables of README.md: the problem-file reference (from
+fishocp.problem.SCHEMA) and the CSV files' columns with units (fishocp.runs.COLUMN_UNITS)."""
 from pathlib import Path
 
 from fishocp.problem import schema_markdown
+from fishocp.runs import columns_markdown
 
-BEGIN, END = "<!-- keys:begin -->\n", "<!-- keys:end -->\n"
 readme = Path(__file__).resolve().parents[1] / "README.md"
 text = readme.read_text(encoding="utf-8")
-head, rest = text.split(BEGIN)
-_, tail = rest.split(END)
-readme.write_text(head + BEGIN + schema_markdown() + END + tail, encoding="utf-8")
+for name, table in (("keys", schema_markdown()), ("files", columns_markdown())):
+    begin, end = f"<!-- {name}:begin -->\n", f"<!-- {name}:end -->\n"
+    head, rest = text.split(begin)
+    _, tail = rest.split(end)
+    text = head + begin + table + end + tail
+readme.write_text(text, encoding="utf-8")

@@ -4,7 +4,10 @@ from fishocp.problem import schema_markdown
 
 
 def test_readme_reference_matches_code():
-    assert schema_markdown() in (ROOT / "README.md").read_text(encoding="utf-8")
+    from fishocp.runs import columns_markdown
+
+    text = (ROOT / "README.md").read_text(encoding="utf-8")
+    assert schema_markdown() in text and columns_markdown() in text
 
 
 def test_readme_quick_start_test_command_is_the_ci_command():
