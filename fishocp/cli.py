@@ -78,6 +78,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "figures.")
     _add_problem(p)
     p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
+    p.add_argument("--quiet", action="store_true", help="no progress lines (the verdict and "
+                   "warnings only)")
     p = sub.add_parser("check", help="one-line feasibility verdict (exit 0/1/3)",
                        description="Same question as solve; prints one line and writes nothing. "
                                    "Exit 0 feasible, 1 infeasible, 3 undecided, 2 bad input.")
@@ -374,7 +376,8 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
     limit_memory()
     codes = {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE, "undecided": EXIT_UNDECIDED}
     check = args.command == "check"
-    result = api.solve(problem, progress=args.verbose if check else True, verbose=args.verbose,
+    progress = args.verbose if check else not args.quiet
+    result = api.solve(problem, progress=progress, verbose=args.verbose,
                        crosscheck=not check)
     if check:
         print(_verdict_line(problem, result.summary))

@@ -51,6 +51,8 @@ WARM_IPOPT = {"bound_push": 1e-9, "bound_frac": 1e-9}
 REFINE_FRACTION = 0.1
 #: the certificate's path samples are at least this dense [Hz]
 CERTIFY_RATE_HZ = 100.0
+#: when stderr is not a terminal, Ipopt's progress is a line this often [s]
+PROGRESS_EVERY_S = 10.0
 #: when the best tail's executed frames leave the path by more than FAR_FACTOR × tolerance,
 #: at most FAR_STARTS starts are made (another local optimum that many times closer is not
 #: what the extra starts look for; on a line at 0.15 m/s, 105 x the tolerance, six more starts
@@ -190,9 +192,39 @@ class Search:
 
     def nlp(self, ocp: OcpProblem, grid: Grid, w0_fn, *, warm: bool):
         tr = self.transcription(ocp, grid)
+        live = self._live(f"{tr.N} intervals, {'minimax' if ocp.minimax else 'mean-square'}")
         sol = solve_nlp(tr, w0_fn(tr), solver=self.solver(ocp, grid, warm),
-                        deadline=self.deadline, should_stop=self.should_stop)
+                        deadline=self.deadline, should_stop=self.should_stop, progress=live)
+        if live is not None:
+            live(None, None)
         return tr, sol
+
+    def _live(self, stage: str):
+        """Ipopt's progress while a solve runs, on stderr when ``progress`` is True: a line
+        redrawn at each iteration on a terminal, a plain line every :data:`PROGRESS_EVERY_S`
+        otherwise; called with None at the end of the solve."""
+        if self.progress is not True:
+            return None
+        tty = sys.stderr.isatty()
+        last = {"t": time.monotonic(), "shown": False}
+
+        def show(iteration, objective):
+            now = time.monotonic()
+            if iteration is None:                    # the solve returned
+                if tty and last["shown"]:
+                    sys.stderr.write("\r\033[K")
+                    sys.stderr.flush()
+                return
+            line = (f"fishocp:   {stage}: Ipopt iteration {iteration}, objective "
+                    f"{objective:.4g}, {now - self.t_start:.0f} s elapsed")
+            if tty:
+                sys.stderr.write("\r\033[K" + line)
+                sys.stderr.flush()
+                last["shown"] = True
+            elif now - last["t"] >= PROGRESS_EVERY_S:
+                print(line, file=sys.stderr, flush=True)
+                last["t"] = now
+        return show
 
     def evaluate(self, label: str, tr: Transcription, sol: NlpSolution) -> Candidate:
         """Sample the plan and certify its tail."""

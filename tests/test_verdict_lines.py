@@ -62,3 +62,19 @@ def test_the_inverse_line_gives_the_fitted_stroke(tmp_path, run_cli):
                            tmp_path / "inv", "--no-plots")
     assert code == 0
     assert "theta fits (6) with theta0 = -9.50 deg, A = 15.50 deg, f = 1.000 Hz" in out
+
+
+def test_progress_lines_while_ipopt_runs_and_none_with_quiet(tmp_path, run_cli, monkeypatch):
+    """Not a terminal: a plain line every PROGRESS_EVERY_S (here every iteration) naming the
+    grid, the objective and Ipopt's iteration; --quiet: the verdict and warnings only."""
+    import fishocp.feasibility as feas
+
+    monkeypatch.setattr(feas, "PROGRESS_EVERY_S", 0.0)
+    f = write_problem(tmp_path, paper_circle(3, "method: {starts: 1}"))
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "a", "--no-plots")
+    assert code == 0
+    lines = [ln for ln in err.splitlines() if "Ipopt iteration" in ln]
+    assert len(lines) >= 5 and "intervals, mean-square: Ipopt iteration 1, objective" in lines[0]
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "b", "--no-plots", "--quiet")
+    assert code == 0
+    assert all(ln.startswith("fishocp: warning:") for ln in err.strip().splitlines())
