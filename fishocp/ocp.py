@@ -63,6 +63,8 @@ the same largest deviation the closest on average is chosen.
 """
 from __future__ import annotations
 
+import contextlib
+
 import math
 import time
 from dataclasses import dataclass, field
@@ -678,6 +680,7 @@ class NlpSolution:
     cost_regularisation: float
     max_constraint_violation: float
     stats: dict = field(default_factory=dict)
+    failed_evaluations: int = 0           # model evaluations Ipopt met that were NaN or Inf
 
 
 class Monitor(ca.Callback):
@@ -785,9 +788,10 @@ def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=Fal
     if lam_x0 is not None:
         args.update(lam_x0=lam_x0, lam_g0=lam_g0)
     t0 = time.perf_counter()
+    evals = {"failed": 0}
     try:
-        with interrupt.deferred():      # a signal stops Ipopt, then raises Interrupted
-            res = solver.function(**args)
+        with interrupt.deferred(), counted_eval_warnings(evals):
+            res = solver.function(**args)     # a signal stops Ipopt, then raises Interrupted
     except RuntimeError as exc:   # evaluation errors that escape Ipopt
         if "bad_alloc" in str(exc):
             raise MemoryError("Ipopt ran out of memory") from exc
@@ -807,4 +811,60 @@ def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=Fal
     it = int(st.get("iter_count", 0))
     return NlpSolution(ok, status, f"Ipopt: {status} after {it} iterations", w, it, elapsed, dev,
                        reg, viol, {"lam_x": np.array(res["lam_x"]).ravel(),
-                                   "lam_g": np.array(res["lam_g"]).ravel()})
+                                   "lam_g": np.array(res["lam_g"]).ravel()},
+                       failed_evaluations=evals["failed"])
+
+
+@contextlib.contextmanager
+def counted_eval_warnings(counts: dict):
+    """Count, instead of printing, CasADi's line per failed model evaluation ("NaN detected
+    for output ...": Ipopt tried a point where the model is not finite and stepped back; a
+    solve can print hundreds).  CasADi's Python module writes its warnings through
+    ``sys.stderr``, which is replaced meanwhile by a stream that counts those lines and passes
+    every other one on.  The count is ``counts["failed"]``."""
+    import sys
+
+    real = sys.stderr
+    sys.stderr = _CountingStream(real, counts)
+    try:
+        yield
+    finally:
+        sys.stderr.flush()
+        sys.stderr = real
+
+
+class _CountingStream:
+    """A text stream that counts the lines holding "NaN detected" / "Inf detected" and
+    writes the others to ``target`` (line by line, so a progress line's carriage returns pass
+    unchanged)."""
+
+    MARKS = ("NaN detected", "Inf detected")
+
+    def __init__(self, target, counts):
+        self.target, self.counts, self.buf = target, counts, ""
+
+    def write(self, text):
+        self.buf += text
+        while "\n" in self.buf:
+            line, self.buf = self.buf.split("\n", 1)
+            if any(m in line for m in self.MARKS):
+                self.counts["failed"] += 1
+            else:
+                self.target.write(line + "\n")
+        if self.buf and not any(m.split()[0] in self.buf for m in self.MARKS) and \
+                not self.buf.startswith("CasADi"):
+            self.target.write(self.buf)          # a partial line (a live progress line)
+            self.buf = ""
+        return len(text)
+
+    def flush(self):
+        if self.buf and not any(m in self.buf for m in self.MARKS):
+            self.target.write(self.buf)
+        self.buf = ""
+        self.target.flush()
+
+    def isatty(self):
+        return self.target.isatty()
+
+    def __getattr__(self, name):
+        return getattr(self.target, name)

@@ -369,6 +369,10 @@ def _warnings(rep: SolveReport, problem: Problem) -> list[str]:
     if sol.status == "Solved_To_Acceptable_Level":
         out.append("the answer's Ipopt solve stopped at its acceptable level, not its "
                    "tolerance (solver.acceptable_tol)")
+    failed = sum(c.sol.failed_evaluations for c in rep.study.candidates) if rep.study else 0
+    if failed:
+        out.append(f"Ipopt met {failed} trial points where the model is NaN or Inf (CasADi's "
+                   "'NaN detected' lines, counted here) and stepped back from them")
     if rep.resimulation_error > 0.1 * problem.tolerance_m:
         out.append(f"the plan and its re-simulation differ by {rep.resimulation_error * 1e3:.3g} "
                    f"mm, more than a tenth of tolerance_m (refine with method.intervals_per_s)")

@@ -78,3 +78,23 @@ def test_progress_lines_while_ipopt_runs_and_none_with_quiet(tmp_path, run_cli, 
     code, out, err = run_cli("solve", f, "--out", tmp_path / "b", "--no-plots", "--quiet")
     assert code == 0
     assert all(ln.startswith("fishocp: warning:") for ln in err.strip().splitlines())
+
+
+def test_casadi_nan_lines_are_counted_not_printed(capfd):
+    """CasADi prints a line per NaN evaluation on fd 2; inside counted_eval_warnings they are
+    counted, other lines pass, and Python's stderr still reaches the terminal."""
+    import sys
+
+    import casadi as ca
+
+    from fishocp.ocp import counted_eval_warnings
+
+    x = ca.SX.sym("x")
+    s = ca.nlpsol("s", "ipopt", {"x": x, "f": ca.sqrt(x) - x},
+                  {"ipopt": {"print_level": 0, "sb": "yes"}, "print_time": False})
+    counts = {"failed": 0}
+    with counted_eval_warnings(counts):
+        s(x0=-1.0)                                   # sqrt of a negative number: NaN
+        print("progress line", file=sys.stderr)
+    err = capfd.readouterr().err
+    assert counts["failed"] >= 1 and "NaN detected" not in err and "progress line" in err
