@@ -26,18 +26,25 @@ from .model import STATE_NAMES, STATE_UNITS  # noqa: E402
 from .report import law_text  # noqa: E402
 
 BODY_FRONT = NOSE_AHEAD_M   # m ahead of the centre of mass
+#: the fish's length, nose to tail tip [m], and the smallest path extent, in fish lengths, at
+#: which outlines are drawn at full size (smaller paths get smaller outlines)
+FISH_LENGTH_M = 0.25
+OUTLINE_EXTENT_BODIES = 4.0
 #: with a tank, the path figure shows this much around the path [m] (walls beyond are cut)
 TANK_VIEW_PAD_M = 0.25
 BODY_WIDTH = 0.08   # m
 
 
-def fish_outline(X, Y, psi, theta, l1=0.07, l2=0.05):
-    """Body polygon and tail segment (11) in the inertial frame [m]."""
+def fish_outline(X, Y, psi, theta, l1=0.07, l2=0.05, scale=1.0):
+    """Body polygon and tail segment (11) in the inertial frame [m], drawn ``scale`` x its
+    size about the centre of mass."""
+    l1, l2 = l1 * scale, l2 * scale
+    front, width = BODY_FRONT * scale, BODY_WIDTH * scale
     s = np.linspace(0, 2 * math.pi, 40)
-    half = 0.5 * (BODY_FRONT + l1)
-    mid = 0.5 * (BODY_FRONT - l1)
+    half = 0.5 * (front + l1)
+    mid = 0.5 * (front - l1)
     bx = mid + half * np.cos(s)
-    by = 0.5 * BODY_WIDTH * np.sin(s) * (0.55 + 0.45 * np.cos(s))
+    by = 0.5 * width * np.sin(s) * (0.55 + 0.45 * np.cos(s))
     tx = np.array([-l1, -l1 - l2 * math.cos(theta)])
     ty = np.array([0.0, -l2 * math.sin(theta)])
     c, si = math.cos(psi), math.sin(psi)
@@ -48,7 +55,7 @@ def fish_outline(X, Y, psi, theta, l1=0.07, l2=0.05):
     return tr(bx, by), tr(tx, ty)
 
 
-def draw_fish(ax, t, x, theta, every_s, params=None, color="0.3"):
+def draw_fish(ax, t, x, theta, every_s, params=None, color="0.3", scale=1.0):
     l1 = params.l1 if params else 0.07
     l2 = params.l2 if params else 0.05
     if every_s <= 0:
@@ -56,18 +63,18 @@ def draw_fish(ax, t, x, theta, every_s, params=None, color="0.3"):
     idx = np.unique(np.searchsorted(t, np.arange(t[0], t[-1] + TIME_EPS_S, every_s)))
     idx = idx[idx < len(t)]
     for i in idx:
-        (bx, by), (tx, ty) = fish_outline(x[i, 0], x[i, 1], x[i, 2], theta[i], l1, l2)
+        (bx, by), (tx, ty) = fish_outline(x[i, 0], x[i, 1], x[i, 2], theta[i], l1, l2, scale)
         ax.fill(bx, by, facecolor="none", edgecolor=color, lw=0.7)
         ax.plot(tx, ty, color=color, lw=1.5)
 
 
 def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, every_s=None,
-                tank=None, label="centre of mass"):
+                tank=None, label="centre of mass", caption_text=None):
     """The path seen from above with fish outlines at intervals (as in the paper's Fig. 6).
 
     ``desired`` is (X, Y) of a desired path; ``extra`` a list of (X, Y, label, style);
     ``tank`` a TankSpec: its walls, and the region the centre of mass keeps to, are drawn."""
-    fig, ax = plt.subplots(figsize=(7, 6))
+    fig, ax = plt.subplots(figsize=(9.5, 6))
     if tank is not None:
         draw_tank(ax, tank)
     if desired is not None:
@@ -77,9 +84,13 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
         ax.plot(X, Y, style, lw=1.0, label=label)
     if every_s is None:
         every_s = max(1.0, round((t[-1] - t[0]) / 12))
-    draw_fish(ax, t, x, theta, every_s, params)
-    ax.plot(x[0, 0], x[0, 1], "go", ms=5, label=f"start (t = {t[0]:g} s)")
-    ax.plot(x[-1, 0], x[-1, 1], "rs", ms=5, label=f"end (t = {t[-1]:g} s)")
+    extent = float(max(np.ptp(x[:, 0]), np.ptp(x[:, 1]), 1e-9))
+    scale = min(1.0, extent / OUTLINE_EXTENT_BODIES / FISH_LENGTH_M)
+    draw_fish(ax, t, x, theta, every_s, params, scale=scale)
+    ax.plot(x[0, 0], x[0, 1], "o", ms=9, mfc="none", mec="g", mew=2, zorder=5,
+            label=f"start (t = {t[0]:g} s)")
+    ax.plot(x[-1, 0], x[-1, 1], "s", ms=5, color="r", zorder=6,
+            label=f"end (t = {t[-1]:g} s)")
     ax.set_aspect("equal", adjustable="datalim")
     if tank is not None:             # the path and the walls near it, not the whole tank
         xs = np.concatenate([x[:, 0]] + ([desired[0]] if desired is not None else []))
@@ -89,11 +100,25 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
         ax.set_ylim(max(ys.min() - pad, tank.y[0] - 0.05), min(ys.max() + pad, tank.y[1] + 0.05))
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
-    ax.set_title(title + f"\nfish outlines every {every_s:g} s")
+    ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
+    outlines = f"fish outlines every {every_s:g} s" + (f", drawn at {scale:.2g} x their size"
+                                                       if scale < 1 else "")
+    caption(fig, (caption_text or "") + ("; " if caption_text else "") + outlines)
+    legend_outside(ax)
     return fig
+
+
+def legend_outside(ax):
+    """The legend to the right of the axes, off the data."""
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
+    ax.figure.tight_layout()
+
+
+def caption(fig, text):
+    """A caption line under the axes (the verdict and how to read the figure)."""
+    fig.text(0.01, 0.005, text, fontsize=8, ha="left", va="bottom", wrap=True)
+    fig.subplots_adjust(bottom=0.14)
 
 
 def draw_tank(ax, tank):
@@ -232,16 +257,17 @@ def _law_line(law) -> str:
 def simulation_figures(result) -> dict:
     """`simulate`: the path with fish outlines (and the fitted steady circle), the states."""
     problem, t = result.problem, result.t
-    title = f"{problem.name}: direct dynamics, {_law_line(result.tail)}"
+    title = "Direct dynamics (13)-(16)"
     fig = path_figure(t, result.x, result.theta, title=title, params=problem.fish,
-                      tank=problem.tank)
+                      tank=problem.tank, caption_text=f"{problem.name}: "
+                      f"{_law_line(result.tail)}, from the initial state")
     c = result.summary.get("steady_circle")
     if c:
         a = np.linspace(0, 2 * math.pi, 200)
         fig.axes[0].plot(c["center_m"][0] + c["radius_m"] * np.cos(a),
                          c["center_m"][1] + c["radius_m"] * np.sin(a), ":", color="C1",
                          lw=1, label=f"fitted circle R = {c['radius_m']:.3f} m")
-        fig.axes[0].legend(fontsize=8)
+        legend_outside(fig.axes[0])
     states = states_figure(t, result.x, result.theta, result.theta_ddot, title=title,
                            stall=(problem.tail.stall_min, problem.tail.stall_max))
     return {"path": fig, "states": states}
@@ -264,15 +290,21 @@ def solution_figures(result) -> dict:
     if cert is not None and cert.resim.success:
         extra.append((cert.resim.x[:, 0], cert.resim.x[:, 1], "servo frames, re-simulated",
                       "C2:"))
+    verdict = (f"{problem.name}: {result.status}; largest deviation "
+               f"{deviation.max() * 1000:.1f} mm, tolerance {tol * 1000:.0f} mm")
     fig = path_figure(t, x, s["theta"], desired=(s["X_desired"], s["Y_desired"]),
                       extra=extra, params=problem.fish, tank=problem.tank,
-                      label="plan (collocation)",
-                      title=f"{problem.name}: {result.status} (max deviation "
-                            f"{deviation.max() * 1000:.1f} mm, tolerance {tol * 1000:.0f} mm)")
+                      label="plan (collocation)", caption_text=verdict,
+                      title="Desired path and the closest feasible path")
+    ax = fig.axes[0]
+    spans = _spans(deviation > tol)
+    for k, (a, b) in enumerate(spans):           # outside the tolerance: thick red
+        ax.plot(s["X"][a:b], s["Y"][a:b], "-", color="tab:red", lw=3.5, alpha=0.35, zorder=1,
+                label="outside the tolerance" if k == 0 else None)
     i = int(np.argmax(deviation))
-    fig.axes[0].plot([s["X_desired"][i], s["X"][i]], [s["Y_desired"][i], s["Y"][i]], "r-",
-                     lw=2, label=f"largest deviation, t = {t[i]:.2f} s")
-    fig.axes[0].legend(fontsize=8, loc="best")
+    ax.plot([s["X_desired"][i], s["X"][i]], [s["Y_desired"][i], s["Y"][i]], "r-",
+            lw=2, label=f"largest deviation, t = {t[i]:.2f} s")
+    legend_outside(ax)
     path_fig = fig
 
     tail = problem.tail
@@ -294,15 +326,25 @@ def solution_figures(result) -> dict:
     a2.set_ylabel("theta_dot [deg/s]")
     a3.plot(t, deviation * 1000, "C3", lw=1, label="distance from the desired path")
     a3.axhline(tol * 1000, color="k", ls="--", lw=0.8, label="tolerance")
+    for k, (a, b) in enumerate(spans):
+        for ax_ in (a1, a2, a3):
+            ax_.axvspan(t[a], t[b - 1], color="tab:red", alpha=0.12, lw=0,
+                        label="outside the tolerance" if (k == 0 and ax_ is a3) else None)
     a3.set_ylabel("deviation [mm]")
     a3.set_xlabel("t [s]")
     a3.legend(fontsize=8)
     for ax in (a1, a2, a3):
         ax.grid(alpha=0.3)
-    fig.suptitle(f"{problem.name}: tail profile, {law_text(result.summary['tail']['law'])}",
-                 fontsize=10)
+    fig.suptitle("Tail profile against its limits, and the deviation", fontsize=10)
     fig.tight_layout()
+    caption(fig, f"{verdict}; {law_text(result.summary['tail']['law'])}")
     return {"path": path_fig, "tail": fig}
+
+
+def _spans(mask) -> list[tuple[int, int]]:
+    """[start, end) index ranges where ``mask`` holds."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    return list(zip(edges[::2], edges[1::2]))
 
 
 #: how each verdict of a sweep is drawn: (marker, colour, label)
