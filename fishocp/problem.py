@@ -30,103 +30,213 @@ from .spec import (FREE, LIMIT_SLACK, NOSE_AHEAD_M, TANK_POINTS, TIME_EPS_S,  # 
 from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
 
 
-#: key path -> (type / allowed, default, meaning).  The single reference of the format.
-SCHEMA: dict[str, tuple[str, str, str]] = {
-    "name": ("string", "file stem", "names the results folder results/<name>/"),
-    "description": ("string", "-", "free text"),
-    "horizon_s": ("number > 0", "required", "time horizon [s]"),
-    "tolerance_m": ("number > 0", "0.01", "largest deviation from the desired path still counted "
-                    "as followed [m]; ~3 camera pixels of the paper's 720p view of a 5 m tank"),
-    "forward_only": ("bool", "true", "collocation: constrain surge v_cx >= 0 (no backwards swimming)"),
-    "fish.<field>": ("number", "Table I", "any of m_b, m_star, l1, l2, J, S_A, C_D, C_L, K_D, rho "
-                     "(> 0, SI), added_mass_ratio, added_mass_ratio_x, added_mass_ratio_y ([0, 10))"),
-    "initial_state": ("rest | free | map", "rest", "rest: all states zero; free: chosen by the "
-                      "solver (the fish is already swimming); map: X, Y [m], psi_deg, v_cx, v_cy "
-                      "[m/s], omega_z [rad/s] (missing entries are 0)"),
-    "tail.stall_deg": ("number in (0, 90) or [min, max]", "30", "stall bounds on theta [deg]"),
-    "tail.max_rate_deg_s": ("number > 0", "none", "servo speed limit |theta_dot| [deg/s]"),
-    "tail.max_accel_deg_s2": ("number > 0", "none", "limit on |theta_ddot| [deg/s^2]"),
-    "tail.frequency_hz": ("number > 0", "law's frequency", "tail frequency for the inverse's sign "
-                          "rule and the initial guess [Hz]"),
-    "tail.phase_deg": ("number", "law's phase or 0", "tail phase for the inverse's sign rule [deg]"),
-    "tail.law.type": ("sinusoid | table | free", "required", "sinusoid: eq. (6); table: CSV "
-                      "t,theta_deg; free: any C2 profile within the limits (solve only)"),
-    "tail.law.offset_deg": ("number, free or varying", "0", "sinusoid offset theta0 [deg]; "
-                            "varying (solve only): a C2 cubic B-spline theta0(t) with free "
-                            "coefficients"),
-    "tail.law.amplitude_deg": ("number >= 0, free or varying", "required", "sinusoid amplitude A "
-                               "[deg]; varying as for the offset"),
-    "tail.law.frequency_hz": ("number > 0 or free", "required", "sinusoid frequency f [Hz]"),
-    "tail.law.phase_deg": ("number or free", "0", "sinusoid phase [deg]"),
-    "tail.law.knot_spacing_s": ("number > 0 (free: 0.01..10)", "2 (free: 0.1)", "time between "
-                                "the breakpoints of the B-spline of a varying offset or "
-                                "amplitude, or of the free tail θ(t) [s] (sinusoid: only with "
-                                "one of them varying); the free tail's default is the multiple "
-                                "of the servo frame period nearest 0.1 s, independent of the "
-                                "collocation grid"),
-    "tail.law.file": ("path", "required for table", "CSV t,theta_deg, relative to the YAML file; "
-                      "interpolated by a not-a-knot cubic spline (theta_ddot piecewise linear)"),
-    "tank.x": ("[xmin, xmax]", "required in tank", "the tank's walls along X [m] (the paper's "
-               "tank: 5 m)"),
-    "tank.y": ("[ymin, ymax]", "required in tank", "the tank's walls along Y [m] (the paper's: "
-               "1 m)"),
-    "tank.margin_m": ("number >= 0", "fish l1 + l2", "distance the points keep from the walls "
-                      "[m]; the default is the tail's reach behind the centre of mass (0.12 m)"),
-    "tank.points": ("center | outline", "center", "which points keep the margin: the centre of "
-                    "mass, or the whole outline (the centre of mass then keeps margin_m plus the "
-                    "fish's reach, max(0.13 m nose, l1 + l2), from each wall)"),
-    "output.rate_hz": ("number > 0", "100", "sample rate of trajectory.csv and inverse.csv [Hz]"),
-    "path.type": ("circle | line | lemniscate | figure_eight | waypoints | csv", "required",
-                  "desired path; figure_eight: two circles of path.radius touching at "
-                  "path.center, swum at path.speed"),
-    "path.center": ("[x, y]", "[0, 0]", "circle/lemniscate centre, figure_eight crossing [m]"),
-    "path.radius": ("number > 0", "required", "circle (figure_eight lobe) radius [m]"),
-    "path.speed": ("number > 0", "required", "progression speed along a circle, line or "
-                   "figure_eight [m/s]"),
-    "path.direction": ("ccw | cw", "ccw", "circle direction, seen from above"),
-    "path.start_angle_deg": ("number", "-90", "circle: polar angle of the start point [deg]"),
-    "path.start": ("[x, y]", "[0, 0]", "line start [m]"),
-    "path.heading_deg": ("number", "0", "line heading [deg]"),
-    "path.size": ("number > 0", "required", "lemniscate half-width [m]"),
-    "path.period_s": ("number > 0", "required", "lemniscate period [s]"),
-    "path.points": ("[[t, x, y], ...]", "required", "waypoints, t increasing [s, m, m]; >= 4 "
-                    "for fit cubic, >= 2 for linear"),
-    "path.file": ("path", "required for csv", "CSV t,X,Y[,X_dot,Y_dot,X_ddot,Y_ddot], relative "
-                  "to the YAML file"),
-    "path.fit": ("smooth | interpolate; cubic | linear", "smooth; cubic", "csv without "
-                 "derivative columns: GCV cubic smoothing spline (measured data) or interpolating "
-                 "quintic spline (noise-free); waypoints: interpolating cubic spline, or straight "
-                 "segments at constant speed (a polyline with corners)"),
-    "method.sign": ("frequency | state", "state", "inverse: sgn(theta_ddot) from the tail frequency "
-                    "(the paper) or from sgn g2 (18)"),
-    "method.consistency_rel_tol": ("number > 0", "0.05", "inverse: the consistency test passes "
-                                   "when RMS(d2theta/dt2 - theta_ddot) <= this x RMS(theta_ddot)"),
-    "method.scheme": ("legendre | radau", "legendre", "collocation points"),
-    "method.degree": ("integer 1..9", "3", "collocation polynomial degree"),
-    "method.intervals_per_s": ("number > 0", "10", "collocation intervals per second (before "
-                               "refinement)"),
-    "method.refine": ("bool", "true", "double the grid until the re-simulation error is below "
-                      "a tenth of tolerance_m (at most method.max_refinements times)"),
-    "method.max_refinements": ("integer 0..4", "2", "grid doublings allowed by method.refine"),
-    "method.starts": ("integer 1..32", "8", "solve/check: at most this many initial guesses "
-                      "(the tool's, a coarse-grid solution, other sinusoid phases, offsets and "
-                      "amplitudes) before a path is called infeasible; the search stops at the "
-                      "first certified tail"),
-    "method.time_budget_s": ("number > 0", "600", "solve/check: wall-clock budget of the whole "
-                             "search [s]; when it runs out the best answer so far is returned (a "
-                             "certified tail is kept; nothing certified and nothing converged is "
-                             "undecided)"),
-    "method.eps_v": ("number > 0", "1e-3", "smoothing of |v_c| in the NLP [m/s]"),
-    "method.eps_w": ("number > 0", "1e-2", "smoothing of |omega_z| in the NLP [rad/s]"),
-    "solver.<ipopt option>": ("number or string", "see README", "passed to Ipopt: max_iter, tol, "
-                              "acceptable_tol, constr_viol_tol, max_cpu_time, linear_solver, "
-                              "mu_strategy, print_level, hessian_approximation"),
-    "export.rate_hz": ("number in [1, 10000]", "50", "servo frame rate [Hz]; the verdict is "
-                       "certified on the frames at this rate"),
-    "export.format": ("csv | json | c, or a list", "csv", "servo file formats"),
-    "export.clip": ("bool", "false", "clip samples to the limits (and report each) instead of failing"),
-    "export.calibration": ("map or [[theta_deg, pulse_us], ...]", "none", "center_us, us_per_deg, "
-                           "min_us, max_us, trim_deg; or a monotone table"),
+#: a key without a default: the problem must give it
+REQUIRED = "required"
+#: the stall bounds when a problem gives none: ±30° (the paper's) [deg]
+DEFAULT_STALL_DEG = 30.0
+
+
+@dataclass(frozen=True)
+class Key:
+    """One key of the problem format: its ``kind`` ("number", "integer", "bool", "choice",
+    "point"; "text" for the keys with a reader of their own), its ``default`` (the value the
+    loader uses; REQUIRED, or None for none), its range (``lo``/``hi``, open or closed) or
+    ``choices``, and its ``meaning`` with units.  ``allowed`` and ``default_text`` are written
+    by hand only for "text" keys; for the others they are derived."""
+
+    meaning: str
+    kind: str = "text"
+    default: object = None
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple = ()
+    allowed: str | None = None
+    default_text: str | None = None
+
+    def allowed_text(self) -> str:
+        if self.allowed is not None:
+            return self.allowed
+        if self.kind == "bool":
+            return "bool"
+        if self.kind == "choice":
+            return " | ".join(self.choices)
+        if self.kind == "point":
+            return "[x, y]"
+        what = "integer" if self.kind == "integer" else "number"
+        if self.lo is not None and self.hi is not None:
+            if self.kind == "integer":
+                return f"integer {self.lo:g}..{self.hi:g}"
+            return (f"{what} in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}"
+                    f"{')' if self.hi_open else ']'}")
+        if self.lo is not None:
+            return f"{what} {'>' if self.lo_open else '>='} {self.lo:g}"
+        if self.hi is not None:
+            return f"{what} {'<' if self.hi_open else '<='} {self.hi:g}"
+        return what
+
+    def default_shown(self) -> str:
+        if self.default_text is not None:
+            return self.default_text
+        v = self.default
+        if v is None:
+            return "none"
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, (int, float)):
+            return f"{v:g}"
+        if isinstance(v, tuple):
+            return "[" + ", ".join(f"{c:g}" for c in v) + "]"
+        return str(v)
+
+
+#: The single reference of the problem format: key path -> :class:`Key` (what is allowed, the
+#: default, the meaning with units).  The loader reads the typed keys' defaults and ranges from
+#: here (:meth:`_Section.get`); the README's table and `fishocp keys` are generated from it.
+SCHEMA: dict[str, Key] = {
+    'name': Key(allowed='string', default_text='file stem',
+                meaning='names the results folder results/<name>/'),
+    'description': Key(allowed='string', default_text='-', meaning='free text'),
+    'horizon_s': Key(kind='number', default=REQUIRED, lo=0, hi=3600, lo_open=True,
+                     meaning='time horizon [s]'),
+    'tolerance_m': Key(kind='number', default=0.01, lo=0, hi=10, lo_open=True,
+                       meaning='largest deviation from the desired path still counted as followed'
+                               " [m]; ~3 camera pixels of the paper's 720p view of a 5 m tank"),
+    'forward_only': Key(kind='bool', default=True,
+                        meaning='collocation: constrain surge v_cx >= 0 (no backwards swimming)'),
+    'fish.<field>': Key(allowed='number', default_text='Table I',
+                        meaning='any of m_b, m_star, l1, l2, J, S_A, C_D, C_L, K_D, rho (> 0, '
+                                'SI), added_mass_ratio, added_mass_ratio_x, added_mass_ratio_y '
+                                '([0, 10))'),
+    'initial_state': Key(allowed='rest | free | map', default_text='rest',
+                         meaning='rest: all states zero; free: chosen by the solver (the fish is '
+                                 'already swimming); map: X, Y [m], psi_deg, v_cx, v_cy [m/s], '
+                                 'omega_z [rad/s] (missing entries are 0)'),
+    'tail.stall_deg': Key(allowed='number in (0, 90) or [min, max]',
+                          default_text=f"{DEFAULT_STALL_DEG:g}",
+                          meaning='stall bounds on theta [deg]'),
+    'tail.max_rate_deg_s': Key(kind='number', default=None, lo=0, lo_open=True,
+                               meaning='servo speed limit |theta_dot| [deg/s]'),
+    'tail.max_accel_deg_s2': Key(kind='number', default=None, lo=0, lo_open=True,
+                                 meaning='limit on |theta_ddot| [deg/s^2]'),
+    'tail.frequency_hz': Key(kind='number', default=None, lo=0, hi=50, lo_open=True,
+                             meaning="tail frequency for the inverse's sign rule and the initial "
+                                     'guess [Hz]'),
+    'tail.phase_deg': Key(kind='number', default=None,
+                          meaning="tail phase for the inverse's sign rule [deg]"),
+    'tail.law.type': Key(allowed='sinusoid | table | free', default_text='required',
+                         meaning='sinusoid: eq. (6); table: CSV t,theta_deg; free: any C2 profile'
+                                 ' within the limits (solve only)'),
+    'tail.law.offset_deg': Key(allowed='number, free or varying', default_text='0',
+                               meaning='sinusoid offset theta0 [deg]; varying (solve only): a C2 '
+                                       'cubic B-spline theta0(t) with free coefficients'),
+    'tail.law.amplitude_deg': Key(allowed='number >= 0, free or varying', default_text='required',
+                                  meaning='sinusoid amplitude A [deg]; varying as for the offset'),
+    'tail.law.frequency_hz': Key(allowed='number > 0 or free', default_text='required',
+                                 meaning='sinusoid frequency f [Hz]'),
+    'tail.law.phase_deg': Key(allowed='number or free', default_text='0',
+                              meaning='sinusoid phase [deg]'),
+    'tail.law.knot_spacing_s': Key(allowed='number > 0 (free: 0.01..10)',
+                                   default_text='2 (free: 0.1)',
+                                   meaning='time between the breakpoints of the B-spline of a '
+                                           'varying offset or amplitude, or of the free tail θ(t)'
+                                           ' [s] (sinusoid: only with one of them varying); the '
+                                           "free tail's default is the multiple of the servo "
+                                           'frame period nearest 0.1 s, independent of the '
+                                           'collocation grid'),
+    'tail.law.file': Key(allowed='path', default_text='required for table',
+                         meaning='CSV t,theta_deg, relative to the YAML file; interpolated by a '
+                                 'not-a-knot cubic spline (theta_ddot piecewise linear)'),
+    'tank.x': Key(allowed='[xmin, xmax]', default_text='required in tank',
+                  meaning="the tank's walls along X [m] (the paper's tank: 5 m)"),
+    'tank.y': Key(allowed='[ymin, ymax]', default_text='required in tank',
+                  meaning="the tank's walls along Y [m] (the paper's: 1 m)"),
+    'tank.margin_m': Key(allowed='number >= 0', default_text='fish l1 + l2',
+                         meaning='distance the points keep from the walls [m]; the default is the'
+                                 " tail's reach behind the centre of mass (0.12 m)"),
+    'tank.points': Key(kind='choice', default='center', choices=TANK_POINTS,
+                       meaning='which points keep the margin: the centre of mass, or the whole '
+                               "outline (the centre of mass then keeps margin_m plus the fish's "
+                               'reach, max(0.13 m nose, l1 + l2), from each wall)'),
+    'output.rate_hz': Key(kind='number', default=100.0, lo=0, hi=10000, lo_open=True,
+                          meaning='sample rate of trajectory.csv and inverse.csv [Hz]'),
+    'path.type': Key(allowed='circle | line | lemniscate | figure_eight | waypoints | csv',
+                     default_text='required',
+                     meaning='desired path; figure_eight: two circles of path.radius touching at '
+                             'path.center, swum at path.speed'),
+    'path.center': Key(kind='point', default=(0.0, 0.0),
+                       meaning='circle/lemniscate centre, figure_eight crossing [m]'),
+    'path.radius': Key(kind='number', default=REQUIRED, lo=0, lo_open=True,
+                       meaning='circle (figure_eight lobe) radius [m]'),
+    'path.speed': Key(kind='number', default=REQUIRED, lo=0, hi=5, lo_open=True,
+                      meaning='progression speed along a circle, line or figure_eight [m/s]'),
+    'path.direction': Key(kind='choice', default='ccw', choices=('ccw', 'cw'),
+                          meaning='circle direction, seen from above'),
+    'path.start_angle_deg': Key(kind='number', default=-90.0,
+                                meaning='circle: polar angle of the start point [deg]'),
+    'path.start': Key(kind='point', default=(0.0, 0.0), meaning='line start [m]'),
+    'path.heading_deg': Key(kind='number', default=0.0, meaning='line heading [deg]'),
+    'path.size': Key(kind='number', default=REQUIRED, lo=0, lo_open=True,
+                     meaning='lemniscate half-width [m]'),
+    'path.period_s': Key(kind='number', default=REQUIRED, lo=0, lo_open=True,
+                         meaning='lemniscate period [s]'),
+    'path.points': Key(allowed='[[t, x, y], ...]', default_text='required',
+                       meaning='waypoints, t increasing [s, m, m]; >= 4 for fit cubic, >= 2 for '
+                               'linear'),
+    'path.file': Key(allowed='path', default_text='required for csv',
+                     meaning='CSV t,X,Y[,X_dot,Y_dot,X_ddot,Y_ddot], relative to the YAML file'),
+    'path.fit': Key(allowed='smooth | interpolate; cubic | linear', default_text='smooth; cubic',
+                    meaning='csv without derivative columns: GCV cubic smoothing spline (measured'
+                            ' data) or interpolating quintic spline (noise-free); waypoints: '
+                            'interpolating cubic spline, or straight segments at constant speed '
+                            '(a polyline with corners)'),
+    'method.sign': Key(kind='choice', default='state', choices=('frequency', 'state'),
+                       meaning='inverse: sgn(theta_ddot) from the tail frequency (the paper) or '
+                               'from sgn g2 (18)'),
+    'method.consistency_rel_tol': Key(kind='number', default=0.05, lo=0, lo_open=True,
+                                      meaning='inverse: the consistency test passes when '
+                                              'RMS(d2theta/dt2 - theta_ddot) <= this x '
+                                              'RMS(theta_ddot)'),
+    'method.scheme': Key(kind='choice', default='legendre', choices=('legendre', 'radau'),
+                         meaning='collocation points'),
+    'method.degree': Key(kind='integer', default=3, lo=1, hi=9,
+                         meaning='collocation polynomial degree'),
+    'method.intervals_per_s': Key(kind='number', default=10.0, lo=0, hi=1000, lo_open=True,
+                                  meaning='collocation intervals per second (before refinement)'),
+    'method.refine': Key(kind='bool', default=True,
+                         meaning='double the grid until the re-simulation error is below a tenth '
+                                 'of tolerance_m (at most method.max_refinements times)'),
+    'method.max_refinements': Key(kind='integer', default=2, lo=0, hi=4,
+                                  meaning='grid doublings allowed by method.refine'),
+    'method.starts': Key(kind='integer', default=8, lo=1, hi=32,
+                         meaning="solve/check: at most this many initial guesses (the tool's, a "
+                                 'coarse-grid solution, other sinusoid phases, offsets and '
+                                 'amplitudes) before a path is called infeasible; the search '
+                                 'stops at the first certified tail'),
+    'method.time_budget_s': Key(kind='number', default=600.0, lo=0, hi=604800, lo_open=True,
+                                meaning='solve/check: wall-clock budget of the whole search [s]; '
+                                        'when it runs out the best answer so far is returned (a '
+                                        'certified tail is kept; nothing certified and nothing '
+                                        'converged is undecided)'),
+    'method.eps_v': Key(kind='number', default=0.001, lo=0, hi=1, lo_open=True,
+                        meaning='smoothing of |v_c| in the NLP [m/s]'),
+    'method.eps_w': Key(kind='number', default=0.01, lo=0, hi=1, lo_open=True,
+                        meaning='smoothing of |omega_z| in the NLP [rad/s]'),
+    'solver.<ipopt option>': Key(allowed='number or string', default_text='see README',
+                                 meaning='passed to Ipopt: max_iter, tol, acceptable_tol, '
+                                         'constr_viol_tol, max_cpu_time, linear_solver, '
+                                         'mu_strategy, print_level, hessian_approximation'),
+    'export.rate_hz': Key(kind='number', default=DEFAULT_RATE_HZ, lo=MIN_RATE_HZ, hi=MAX_RATE_HZ,
+                          meaning='servo frame rate [Hz]; the verdict is certified on the frames '
+                                  'at this rate'),
+    'export.format': Key(allowed='csv | json | c, or a list', default_text='csv',
+                         meaning='servo file formats'),
+    'export.clip': Key(kind='bool', default=False,
+                       meaning='clip samples to the limits (and report each) instead of failing'),
+    'export.calibration': Key(allowed='map or [[theta_deg, pulse_us], ...]', default_text='none',
+                              meaning='center_us, us_per_deg, min_us, max_us, trim_deg; or a '
+                                      'monotone table'),
 }
 
 #: the Ipopt options a problem may set, with what is allowed: a type and a range, or the
@@ -265,6 +375,24 @@ class _Section:
         if hi is not None and (v > hi or (hi_open and v == hi)):
             raise self.error(k, f"must be {'<' if hi_open else '<='} {hi:g}{_range(lo, hi, lo_open, hi_open)}, got {v:g}")
         return v
+
+    def get(self, k):
+        """The typed key ``k`` of this mapping, read as :data:`SCHEMA` says (its kind, default
+        and range)."""
+        spec = SCHEMA[self.path(k)]
+        required = spec.default == REQUIRED
+        default = None if required else spec.default
+        if spec.kind in ("number", "integer"):
+            return self.number(k, default, required=required, lo=spec.lo, hi=spec.hi,
+                               lo_open=spec.lo_open, hi_open=spec.hi_open,
+                               integer=spec.kind == "integer")
+        if spec.kind == "bool":
+            return self.boolean(k, default)
+        if spec.kind == "choice":
+            return self.choice(k, spec.choices, default, required=required)
+        if spec.kind == "point":
+            return self.point(k, default)
+        raise KeyError(f"{self.path(k)} has a reader of its own")
 
     def choice(self, k, options, default=None, *, required=False):
         if not self.has(k):
@@ -462,13 +590,13 @@ def problem_from_document(doc, file) -> Problem:
                         f"{_show(name)}")
     description = top.string("description", "")
     fish = _fish(top.sub("fish"), file)
-    horizon = top.number("horizon_s", required=True, lo=0, lo_open=True, hi=3600)
+    horizon = top.get("horizon_s")
     init = _initial_state(top, file)
     tail = _tail(top.sub("tail"), file, horizon)
     out = top.sub("output")
-    rate = 100.0
+    rate = SCHEMA["output.rate_hz"].default
     if out is not None:
-        rate = out.number("rate_hz", 100.0, lo=0, lo_open=True, hi=10000)
+        rate = out.get("rate_hz")
         if rate * horizon > MAX_OUTPUT_ROWS:
             raise out.error("rate_hz", f"{rate:g} Hz over horizon_s = {horizon:g} s is "
                             f"{rate * horizon:.3g} output rows, more than {MAX_OUTPUT_ROWS:,}; "
@@ -476,8 +604,8 @@ def problem_from_document(doc, file) -> Problem:
         out.finish()
     path_sec = top.sub("path")
     path = _path(path_sec, file, horizon) if path_sec is not None else None
-    tol = top.number("tolerance_m", 0.01, lo=0, lo_open=True, hi=10)
-    forward = top.boolean("forward_only", True)
+    tol = top.get("tolerance_m")
+    forward = top.get("forward_only")
     method = _method(top.sub("method"))
     solver = _solver(top.sub("solver"))
     export = _export(top.sub("export"))
@@ -520,7 +648,7 @@ def _tank(sec: _Section, fish: FishParams) -> TankSpec:
 
     x, y = span("x"), span("y")
     margin = sec.number("margin_m", fish.l1 + fish.l2, lo=0)
-    points = sec.choice("points", TANK_POINTS, "center")
+    points = sec.get("points")
     sec.finish()
     tank = TankSpec(x, y, margin, points, reach=max(NOSE_AHEAD_M, fish.l1 + fish.l2))
     x0, x1, y0, y1 = tank.allowed
@@ -550,8 +678,9 @@ def _initial_state(top: _Section, file):
 
 def _tail(sec: _Section | None, file, horizon) -> TailSpec:
     if sec is None:
-        return TailSpec(-math.radians(30), math.radians(30), None, None, None, None, 0.0)
-    lo, hi = -30.0, 30.0
+        s = math.radians(DEFAULT_STALL_DEG)
+        return TailSpec(-s, s, None, None, None, None, 0.0)
+    lo, hi = -DEFAULT_STALL_DEG, DEFAULT_STALL_DEG
     if sec.has("stall_deg"):
         v = sec.raw("stall_deg")
         if isinstance(v, (list, tuple)):
@@ -563,10 +692,8 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
         else:
             s = sec.number("stall_deg", lo=0, hi=90, lo_open=True, hi_open=True)
             lo, hi = -s, s
-    rate = sec.number("max_rate_deg_s", lo=0, lo_open=True)
-    acc = sec.number("max_accel_deg_s2", lo=0, lo_open=True)
-    freq = sec.number("frequency_hz", lo=0, lo_open=True, hi=50)
-    phase = sec.number("phase_deg")
+    rate, acc = sec.get("max_rate_deg_s"), sec.get("max_accel_deg_s2")
+    freq, phase = sec.get("frequency_hz"), sec.get("phase_deg")
     law_sec = sec.sub("law")
     law = _law(law_sec, file) if law_sec is not None else None
     sec.finish()
@@ -641,23 +768,18 @@ def _path(sec: _Section, file, horizon) -> P.Path:
     kind = sec.choice("type", ("circle", "line", "lemniscate", "figure_eight", "waypoints", "csv"),
                       required=True)
     if kind == "circle":
-        p = P.Circle(center=sec.point("center", (0.0, 0.0)),
-                     radius=sec.number("radius", required=True, lo=0, lo_open=True),
-                     speed=sec.number("speed", required=True, lo=0, lo_open=True, hi=5),
-                     direction=1 if sec.choice("direction", ("ccw", "cw"), "ccw") == "ccw" else -1,
-                     start_angle=math.radians(sec.number("start_angle_deg", -90.0)))
+        p = P.Circle(center=sec.get("center"), radius=sec.get("radius"), speed=sec.get("speed"),
+                     direction=1 if sec.get("direction") == "ccw" else -1,
+                     start_angle=math.radians(sec.get("start_angle_deg")))
     elif kind == "line":
-        p = P.Line(start=sec.point("start", (0.0, 0.0)),
-                   heading=math.radians(sec.number("heading_deg", 0.0)),
-                   speed=sec.number("speed", required=True, lo=0, lo_open=True, hi=5))
+        p = P.Line(start=sec.get("start"), heading=math.radians(sec.get("heading_deg")),
+                   speed=sec.get("speed"))
     elif kind == "figure_eight":
-        p = P.FigureEight(center=sec.point("center", (0.0, 0.0)),
-                          radius=sec.number("radius", required=True, lo=0, lo_open=True),
-                          speed=sec.number("speed", required=True, lo=0, lo_open=True, hi=5))
+        p = P.FigureEight(center=sec.get("center"), radius=sec.get("radius"),
+                          speed=sec.get("speed"))
     elif kind == "lemniscate":
-        p = P.Lemniscate(center=sec.point("center", (0.0, 0.0)),
-                         size=sec.number("size", required=True, lo=0, lo_open=True),
-                         period=sec.number("period_s", required=True, lo=0, lo_open=True))
+        p = P.Lemniscate(center=sec.get("center"), size=sec.get("size"),
+                         period=sec.get("period_s"))
     elif kind == "waypoints":
         pts = sec.raw("points")
         if pts is None:
@@ -708,27 +830,14 @@ def _path(sec: _Section, file, horizon) -> P.Path:
     return p
 
 
+#: the keys of ``method:`` (each typed in SCHEMA)
+METHOD_KEYS = tuple(k.split(".", 1)[1] for k in SCHEMA if k.startswith("method."))
+
+
 def _method(sec: _Section | None) -> dict:
-    m = {"sign": "state", "consistency_rel_tol": 0.05, "scheme": "legendre", "degree": 3, "intervals_per_s": 10.0,
-         "refine": True, "max_refinements": 2, "eps_v": 1e-3, "eps_w": 1e-2, "starts": 8,
-         "time_budget_s": 600.0}
     if sec is None:
-        return m
-    m["sign"] = sec.choice("sign", ("frequency", "state"), m["sign"])
-    m["consistency_rel_tol"] = sec.number("consistency_rel_tol", m["consistency_rel_tol"], lo=0,
-                                          lo_open=True)
-    m["scheme"] = sec.choice("scheme", ("legendre", "radau"), m["scheme"])
-    m["degree"] = sec.number("degree", m["degree"], lo=1, hi=9, integer=True)
-    m["intervals_per_s"] = sec.number("intervals_per_s", m["intervals_per_s"], lo=0, lo_open=True,
-                                      hi=1000)
-    m["refine"] = sec.boolean("refine", m["refine"])
-    m["max_refinements"] = sec.number("max_refinements", m["max_refinements"], lo=0, hi=4,
-                                      integer=True)
-    m["starts"] = sec.number("starts", m["starts"], lo=1, hi=32, integer=True)
-    m["time_budget_s"] = sec.number("time_budget_s", m["time_budget_s"], lo=0, lo_open=True,
-                                    hi=7 * 86400)
-    m["eps_v"] = sec.number("eps_v", m["eps_v"], lo=0, lo_open=True, hi=1)
-    m["eps_w"] = sec.number("eps_w", m["eps_w"], lo=0, lo_open=True, hi=1)
+        return {k: SCHEMA[f"method.{k}"].default for k in METHOD_KEYS}
+    m = {k: sec.get(k) for k in METHOD_KEYS}
     sec.finish()
     return m
 
@@ -753,14 +862,14 @@ def _solver(sec: _Section | None) -> dict:
 def _export(sec: _Section | None) -> dict | None:
     if sec is None:
         return None
-    e = {"rate_hz": sec.number("rate_hz", DEFAULT_RATE_HZ, lo=MIN_RATE_HZ, hi=MAX_RATE_HZ)}
+    e = {"rate_hz": sec.get("rate_hz")}
     fmt = sec.raw("format", "csv")
     fmts = fmt if isinstance(fmt, list) else [fmt]
     for f in fmts:
         if f not in ("csv", "json", "c"):
             raise sec.error("format", f"must be csv, json or c (or a list of them), got {_show(f)}")
     e["format"] = list(dict.fromkeys(fmts))
-    e["clip"] = sec.boolean("clip", False)
+    e["clip"] = sec.get("clip")
     cal = sec.raw("calibration")
     e["calibration"] = None if cal is None else parse_calibration(cal, sec.file,
                                                                   sec.path("calibration"))
@@ -814,7 +923,8 @@ def parse_calibration(cal, file, key="export.calibration") -> dict:
 def schema_markdown() -> str:
     """The problem-file reference as a Markdown table (kept in README.md; a test compares)."""
     rows = ["| key | allowed | default | meaning |", "|---|---|---|---|"]
-    for key, (allowed, default, meaning) in SCHEMA.items():
-        cells = [c.replace("|", "\\|") for c in (allowed, default, meaning)]   # Markdown
+    for key, spec in SCHEMA.items():
+        cells = [c.replace("|", "\\|") for c in (spec.allowed_text(), spec.default_shown(),
+                                                  spec.meaning)]                # Markdown
         rows.append(f"| `{key}` | {cells[0]} | {cells[1]} | {cells[2]} |")
     return "\n".join(rows) + "\n"
