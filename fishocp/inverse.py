@@ -31,6 +31,8 @@ import numpy as np
 from .analysis import fit_sinusoid
 from .model import FishModel
 from .paths import Path
+from .simulate import DEFAULT_ATOL, DEFAULT_RTOL
+from .spec import DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_STALL_DEG
 
 PERTURBATION_RAD = 1e-6
 
@@ -106,9 +108,10 @@ def frequency_switch_times(t0, t1, frequency, phase):
 
 def closed_form_inverse(model: FishModel, path: Path, t_out, psi0: float, omega0: float, *,
                         sign: str = "state", frequency: float | None = None, phase: float = 0.0,
-                        stall=(-math.radians(30), math.radians(30)),
-                        consistency_rel_tol: float = 0.05, rtol: float = 1e-10,
-                        atol: float = 1e-12) -> ClosedFormSolution:
+                        stall=(-math.radians(DEFAULT_STALL_DEG), math.radians(DEFAULT_STALL_DEG)),
+                        consistency_rel_tol: float = DEFAULT_CONSISTENCY_REL_TOL,
+                        rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL
+                        ) -> ClosedFormSolution:
     """Run the closed-form method of section III.B on ``path``.
 
     Parameters

@@ -24,7 +24,8 @@ from . import paths as P
 from .csvio import read_table
 from .errors import ProblemError
 from .params import FishParams
-from .spec import (FREE, LIMIT_SLACK, NOSE_AHEAD_M, TANK_POINTS, TIME_EPS_S,  # noqa: F401
+from .spec import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_STALL_DEG, FREE,  # noqa: F401
+                   LIMIT_SLACK, NOSE_AHEAD_M, TANK_POINTS, TIME_EPS_S,  # noqa: F401
                    VARYING,
                    LawSpec, TailSpec, TankSpec)
 from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
@@ -32,8 +33,6 @@ from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
 
 #: a key without a default: the problem must give it
 REQUIRED = "required"
-#: the stall bounds when a problem gives none: ±30° (the paper's) [deg]
-DEFAULT_STALL_DEG = 30.0
 
 
 @dataclass(frozen=True)
@@ -194,7 +193,8 @@ SCHEMA: dict[str, Key] = {
     'method.sign': Key(kind='choice', default='state', choices=('frequency', 'state'),
                        meaning='inverse: sgn(theta_ddot) from the tail frequency (the paper) or '
                                'from sgn g2 (18)'),
-    'method.consistency_rel_tol': Key(kind='number', default=0.05, lo=0, lo_open=True,
+    'method.consistency_rel_tol': Key(kind='number', default=DEFAULT_CONSISTENCY_REL_TOL, lo=0,
+                                      lo_open=True,
                                       meaning='inverse: the consistency test passes when '
                                               'RMS(d2theta/dt2 - theta_ddot) <= this x '
                                               'RMS(theta_ddot)'),

@@ -19,6 +19,12 @@ ROUND_EPS = 1e-9
 #: of the root finding and of degree/radian conversions; 1e-9 of 30 deg is 3e-8 deg)
 LIMIT_SLACK = 1e-9
 
+#: the stall bounds when a problem gives none: ±30° (the paper's) [deg]
+DEFAULT_STALL_DEG = 30.0
+#: the closed-form inverse's consistency test passes when RMS(d²θ/dt² − θ̈) is at most this
+#: fraction of RMS(θ̈)
+DEFAULT_CONSISTENCY_REL_TOL = 0.05
+
 #: a sinusoid parameter the solver chooses (constant over the horizon)
 FREE = "free"
 #: a sinusoid offset/amplitude that changes slowly with time (a B-spline the solver chooses)
