@@ -98,3 +98,22 @@ def test_casadi_nan_lines_are_counted_not_printed(capfd):
         print("progress line", file=sys.stderr)
     err = capfd.readouterr().err
     assert counts["failed"] >= 1 and "NaN detected" not in err and "progress line" in err
+
+
+def test_report_md_is_tables_not_json_for_every_command(tmp_path, run_cli):
+    """simulate, inverse and solve: report.md has tables and no JSON dump; a limit the
+    problem does not set reads "none"."""
+    sim = write_problem(tmp_path, "name: s\nhorizon_s: 3\ntail: {law: {type: sinusoid, "
+                        "offset_deg: -9.5, amplitude_deg: 15.5, frequency_hz: 1.0}}\n", "s.yaml")
+    sol = write_problem(tmp_path, paper_circle(3, "method: {starts: 1}").replace(
+        "  max_rate_deg_s: 200\n", ""), "c.yaml")
+    runs = [("simulate", sim, "Steady circle|Direct dynamics"),
+            ("inverse", PROBLEMS / "paper_inverse.yaml", "closed-form inverse"),
+            ("solve", sol, "servo speed limit | none")]
+    for command, f, words in runs:
+        out = tmp_path / command
+        code, _, err = run_cli(command, f, "--out", out, "--no-plots")
+        assert code == 0, err
+        text = (out / "report.md").read_text()
+        assert "```" not in text and "{" not in text and "| quantity | value |" in text
+        assert any(w in text for w in words.split("|")) if command != "solve" else words in text
