@@ -133,7 +133,7 @@ def check_figures(figures) -> tuple:
     bad = [f for f in items if f not in FORMATS]
     if bad or not items:
         raise ProblemError(None, "--figures", f"must be one or more of {', '.join(FORMATS)} "
-                           f"(comma-separated), got {bad[0] if bad else 'none'!r}")
+                           f"(comma-separated), got {repr(bad[0]) if bad else 'nothing'}")
     return tuple(dict.fromkeys(items))
 
 
@@ -224,6 +224,11 @@ def identify(track, *, estimate, tail=None, problem=None, fish=None):
     if problem is not None:
         prob = load_problem(problem)
         law, base = prob.fixed_law(), prob.fish
+        if tr.t[0] < 0 or tr.t[-1] > prob.horizon_s + 1e-9:
+            raise ProblemError(tr.source, "t", f"the track covers {tr.t[0]:g} ... "
+                               f"{tr.t[-1]:g} s but the problem's tail law runs 0 ... "
+                               f"horizon_s = {prob.horizon_s:g} s; trim the track or raise "
+                               "horizon_s")
     elif hasattr(tail, "theta_ddot"):
         law = tail
     else:
@@ -255,9 +260,12 @@ def _fish_from(source):
     if not path.is_file():
         raise ProblemError(path, "--fish", "file not found")
     import yaml
-    from .problem import _Loader
+    from .problem import DuplicateKey, _Loader
     try:
         doc = yaml.load(path.read_text(encoding="utf-8"), Loader=_Loader)
+    except DuplicateKey as exc:
+        raise ProblemError(path, str(exc.key), f"appears twice in one mapping (lines "
+                           f"{exc.first} and {exc.again}); give it once") from None
     except (yaml.YAMLError, OSError, UnicodeDecodeError) as exc:
         raise ProblemError(path, "", f"not a readable YAML file ({str(exc).splitlines()[0]})") \
             from None

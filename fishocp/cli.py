@@ -217,7 +217,7 @@ def _dispatch(args, supervise: bool = False) -> int:
         return _study(args)
     if args.command == "identify":
         out = args.out or Path("results") / f"{args.track.stem}-identify"
-        check_target(out)
+        check_target(out, command="identify")
         figures = api.check_figures(args.figures)
         from .identify import Track
         track = Track.read(args.track)
@@ -233,7 +233,7 @@ def _dispatch(args, supervise: bool = False) -> int:
     out = getattr(args, "out", None) or problem.results_dir(
         suffix="-closed-form" if args.command == "inverse" else "")
     if args.command != "check":
-        check_target(out)                # refused before any work, nothing touched
+        check_target(out, command=args.command)   # refused before any work, nothing touched
     plots = not getattr(args, "no_plots", True)
     figures = api.check_figures(getattr(args, "figures", "png"))
     tracks = api.read_tracks(getattr(args, "track", []))
@@ -360,11 +360,13 @@ def _verdict_line(problem, s) -> str:
     return "; ".join(parts)
 
 
-def _print_warnings(s) -> bool:
-    """The solve's warnings, one line each on stderr; True if one said the servo file assumes
-    a moving fish."""
+def _print_warnings(s, *, files=True) -> bool:
+    """The solve's warnings, one line each on stderr (without ``files``, `check`, none about
+    the servo file it does not write); True if one said the servo file assumes a moving
+    fish."""
     for w in s.get("warnings", []):
-        print(f"fishocp: warning: {w}", file=sys.stderr)
+        if files or "servo file" not in w:
+            print(f"fishocp: warning: {w}", file=sys.stderr)
     return any("already swimming" in w for w in s.get("warnings", []))
 
 
@@ -381,7 +383,7 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
                        crosscheck=not check)
     if check:
         print(_verdict_line(problem, result.summary))
-        _print_warnings(result.summary)
+        _print_warnings(result.summary, files=False)
         return codes[result.status]
     meta = write_solution(result, out, plots=plots, **(write or {}))
     print(_verdict_line(problem, result.summary) + f" -> {out}")

@@ -115,9 +115,28 @@ def own_files(path: Path) -> set[str]:
         return KNOWN_OUTPUTS | {MARKER}
 
 
-def check_target(target: Path, key: str = "--out") -> None:
+#: the JSON file that names the command of each kind of result folder
+COMMAND_FILES = ("summary.json", "identify.json", "sweep.json", "robust.json")
+
+
+def result_command(path: Path) -> str | None:
+    """The command that wrote result folder ``path`` (solve, simulate, inverse, identify,
+    sweep, robust), or None when it cannot be told."""
+    for name in COMMAND_FILES:
+        try:
+            s = json.loads((Path(path) / name).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        if isinstance(s, dict) and isinstance(s.get("command"), str):
+            return s["command"]
+    return None
+
+
+def check_target(target: Path, key: str = "--out", command: str | None = None) -> None:
     """Refuse, before any work, a target that may not receive a result (module docstring),
-    and one whose parent cannot be written."""
+    one whose parent cannot be written, and — given the ``command`` about to write — an
+    earlier result of another command (its files, perhaps this command's inputs, would be
+    replaced by files of another kind)."""
     target = Path(target)
     if target.is_symlink() or (target.exists() and not target.is_dir()):
         raise ProblemError(target, key, "is not a folder (an existing file is never "
@@ -129,6 +148,10 @@ def check_target(target: Path, key: str = "--out") -> None:
                                               if len(entries) > 4 else "")
             raise ProblemError(target, key, f"holds files that are not a fishocp result "
                                f"({shown}); give a new folder, an empty one or an earlier result")
+        earlier = result_command(target) if entries and command is not None else None
+        if earlier is not None and earlier != command:
+            raise ProblemError(target, key, f"holds a `fishocp {earlier}` result; `fishocp "
+                               f"{command}` does not replace it: give another folder")
     parent = target.parent
     try:
         parent.mkdir(parents=True, exist_ok=True)
@@ -171,7 +194,7 @@ def clean_stale(parent: Path) -> None:
 
 
 @contextlib.contextmanager
-def staged_dir(target: Path, *, update: bool = False):
+def staged_dir(target: Path, *, update: bool = False, command: str | None = None):
     """Yield a temporary folder; on success it replaces ``target`` (module docstring).
 
     With ``update=True`` the temporary folder starts as a copy of the existing ``target``, so a
@@ -180,7 +203,7 @@ def staged_dir(target: Path, *, update: bool = False):
     ``.NAME.partial-PID`` folder and raises :class:`WriteError`.
     """
     target = Path(target)
-    check_target(target)
+    check_target(target, command=command)
     clean_stale(target.parent)
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-{os.getpid()}-", dir=target.parent))
     mask = os.umask(0)                   # mkdtemp makes it private; a result folder is not

@@ -221,15 +221,24 @@ def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> 
                               f"(re-simulated: {rms * 1e3:.3g} mm)", names,
                               iterations=fit["iterations"], solver_status=fit["status"])
     J = _jacobian(est_fish, names, law, track, theta)
+    if not np.all(np.isfinite(J)) or not np.any(J):
+        return Identification("not_identifiable", "not identifiable from this track: the "
+                              "residuals do not change with the estimated parameters", names,
+                              {n: float(v) for n, v in zip(names, p)}, x0=x0,
+                              residual_rms_m=rms, iterations=fit["iterations"],
+                              solver_status=fit["status"], fish=est_fish)
     dof = max(n_res - n_th, 1)
     sigma2 = float(r @ r) / dof
     scale = np.where(np.abs(theta) > 0, np.abs(theta), 1.0)
     Js = J * scale                                         # columns of relative sensitivity
     F = Js.T @ Js
     d = np.sqrt(np.diag(F))
-    Fc = F / np.outer(d, d)                                # correlation form
-    cond = float(np.linalg.cond(Fc))
-    cov = sigma2 * np.linalg.pinv(F) * np.outer(scale, scale)
+    Fc = F / np.outer(np.maximum(d, 1e-300), np.maximum(d, 1e-300))   # correlation form
+    try:
+        cond = float(np.linalg.cond(Fc))
+        cov = sigma2 * np.linalg.pinv(F) * np.outer(scale, scale)
+    except np.linalg.LinAlgError:                           # SVD did not converge
+        cond, cov = math.inf, np.full(F.shape, math.inf)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     corr_all = cov / np.outer(np.maximum(std, 1e-300), np.maximum(std, 1e-300))
     k = len(names)
@@ -246,8 +255,11 @@ def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> 
                                 f"{corr_all[i, j]:+.3f}")
     flat = None
     if cond > CONDITION_LIMIT:
-        w, v = np.linalg.eigh(Fc)
-        vec = v[:, 0]
+        try:
+            w, v = np.linalg.eigh(Fc)
+            vec = v[:, 0]
+        except np.linalg.LinAlgError:
+            vec = np.zeros(len(Fc))
         labels = names + [f"x0.{s}" for s in STATE_NAMES]
         big = np.argsort(-np.abs(vec))[:3]
         flat = {"condition_number": cond,

@@ -91,7 +91,7 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
             label=f"start (t = {t[0]:g} s)")
     ax.plot(x[-1, 0], x[-1, 1], "s", ms=5, color="r", zorder=6,
             label=f"end (t = {t[-1]:g} s)")
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box" if tank is not None else "datalim")
     if tank is not None:             # the path and the walls near it, not the whole tank
         xs = np.concatenate([x[:, 0]] + ([desired[0]] if desired is not None else []))
         ys = np.concatenate([x[:, 1]] + ([desired[1]] if desired is not None else []))

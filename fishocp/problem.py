@@ -25,7 +25,7 @@ from .csvio import read_table
 from .errors import ProblemError
 from .params import FishParams
 from .spec import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_STALL_DEG, FREE,  # noqa: F401
-                   LIMIT_SLACK, NOSE_AHEAD_M, TANK_POINTS, TIME_EPS_S,  # noqa: F401
+                   LIMIT_SLACK, TANK_MIN_ROOM_M, NOSE_AHEAD_M, TANK_POINTS, TIME_EPS_S,  # noqa: F401
                    VARYING,
                    LawSpec, TailSpec, TankSpec)
 from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
@@ -652,10 +652,11 @@ def _tank(sec: _Section, fish: FishParams) -> TankSpec:
     sec.finish()
     tank = TankSpec(x, y, margin, points, reach=max(NOSE_AHEAD_M, fish.l1 + fish.l2))
     x0, x1, y0, y1 = tank.allowed
-    if x0 >= x1 or y0 >= y1:
+    if x1 - x0 < TANK_MIN_ROOM_M or y1 - y0 < TANK_MIN_ROOM_M:
         what = " plus the fish's reach" if points == "outline" else ""
-        raise sec.error("margin_m", f"{margin:g} m{what} from each wall leaves no room in a "
-                        f"tank of {x[1] - x[0]:g} m x {y[1] - y[0]:g} m")
+        raise sec.error("margin_m", f"{margin:g} m{what} from each wall leaves no room (less "
+                        f"than {TANK_MIN_ROOM_M * 100:g} cm) in a tank of {x[1] - x[0]:g} m x "
+                        f"{y[1] - y[0]:g} m")
     return tank
 
 

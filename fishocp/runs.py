@@ -22,12 +22,12 @@ from .tail import Sinusoid
 
 
 @contextmanager
-def _result_dir(out: Path):
+def _result_dir(out: Path, command: str):
     """A staged result folder (moved into place only when complete) whose report.md, the
     one-page view of its summary.json, is written last."""
     from .report import write_report
 
-    with staged_dir(out) as tmp:
+    with staged_dir(out, command=command) as tmp:
         yield tmp
         write_report(tmp)
 
@@ -114,7 +114,7 @@ def write_simulation(result, out: Path, *, plots: bool = True, figures=("png",),
     """`fishocp simulate`'s folder: trajectory.csv, path.csv, summary.json, figures."""
     problem, summary, t = result.problem, result.summary, result.t
     ok = result.success
-    with _result_dir(out) as tmp:
+    with _result_dir(out, "simulate") as tmp:
         write_csv(tmp / "trajectory.csv", TRAJECTORY_HEADER,
                   [t, *result.x.T, result.theta, result.theta_ddot])
         if ok:
@@ -195,7 +195,7 @@ def write_inverse(result, out: Path, *, plots: bool = True, figures=("png",),
                   tracks=()) -> None:
     """`fishocp inverse`'s folder: inverse.csv, summary.json, the figure."""
     inv, t = result.solution, result.solution.t
-    with _result_dir(out) as tmp:
+    with _result_dir(out, "inverse") as tmp:
         write_csv(tmp / "inverse.csv", INVERSE_HEADER,
                   [t, inv.X, inv.Y, inv.psi, inv.omega_z, inv.theta, inv.theta_ddot,
                    inv.consistency])
@@ -215,7 +215,7 @@ def write_solution(result, out: Path, *, plots: bool = True, figures=("png",),
     from .export import DEFAULT_EXPORT, write_export
 
     problem = result.problem
-    with _result_dir(out) as tmp:
+    with _result_dir(out, "solve") as tmp:
         meta = None
         if result.states is not None:
             t = output_grid(problem.horizon_s, problem.rate_hz)
@@ -247,7 +247,7 @@ def write_identification(ident, out: Path, *, track=None, plots: bool = True,
                "track": None if track is None else track.source, **ident.to_summary()}
     if ident.fish is not None:
         summary["fish"] = ident.fish.as_dict()
-    with staged_dir(out) as tmp:
+    with staged_dir(out, command="identify") as tmp:
         write_json(tmp / "identify.json", summary)
         if ident.fish is not None and ident.success:
             head = "".join(f"# {n} = {ident.values[n]:.6g} (95 %: {a:.6g} ... {b:.6g})\n"

@@ -139,6 +139,14 @@ def build_ocp(problem: Problem) -> OcpProblem:
     lead = max(2.0, 2.0 / f) if free_init else 0.0
     spacing = law.knot_spacing if law.type == "free" and law.knot_spacing else \
         free_knot_spacing(export_rate(problem))
+    if problem.tank is not None and not free_init:
+        X0, Y0 = problem.x0()[:2]
+        if problem.tank.outside([0.0], [X0], [Y0]):
+            a0, a1, b0, b1 = problem.tank.allowed
+            raise ProblemError(problem.file, "initial_state", f"the fish starts at ({X0:g}, "
+                               f"{Y0:g}) m, outside the tank's allowed region X in [{a0:g}, "
+                               f"{a1:g}], Y in [{b0:g}, {b1:g}] m (tank, less tank.margin_m); "
+                               "give a start inside it")
     return OcpProblem(model, problem.horizon_s, path, problem.tolerance_m,
                       problem.initial_state, (problem.tail.stall_min, problem.tail.stall_max),
                       problem.tail.max_rate, problem.tail.max_accel, law, problem.forward_only,

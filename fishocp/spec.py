@@ -76,6 +76,8 @@ class TailSpec:
 FIGURE_FORMATS = ("png", "pdf", "svg")
 #: the points of the fish a tank's walls apply to: its centre of mass, or its outline
 TANK_POINTS = ("center", "outline")
+#: the least room a tank must leave the centre of mass in each direction [m]
+TANK_MIN_ROOM_M = 0.01
 #: how far the nose is ahead of the centre of mass [m] (the 30 cm fish of section IV.B)
 NOSE_AHEAD_M = 0.13
 

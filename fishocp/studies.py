@@ -167,6 +167,8 @@ def latin_hypercube(samples: list[Sample], n: int, seed: int) -> list[dict]:
         raise ProblemError(None, "--sample", f"a key is sampled twice: {', '.join(keys)}")
     if not 1 <= n <= MAX_CASES:
         raise ProblemError(None, "--samples", f"must be 1 ... {MAX_CASES}, got {n}")
+    if not 0 <= seed < 2 ** 32:
+        raise ProblemError(None, "--seed", f"must be a whole number in [0, 2^32), got {seed}")
     u = qmc.LatinHypercube(d=len(samples), seed=seed).random(n)
     lo = np.array([s.lo for s in samples])
     hi = np.array([s.hi for s in samples])
@@ -180,6 +182,7 @@ def sweep_cases(problem, varies: list[Vary]) -> tuple[object, list[dict], list]:
     key or value is a ProblemError naming it and the case, raised before anything runs."""
     from .api import load_problem
     from .problem import problem_from_document
+    from .solution import build_ocp
 
     base = load_problem(problem)
     values = grid(varies)
@@ -190,7 +193,9 @@ def sweep_cases(problem, varies: list[Vary]) -> tuple[object, list[dict], list]:
             doc = set_key(doc, k, v)
         doc["name"] = f"{base.name}-{i:04d}"
         try:
-            problems.append(problem_from_document(doc, base.file))
+            case_problem = problem_from_document(doc, base.file)
+            build_ocp(case_problem)        # what `check` refuses (a table law, no path, ...)
+            problems.append(case_problem)
         except ProblemError as exc:
             shown = ", ".join(f"{k}={v}" for k, v in case.items())
             raise ProblemError(exc.file, exc.key, f"{exc.message} (in the case {shown} of "
@@ -347,40 +352,68 @@ def client(scheduler: str | None = None, workers: int | None = None):
     """A ``dask.distributed`` Client: of the scheduler at ``scheduler`` (an address, e.g.
     tcp://10.0.0.5:8786), or of a LocalCluster of ``workers`` processes (default
     :data:`DEFAULT_WORKERS`), one thread each, its dashboard on a free port (the link is in
-    the study's JSON); closed on leaving."""
+    the study's JSON); closed on leaving.  A scheduler that cannot be reached, or does not
+    answer as one within :data:`CONNECT_TIMEOUT_S`, is a ProblemError naming ``--scheduler``."""
     import logging
 
     from distributed import Client, LocalCluster
 
     logging.getLogger("distributed").setLevel(logging.ERROR)
     if scheduler is not None:
-        try:
-            c = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-        except (OSError, TimeoutError) as exc:
-            raise ProblemError(None, "--scheduler", f"cannot reach {scheduler}: {exc}") from None
+        c = _connect(Client, scheduler)
         try:
             yield c
         finally:
             c.close()
         return
     n = DEFAULT_WORKERS if workers is None else workers
-    with _workers_ignore_sigint():
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0", silence_logs=logging.ERROR)
-    c = Client(cluster)
+    cluster = c = None
     try:
+        with _sigint_blocked():
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                   dashboard_address=":0", silence_logs=logging.ERROR)
+        c = Client(cluster)
         yield c
     finally:
-        c.close()
-        cluster.close()
+        if c is not None:
+            c.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def _connect(Client, address: str):
+    """Client(address), in a thread that is abandoned after CONNECT_TIMEOUT_S: a listener
+    that is not a dask scheduler may never answer, or answer garbage."""
+    import threading
+
+    got = {}
+
+    def run():
+        try:
+            got["client"] = Client(address, timeout=CONNECT_TIMEOUT_S)
+        except BaseException as exc:               # noqa: BLE001 -- reported below
+            got["error"] = exc
+
+    th = threading.Thread(target=run, daemon=True, name="fishocp-connect")
+    th.start()
+    th.join(CONNECT_TIMEOUT_S + 5)
+    if "client" in got:
+        return got["client"]
+    why = ("no answer" if th.is_alive() else
+           f"{type(got['error']).__name__}: {str(got['error']).splitlines()[0][:160]}"
+           if str(got["error"]) else type(got["error"]).__name__)
+    raise ProblemError(None, "--scheduler", f"no dask scheduler answered at {address!r} within "
+                       f"{CONNECT_TIMEOUT_S} s ({why}); give its address as tcp://HOST:PORT "
+                       "(`dask scheduler` prints it)")
 
 
 @contextlib.contextmanager
-def _workers_ignore_sigint():
-    """Worker processes started inside inherit SIGINT ignored (Python then installs no
-    KeyboardInterrupt handler): a Ctrl-C reaches the whole process group, and it is the
-    client's to stop the study and close the cluster, not the workers' to die printing
-    tracebacks.  Outside the main thread (a library call) signals are left as they are."""
+def _sigint_blocked():
+    """SIGINT ignored while the LocalCluster starts: the worker processes it spawns inherit the
+    disposition (Python then installs no KeyboardInterrupt handler), so a Ctrl-C, which reaches
+    the whole process group, is the client's to stop the study and close the cluster, not the
+    workers' to die printing tracebacks.  A Ctrl-C during the start itself (about a second) is
+    lost.  Outside the main thread (a library call) signals are left as they are."""
     import signal
 
     try:
@@ -663,21 +696,19 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
 
 def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, workers,
          progress, plots, *, tolerance, plan=None) -> StudyResult:
-    before = folder.previous_wall_time()
-    done = folder.start(desc)
-    todo = {i: item for i, item in items.items() if i not in done}
-    t0 = time.monotonic()
     # progress: True (a bar on stderr), a callable (done, total, failed, elapsed_s) or None
     show = progress_bar(folder.kind) if progress is True else progress
-    if done and progress is True:
-        print(f"fishocp {folder.kind}: resuming {folder.dir}: {len(done)} of {len(values)} "
-              "cases already done", file=sys.stderr, flush=True)
-    status, where = "interrupted", {}
-    try:
-        with client(scheduler, workers) as c:
-            where = describe(c)
-            folder.write_meta({**desc, **where, "status": "running", "resumed": len(done)})
-
+    t0 = time.monotonic()
+    with client(scheduler, workers) as c:          # the folder is written once it is up
+        where = describe(c)
+        before = folder.previous_wall_time()
+        done = folder.start({**desc, **where})
+        if done and progress is True:
+            print(f"fishocp {folder.kind}: resuming {folder.dir}: {len(done)} of "
+                  f"{len(values)} cases already done", file=sys.stderr, flush=True)
+        todo = {i: item for i, item in items.items() if i not in done}
+        status = "interrupted"
+        try:
             def on_row(i, row):
                 folder.record(i, values[i], row)
                 folder.write_table(keys, len(values))
@@ -685,14 +716,15 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
             bar = None if not show else (
                 lambda n, total, failed, el: show(n + len(done), len(values), failed, el))
             stream(c, fn, todo, on_row=on_row, progress=bar, extra=extra)
-        status = "complete"
-    finally:
-        rows = folder.write_table(keys, len(values))
-        summary = {**desc, **where, "status": status, "resumed": len(done),
-                   "wall_time_s": time.monotonic() - t0,
-                   "wall_time_total_s": before + time.monotonic() - t0, "versions": versions(),
-                   **_findings(folder.kind, keys, values, rows, tolerance)}
-        folder.write_meta(summary)
+            status = "complete"
+        finally:
+            rows = folder.write_table(keys, len(values))
+            summary = {**desc, **where, "status": status, "resumed": len(done),
+                       "wall_time_s": time.monotonic() - t0,
+                       "wall_time_total_s": before + time.monotonic() - t0,
+                       "versions": versions(),
+                       **_findings(folder.kind, keys, values, rows, tolerance)}
+            folder.write_meta(summary)
     if plots and rows:
         from . import plots as pl
 

@@ -131,3 +131,30 @@ def test_bad_arguments_are_refused_before_any_fitting(tmp_path, run_cli):
                            "--fish", bad_fish, "--out", tmp_path / "x")
     assert code == 2 and "fish.C_D" in err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_result_of_another_command_is_never_replaced(tmp_path, run_cli):
+    """identify (or simulate) --out at a solve's result folder, which holds identify's own
+    input (servo.csv): refused, every file left as it was."""
+    from conftest import paper_circle
+
+    f = write_problem(tmp_path, paper_circle(3, "method: {starts: 1}"))
+    res = tmp_path / "res"
+    assert run_cli("solve", f, "--out", res, "--no-plots")[0] == 0
+    before = {p.name: p.read_bytes() for p in res.iterdir()}
+    track = make_track(tmp_path, FishParams(), t1=3.0)
+    code, _, err = run_cli("identify", track, "--tail", res / "servo.csv", "--estimate",
+                           "C_D", "--out", res)
+    assert code == 2 and "holds a `fishocp solve` result" in err
+    code, _, err = run_cli("simulate", FIG3, "--out", res)
+    assert code == 2 and "holds a `fishocp solve` result" in err
+    assert {p.name: p.read_bytes() for p in res.iterdir()} == before
+
+
+def test_a_fish_file_with_a_key_twice_and_a_negative_seed(tmp_path, run_cli):
+    track = make_track(tmp_path, FishParams(), t1=10.0)
+    fish = tmp_path / "fish.yaml"
+    fish.write_text("fish: {C_D: 2.0, C_D: 3.0}\n")
+    code, _, err = run_cli("identify", track, "--problem", FIG3, "--estimate", "C_D", "--fish",
+                           fish, "--out", tmp_path / "x")
+    assert code == 2 and "appears twice" in err and "Traceback" not in err

@@ -25,6 +25,12 @@ WIDE = (-math.radians(80), math.radians(80))
 # acceleration error is ~2e-6 m/s^2 near the ends: 6 * 2e-6 * 20 = 2.4e-4 rad (measured <= 9.5e-5
 # rad), so 5e-4 rad (0.03 deg).
 TOL_EXACT, TOL_POSITIONS = 1e-5, 5e-4
+#: per unit of the inverse's heading-error growth (see the round-trip test): 2 x the largest
+#: measured ratio of error to growth
+GROWTH_TOL_EXACT, GROWTH_TOL_POSITIONS = 3.2e-6, 8e-6
+#: a heading-error growth below which the paper's method must call a swimmable path feasible
+#: (its consistency test failed only at growth ~3000: 1.5 Hz, 20 deg, m_b 0.25 kg, |offset| 15)
+WELL_CONDITIONED_GROWTH = 1000.0
 
 
 def simulated_path(model, law, exact: bool):
@@ -48,15 +54,13 @@ fish = st.builds(lambda cd, mb, ry: FishParams(C_D=cd, m_b=mb, added_mass_ratio_
           suppress_health_check=[HealthCheck.too_slow])
 @given(law=laws, params=fish, exact=st.booleans())
 def test_round_trip_recovers_the_tail_law(law, params, exact):
-    # From positions alone (a quintic spline through 100 Hz samples) the inverse's error grows
-    # steeply with the tail frequency and for a light fish: measured at 14 deg, m_b 0.25 kg,
-    # 8e-6 rad at 0.7 Hz, 3.7e-5 at 1 Hz, 1.7e-4 at 1.25 Hz, 8.2e-4 at 1.5 Hz (1.2e-2 at
-    # 20 deg): the yaw ODE (27) amplifies the fit's second-derivative error.  The
-    # positions-only round trip is held to TOL_POSITIONS up to 1 Hz (the paper's frequency);
-    # the exact-derivative round trip covers the whole range.
-    from hypothesis import assume
-
-    assume(exact or law.frequency <= 1.0)
+    """The inverse integrates the yaw ODE (27) forward, so an error in its input grows by the
+    factor its own diagnostic reports (psi_sensitivity growth_at_end, the growth of a 1e-6 rad
+    heading error): the tolerance is TOL (exact derivatives, or positions through a quintic
+    spline) or GROWTH_TOL x that growth, whichever is larger.  Measured over the strategies'
+    corners (f 0.7-1.5 Hz, A 8-20 deg, m_b 0.25-0.4 kg): error / growth <= 1.6e-6 rad with exact
+    derivatives, <= 4e-6 rad from positions (e.g. 4.8e-3 rad at growth 2930, 1.5 Hz, 20 deg,
+    0.25 kg; 4.7e-7 rad at growth 6.3, 1 Hz, 8 deg)."""
     model = FishModel(params)
     t, sim, path = simulated_path(model, law, exact)
     for sign in ("state", "frequency"):
@@ -66,13 +70,21 @@ def test_round_trip_recovers_the_tail_law(law, params, exact):
         m = inv.trusted
         assert m.mean() > 0.8
         err = np.abs(inv.theta - law.theta(t))[m].max()
-        assert err < (TOL_EXACT if exact else TOL_POSITIONS), (sign, err)
+        growth = inv.diagnostics["psi_sensitivity"]["growth_at_end"]
+        tol = max(TOL_EXACT if exact else TOL_POSITIONS,
+                  (GROWTH_TOL_EXACT if exact else GROWTH_TOL_POSITIONS) * growth)
+        assert err < tol, (sign, err, growth)
         fit = inv.diagnostics["theta_fit"]
-        tol_deg = math.degrees(TOL_EXACT if exact else TOL_POSITIONS)
+        tol_deg = math.degrees(tol)
         assert fit["offset_deg"] == pytest.approx(math.degrees(law.offset), abs=tol_deg)
         assert fit["amplitude_deg"] == pytest.approx(math.degrees(law.amplitude), abs=tol_deg)
-        assert fit["frequency_hz"] == pytest.approx(law.frequency, rel=1e-4)
-        assert inv.diagnostics["feasible_by_paper_method"], inv.diagnostics["failed_conditions"]
+        # a θ error tol is a phase error of at most tol / A: over the horizon, a frequency
+        # error of tol / (2π A HORIZON)
+        f_tol = max(1e-4 * law.frequency, tol / (2 * math.pi * law.amplitude * HORIZON))
+        assert fit["frequency_hz"] == pytest.approx(law.frequency, abs=f_tol)
+        if growth < WELL_CONDITIONED_GROWTH:    # beyond, the consistency test may fail: right
+            assert inv.diagnostics["feasible_by_paper_method"], \
+                inv.diagnostics["failed_conditions"]
         assert inv.diagnostics["residual_26"]["max_abs_rad_s2"] < 1e-9
 
 

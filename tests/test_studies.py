@@ -204,3 +204,21 @@ def test_robust_reports_the_deviation_an_independent_resimulation_gives(tmp_path
     c = sorted(float(g["fish.C_D"]) for g in rows(lhs.folder, "robust"))
     assert len(c) == 5 and 2.0 <= c[0] and c[-1] <= 2.6
     assert len({int((x - 2.0) / 0.12) for x in c}) == 5        # one per stratum of the LHS
+
+
+def test_bad_scheduler_addresses_and_cases_check_would_refuse(tmp_path, run_cli):
+    """Found by an adversarial pass: a malformed --scheduler is one line, exit 2, and nothing
+    is written; so is a case `check` would refuse (a table law), before anything runs."""
+    f = write_problem(tmp_path, BASE)
+    for address in ("notanaddress", "localhost:abc", "http://127.0.0.1:8787"):
+        code, _, err = run_cli("sweep", f, "--vary", "path.radius=0.2", "--out",
+                               tmp_path / "s", "--scheduler", address)
+        assert code == 2 and "--scheduler" in err and "Traceback" not in err, err
+        assert not (tmp_path / "s").exists()
+    (tmp_path / "tail.csv").write_text("t,theta_deg\n0,0\n1,1\n2,0\n3,-1\n4,0\n")
+    tab = write_problem(tmp_path, "horizon_s: 3\npath: {type: line, speed: 0.02}\n"
+                        "tail: {law: {type: table, file: tail.csv}}\n", "tab.yaml")
+    code, _, err = run_cli("sweep", tab, "--vary", "tolerance_m=0.01,0.05", "--out",
+                           tmp_path / "s")
+    assert code == 2 and "a table law is for `fishocp simulate`" in err
+    assert "tolerance_m=0.01" in err and not (tmp_path / "s").exists()

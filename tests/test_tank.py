@@ -100,6 +100,7 @@ tail: {law: {type: sinusoid, offset_deg: -9.5, amplitude_deg: 15.5, frequency_hz
     ("{x: [0, 5]}", "tank.y", "missing"),
     ("{x: [5, 0], y: [0, 1]}", "tank.x", "xmin < xmax"),
     ("{x: [0, 5], y: [0, 1], margin_m: 0.5}", "tank.margin_m", "leaves no room"),
+    ("{x: [0, 5], y: [0, 1], margin_m: 0.4995}", "tank.margin_m", "leaves no room"),
     ("{x: [0, 5], y: [0, 0.5], points: outline}", "tank.margin_m", "fish's reach"),
     ("{x: [0, 5], y: [0, 1], points: nose}", "tank.points", "center, outline"),
     ("{x: [0, 5], y: [0, 1], wall: 1}", "tank.wall", "unknown key"),
@@ -121,3 +122,13 @@ def test_outline_keeps_the_centre_the_fish_s_reach_further_in():
     assert c.allowed == pytest.approx((0.05, 4.95, 0.05, 0.95))
     reach = max(0.13, 0.07 + 0.05)            # nose ahead; l1 + l2 behind (Table I)
     assert o.allowed == pytest.approx((0.05 + reach, 4.95 - reach, 0.05 + reach, 0.95 - reach))
+
+
+def test_a_start_outside_the_tank_is_refused_before_any_work(tmp_path, run_cli):
+    """The default start (rest at the origin) outside a tank whose walls are at x, y >= 1:
+    exit 2 naming initial_state and the allowed region, instead of an undecided solve."""
+    f = write_problem(tmp_path, "horizon_s: 3\ntank: {x: [1, 5], y: [1, 2]}\npath: {type: line, "
+                      "start: [2, 1.5], speed: 0.02}\ntail: {law: {type: sinusoid, offset_deg: "
+                      "free, amplitude_deg: free, frequency_hz: 1.0}}\n")
+    code, _, err = run_cli("check", f)
+    assert code == 2 and "initial_state: the fish starts at (0, 0) m, outside the tank" in err

@@ -48,8 +48,14 @@ def test_forward_only_is_named_when_it_shapes_the_answer(tmp_path, run_cli):
 
 
 def test_an_acceptable_level_stop_and_a_moving_fish_are_warned(tmp_path, run_cli):
-    code, out, err = check(run_cli, tmp_path, paper_circle(4, "method: {starts: 1}\nsolver: "
-                           "{tol: 1.0e-14, acceptable_tol: 1.0e-3, acceptable_iter: 2}"))
+    """solve warns of both; check, which writes no servo file, only of the first."""
+    text = paper_circle(4, "method: {starts: 1}\nsolver: {tol: 1.0e-14, acceptable_tol: "
+                        "1.0e-3, acceptable_iter: 2}")
+    code, out, err = check(run_cli, tmp_path, text)
+    assert code == 0 and "acceptable level" in err and "servo file" not in err
+    code, out, err = run_cli("solve", write_problem(tmp_path, text), "--out", tmp_path / "r",
+                             "--no-plots", "--quiet")
+    out = out.strip().splitlines()[0]
     assert code == 0 and out.startswith("p: feasible")
     assert "stopped at its acceptable level, not its tolerance (solver.acceptable_tol)" in err
     assert "the servo file assumes the fish already swimming at its first frame " \
