@@ -241,6 +241,9 @@ def _dispatch(args, supervise: bool = False) -> int:
         raise ProblemError(args.problem, "--track", "overlays the path figure of simulate and "
                            "solve; the inverse draws no path")
     write = {"figures": figures, "tracks": tracks}
+    if tracks and not plots:
+        print("fishocp: warning: --track with --no-plots: the tracks' distances are in "
+              "summary.json (tracks), no figure is drawn", file=sys.stderr)
 
     if args.command == "simulate":
         result = api.simulate(problem)

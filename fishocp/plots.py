@@ -179,11 +179,11 @@ def overlay_tracks(ax, result, tracks):
         inside = (tr.t >= 0) & (tr.t <= result.problem.horizon_s)
         src = Path(tr.source)
         label = f"{src.parent.name}/{src.stem}" if src.stem in ("path", "trajectory") else src.stem
-        if inside.sum() >= 2:
-            s = result.sample(tr.t[inside])
-            rms = float(np.sqrt(np.mean((s["X"] - tr.X[inside]) ** 2 +
-                                        (s["Y"] - tr.Y[inside]) ** 2)))
-            label += f" (RMS {rms * 1e3:.3g} mm from the centre of mass)"
+        d = result.distance_to(tr)
+        if d["rms_m"] is not None:
+            label += f" (RMS {d['rms_m'] * 1e3:.3g} mm from the centre of mass)"
+        else:
+            label += " (outside the horizon)"
         dense = len(tr.t) > 1 and np.median(np.diff(tr.t)) < 1.0 / DENSE_TRACK_HZ
         if dense:            # a simulation's output: a line; a camera's samples: dots
             ax.plot(tr.X, tr.Y, "-", lw=1.0, color=f"C{3 + k}", label=label)

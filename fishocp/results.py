@@ -51,6 +51,19 @@ class Result:
     def sample(self, t) -> dict:
         raise NotImplementedError
 
+    def distance_to(self, track) -> dict:
+        """How far a measured track (t, X, Y; a :class:`fishocp.identify.Track`) is from this
+        result's centre of mass at the track's times within the horizon: ``rms_m``,
+        ``max_m`` and ``samples`` (None when fewer than 2 samples fall in the horizon)."""
+        inside = (track.t >= 0) & (track.t <= self.problem.horizon_s)
+        out = {"track": track.source, "samples": int(inside.sum()), "rms_m": None,
+               "max_m": None}
+        if inside.sum() >= 2:
+            s = self.sample(track.t[inside])
+            d = np.hypot(s["X"] - track.X[inside], s["Y"] - track.Y[inside])
+            out.update(rms_m=float(np.sqrt(np.mean(d ** 2))), max_m=float(d.max()))
+        return out
+
 
 @dataclass
 class SolveResult(Result):

@@ -123,7 +123,7 @@ def write_simulation(result, out: Path, *, plots: bool = True, figures=("png",),
             pd = np.array(model.path_derivs.map(len(t))(result.x.T, result.theta,
                                                          result.theta_ddot))
             write_csv(tmp / "path.csv", PATH_HEADER, [t, result.x[:, 0], result.x[:, 1], *pd])
-        write_json(tmp / "summary.json", summary)
+        write_json(tmp / "summary.json", _with_tracks(summary, result, tracks if ok else ()))
         if plots and ok:
             from . import plots as pl
 
@@ -221,7 +221,8 @@ def write_solution(result, out: Path, *, plots: bool = True, figures=("png",),
             t = output_grid(problem.horizon_s, problem.rate_hz)
             s = result.sample(t)
             write_csv(tmp / "solution.csv", SOLUTION_HEADER, [s[k] for k in SOLUTION_HEADER])
-        write_json(tmp / "summary.json", result.summary)
+        write_json(tmp / "summary.json", _with_tracks(
+            result.summary, result, tracks if result.states is not None else ()))
         if result.states is not None:
             if plots and result.status != "undecided":
                 from . import plots as pl
@@ -234,6 +235,14 @@ def write_solution(result, out: Path, *, plots: bool = True, figures=("png",),
                                     formats=e["format"], calibration=e["calibration"],
                                     clip=e["clip"], strict=False, certificate=result.certificate)
     return meta
+
+
+def _with_tracks(summary: dict, result, tracks) -> dict:
+    """summary.json with the measured tracks' distances from the result (``tracks``: the
+    `--track` files), under ``tracks``."""
+    if not tracks:
+        return summary
+    return {**summary, "tracks": [result.distance_to(tr) for tr in tracks]}
 
 
 def write_identification(ident, out: Path, *, track=None, plots: bool = True,

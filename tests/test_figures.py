@@ -35,3 +35,18 @@ def test_bad_figure_formats_and_tracks_are_refused_before_any_work(tmp_path, run
         code, _, err = run_cli("simulate", f, "--out", tmp_path / "x", *args)
         assert code == 2 and words in err, err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_track_s_distance_is_in_the_summary_too(tmp_path, run_cli):
+    import json
+
+    f = write_problem(tmp_path, SIM)
+    code, _, _ = run_cli("simulate", f, "--out", tmp_path / "a", "--no-plots")
+    d = np.loadtxt(tmp_path / "a" / "trajectory.csv", delimiter=",", skiprows=1, comments="#")
+    track = tmp_path / "track.csv"
+    track.write_text("t,X,Y\n" + "".join(f"{a},{b},{c + 0.003}\n" for a, b, c in d[::5, :3]))
+    code, _, err = run_cli("simulate", f, "--out", tmp_path / "b", "--no-plots", "--track", track)
+    assert code == 0 and "--track with --no-plots" in err
+    (entry,) = json.loads((tmp_path / "b" / "summary.json").read_text())["tracks"]
+    # a track 3 mm off the fish itself (12-digit CSV values): 3 mm everywhere
+    assert abs(entry["rms_m"] - 0.003) < 1e-9 and abs(entry["max_m"] - 0.003) < 1e-9
