@@ -19,6 +19,7 @@ def test_a_line_too_fast_says_the_speed_the_fish_can_reach(tmp_path, run_cli):
     code, out, err = check(run_cli, tmp_path, "horizon_s: 10\ninitial_state: free\npath: "
                            "{type: line, speed: 0.05}\n" + FREE_SINUSOID + "method: {starts: 1}\n")
     assert code == 1 and "\n" not in out
+    assert "solution" not in out and "written" not in out     # check writes nothing
     assert "outside the tolerance during 0.00-" in out
     assert "active: tail.stall_deg (max), tail.stall_deg (min)" in out
     assert "path.speed 0.05 m/s is above the fish's top mean speed, 0.040 m/s" in err
