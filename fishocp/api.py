@@ -240,39 +240,32 @@ def identify(track, *, estimate, tail=None, problem=None, fish=None):
 
 def _servo_file_law(path: Path):
     """The profile a servo executes through a ``t,theta_deg`` file (servo.csv)."""
-    from .csvio import read_table
+    from .export import read_servo
     from .servo import servo_law
 
-    cols = read_table(path, key="--tail", problem_file=path, required=("t", "theta_deg"),
-                      optional=("pulse_us",), min_rows=4)
-    return servo_law(cols["t"], np.radians(cols["theta_deg"]))
+    t, theta_deg = read_servo(path, key="--tail")
+    return servo_law(t, np.radians(theta_deg))
 
 
 def _fish_from(source):
     """Fish parameters from a dict of fields or a YAML file holding a ``fish:`` block (or
     the fields themselves), validated as a problem file's ``fish:`` is."""
-    from .problem import parse_problem, problem_from_document
+    from .problem import problem_from_document, read_document
 
+    where = Path("<fish>")
     if isinstance(source, dict):
-        block = source.get("fish", source)
-        return problem_from_document({"horizon_s": 1.0, "fish": block}, Path("<fish>")).fish
-    path = Path(source)
-    if not path.is_file():
-        raise ProblemError(path, "--fish", "file not found")
-    import yaml
-    from .problem import DuplicateKey, _Loader
-    try:
-        doc = yaml.load(path.read_text(encoding="utf-8"), Loader=_Loader)
-    except DuplicateKey as exc:
-        raise ProblemError(path, str(exc.key), f"appears twice in one mapping (lines "
-                           f"{exc.first} and {exc.again}); give it once") from None
-    except (yaml.YAMLError, OSError, UnicodeDecodeError) as exc:
-        raise ProblemError(path, "", f"not a readable YAML file ({str(exc).splitlines()[0]})") \
-            from None
+        doc = source
+    else:
+        where = Path(source)
+        if not where.is_file():
+            raise ProblemError(where, "--fish", "file not found")
+        try:
+            doc = read_document(where.read_text(encoding="utf-8"), where)
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ProblemError(where, "--fish", f"cannot read: {exc}") from None
     if not isinstance(doc, dict):
-        raise ProblemError(path, "fish", "must be a mapping with a fish: block")
-    text = yaml.safe_dump({"horizon_s": 1.0, "fish": doc.get("fish", doc)})
-    return parse_problem(text, path).fish
+        raise ProblemError(where, "fish", "must be a mapping with a fish: block")
+    return problem_from_document({"horizon_s": 1.0, "fish": doc.get("fish", doc)}, where).fish
 
 
 def write_identification(ident, folder, *, track=None, plots: bool = True,

@@ -304,7 +304,7 @@ def _study(args) -> int:
                                     workers=args.workers, progress=True,
                                     plots=not args.no_plots)
     else:
-        out = args.out or Path(f"{args.result_dir}-robust")
+        out = args.out or studies.robust_folder(args.result_dir)
         run = lambda: studies.robust(args.result_dir, vary=args.vary, sample=args.sample,  # noqa
                                      samples=args.samples, seed=args.seed, out=out,
                                      scheduler=args.scheduler, workers=args.workers,

@@ -43,6 +43,13 @@ from .tail import ModulatedSinusoid, PiecewiseCubic, Sinusoid
 SERVO_HEADER = ["t", "theta_deg", "pulse_us"]
 
 
+def read_servo(path: Path, *, key: str, where=None) -> tuple[np.ndarray, np.ndarray]:
+    """The frames of a servo file ``t,theta_deg[,pulse_us]`` (servo.csv): t [s], θ [deg]."""
+    cols = read_table(Path(path), key=key, problem_file=where or path,
+                      required=SERVO_HEADER[:2], optional=SERVO_HEADER[2:], min_rows=4)
+    return cols["t"], cols["theta_deg"]
+
+
 def load_solution(result_dir: Path) -> tuple[dict, dict]:
     summary_file = result_dir / "summary.json"
     if not (result_dir / "solution.csv").is_file() or not summary_file.is_file():

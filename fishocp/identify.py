@@ -37,6 +37,7 @@ from .collocation import Collocation
 from .errors import ProblemError
 from .model import NX, STATE_NAMES, FishModel
 from .params import FishParams
+from .spec import MAX_BODY_SPEED_M_S, MAX_YAW_RATE_RAD_S
 
 #: the longest collocation interval [s]; a track sampled more sparsely (or with gaps) has its
 #: intervals split (30 Hz video: 33 ms intervals, degree 3: a quadrature error far below 1 mm)
@@ -66,7 +67,8 @@ RESIDUAL_SCALE = 1e-3
 #: physical bounds of the states in the fit [m, m, rad, m/s, m/s, rad/s] (those of a problem
 #: file's initial_state): without them a stiff transient in the first interval (a yaw rate of
 #: hundreds of rad/s damped by K_D) can absorb the initial state
-STATE_BOUNDS = np.array([math.inf, math.inf, math.inf, 1.0, 1.0, 20.0])
+STATE_BOUNDS = np.array([math.inf, math.inf, math.inf, MAX_BODY_SPEED_M_S, MAX_BODY_SPEED_M_S,
+                         MAX_YAW_RATE_RAD_S])
 #: smoothing of |v_c| [m/s] and |ω_z| [rad/s] in the fit and its re-simulation (the model's
 #: surrogates (3)-(4), section on numerical traps): a fish starting from rest has v = 0, where
 #: the unsmoothed norm's derivatives are unbounded; the bias is below (eps/|v|)² / 2 = 1e-6 at
@@ -122,7 +124,7 @@ class Identification:
     x0: np.ndarray | None = None
     x0_std: np.ndarray | None = None
     residual_rms_m: float = math.nan
-    resimulated_rms_m: float = math.nan
+    collocation_rms_m: float = math.nan       # the same residual on the collocation's states
     iterations: int = 0
     solver_status: str = ""
     fish: FishParams | None = None
@@ -152,7 +154,7 @@ class Identification:
                                                           "rad_s"))], self.x0.tolist())),
             "initial_state_std": None if self.x0_std is None else self.x0_std.tolist(),
             "residual_rms_m": self.residual_rms_m,
-            "resimulated_residual_rms_m": self.resimulated_rms_m,
+            "collocation_residual_rms_m": self.collocation_rms_m,
             "at_bounds": self.at_bounds, "flat_direction": self.flat_direction,
             "solver": {"status": self.solver_status, "iterations": self.iterations},
             "samples": None if self.t is None else len(self.t),
@@ -279,7 +281,7 @@ def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> 
                f"{len(t)} samples")
     fitted = np.column_stack([track.X, track.Y]) + r.reshape(-1, 2)
     return Identification(status, msg, names, values, stds, ci, corr_all[:k, :k], x0,
-                          std[k:], rms, rms, fit["iterations"], fit["status"], est_fish, t,
+                          std[k:], rms, coll_rms, fit["iterations"], fit["status"], est_fish, t,
                           fitted, r.reshape(-1, 2), at_bounds, flat)
 
 

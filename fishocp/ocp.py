@@ -835,10 +835,12 @@ def counted_eval_warnings(counts: dict):
 
 class _CountingStream:
     """A text stream that counts the lines holding "NaN detected" / "Inf detected" and
-    writes the others to ``target`` (line by line, so a progress line's carriage returns pass
-    unchanged)."""
+    writes the others to ``target``.  Only a CasADi message (its lines begin "CasADi") is held
+    until its line is complete; anything else, a progress line's carriage returns included,
+    passes at once."""
 
     MARKS = ("NaN detected", "Inf detected")
+    PREFIX = "CasADi"
 
     def __init__(self, target, counts):
         self.target, self.counts, self.buf = target, counts, ""
@@ -851,9 +853,9 @@ class _CountingStream:
                 self.counts["failed"] += 1
             else:
                 self.target.write(line + "\n")
-        if self.buf and not any(m.split()[0] in self.buf for m in self.MARKS) and \
-                not self.buf.startswith("CasADi"):
-            self.target.write(self.buf)          # a partial line (a live progress line)
+        held = self.buf
+        if held and not (held.startswith(self.PREFIX) or self.PREFIX.startswith(held)):
+            self.target.write(held)
             self.buf = ""
         return len(text)
 

@@ -355,13 +355,22 @@ VERDICT_STYLE = {"feasible": ("o", "tab:green", "feasible"),
 
 
 def _label(key: str) -> str:
-    unit = {"_m": "m", "_s": "s", "_deg": "deg", "_hz": "Hz", "_m_s": "m/s"}
-    name = key.split(".")[-1]
-    for suffix, u in sorted(unit.items(), key=lambda p: -len(p[0])):
-        if name.endswith(suffix):
-            return f"{key} [{u}]"
-    return {"path.radius": "path.radius [m]", "path.speed": "path.speed [m/s]",
-            "path.size": "path.size [m]"}.get(key, key)
+    """An axis label: the dotted key and its unit, from the problem format's reference (or a
+    fish parameter's metadata)."""
+    import dataclasses
+    import re
+
+    from .params import FishParams
+    from .problem import SCHEMA
+
+    head, _, name = key.partition(".")
+    if head == "fish":
+        units = {f.name: f.metadata["unit"] for f in dataclasses.fields(FishParams)}
+        unit = units.get(name)
+    else:
+        found = re.search(r"\[([^\]]+)\]", SCHEMA[key].meaning) if key in SCHEMA else None
+        unit = found.group(1) if found else None
+    return f"{key} [{unit}]" if unit and unit != "-" else key
 
 
 def sweep_figure(keys, values, rows, tolerance):

@@ -25,9 +25,9 @@ from .csvio import read_table
 from .errors import ProblemError
 from .params import FishParams
 from .spec import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_STALL_DEG, FREE,  # noqa: F401
-                   LIMIT_SLACK, TANK_MIN_ROOM_M, NOSE_AHEAD_M, TANK_POINTS, TIME_EPS_S,  # noqa: F401
-                   VARYING,
-                   LawSpec, TailSpec, TankSpec)
+                   LIMIT_SLACK, MAX_BODY_SPEED_M_S, MAX_YAW_RATE_RAD_S, NOSE_AHEAD_M,
+                   TANK_MIN_ROOM_M, TANK_POINTS, TIME_EPS_S, VARYING, LawSpec, TailSpec,
+                   TankSpec)
 from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
 
 
@@ -562,6 +562,12 @@ def load_problem(file) -> Problem:
 
 def parse_problem(text: str, file) -> Problem:
     """Validate the YAML document ``text`` (``file`` names it and anchors relative paths)."""
+    return problem_from_document(read_document(text, file), file)
+
+
+def read_document(text: str, file):
+    """The YAML document ``text`` as this format reads it (:class:`_Loader`); a syntax
+    error, a key twice, a pathological document: a ProblemError naming ``file``."""
     file = FsPath(file)
     try:
         doc = yaml.load(text, Loader=_Loader)
@@ -575,7 +581,7 @@ def parse_problem(text: str, file) -> Problem:
         raise ProblemError(file, "", f"YAML syntax error at {where}{what}") from None
     except (ValueError, TypeError, RecursionError) as exc:  # pathological documents
         raise ProblemError(file, "", f"unreadable YAML: {exc}") from None
-    return problem_from_document(doc, file)
+    return doc
 
 
 def problem_from_document(doc, file) -> Problem:
@@ -671,8 +677,9 @@ def _initial_state(top: _Section, file):
         return v
     sec = _Section(v, "initial_state", file)
     x = [sec.number("X", 0.0), sec.number("Y", 0.0), math.radians(sec.number("psi_deg", 0.0)),
-         sec.number("v_cx", 0.0, lo=-1, hi=1), sec.number("v_cy", 0.0, lo=-1, hi=1),
-         sec.number("omega_z", 0.0, lo=-20, hi=20)]
+         sec.number("v_cx", 0.0, lo=-MAX_BODY_SPEED_M_S, hi=MAX_BODY_SPEED_M_S),
+         sec.number("v_cy", 0.0, lo=-MAX_BODY_SPEED_M_S, hi=MAX_BODY_SPEED_M_S),
+         sec.number("omega_z", 0.0, lo=-MAX_YAW_RATE_RAD_S, hi=MAX_YAW_RATE_RAD_S)]
     sec.finish()
     return np.array(x)
 

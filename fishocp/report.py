@@ -115,7 +115,8 @@ def _simulate_lines(s: dict) -> list[str]:
     lines = ["## Direct dynamics (13)-(16)", "", f"**{s['status']}**: {s['message']}", "",
              "| quantity | value |", "|---|---|",
              _row("horizon", f"{s['horizon_s']:g}", "s"),
-             _row("tail law", _law_text_simulated(law)),
+             _row("tail law", law_text(law) if law.get("type") == "sinusoid" else
+                  ", ".join(f"{k} {v}" for k, v in law.items())),
              _row("initial state X, Y", f"{x0[0]:g}, {x0[1]:g}", "m"),
              _row("initial heading psi", f"{x0[2] * 57.29577951308232:g}", "deg"),
              _row("initial v_cx, v_cy", f"{x0[3]:g}, {x0[4]:g}", "m/s"),
@@ -140,13 +141,6 @@ def _simulate_lines(s: dict) -> list[str]:
     if s.get("warnings"):
         lines += ["", "### Warnings", ""] + [f"* {w}" for w in s["warnings"]]
     return lines
-
-
-def _law_text_simulated(law: dict) -> str:
-    if law.get("type") == "sinusoid":
-        return (f"sinusoid (6): theta0 = {law['offset_deg']:g} deg, A = {law['amplitude_deg']:g} "
-                f"deg, f = {law['frequency_hz']:g} Hz, phase = {law['phase_deg']:g} deg")
-    return ", ".join(f"{k} {v}" for k, v in law.items())
 
 
 def _inverse_lines(s: dict) -> list[str]:

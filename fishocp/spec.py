@@ -76,6 +76,10 @@ class TailSpec:
 FIGURE_FORMATS = ("png", "pdf", "svg")
 #: the points of the fish a tank's walls apply to: its centre of mass, or its outline
 TANK_POINTS = ("center", "outline")
+#: the physical range of the body velocities: |v_cx|, |v_cy| [m/s] and |omega_z| [rad/s] (a
+#: given initial_state, and the bounds of identification's fit)
+MAX_BODY_SPEED_M_S = 1.0
+MAX_YAW_RATE_RAD_S = 20.0
 #: the least room a tank must leave the centre of mass in each direction [m]
 TANK_MIN_ROOM_M = 0.01
 #: how far the nose is ahead of the centre of mass [m] (the 30 cm fish of section IV.B)

@@ -267,8 +267,7 @@ class Plan:
 
     @classmethod
     def from_folder(cls, result_dir) -> "Plan":
-        from .csvio import read_table
-        from .export import load_solution
+        from .export import load_solution, read_servo
 
         result_dir = Path(result_dir)
         summary, cols = load_solution(result_dir)
@@ -276,8 +275,7 @@ class Plan:
         if not servo.is_file():
             raise ProblemError(result_dir, "servo.csv", "missing: run `fishocp export "
                                f"{result_dir}` first (the study re-simulates the servo frames)")
-        frames = read_table(servo, key="servo.csv", problem_file=result_dir,
-                            required=("t", "theta_deg"), min_rows=4)
+        t_frames, theta_deg = read_servo(servo, key="servo.csv", where=result_dir)
         try:        # the plan's state at t = 0 [X, Y, psi, v_cx, v_cy, omega_z] (SI, rad)
             x0 = np.asarray(summary["initial_state"], float)
             assert x0.shape == (6,) and np.all(np.isfinite(x0))
@@ -286,7 +284,7 @@ class Plan:
                                "numbers of the state at the first frame") from None
         if "X_desired" not in cols:
             raise ProblemError(result_dir / "solution.csv", "X_desired", "missing")
-        return cls(str(result_dir), frames["t"], frames["theta_deg"], x0, dict(summary["fish"]),
+        return cls(str(result_dir), t_frames, theta_deg, x0, dict(summary["fish"]),
                    cols["t"], cols["X_desired"], cols["Y_desired"], float(summary["tolerance_m"]))
 
 
@@ -682,7 +680,7 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
     values = grid(vary) if vary else latin_hypercube(sample, samples, seed)
     keys = [v.key for v in vary] if vary else [s.key for s in sample]
     fishes = robust_cases(plan, values)
-    out = Path(out) if out is not None else Path(f"{Path(result_dir)}-robust")
+    out = Path(out) if out is not None else robust_folder(result_dir)
     how = ({"grid": {v.key: list(v.values) for v in vary}} if vary else
            {"latin_hypercube": {s.key: [s.lo, s.hi] for s in sample}, "samples": samples,
             "seed": seed})
@@ -692,6 +690,11 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
             "fish": plan.fish, **how, "cases": len(values)}
     return _run(folder, desc, keys, values, resimulate_case, dict(enumerate(fishes)), (plan,),
                 scheduler, workers, progress, plots, tolerance=plan.tolerance_m, plan=plan)
+
+
+def robust_folder(result_dir) -> Path:
+    """The default folder of a robustness study of ``result_dir``: its sibling NAME-robust."""
+    return Path(f"{Path(result_dir)}-robust")
 
 
 def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, workers,
