@@ -748,8 +748,12 @@ class NlpSolver:
 
 def build_solver(tr: Transcription, options: dict | None = None, *, verbose=False,
                  casadi_options: dict | None = None) -> NlpSolver:
-    """The Ipopt solver of the transcription's NLP, its MX graph expanded to SX (one flat
-    expression graph: evaluations several times faster than MX function calls).
+    """The Ipopt solver of the transcription's NLP, its MX graph *not* expanded to SX: the
+    interval Function (SX) is mapped over the grid and CasADi derives the map, not one flat
+    graph of every interval.  Expanding made evaluations ~4x faster per iteration but cost
+    3.0 s and 240 MB to build for a 40 s line (420 intervals) against 0.24 s and 122 MB, grew
+    to 2.7 GB on the figure-eight, and per iteration the linear algebra dominates on long
+    grids anyway (benchmarks/run.py, README "Speed").
     ``options``: Ipopt's (over :data:`DEFAULT_IPOPT`); ``casadi_options``: nlpsol's (e.g. jit).
     Ipopt reads no ``ipopt.opt`` file from the working directory (``option_file_name``)."""
     opts = dict(DEFAULT_IPOPT)
@@ -761,7 +765,7 @@ def build_solver(tr: Transcription, options: dict | None = None, *, verbose=Fals
     try:
         fn = ca.nlpsol("fishocp", "ipopt", tr.nlp, {"ipopt": {**opts, "sb": "yes"},
                                                     "print_time": False, "error_on_fail": False,
-                                                    "expand": True, "iteration_callback": monitor,
+                                                    "expand": False, "iteration_callback": monitor,
                                                     **(casadi_options or {})})
     except RuntimeError as exc:     # CasADi reports a failed allocation as bad_alloc
         if "bad_alloc" in str(exc):

@@ -166,9 +166,9 @@ class SplinePath(Path):
     * ``"interpolate"``: interpolating quintic spline (scipy ``make_interp_spline``, k = 5), for
       noise-free samples such as a simulation's output: Ẍ errors O(h⁴) instead of O(h²)
       (4e-8 against 1e-4 m/s² on the Fig. 3 path at 100 Hz).
-    * ``"smooth"``: cubic smoothing spline, smoothing parameter by generalised cross-validation
-      (scipy ``make_smoothing_spline``), for measured positions (video tracking).  Its second
-      derivative is poor within a few samples of the ends.
+    * ``"smooth"``: cubic smoothing spline (scipy ``make_smoothing_spline``), smoothing
+      parameter by generalised cross-validation (:func:`gcv_lambda`), for measured positions
+      (video tracking).  Its second derivative is poor within a few samples of the ends.
 
     Given derivative columns (Ẋ, Ẏ, Ẍ, Ÿ) are interpolated by cubic splines of their own
     instead.  All six series are held as piecewise polynomials (scipy ``PPoly``) on the sample
@@ -185,8 +185,8 @@ class SplinePath(Path):
         self.fit = fit
         self.given = derivs is not None
         if fit == "smooth":
-            sx = PPoly.from_spline(make_smoothing_spline(t, X))
-            sy = PPoly.from_spline(make_smoothing_spline(t, Y))
+            sx = PPoly.from_spline(make_smoothing_spline(t, X, lam=gcv_lambda(t, X)))
+            sy = PPoly.from_spline(make_smoothing_spline(t, Y, lam=gcv_lambda(t, Y)))
         elif fit == "interpolate":
             sx = PPoly.from_spline(make_interp_spline(t, X, k=5))
             sy = PPoly.from_spline(make_interp_spline(t, Y, k=5))
@@ -238,6 +238,56 @@ class SplinePath(Path):
         if self.source:
             d["file"] = self.source
         return d
+
+
+#: samples whose spacing departs from their mean spacing by at most this fraction count as
+#: equally spaced (a tracker's time stamps rounded to 0.1 ms at 30 Hz depart by 0.3 %)
+EVEN_SPACING = 0.05
+
+
+def gcv_lambda(t, y) -> float | None:
+    """The smoothing parameter λ [s³] of the cubic smoothing spline
+    min Σ (y_i − f(t_i))² + λ ∫ f''(t)² dt of samples ``y`` at times ``t``, chosen by
+    generalised cross-validation (GCV, Craven & Wahba 1979), in O(n log n).
+
+    For equally spaced samples (spacing h, within :data:`EVEN_SPACING`) the spline is, at the
+    frequencies the smoothing acts on, the discrete smoother min Σ (y_i − z_i)² + s Σ (Δ²z_i)²
+    with s = λ / h³ (∫ f''² ≈ Σ (Δ²z / h²)² h).  With reflecting ends the DCT-II diagonalises
+    it (Garcia 2010, "Robust smoothing of gridded data in one and higher dimensions"): the
+    influence matrix has eigenvalues 1 / (1 + s μ_k), μ_k = (2 − 2 cos(kπ/n))², so the GCV
+    score n·RSS / (n − tr H)² of every s costs O(n).  It is minimised over log s on a grid,
+    then by golden section.  scipy's own GCV (``lam=None``) evaluates the trace by a recursion
+    in Python (2.4 s for two coordinates of a 2001-row track, 40× this; and on a 30 Hz track
+    of the Fig. 3 fish it chose a spline 6× farther from the truth than this choice).
+    Unequally spaced samples (gaps in a track): None, i.e. scipy's own GCV."""
+    t = np.asarray(t, float)
+    y = np.asarray(y, float)
+    n = len(y)
+    dt = np.diff(t)
+    h = (t[-1] - t[0]) / (n - 1)
+    if n < 8 or np.max(np.abs(dt - h)) > EVEN_SPACING * h:
+        return None
+    from scipy.fft import dct
+
+    yh2 = dct(y - y.mean(), norm="ortho") ** 2
+    mu = (2.0 - 2.0 * np.cos(np.pi * np.arange(n) / n)) ** 2
+
+    def score(log_s):
+        s = 10.0 ** log_s
+        keep = 1.0 / (1.0 + s * mu)
+        return n * np.sum(((1.0 - keep) ** 2) * yh2) / (n - np.sum(keep)) ** 2
+
+    grid = np.linspace(-6.0, 18.0, 97)
+    i = int(np.argmin([score(g) for g in grid]))
+    a, b = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
+    ratio = (math.sqrt(5.0) - 1.0) / 2.0
+    for _ in range(40):                      # golden section: the bracket shrinks 1e-8 times
+        c, d = b - ratio * (b - a), a + ratio * (b - a)
+        if score(c) < score(d):
+            b = d
+        else:
+            a = c
+    return float(10.0 ** (0.5 * (a + b)) * h ** 3)
 
 
 def _padded(p, ncoef):

@@ -43,11 +43,12 @@ PARAM_TOL = 1e-6
 #: bound for it [m] (Ipopt's bound push leaves ~1e-8 m)
 WALL_ACTIVE_M = 1e-5
 #: memory per NLP variable [bytes] while Ipopt runs, for the refusal before building: measured
-#: 31 kB (1.6 GB resident, 52,872 variables, a figure-eight at 20 intervals/s), with a margin.
+#: 11.6 kB (964 MB resident, 83,336 variables, the figure-eight at 20 intervals/s; 6.6 kB on a
+#: 320 s line), with a margin.
 #: The estimate cannot see everything a run allocates (a periodogram of the cross-check once
 #: took 17.5 GB, and the kernel killed a run at 23.6 GB), so :func:`limit_memory` also caps the
 #: address space: an allocation beyond it fails (undecided) instead of the process being killed.
-BYTES_PER_VARIABLE = 40e3
+BYTES_PER_VARIABLE = 15e3
 #: breakpoint spacing of the free tail's B-spline [s]: ten changes of the jerk per second, which
 #: resolves tail motion up to ~5 Hz, above the fish's ~1 Hz stroke and near a hobby servo's
 #: small-signal bandwidth; independent of the collocation grid (see :func:`free_knot_spacing`).

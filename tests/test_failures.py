@@ -119,11 +119,13 @@ def test_unconverged_is_never_feasible(tmp_path, run_cli, max_iter):
 
 
 def test_running_out_of_memory_is_undecided_not_killed(tmp_path):
-    """With the address space capped at 1.2 GB, a 200 s problem at 20 intervals/s (~100k
-    variables) cannot be built: the failed allocation is caught, the answer is undecided,
-    exit 3, one line — not a crash and not the kernel's out-of-memory kill."""
+    """With the address space capped at 1.2 GB, a 600 s problem at 20 intervals/s (~290k
+    variables, ~2 GB to solve) cannot be built and solved: the failed allocation is caught,
+    the answer is undecided, exit 3, one line — not a crash and not the kernel's
+    out-of-memory kill.  (A 200 s problem, ~100k variables, ran out of memory while the NLP
+    was expanded to SX; unexpanded it is solved within the cap.)"""
     import resource
-    f = write_problem(tmp_path, SHORT.format(horizon=200,
+    f = write_problem(tmp_path, SHORT.format(horizon=600,
                                              extra="method: {intervals_per_s: 20, refine: false}"))
     cap = 1200 * 1024 * 1024
 
