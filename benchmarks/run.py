@@ -82,10 +82,69 @@ def tool_nlp(ocp, grid, casadi_options=None) -> dict:
             "variables": tr.nw}
 
 
+def _opti_point(opti, ocp, x, xp, th, thdd, t, weight):
+    """The baselines' equations at one collocation point, added one by one as one writes
+    them first: (16), ψ̇ = ω_z, (17), (18), (26); returns the point's share of the deviation
+    cost (quadrature ``weight`` [s], scored from t = 0 on)."""
+    m = ocp.model
+    vel, acc = x[3:6], xp[3:6]
+    g = m.g(vel, acc)
+    opti.subject_to(xp[0] == ca.cos(x[2]) * x[3] - ca.sin(x[2]) * x[4])
+    opti.subject_to(xp[1] == ca.sin(x[2]) * x[3] + ca.cos(x[2]) * x[4])
+    opti.subject_to(xp[2] == x[5])
+    opti.subject_to(g[0] == thdd * ca.sin(th))
+    opti.subject_to(g[1] == thdd * ca.cos(th))
+    opti.subject_to(m.residual_26(vel, acc, thdd) == 0)
+    if t < 0:
+        return 0
+    ref = ocp.path(np.array([t]))
+    return weight * ((x[0] - ref.X[0]) ** 2 + (x[1] - ref.Y[0]) ** 2) / (
+        ocp.tolerance ** 2 * ocp.horizon)
+
+
+def _opti_collocation(opti, ocp, X, cl, N: int, tail):
+    """The baselines' collocation loop over ``N`` intervals of the states ``X`` (rows: the
+    body state, then any tail states): at every collocation point the equations of
+    :func:`_opti_point` with the tail's (θ, θ̈) = ``tail(k, j, t, x, xdot)``, and the
+    continuity of each interval's polynomial; returns the deviation cost."""
+    d = len(cl.tau) - 1
+    t0 = -ocp.lead_in
+    h = (ocp.horizon - t0) / N
+    cost = 0
+    for k in range(N):
+        for j in range(1, d + 1):
+            tj = t0 + (k + cl.tau[j]) * h
+            xp = sum(cl.C[r, j] * X[:, k * (d + 1) + r] for r in range(d + 1)) / h
+            x = X[:, k * (d + 1) + j]
+            th, thdd = tail(k, j, tj, x, xp)
+            cost += _opti_point(opti, ocp, x, xp, th, thdd, tj, cl.B[j] * h)
+        opti.subject_to(X[:, (k + 1) * (d + 1)] ==
+                        sum(cl.D[r] * X[:, k * (d + 1) + r] for r in range(d + 1)))
+    return cost
+
+
+def _solve_opti(opti, cost, t_build: float) -> dict:
+    """Solve a baseline with Ipopt's defaults; its build time counts from ``t_build``."""
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes"})
+    build = time.perf_counter() - t_build
+    t_solve = time.perf_counter()
+    try:
+        sol = opti.solve()
+        stats, cost_v = sol.stats(), float(sol.value(cost))
+    except RuntimeError:
+        stats = opti.stats()
+        cost_v = float(opti.debug.value(cost))
+    solve = time.perf_counter() - t_solve
+    status = stats.get("return_status", "unknown")
+    return {"build_s": build, "solve_s": solve, "iterations": int(stats.get("iter_count", 0)),
+            "status": status, "success": status in IPOPT_SUCCESS, "cost": cost_v,
+            "variables": int(opti.nx)}
+
+
 def baseline_nlp(ocp, grid) -> dict:
     """The straightforward formulation: Opti, Python loops, Ipopt defaults, naive guess."""
     t_build = time.perf_counter()
-    m, cl = ocp.model, grid.colloc
+    cl = grid.colloc
     N, d = grid.intervals, grid.degree
     t0 = -ocp.lead_in
     h = (ocp.horizon - t0) / N
@@ -97,28 +156,10 @@ def baseline_nlp(ocp, grid) -> dict:
         v = getattr(law, name)
         if v != FREE:
             opti.subject_to(p[i] == v)
-    cost = 0
-    for k in range(N):
-        for j in range(1, d + 1):
-            c = k * (d + 1) + j
-            tj = t0 + (k + cl.tau[j]) * h
-            xp = sum(cl.C[r, j] * X[:, k * (d + 1) + r] for r in range(d + 1)) / h
-            x = X[:, c]
-            th, _, thdd = Sinusoid.expr(tj, p[0], p[1], p[2], p[3])
-            vel, acc = x[3:6], xp[3:6]
-            g = m.g(vel, acc)
-            opti.subject_to(xp[0] == ca.cos(x[2]) * x[3] - ca.sin(x[2]) * x[4])
-            opti.subject_to(xp[1] == ca.sin(x[2]) * x[3] + ca.cos(x[2]) * x[4])
-            opti.subject_to(xp[2] == x[5])
-            opti.subject_to(g[0] == thdd * ca.sin(th))
-            opti.subject_to(g[1] == thdd * ca.cos(th))
-            opti.subject_to(m.residual_26(vel, acc, thdd) == 0)
-            if tj >= 0:
-                ref = ocp.path(np.array([tj]))
-                cost += cl.B[j] * h * ((x[0] - ref.X[0]) ** 2 + (x[1] - ref.Y[0]) ** 2) / (
-                    ocp.tolerance ** 2 * ocp.horizon)
-        opti.subject_to(X[:, (k + 1) * (d + 1)] ==
-                        sum(cl.D[r] * X[:, k * (d + 1) + r] for r in range(d + 1)))
+    def tail(k, j, tj, x, xp):
+        th, _, thdd = Sinusoid.expr(tj, p[0], p[1], p[2], p[3])
+        return th, thdd
+    cost = _opti_collocation(opti, ocp, X, cl, N, tail)
     opti.subject_to(opti.bounded(ocp.stall[0], p[0] - p[1], ocp.stall[1]))
     opti.subject_to(opti.bounded(ocp.stall[0], p[0] + p[1], ocp.stall[1]))
     opti.subject_to(p[1] >= 0)
@@ -135,20 +176,138 @@ def baseline_nlp(ocp, grid) -> dict:
     ref = ocp.path(np.maximum(t_pts, 0.0))
     opti.set_initial(X[0, :], ref.X)
     opti.set_initial(X[1, :], ref.Y)
-    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes"})
-    build = time.perf_counter() - t_build
-    t_solve = time.perf_counter()
-    try:
-        sol = opti.solve()
-        stats, cost_v = sol.stats(), float(sol.value(cost))
-    except RuntimeError:
-        stats = opti.stats()
-        cost_v = float(opti.debug.value(cost))
-    solve = time.perf_counter() - t_solve
-    status = stats.get("return_status", "unknown")
-    return {"build_s": build, "solve_s": solve, "iterations": int(stats.get("iter_count", 0)),
-            "status": status, "success": status in IPOPT_SUCCESS, "cost": cost_v,
-            "variables": int(opti.nx)}
+    return _solve_opti(opti, cost, t_build)
+
+
+def baseline_free_tail(ocp, intervals: int, degree: int = 3, tail_guess: float = 0.0) -> dict:
+    """The straightforward Opti collocation of a free-tail problem (the tracked path's): body
+    states and the tail (θ, θ̇) collocated on ``intervals`` Legendre intervals of the given
+    degree, θ̈ a control at each collocation point, the same model Functions, (16)-(18) and
+    (26) at every collocation point, the stall bounds on θ and the rate limit on θ̇ at every
+    point, the tool's deviation cost; Ipopt's defaults; started from the desired positions
+    with the tail at ``tail_guess`` [rad] and everything else zero (for the tracked Fig. 3
+    path: its offset, -9.5 deg; with a zero tail guess Ipopt ends in Restoration_Failed)."""
+    from fishocp.collocation import Collocation
+
+    t_build = time.perf_counter()
+    cl = Collocation(degree, "legendre")
+    N, d = intervals, degree
+    t0 = -ocp.lead_in
+    h = (ocp.horizon - t0) / N
+    opti = ca.Opti()
+    X = opti.variable(8, N * (d + 1) + 1)          # body state, θ, θ̇
+    U = opti.variable(d, N)                        # θ̈ at each collocation point
+    def tail(k, j, tj, x, xp):
+        opti.subject_to(xp[6] == x[7])
+        opti.subject_to(xp[7] == U[j - 1, k])
+        return x[6], U[j - 1, k]
+    cost = _opti_collocation(opti, ocp, X, cl, N, tail)
+    opti.subject_to(opti.bounded(ocp.stall[0], X[6, :], ocp.stall[1]))
+    if ocp.max_rate is not None:
+        opti.subject_to(opti.bounded(-ocp.max_rate, X[7, :], ocp.max_rate))
+    if ocp.forward_only:
+        opti.subject_to(X[3, :] >= 0)
+    init = ocp.initial
+    if isinstance(init, str) and init == "rest":
+        opti.subject_to(X[:6, 0] == 0)
+    elif not isinstance(init, str):
+        opti.subject_to(X[:6, 0] == np.asarray(init, float))
+    opti.minimize(cost)
+    t_pts = np.concatenate([t0 + (k + cl.tau) * h for k in range(N)] + [[ocp.horizon]])
+    ref = ocp.path(np.maximum(t_pts, 0.0))
+    opti.set_initial(X[0, :], ref.X)
+    opti.set_initial(X[1, :], ref.Y)
+    opti.set_initial(X[6, :], tail_guess)
+    return _solve_opti(opti, cost, t_build)
+
+
+def rockit_line(ocp, intervals: int, solver: str = "fatrop") -> dict:
+    """What a user would write instead for a long horizon: rockit (package rockit-meco) with
+    its fastest method for a long grid, multiple shooting (one RK4 step per interval) solved
+    by fatrop (CasADi's structure-exploiting interior point, stage-wise Riccati, O(N) per
+    iteration; rockit orders the variables stage by stage and CasADi detects the structure).
+    The same fish (FishModel.f, eqs (13)-(16)), the same grid (``intervals`` over the lead-in
+    and the horizon), the same deviation cost (integrated, from t = 0 on, in tolerance²
+    units, per second of horizon), the same limits and initial-state box; the sinusoid's
+    offset, amplitude and phase are constant states (so that the problem stays stage-wise,
+    as fatrop needs); started like the baseline (desired positions, a sinusoid of 10 deg).
+    Only for the sinusoid law on a straight line (the long-horizon benchmark)."""
+    import rockit
+
+    m = ocp.model
+    lo, hi = ocp.stall
+    t0, T = -ocp.lead_in, ocp.horizon + ocp.lead_in
+    path = ocp.path
+    rk = rockit.Ocp(t0=t0, T=T)
+    xs = [rk.state() for _ in range(6)]
+    x = ca.vertcat(*xs)
+    th0, A, phi = rk.state(), rk.state(), rk.state()
+    f = ocp.law.frequency
+    w = 2 * math.pi * f
+    th = th0 + A * ca.sin(w * rk.t + phi)
+    thdd = -A * w ** 2 * ca.sin(w * rk.t + phi)
+    xdot = m.f(x, th, thdd)
+    for i, v in enumerate(xs):
+        rk.set_der(v, xdot[i])
+    for v in (th0, A, phi):
+        rk.set_der(v, 0)
+    p0 = path(np.array([0.0]))
+    heading = math.atan2(p0.Y_dot[0], p0.X_dot[0])
+    speed = math.hypot(p0.X_dot[0], p0.Y_dot[0])
+    Xr = p0.X[0] + speed * math.cos(heading) * rk.t        # the straight line at its speed
+    Yr = p0.Y[0] + speed * math.sin(heading) * rk.t
+    scored = ca.if_else(rk.t >= 0, 1, 0)
+    e2 = ((x[0] - Xr) ** 2 + (x[1] - Yr) ** 2) / ocp.tolerance ** 2
+    rk.add_objective(rk.integral(scored * e2) / ocp.horizon)
+    env = ocp.swim_envelope
+    for i in range(3):
+        rk.subject_to(-BOX_FACTOR * env[i] <= (x[3 + i] <= BOX_FACTOR * env[i]))
+        rk.subject_to(-env[i] <= (rk.at_t0(x[3 + i]) <= env[i]))
+    if ocp.forward_only:
+        rk.subject_to(x[3] >= 0)
+    rk.subject_to(lo <= (th0 - A <= hi))
+    rk.subject_to(lo <= (th0 + A <= hi))
+    rk.subject_to(A >= 0)
+    if ocp.max_rate is not None:
+        rk.subject_to(A * w <= ocp.max_rate)
+    rk.method(rockit.MultipleShooting(N=intervals, intg="rk"))
+    opts = {"expand": True, "print_time": False}
+    if solver == "fatrop":
+        opts.update(structure_detection="auto", fatrop={"print_level": 0})
+    else:
+        opts.update(ipopt={"print_level": 0, "sb": "yes"})
+    t_build = time.perf_counter()
+    rk.solver(solver, opts)
+    # the guess (desired positions, A = 10 deg) set on the transcribed variables: rockit's
+    # own set_initial hashes every variable per grid point (O(N^2): 55 s of a 40 s
+    # problem's 56)
+    _, Xv = rk.sample(xs[0], grid="control")
+    _, Yv = rk.sample(xs[1], grid="control")
+    ref = path(np.maximum(np.linspace(t0, t0 + T, intervals + 1), 0.0))   # the uniform grid
+    opti = rk._method.opti
+    ca.Opti.set_initial(opti, Xv, ref.X)
+    ca.Opti.set_initial(opti, Yv, ref.Y)
+    _, Av = rk.sample(A, grid="control")
+    ca.Opti.set_initial(opti, Av, np.full(intervals + 1, math.radians(10)))
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory() as tmp:     # in case a plugin writes files to "."
+        os.chdir(tmp)
+        try:
+            t_solve = time.perf_counter()
+            try:
+                sol = rk.solve()
+                stats = sol.stats
+                cost = float(sol.value(rk.objective))
+            except RuntimeError:
+                stats = rk.stats if isinstance(getattr(rk, "stats", None), dict) else {}
+                cost = math.nan
+            solve = time.perf_counter() - t_solve
+        finally:
+            os.chdir(here)
+    status = str(stats.get("return_status", stats.get("unified_return_status", "unknown")))
+    return {"build_s": t_solve - t_build, "solve_s": solve,
+            "iterations": int(stats.get("iter_count", 0)), "status": status,
+            "success": bool(stats.get("success", False)), "cost": cost, "solver": solver}
 
 
 # ============================================================================ 2. simulation
