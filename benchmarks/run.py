@@ -304,7 +304,9 @@ def rockit_line(ocp, intervals: int, solver: str = "fatrop") -> dict:
             solve = time.perf_counter() - t_solve
         finally:
             os.chdir(here)
-    status = str(stats.get("return_status", stats.get("unified_return_status", "unknown")))
+    status = stats.get("return_status", "unknown")
+    if solver == "fatrop":                  # fatrop returns a number: 0 is success
+        status = "success" if str(status) == "0" else f"fatrop status {status}"
     return {"build_s": t_solve - t_build, "solve_s": solve,
             "iterations": int(stats.get("iter_count", 0)), "status": status,
             "success": bool(stats.get("success", False)), "cost": cost, "solver": solver}
@@ -344,16 +346,118 @@ def simulation(seconds: float) -> dict:
 
 
 # ============================================================================ 3. CLI
+#: runs one command and reports its wall time and the peak resident memory of its process
+#: tree.  A launcher of its own, because a child's ru_maxrss starts at what its parent held
+#: when it forked (exec keeps the old high-water mark): children of this benchmark process
+#: would all report its own ~300 MB.
+LAUNCHER = """
+import json, os, subprocess, sys, time
+t = time.perf_counter()
+p = subprocess.Popen(sys.argv[2:], stdout=open(sys.argv[1] + ".out", "w"),
+                     stderr=open(sys.argv[1] + ".err", "w"))
+_, status, usage = os.wait4(p.pid, 0)
+json.dump({"time_s": time.perf_counter() - t, "rss_mb": usage.ru_maxrss / 1024,
+           "exit": os.waitstatus_to_exitcode(status)}, open(sys.argv[1], "w"))
+"""
+
+
+def run_command(args, cwd=ROOT) -> dict:
+    """One fishocp command in a fresh process, as a user runs it: wall time [s], peak
+    resident memory [MB] of its process tree (the supervised solve included), exit code,
+    the verdict and the largest deviation [m] its verdict line states."""
+    import json
+    import re
+
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = Path(tmp) / "run.json"
+        subprocess.run([sys.executable, "-c", LAUNCHER, str(rec), sys.executable, "-m",
+                        "fishocp", *map(str, args)], cwd=cwd, check=True)
+        r = json.loads(rec.read_text())
+        out = Path(str(rec) + ".out").read_text()
+        err = Path(str(rec) + ".err").read_text()
+    m = re.search(r": (feasible|infeasible|undecided): max deviation ([0-9.eE+-]+) m", out)
+    m2 = re.search(r": (feasible|infeasible|undecided)\b", out)
+    return {**r, "verdict": (m or m2).group(1) if (m or m2) else None,
+            "max_deviation_m": float(m.group(2)) if m else None,
+            "line": out.strip().splitlines()[0] if out.strip() else err.strip()[-300:]}
+
+
 def cli(problem_file: Path) -> dict:
-    exe = [sys.executable, "-m", "fishocp"]
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for cmd in (["check", str(problem_file)],
-                    ["solve", str(problem_file), "--out", str(Path(tmp) / "solve")]):
-            t1 = time.perf_counter()
-            r = subprocess.run(exe + cmd, capture_output=True, text=True, cwd=ROOT)
-            out[cmd[0]] = {"time_s": time.perf_counter() - t1, "exit": r.returncode}
+        out["check"] = run_command(["check", problem_file])
+        out["solve"] = run_command(["solve", problem_file, "--out", Path(tmp) / "solve"])
     return out
+
+
+def with_horizon(problem_file: Path, horizon: float, folder: Path) -> Path:
+    """A copy of a problem file (without file references) with another horizon_s."""
+    import yaml
+
+    doc = yaml.safe_load(problem_file.read_text())
+    doc["horizon_s"] = horizon
+    doc["name"] = f"{doc.get('name', problem_file.stem)}_{horizon:g}s"
+    f = folder / f"{problem_file.stem}_{horizon:g}s.yaml"
+    f.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return f
+
+
+def commands(args) -> dict:
+    """The issue's bars, whole processes side by side: the tracked path against its Opti
+    baseline, the long line at two horizons (and rockit on it), the figure-eight."""
+    res = {"tracked_intervals": args.tracked_intervals}
+    tracked = ROOT / "problems" / "tracked.yaml"
+    print("tracked path: baseline ...", file=sys.stderr, flush=True)
+    ocp = build_ocp(load_problem(tracked))
+    res["tracked_baseline"] = baseline_free_tail(ocp, args.tracked_intervals,
+                                                 tail_guess=FIG3.offset)
+    with tempfile.TemporaryDirectory() as tmp:
+        print("tracked path: fishocp check, solve ...", file=sys.stderr, flush=True)
+        res["tracked_check"] = run_command(["check", tracked])
+        res["tracked_solve"] = run_command(["solve", tracked, "--out", Path(tmp) / "tracked"])
+        res["long"] = []
+        for H in args.long_horizons:
+            print(f"line {H:g} s: fishocp check ...", file=sys.stderr, flush=True)
+            f = with_horizon(ROOT / "problems" / "line.yaml", H, Path(tmp))
+            row = {"horizon": H, **run_command(["check", f])}
+            pr = load_problem(f)
+            ocp_l = build_ocp(pr)
+            row["intervals"] = grid_for(ocp_l, pr.method).intervals
+            if args.rockit and H in args.rockit_horizons:
+                for solver in ("fatrop", "ipopt"):
+                    print(f"line {H:g} s: rockit + {solver} ...", file=sys.stderr, flush=True)
+                    row[f"rockit_{solver}"] = _isolated(rockit_line, ocp_l, row["intervals"],
+                                                        solver)
+            res["long"].append(row)
+        if args.figure_eight:
+            print("figure_eight: fishocp check ...", file=sys.stderr, flush=True)
+            res["figure_eight"] = run_command(["check", ROOT / "problems" / "figure_eight.yaml"])
+    return res
+
+
+def _isolated(fn, *args) -> dict:
+    """``fn(*args)`` in a forked process (its memory and any crash stay there), with the
+    process's peak resident memory [MB]."""
+    import pickle
+    import resource
+
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        os.close(r)
+        try:
+            out = fn(*args)
+        except Exception as exc:              # noqa: BLE001 - reported as the row's status
+            out = {"status": f"error: {exc}"[:200], "success": False}
+        out["rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        with os.fdopen(w, "wb") as fh:
+            pickle.dump(out, fh)
+        os._exit(0)
+    os.close(w)
+    with os.fdopen(r, "rb") as fh:
+        data = fh.read()
+    os.waitpid(pid, 0)
+    return pickle.loads(data) if data else {"status": "crashed", "success": False}
 
 
 # ============================================================================ report
@@ -369,6 +473,10 @@ def machine() -> str:
     return (f"{platform.system()} {platform.machine()}, {os.cpu_count()} CPUs ({cpu}); "
             f"Python {platform.python_version()}, casadi {ca.__version__}, numpy "
             f"{np.__version__}, scipy {scipy.__version__}")
+
+
+def _mm(v):
+    return None if v is None else 1e3 * v
 
 
 def fmt(v, spec=".3g"):
@@ -411,6 +519,46 @@ def report(res: dict, command: str) -> str:
         L += ["", f"Same accuracy: solve_ivp at rtol {m['rtol']:.0e} "
               f"({'as accurate' if s['same_accuracy'] else 'NOT as accurate even at the tightest'}"
               f"); speed ratio {s['ratio']:.1f}x (reference: CVODES at rtol 1e-13)."]
+    cm = res.get("commands")
+    if cm:
+        b = cm["tracked_baseline"]
+        L += ["", "## Whole commands (fresh processes, as a user runs them)", "",
+              "Tracked path (problems/tracked.yaml: 10 s, 2001 rows t,X,Y, free tail, from rest) "
+              "against the straightforward Opti collocation of the same fish "
+              f"(benchmarks/run.py baseline_free_tail: N = {cm['tracked_intervals']}, degree 3, "
+              f"{b['variables']} variables, the tail guessed at its offset)", "",
+              "| what | wall [s] | peak memory [MB] | iterations | status / verdict |",
+              "|---|---|---|---|---|",
+              f"| Opti baseline, build | {b['build_s']:.2f} | - | - | - |",
+              f"| Opti baseline, solve | {b['solve_s']:.2f} | - | {b['iterations']} | "
+              f"{b['status']} |"]
+        for k in ("check", "solve"):
+            r = cm[f"tracked_{k}"]
+            L.append(f"| fishocp {k} problems/tracked.yaml | {r['time_s']:.2f} | "
+                     f"{r['rss_mb']:.0f} | - | {r['verdict']} (exit {r['exit']}) |")
+        L += ["", "Long line (problems/line.yaml with horizon_s changed: sinusoid law, the fish "
+              "already swimming); rockit: multiple shooting, RK4, the same grid, fish and cost "
+              "(benchmarks/run.py rockit_line)", "",
+              "| horizon [s] | intervals | what | wall [s] | peak memory [MB] | iterations | "
+              "status / verdict | max deviation [mm] |", "|---|---|---|---|---|---|---|---|"]
+        for row in cm["long"]:
+            L.append(f"| {row['horizon']:g} | {row['intervals']} | fishocp check | "
+                     f"{row['time_s']:.2f} | {row['rss_mb']:.0f} | - | {row['verdict']} "
+                     f"(exit {row['exit']}) | {fmt(_mm(row['max_deviation_m']))} |")
+            for solver in ("fatrop", "ipopt"):
+                rk = row.get(f"rockit_{solver}")
+                if rk:
+                    wall = rk.get("build_s", 0) + rk.get("solve_s", 0)
+                    L.append(f"| {row['horizon']:g} | {row['intervals']} | rockit + {solver} "
+                             f"(build + solve) | {wall:.2f} | {rk.get('rss_mb', 0):.0f} | "
+                             f"{rk.get('iterations', '-')} | {rk.get('status')} | - |")
+        f8 = cm.get("figure_eight")
+        if f8:
+            L += ["", "| problem | command | wall [s] | peak memory [MB] | verdict | "
+                  "max deviation [mm] |", "|---|---|---|---|---|---|",
+                  f"| figure_eight.yaml | fishocp check | {f8['time_s']:.1f} | "
+                  f"{f8['rss_mb']:.0f} | {f8['verdict']} (exit {f8['exit']}) | "
+                  f"{fmt(_mm(f8['max_deviation_m']))} |"]
     c = res.get("cli")
     if c:
         L += ["", "## CLI end to end (fresh process, circle.yaml)", "",
@@ -426,7 +574,17 @@ def main(argv=None) -> int:
     ap.add_argument("--horizons", type=float, nargs="+", default=[10.0, 20.0, 40.0])
     ap.add_argument("--sim-seconds", type=float, default=60.0)
     ap.add_argument("--no-baseline", action="store_true", help="skip the Opti baseline")
-    ap.add_argument("--no-cli", action="store_true", help="skip the CLI timings")
+    ap.add_argument("--no-cli", action="store_true",
+                    help="skip every whole-process timing (the commands and the CLI)")
+    ap.add_argument("--tracked-intervals", type=int, default=200,
+                    help="the tracked path's Opti baseline grid (degree 3)")
+    ap.add_argument("--long-horizons", type=float, nargs="+", default=[40.0, 320.0],
+                    help="horizons [s] of the long line's `fishocp check` (the first two "
+                         "make the linear-cost ratio; add 600 for a 10-minute experiment)")
+    ap.add_argument("--rockit-horizons", type=float, nargs="*", default=[40.0, 320.0],
+                    help="of those, where rockit (rockit-meco) is timed too")
+    ap.add_argument("--no-rockit", dest="rockit", action="store_false")
+    ap.add_argument("--no-figure-eight", dest="figure_eight", action="store_false")
     ap.add_argument("--jit", action="store_true",
                     help="also time the tool's first NLP with CasADi's JIT (gcc -O1); slow: "
                          "the 10 s NLP is 18 MB of C, compiled for over 3 minutes")
@@ -453,6 +611,14 @@ def main(argv=None) -> int:
         res["ratios"]["simulation: solve_ivp time / tool time (same accuracy)"] = (
             res["sim"]["ratio"] if res["sim"]["same_accuracy"] else None, ">= 30")
     if not args.no_cli:
+        if args.rockit:
+            try:
+                import rockit  # noqa: F401
+            except ImportError:
+                print("rockit (rockit-meco) is not installed: not timed", file=sys.stderr)
+                args.rockit = False
+        res["commands"] = commands(args)
+        res["ratios"].update(command_ratios(res["commands"]))
         print("CLI ...", file=sys.stderr, flush=True)
         res["cli"] = cli(args.problem)
     text = report(res, "python benchmarks/run.py " + " ".join(argv if argv is not None
@@ -463,6 +629,39 @@ def main(argv=None) -> int:
     os.replace(tmp, args.out)
     print(text)
     return 0
+
+
+FIG8_SHIPPED = ROOT / "results" / "figure_eight" / "summary.json"
+
+
+def command_ratios(c: dict) -> dict:
+    """(value, target) of the issue's whole-process bars."""
+    out = {}
+    b = c["tracked_baseline"]
+    for k, bar in (("check", ">= 10"), ("solve", ">= 4")):
+        r = c[f"tracked_{k}"]
+        ok = b["success"] and r["exit"] == 0
+        out[f"tracked 10 s: baseline solve / fishocp {k} (whole process)"] = (
+            b["solve_s"] / r["time_s"] if ok else None, bar)
+    long = c["long"]
+    if len(long) >= 2:
+        a, z = long[0], long[1]
+        ok = a["exit"] == 0 and z["exit"] == 0
+        out[f"line check {z['horizon']:g} s / {a['horizon']:g} s (x{z['horizon'] / a['horizon']:g} "
+            "horizon)"] = (z["time_s"] / a["time_s"] if ok else None, "<= 10")
+        out[f"line check {z['horizon']:g} s peak memory [MB]"] = (z["rss_mb"], "<= 1000")
+    f8 = c.get("figure_eight")
+    if f8:
+        out["figure_eight check wall [s]"] = (f8["time_s"], "<= 60")
+        out["figure_eight check peak memory [MB]"] = (f8["rss_mb"], "<= 1500")
+        if FIG8_SHIPPED.exists() and f8["max_deviation_m"] is not None:
+            import json
+            shipped = json.loads(FIG8_SHIPPED.read_text())
+            out["figure_eight: |max deviation - shipped result's| [mm] (same verdict: "
+                f"{'yes' if f8['verdict'] == shipped['status'] else 'NO'})"] = (
+                1e3 * abs(f8["max_deviation_m"] - shipped["max_deviation_m"]),
+                f"<= {1e3 * shipped['tolerance_m']:g} (tolerance)")
+    return out
 
 
 def ratios(nlp: list) -> dict:

@@ -56,16 +56,41 @@ def steady_circle(t, x, *, period_s: float | None = None, settle_fraction: float
     }
 
 
-LOMB_SCARGLE_SAMPLES = 2000  # samples the periodogram sees (the least-squares fit sees all)
-LOMB_SCARGLE_CHUNK = 2e6     # frequencies x samples per periodogram call (16 MB per array)
+PERIODOGRAM_SAMPLES = 2000  # samples the periodogram sees (the least-squares fit sees all)
+PERIODOGRAM_CHUNK = 2e6     # frequencies x samples per block of the periodogram (16 MB arrays)
+
+
+def periodogram(t, y, freqs) -> np.ndarray:
+    """The floating-mean (generalised Lomb-Scargle) periodogram of samples ``y`` at times
+    ``t`` (uneven spacing allowed) at frequencies ``freqs`` [Hz]: for each f, how much the
+    least-squares fit y ≈ c + a sin 2πft + b cos 2πft reduces the sum of squares of y about
+    its mean (Zechmeister & Kürster 2009) — the same model :func:`fit_sinusoid` fits, its
+    3 x 3 normal equations solved for every frequency at once.  (scipy.signal's
+    ``lombscargle`` did this job; importing scipy.signal took 0.8 s of a 3.4 s `solve`.)"""
+    t, y = np.asarray(t, float), np.asarray(y, float)
+    y = y - y.mean()
+    out = []
+    step = max(1, int(PERIODOGRAM_CHUNK // len(t)))
+    for i in range(0, len(freqs), step):
+        wt = 2 * math.pi * np.asarray(freqs[i:i + step], float)[:, None] * t[None, :]
+        S, C = np.sin(wt), np.cos(wt)
+        n = np.full(len(wt), float(len(t)))
+        M = np.stack([np.stack([n, S.sum(1), C.sum(1)], -1),
+                      np.stack([S.sum(1), (S * S).sum(1), (S * C).sum(1)], -1),
+                      np.stack([C.sum(1), (S * C).sum(1), (C * C).sum(1)], -1)], -2)
+        b = np.stack([np.zeros(len(wt)), S @ y, C @ y], -1)
+        M += 1e-12 * len(t) * np.eye(3)             # f near 0 or the Nyquist frequency
+        coef = np.linalg.solve(M, b[..., None])[..., 0]
+        out.append(np.sum(coef * b, axis=-1))
+    return np.concatenate(out) if out else np.zeros(0)
 
 
 def fit_sinusoid(t, y, *, frequency: float | None = None, mask=None) -> dict:
     """Least-squares fit y ≈ y0 + A sin(2π f t + φ).
 
     With ``frequency`` given only y0, A, φ are fitted (linear least squares); otherwise f starts
-    at the peak of the Lomb-Scargle periodogram (scipy; the samples may be unevenly spaced after
-    masking) and is refined with y0, A, φ by scipy's ``least_squares``.
+    at the peak of the :func:`periodogram` (the samples may be unevenly spaced after masking)
+    and is refined with y0, A, φ by scipy's ``least_squares``.
     Returns offset, amplitude [units of y], frequency [Hz], phase [rad] and the RMS residual.
     """
     from scipy.optimize import least_squares
@@ -81,18 +106,13 @@ def fit_sinusoid(t, y, *, frequency: float | None = None, mask=None) -> dict:
         return coef, y - A @ coef
 
     if frequency is None:
-        from scipy.signal import lombscargle
-
         span = t[-1] - t[0]
-        # the periodogram only starts the fit: on at most LOMB_SCARGLE_SAMPLES samples (scipy
-        # builds frequencies x samples arrays: 3.9 GB for a 171 s path at 100 Hz), in chunks
-        sub = np.unique(np.linspace(0, len(t) - 1, min(len(t), LOMB_SCARGLE_SAMPLES)).astype(int))
-        ts, ys = t[sub], y[sub] - y[sub].mean()
+        # the periodogram only starts the fit: on at most PERIODOGRAM_SAMPLES samples
+        sub = np.unique(np.linspace(0, len(t) - 1, min(len(t), PERIODOGRAM_SAMPLES)).astype(int))
+        ts, ys = t[sub], y[sub]
         nyq = 0.5 / np.median(np.diff(ts))
         freqs = np.arange(max(1.0 / span, 0.05), min(nyq, 20.0), 0.1 / span)
-        step = max(1, int(LOMB_SCARGLE_CHUNK // len(ts)))
-        power = np.concatenate([lombscargle(ts, ys, 2 * math.pi * freqs[i:i + step])
-                                for i in range(0, len(freqs), step)])
+        power = periodogram(ts, ys, freqs)
         f0 = freqs[np.argmax(power)]
         res = least_squares(lambda p: linear(p[0])[1], [f0], x_scale=[f0],
                             bounds=([f0 * 0.9], [f0 * 1.1]))

@@ -7,8 +7,10 @@ A verdict is decided on what the fish will execute, not on what the optimiser sa
    optimum of the sinusoid (6) with offset, amplitude and phase free).  Its tail is certified
    (:func:`fishocp.certificate.certify`).  While the certificate fails, or the plan and its
    re-simulation differ by more than a tenth of the tolerance, the state grid is doubled
-   (``method.refine``, at most ``method.max_refinements`` times), warm-started.  The tail's
-   own parametrisation does not change with the grid, so refinement only buys accuracy.
+   (``method.refine``, at most ``method.max_refinements`` times), warm-started — unless a
+   finer grid cannot help (:meth:`Search.refinement_futile`: the grid's share of the error is
+   already small, or the last refinement did not halve it).  The tail's own parametrisation
+   does not change with the grid, so refinement only buys accuracy.
 2. **Minimax.**  If no tail is certified, the NLP whose objective is the largest deviation
    (epigraph form, ``OcpProblem.minimax``) is solved from the best plan so far: so that
    ``infeasible`` means "the smallest largest deviation found exceeds the tolerance".
@@ -41,7 +43,7 @@ from . import guess as G
 from .certificate import Certificate, certify
 from .ocp import Grid, NlpSolution, OcpProblem, Transcription, build_solver, solve_nlp
 from .spec import FREE, TIME_EPS_S, LawSpec
-from .simulate import output_grid
+from .simulate import output_grid, simulate
 
 #: Ipopt options for a warm start from another solution: keep the start where it is (Ipopt's
 #: default pushes it 1 % into the bounds).  Measured on corner.yaml refined from 10 to 20
@@ -345,6 +347,11 @@ class Search:
             worth = not accurate or (not c.certified and c.max_deviation <= tol)
             if not worth or not c.sol.success or self.out_of_time():
                 break
+            why = self.refinement_futile(c)
+            if why:
+                self.say(f"not refining: {why}")
+                self.grids[-1]["refinement_skipped"] = why
+                break
             if not (m["refine"] and len(self.grids) <= m["max_refinements"]):
                 break
             ok, why = self.fits(self.ocp, self.grid_for(self.ocp, m, factor * 2))
@@ -363,6 +370,46 @@ class Search:
                 self.minimax_from(best)
         self.more_starts(final)
         return decide(self)
+
+    def refinement_futile(self, c: Candidate) -> str | None:
+        """Why a finer grid would not make the plan of ``c`` more accurate, or None.
+
+        The plan and the re-simulation of its frames differ for three reasons: the grid (the
+        collocation error), the model (the NLP's smoothed |v|, |ω| against the fish's, see
+        ``method.eps_v``) and the servo frames' interpolation.  Only the first shrinks with the
+        grid.  It is the gap between the plan and the NLP's own model driven by the plan's
+        exact tail law (one CVODES run); over a long horizon the other two grow with the
+        heading's drift (a 320 s line: 1.47 mm after two refinements, 12,880 intervals,
+        2.7 GB, 264 s, against one 3,220-interval solve).  Futile: a certified plan whose grid
+        share is within the accuracy asked (REFINE_FRACTION x tolerance), or a refinement
+        that did not halve the error (degree-3 collocation errors fall >= 16 x)."""
+        tol = self.ocp.tolerance
+        if len(self.grids) >= 2:
+            before = self.grids[-2]["resimulation_error_m"]
+            if math.isfinite(before) and c.resimulation_error > 0.5 * before:
+                return (f"the last refinement only took it from {before * 1e3:.3g} to "
+                        f"{c.resimulation_error * 1e3:.3g} mm: it is not the grid's")
+        if not c.certified:
+            return None
+        grid_err = self.grid_error(c)
+        self.grids[-1]["grid_error_m"] = grid_err
+        if grid_err <= REFINE_FRACTION * tol:
+            return (f"the grid's share of the {c.resimulation_error * 1e3:.3g} mm is "
+                    f"{grid_err * 1e3:.3g} mm (<= {REFINE_FRACTION * tol * 1e3:.3g} mm); the rest "
+                    "is the NLP's smoothed model and the servo frames, which a finer grid does "
+                    "not change")
+        return None
+
+    def grid_error(self, c: Candidate) -> float:
+        """Largest distance [m] between the plan of ``c`` and the NLP's own model (smoothed as
+        in the NLP) driven by the plan's tail law from the plan's state at t = 0, over the
+        output grid: the collocation's share of the plan's inaccuracy."""
+        tr = c.tr
+        sim = simulate(tr.ocp.model, tr.tail_law(c.sol.w), tr.initial_state(c.sol.w), self.t)
+        if not sim.success:
+            return math.inf
+        return float(np.max(np.hypot(sim.x[:, 0] - c.sample["x"][:, 0],
+                                     sim.x[:, 1] - c.sample["x"][:, 1])))
 
     def more_starts(self, grid: Grid):
         n = int(self.method["starts"])
@@ -457,8 +504,11 @@ def decide(s: Search) -> Study:
         study.best_max_deviation_m = executed
     else:
         study.chosen = best
+        futile = any("refinement_skipped" in g for g in s.grids)
         study.message = (f"the best plan stays within {best.max_deviation * 1e3:.3g} mm of the "
                          f"path, but it is {best.cert.message if best.cert else 'not finite'}; "
-                         f"searched {searched}: refine the grid (method.intervals_per_s) or "
-                         "raise export.rate_hz")
+                         f"searched {searched}: " +
+                         ("a finer grid did not bring the re-simulation closer (lower "
+                          "method.eps_v / method.eps_w, or raise export.rate_hz)" if futile else
+                          "refine the grid (method.intervals_per_s) or raise export.rate_hz"))
     return study

@@ -64,7 +64,7 @@ the same largest deviation the closest on average is chosen.
 from __future__ import annotations
 
 import contextlib
-
+import functools
 import math
 import time
 from dataclasses import dataclass, field
@@ -137,23 +137,12 @@ class OcpProblem:
     def free_tail(self) -> bool:
         return self.law.type == "free"
 
-    @cached_property
+    @property
     def full_stroke(self):
         """The fish swimming from rest for :data:`FULL_STROKE_S` with the fullest stroke the
-        limits allow: (6) with θ0 at mid-stall, A = half the stall range (or less, for the
-        servo speed and acceleration limits) at the tail frequency (a Trajectory)."""
-        from .simulate import simulate
-
-        lo, hi = self.stall
-        w = 2 * math.pi * self.frequency_guess
-        A = 0.5 * (hi - lo)
-        if self.max_rate is not None:
-            A = min(A, self.max_rate / w)
-        if self.max_accel is not None:
-            A = min(A, self.max_accel / w ** 2)
-        t = np.arange(0.0, FULL_STROKE_S + TIME_EPS_S, 0.01)
-        return simulate(self.model, Sinusoid(0.5 * (lo + hi), A, self.frequency_guess),
-                        np.zeros(6), t)
+        limits allow (a Trajectory; :func:`full_stroke`, shared by the problem's variants)."""
+        return full_stroke(self.model, tuple(self.stall), self.max_rate, self.max_accel,
+                           self.frequency_guess)
 
     @cached_property
     def swim_envelope(self) -> np.ndarray:
@@ -196,6 +185,25 @@ class OcpProblem:
                 "jerk": half * w ** 3,
                 "p": np.array([half, half, f, 1.0]),
                 "acc": half * w ** 2}
+
+
+@functools.lru_cache(maxsize=8)
+def full_stroke(model: FishModel, stall: tuple, max_rate, max_accel, frequency: float):
+    """The fish swimming from rest for :data:`FULL_STROKE_S` with the fullest stroke the
+    limits allow: (6) with θ0 at mid-stall, A = half the stall range (or less, for the servo
+    speed and acceleration limits) at the tail frequency [Hz] (a Trajectory).  Cached: the
+    study's variants of one problem (its sinusoid stage, minimax) share it."""
+    from .simulate import simulate
+
+    lo, hi = stall
+    w = 2 * math.pi * frequency
+    A = 0.5 * (hi - lo)
+    if max_rate is not None:
+        A = min(A, max_rate / w)
+    if max_accel is not None:
+        A = min(A, max_accel / w ** 2)
+    t = np.arange(0.0, FULL_STROKE_S + TIME_EPS_S, 0.01)
+    return simulate(model, Sinusoid(0.5 * (lo + hi), A, frequency), np.zeros(6), t)
 
 
 # ============================================================================ how to discretise

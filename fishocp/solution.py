@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .certificate import Certificate
-from .feasibility import Search, Study
+from .feasibility import REFINE_FRACTION, Search, Study
 from .inverse import closed_form_inverse
 from .model import FishModel
 from .ocp import (WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
@@ -382,9 +382,13 @@ def _warnings(rep: SolveReport, problem: Problem) -> list[str]:
     if failed:
         out.append(f"Ipopt met {failed} trial points where the model is NaN or Inf (CasADi's "
                    "'NaN detected' lines, counted here) and stepped back from them")
-    if rep.resimulation_error > 0.1 * problem.tolerance_m:
+    if rep.resimulation_error > REFINE_FRACTION * problem.tolerance_m:
+        skipped = next((g["refinement_skipped"] for g in rep.grids[::-1]
+                        if "refinement_skipped" in g), None)
         out.append(f"the plan and its re-simulation differ by {rep.resimulation_error * 1e3:.3g} "
-                   f"mm, more than a tenth of tolerance_m (refine with method.intervals_per_s)")
+                   f"mm, more than {REFINE_FRACTION:g} x tolerance_m " +
+                   (f"(not refined: {skipped})" if skipped
+                    else "(refine with method.intervals_per_s)"))
     x0 = tr.initial_state(sol.w)
     p0 = ocp.path(np.array([0.0]))
     gap = float(np.hypot(x0[0] - p0.X[0], x0[1] - p0.Y[0]))

@@ -32,6 +32,8 @@ from .folders import clean_stale
 GRACE_S = 10.0
 #: seconds past method.time_budget_s after which a child still running is killed
 BUDGET_GRACE_S = 120.0
+#: how often the parent looks at its child [s] (an ended child is seen this late at most)
+POLL_S = 0.01
 
 
 def run(job, *, budget_s: float, target=None, name: str = "solve") -> int:
@@ -95,7 +97,7 @@ def run(job, *, budget_s: float, target=None, name: str = "solve") -> int:
                       "ended, previous results left unchanged", flush=True)
                 from .cli import EXIT_UNDECIDED
                 return EXIT_UNDECIDED
-            time.sleep(0.05)
+            time.sleep(POLL_S)
     finally:
         for s, h in old.items():
             signal.signal(s, h)

@@ -190,6 +190,65 @@ def test_refinement_keeps_the_tail_and_only_buys_accuracy(tmp_path):
     assert abs(b.max_deviation - a.max_deviation) < 0.05 * ocp.tolerance
 
 
+def test_the_grid_share_of_a_plans_inaccuracy_falls_with_the_grid(tmp_path):
+    """Search.grid_error (the plan against the NLP's own model driven by its tail law) is the
+    collocation's error: on the 5 cm circle it falls at least 4 x when the grid is doubled
+    (degree-3 Legendre collocation: O(h^4) or better per interval)."""
+    from test_solve import search_for
+    from fishocp.solution import build_ocp, grid_for
+    f = write_problem(tmp_path, """
+        horizon_s: 8
+        initial_state: free
+        path: {type: circle, center: [0, 0.05], radius: 0.05, speed: 0.03,
+               start_angle_deg: -90}
+        tail: {stall_deg: 30, law: {type: free}}
+    """)
+    prob = load_problem(f)
+    ocp = build_ocp(prob)
+    s = search_for(prob, ocp)
+    a = s.solve_start(grid_for(ocp, prob.method, 1))
+    b = s.solve_start(grid_for(ocp, prob.method, 2), warm=a)
+    ea, eb = s.grid_error(a), s.grid_error(b)
+    assert a.sol.success and b.sol.success
+    assert eb <= ea / 4, (ea, eb)
+
+
+def test_a_refinement_that_cannot_help_is_not_made(tmp_path):
+    """A plan whose inaccuracy is the NLP's smoothed model, not its grid (method.eps_v 4x the
+    default on the 20 s line: plan and re-simulation 1.8 mm apart, the grid's share 0.04 mm):
+    certified, not refined, and the reason recorded.  Refining it anyway (the doubled grid,
+    warm-started, as the study would) leaves the error above a tenth of the tolerance: the
+    study was right not to."""
+    from test_solve import search_for
+    from fishocp.feasibility import REFINE_FRACTION
+    from fishocp.solution import build_ocp, grid_for
+    f = write_problem(tmp_path, """
+        horizon_s: 20
+        initial_state: free
+        path: {type: line, start: [0.0, 0.0], heading_deg: 0, speed: 0.02}
+        tail:
+          stall_deg: 30
+          max_rate_deg_s: 200
+          law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1.0,
+                phase_deg: free}
+        method: {eps_v: 0.004}
+    """)
+    prob = load_problem(f)
+    ocp = build_ocp(prob)
+    s = search_for(prob, ocp)
+    study = s.run()
+    assert study.status == "feasible"
+    assert len(s.grids) == 1 and "refinement_skipped" in s.grids[0]
+    g = s.grids[0]
+    assert g["resimulation_error_m"] > REFINE_FRACTION * ocp.tolerance
+    assert g["grid_error_m"] <= REFINE_FRACTION * ocp.tolerance
+    first = study.chosen
+    refined = s.solve_start(grid_for(ocp, prob.method, 2), warm=first)
+    assert refined.sol.success
+    assert refined.resimulation_error > REFINE_FRACTION * ocp.tolerance
+    assert refined.resimulation_error > 0.5 * first.resimulation_error
+
+
 def test_tail_limits_hold_at_every_instant_of_a_plan(tmp_path):
     """The Bernstein bounds make the plan's limits hold between the collocation points: the
     exact extremes of the planned free tail (roots of its derivatives) on the fast line, where
