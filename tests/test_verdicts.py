@@ -188,29 +188,10 @@ def test_refinement_keeps_the_tail_and_only_buys_accuracy(tmp_path):
     assert np.degrees(np.abs(la.theta(t) - lb.theta(t)).max()) < 1.0
     assert b.resimulation_error < a.resimulation_error / 3
     assert abs(b.max_deviation - a.max_deviation) < 0.05 * ocp.tolerance
-
-
-def test_the_grid_share_of_a_plans_inaccuracy_falls_with_the_grid(tmp_path):
-    """Search.grid_error (the plan against the NLP's own model driven by its tail law) is the
-    collocation's error: on the 5 cm circle it falls at least 4 x when the grid is doubled
-    (degree-3 Legendre collocation: O(h^4) or better per interval)."""
-    from test_solve import search_for
-    from fishocp.solution import build_ocp, grid_for
-    f = write_problem(tmp_path, """
-        horizon_s: 8
-        initial_state: free
-        path: {type: circle, center: [0, 0.05], radius: 0.05, speed: 0.03,
-               start_angle_deg: -90}
-        tail: {stall_deg: 30, law: {type: free}}
-    """)
-    prob = load_problem(f)
-    ocp = build_ocp(prob)
-    s = search_for(prob, ocp)
-    a = s.solve_start(grid_for(ocp, prob.method, 1))
-    b = s.solve_start(grid_for(ocp, prob.method, 2), warm=a)
-    ea, eb = s.grid_error(a), s.grid_error(b)
-    assert a.sol.success and b.sol.success
-    assert eb <= ea / 4, (ea, eb)
+    # Search.grid_error (the plan against the NLP's own model driven by its tail law) is the
+    # collocation's share of the error: it falls at least 4 x when the grid is doubled
+    # (degree-3 Legendre collocation, O(h^4) or better)
+    assert s.grid_error(b) <= s.grid_error(a) / 4, (s.grid_error(a), s.grid_error(b))
 
 
 def test_a_refinement_that_cannot_help_is_not_made(tmp_path):
