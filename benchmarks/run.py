@@ -1,7 +1,8 @@
-"""fishocp benchmark: the tool's formulations against the straightforward ones, side by side.
+"""fishocp benchmark: the tool against what a user would write instead, side by side.
 
-Run from the repository root (after the README's install):
+Run from the repository root (after the README's install; rockit from the bench extra):
 
+    .venv/bin/pip install -e '.[bench]'
     .venv/bin/python benchmarks/run.py            # writes results/benchmarks.md
 
 Every comparison is made in one run on one machine, so the ratios are what to read (absolute
@@ -9,9 +10,9 @@ times on shared 2-core machines vary by tens of percent from run to run).
 
 1. **NLP** of ``circle.yaml`` at horizons of 10, 20 and 40 s (one grid at the problem's
    ``method.intervals_per_s``, no refinement): the tool (fishocp.ocp: one interval Function
-   mapped over the grid, expanded to SX, scaled variables, the tool's path-following guess,
-   its Ipopt options) against a baseline written the straightforward way: CasADi ``Opti``, the
-   same model Functions, the same grid and collocation matrices, the equations added in Python
+   mapped over the grid, scaled variables, the tool's path-following guess, its Ipopt
+   options) against a baseline written the straightforward way: CasADi ``Opti``, the same
+   model Functions, the same grid and collocation matrices, the equations added in Python
    loops, Ipopt's defaults, started from the desired positions with everything else zero.
    Build time (NLP and solver), solve time, Ipopt iterations, time per iteration; and the
    optimal deviation cost of both, which must agree when both converge (the same NLP).
@@ -21,8 +22,13 @@ times on shared 2-core machines vary by tens of percent from run to run).
    equations (the model's CasADi Function called from Python), both measured against a
    reference at tight tolerances; solve_ivp's rtol is tightened until it is at least as
    accurate as the tool.
-3. **CLI end to end**: ``fishocp check`` and ``fishocp solve`` on circle.yaml in a fresh
-   process (interpreter start and imports included).
+3. **Whole commands**, fresh processes as a user runs them (wall time and the peak memory of
+   the process tree): ``fishocp check`` and ``solve`` of the 10 s tracked path
+   (problems/tracked.yaml) against the Opti collocation of the same fish (baseline_free_tail);
+   ``fishocp check`` of the straight line at 40, 320 and 600 s, with rockit (multiple
+   shooting, fatrop and Ipopt) on the same fish, grid and cost; ``fishocp check`` of
+   problems/figure_eight.yaml against the shipped result; and ``check``/``solve`` of
+   circle.yaml.
 """
 from __future__ import annotations
 
@@ -578,9 +584,9 @@ def main(argv=None) -> int:
                     help="skip every whole-process timing (the commands and the CLI)")
     ap.add_argument("--tracked-intervals", type=int, default=200,
                     help="the tracked path's Opti baseline grid (degree 3)")
-    ap.add_argument("--long-horizons", type=float, nargs="+", default=[40.0, 320.0],
+    ap.add_argument("--long-horizons", type=float, nargs="+", default=[40.0, 320.0, 600.0],
                     help="horizons [s] of the long line's `fishocp check` (the first two "
-                         "make the linear-cost ratio; add 600 for a 10-minute experiment)")
+                         "make the linear-cost ratio; 600: a 10-minute experiment)")
     ap.add_argument("--rockit-horizons", type=float, nargs="*", default=[40.0, 320.0],
                     help="of those, where rockit (rockit-meco) is timed too")
     ap.add_argument("--no-rockit", dest="rockit", action="store_false")

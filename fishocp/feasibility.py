@@ -41,7 +41,8 @@ import numpy as np
 
 from . import guess as G
 from .certificate import Certificate, certify
-from .ocp import Grid, NlpSolution, OcpProblem, Transcription, build_solver, solve_nlp
+from .ocp import (EXPAND_MAX_VARIABLES, Grid, NlpSolution, OcpProblem, Transcription,
+                  build_solver, solve_nlp)
 from .spec import FREE, TIME_EPS_S, LawSpec
 from .simulate import output_grid, simulate
 
@@ -162,6 +163,7 @@ class Search:
         self.far = None            # best executed deviation / tolerance, when starts were cut
         self._transcriptions: dict = {}
         self._solvers: dict = {}
+        self.repeated = False      # further starts: solvers expanded (see solver())
 
     # ------------------------------------------------------------------ plumbing
     def say(self, msg):
@@ -184,12 +186,15 @@ class Search:
 
     def solver(self, ocp: OcpProblem, grid: Grid, warm: bool):
         """Its Ipopt solver, built once; a warm start's options (WARM_IPOPT) are built into a
-        solver of their own."""
-        key = (warm, ocp.law.type, str(ocp.law), ocp.minimax, grid)
+        solver of their own.  Once the search makes further starts (many solves of the same
+        NLPs) solvers are built expanded to SX where the NLP is small enough
+        (:data:`~fishocp.ocp.EXPAND_MAX_VARIABLES`)."""
+        tr = self.transcription(ocp, grid)
+        expand = self.repeated and tr.nw <= EXPAND_MAX_VARIABLES
+        key = (warm, ocp.law.type, str(ocp.law), ocp.minimax, grid, expand)
         if key not in self._solvers:
             opts = {**WARM_IPOPT, **self.options} if warm else self.options
-            self._solvers[key] = build_solver(self.transcription(ocp, grid), opts,
-                                              verbose=self.verbose)
+            self._solvers[key] = build_solver(tr, opts, verbose=self.verbose, expand=expand)
         return self._solvers[key]
 
     def nlp(self, ocp: OcpProblem, grid: Grid, w0_fn, *, warm: bool):
@@ -420,6 +425,7 @@ class Search:
         if self.any_certified() or n <= 1:
             return
         tr = self.transcription(self.ocp, grid)
+        self.repeated = True
         plans = []
         solved = {g["intervals"] for g in self.grids}
         if grid.intervals >= 4 and max(2, grid.intervals // 2) not in solved:

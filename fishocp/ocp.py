@@ -672,6 +672,11 @@ DEFAULT_IPOPT = {"tol": 1e-8, "constr_viol_tol": 1e-8, "max_iter": 1000,
                  "fixed_variable_treatment": "relax_bounds"}
 
 IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+#: the largest NLP whose solver is expanded to SX for repeated solves (the verdict search's
+#: further starts): ~20 kB per variable to build (800 MB here), against ~7 ms per interval of
+#: build time saved many times over (corner.yaml, 1,240 intervals, 882 iterations: 0.19 s per
+#: iteration expanded, 0.28 s not)
+EXPAND_MAX_VARIABLES = 40_000
 
 
 @dataclass
@@ -755,13 +760,13 @@ class NlpSolver:
 
 
 def build_solver(tr: Transcription, options: dict | None = None, *, verbose=False,
-                 casadi_options: dict | None = None) -> NlpSolver:
-    """The Ipopt solver of the transcription's NLP, its MX graph *not* expanded to SX: the
-    interval Function (SX) is mapped over the grid and CasADi derives the map, not one flat
-    graph of every interval.  Expanding made evaluations ~4x faster per iteration but cost
-    3.0 s and 240 MB to build for a 40 s line (420 intervals) against 0.24 s and 122 MB, grew
-    to 2.7 GB on the figure-eight, and per iteration the linear algebra dominates on long
-    grids anyway (benchmarks/run.py, README "Speed").
+                 casadi_options: dict | None = None, expand: bool = False) -> NlpSolver:
+    """The Ipopt solver of the transcription's NLP.  By default its MX graph is *not*
+    expanded to SX: the interval Function (SX) is mapped over the grid and CasADi derives the
+    map, not one flat graph of every interval.  Expanding (``expand``) makes evaluations
+    several times faster but cost 3.0 s and 240 MB to build for a 40 s line (420 intervals)
+    against 0.24 s and 122 MB, and 2.7 GB on the figure-eight; it pays only for many solves
+    of one NLP (:data:`EXPAND_MAX_VARIABLES`; benchmarks/run.py, README "Speed").
     ``options``: Ipopt's (over :data:`DEFAULT_IPOPT`); ``casadi_options``: nlpsol's (e.g. jit).
     Ipopt reads no ``ipopt.opt`` file from the working directory (``option_file_name``)."""
     opts = dict(DEFAULT_IPOPT)
@@ -773,7 +778,7 @@ def build_solver(tr: Transcription, options: dict | None = None, *, verbose=Fals
     try:
         fn = ca.nlpsol("fishocp", "ipopt", tr.nlp, {"ipopt": {**opts, "sb": "yes"},
                                                     "print_time": False, "error_on_fail": False,
-                                                    "expand": False, "iteration_callback": monitor,
+                                                    "expand": expand, "iteration_callback": monitor,
                                                     **(casadi_options or {})})
     except RuntimeError as exc:     # CasADi reports a failed allocation as bad_alloc
         if "bad_alloc" in str(exc):
