@@ -300,19 +300,23 @@ def rockit_line(ocp, intervals: int, solver: str = "fatrop") -> dict:
         os.chdir(tmp)
         try:
             t_solve = time.perf_counter()
+            error = None
             try:
                 sol = rk.solve()
                 stats = sol.stats
                 cost = float(sol.value(rk.objective))
-            except RuntimeError:
+            except RuntimeError as exc:
                 stats = rk.stats if isinstance(getattr(rk, "stats", None), dict) else {}
                 cost = math.nan
+                error = str(exc).strip().splitlines()[-1][:120] if str(exc).strip() else "error"
             solve = time.perf_counter() - t_solve
         finally:
             os.chdir(here)
     status = stats.get("return_status", "unknown")
     if solver == "fatrop":                  # fatrop returns a number: 0 is success
         status = "success" if str(status) == "0" else f"fatrop status {status}"
+    if error:
+        status = f"failed: {error}"
     return {"build_s": t_solve - t_build, "solve_s": solve,
             "iterations": int(stats.get("iter_count", 0)), "status": status,
             "success": bool(stats.get("success", False)), "cost": cost, "solver": solver}

@@ -206,7 +206,8 @@ SCHEMA: dict[str, Key] = {
                                   meaning='collocation intervals per second (before refinement)'),
     'method.refine': Key(kind='bool', default=True,
                          meaning='double the grid until the re-simulation error is below a tenth '
-                                 'of tolerance_m (at most method.max_refinements times)'),
+                                 'of tolerance_m, while a finer grid can lower it (at most '
+                                 'method.max_refinements times)'),
     'method.max_refinements': Key(kind='integer', default=2, lo=0, hi=4,
                                   meaning='grid doublings allowed by method.refine'),
     'method.starts': Key(kind='integer', default=8, lo=1, hi=32,
