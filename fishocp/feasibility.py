@@ -194,7 +194,13 @@ class Search:
         key = (warm, ocp.law.type, str(ocp.law), ocp.minimax, grid, expand)
         if key not in self._solvers:
             opts = {**WARM_IPOPT, **self.options} if warm else self.options
-            self._solvers[key] = build_solver(tr, opts, verbose=self.verbose, expand=expand)
+            try:
+                self._solvers[key] = build_solver(tr, opts, verbose=self.verbose, expand=expand)
+            except MemoryError:
+                if not expand:
+                    raise
+                self.say("expanding the NLP ran out of memory: solving it unexpanded")
+                self._solvers[key] = build_solver(tr, opts, verbose=self.verbose)
         return self._solvers[key]
 
     def nlp(self, ocp: OcpProblem, grid: Grid, w0_fn, *, warm: bool):

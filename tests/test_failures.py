@@ -137,3 +137,29 @@ def test_running_out_of_memory_is_undecided_not_killed(tmp_path):
     assert r.returncode == 3, (r.stdout, r.stderr[-2000:])
     assert "undecided" in r.stdout and "out of memory" in r.stdout
     assert "Traceback" not in r.stderr
+
+
+def test_an_expanded_solver_that_runs_out_of_memory_is_built_unexpanded(tmp_path, monkeypatch):
+    """The verdict search's further starts expand their solvers to SX (faster evaluations);
+    if that allocation fails, the same NLP is solved unexpanded rather than the search
+    ending undecided."""
+    from fishocp import feasibility
+    from fishocp.problem import load_problem
+    from fishocp.solution import build_ocp, grid_for
+    from test_solve import search_for
+
+    prob = load_problem(write_problem(tmp_path, SHORT.format(horizon=4, extra="")))
+    ocp = build_ocp(prob)
+    s = search_for(prob, ocp)
+    real, calls = feasibility.build_solver, []
+
+    def build(tr, opts, *, verbose=False, expand=False):
+        calls.append(expand)
+        if expand:
+            raise MemoryError("building the NLP's derivatives ran out of memory")
+        return real(tr, opts, verbose=verbose, expand=expand)
+
+    monkeypatch.setattr(feasibility, "build_solver", build)
+    s.repeated = True
+    c = s.solve_start(grid_for(ocp, prob.method))
+    assert calls[:2] == [True, False] and c.sol.success
