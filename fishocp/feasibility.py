@@ -50,6 +50,15 @@ from .simulate import output_grid, simulate
 #: default pushes it 1 % into the bounds).  Measured on corner.yaml refined from 10 to 20
 #: intervals/s: 32 -> 21 iterations; a smaller mu_init, monotone or not, did not help.
 WARM_IPOPT = {"bound_push": 1e-9, "bound_frac": 1e-9}
+#: Ipopt options of the mean-square solves (not the minimax ones, whose optimum is the
+#: infeasibility evidence): stop once three iterates in a row are feasible and complementary
+#: to 1e-5 (scaled) and change the objective by less than 1e-5 of it — a plan that good is
+#: certified or not by re-simulation either way.  The figure-eight's NLP: 26 iterations, 45 s,
+#: objective 1e-4 above the 193-iteration, 316 s optimum (the rest are line-search-limited
+#: steps at the smallest barrier parameter).
+ACCEPTABLE_IPOPT = {"acceptable_tol": 1e-2, "acceptable_iter": 3,
+                    "acceptable_constr_viol_tol": 1e-5, "acceptable_compl_inf_tol": 1e-5,
+                    "acceptable_obj_change_tol": 1e-5}
 #: refine while the plan and its re-simulation differ by more than this fraction of tolerance
 REFINE_FRACTION = 0.1
 #: the certificate's path samples are at least this dense [Hz]
@@ -193,7 +202,8 @@ class Search:
         expand = self.repeated and tr.nw <= EXPAND_MAX_VARIABLES
         key = (warm, ocp.law.type, str(ocp.law), ocp.minimax, grid, expand)
         if key not in self._solvers:
-            opts = {**WARM_IPOPT, **self.options} if warm else self.options
+            opts = {**({} if ocp.minimax else ACCEPTABLE_IPOPT),
+                    **(WARM_IPOPT if warm else {}), **self.options}
             try:
                 self._solvers[key] = build_solver(tr, opts, verbose=self.verbose, expand=expand)
             except MemoryError:

@@ -375,7 +375,10 @@ def _warnings(rep: SolveReport, problem: Problem) -> list[str]:
     """What a user must know beside the verdict (each names its cause and its key)."""
     tr, ocp, sol = rep.tr, rep.tr.ocp, rep.nlp
     out = []
-    if sol.status == "Solved_To_Acceptable_Level":
+    chosen = rep.study.chosen if rep.study else None
+    by_design = chosen is not None and chosen.objective == "mean-square"   # ACCEPTABLE_IPOPT
+    if sol.status == "Solved_To_Acceptable_Level" and (
+            not by_design or any(k.startswith("acceptable") for k in problem.solver)):
         out.append("the answer's Ipopt solve stopped at its acceptable level, not its "
                    "tolerance (solver.acceptable_tol)")
     failed = sum(c.sol.failed_evaluations for c in rep.study.candidates) if rep.study else 0
