@@ -327,7 +327,7 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "outside_tolerance": _outside(rep.t, rep.deviation, problem.tolerance_m),
         "tolerance_m": problem.tolerance_m,
         "resimulation_error_m": rep.resimulation_error,
-        "resimulation_ok": bool(rep.resimulation_error <= 0.1 * problem.tolerance_m),
+        "resimulation_ok": bool(rep.resimulation_error <= REFINE_FRACTION * problem.tolerance_m),
         "max_deviation_resimulated_m": (rep.certificate.max_deviation_m
                                         if rep.certificate is not None else None),
         "certificate": rep.certificate.summary() if rep.certificate is not None else None,
