@@ -37,27 +37,34 @@ def load_problem(source) -> Problem:
 
 # ============================================================================ the methods
 def solve(problem, *, progress=None, verbose: bool = False,
-          crosscheck: bool = True) -> SolveResult:
+          crosscheck: bool = True, suggest: bool = True) -> SolveResult:
     """Decide the problem's feasibility and find the closest path and the tail profile
     (:mod:`fishocp.feasibility`); in memory: writes nothing, and prints nothing unless
     ``progress`` is True (lines on stderr) or a callable (given each line); ``verbose`` shows
     Ipopt's own log; ``crosscheck`` runs the paper's closed-form method on the desired and the
-    closest path too (summary's ``crosscheck``; `fishocp check` skips it).  Never raises for a
-    solver failure (status "undecided")."""
+    closest path too (summary's ``crosscheck``; `fishocp check` skips it); ``suggest``: for an
+    infeasible time-stamped path, search the fastest speed at which it is certified
+    (summary's ``suggestion``).  Never raises for a solver failure (status "undecided")."""
     from .solution import NotSolved, solve_problem
 
     problem = load_problem(problem)
     try:
         rep = solve_problem(problem, verbose=verbose, progress=progress,
-                            with_crosscheck=crosscheck)
+                            with_crosscheck=crosscheck, with_suggestion=suggest)
     except NotSolved as exc:
         return SolveResult(exc.summary["status"], exc.summary["message"], problem, exc.summary)
     tr, w = rep.tr, rep.nlp.w
+    progress = None
+    if tr.ocp.free_timing:
+        from .tail import PiecewiseCubic
+        progress = PiecewiseCubic.from_bspline(tr.progress_knots, tr.progress_coefs(w),
+                                               "progress")
     return SolveResult(rep.status, rep.message, problem, rep.summary,
                        max_deviation_m=rep.summary["max_deviation_m"],
                        rms_deviation_m=rep.summary["rms_deviation_m"], tail=tr.tail_law(w),
                        initial_state=tr.initial_state(w), states=tr.states(w),
-                       certificate=rep.certificate)
+                       certificate=rep.certificate, runup_s=tr.ocp.score_from,
+                       progress=progress)
 
 
 def simulate(problem) -> SimulationResult:
@@ -94,7 +101,7 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
         raise ProblemError(result.problem.file, "rate_hz", f"must be in [{MIN_RATE_HZ:g}, "
                            f"{MAX_RATE_HZ:g}] Hz, got {rate:g}")
     cal = calibration if calibration is not None else e["calibration"]
-    t, th = frames(result.tail, result.problem.horizon_s, rate)
+    t, th = frames(result.tail, result.plan_s, rate)
     tail = result.problem.tail
     th, pulses, clipped, _ = check_frames(
         t, np.degrees(th), stall_deg=[math.degrees(tail.stall_min), math.degrees(tail.stall_max)],

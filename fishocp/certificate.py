@@ -50,6 +50,7 @@ class Certificate:
     margins: dict = field(default_factory=dict)   # limit key -> margin (deg, deg/s, deg/s²)
     violations: list = field(default_factory=list)
     walls: list = field(default_factory=list)      # the tank's walls crossed (TankSpec.outside)
+    end_gap_m: float | None = None                 # closest approach to the end to reach [m]
 
     @property
     def within_tolerance(self) -> bool:
@@ -74,6 +75,7 @@ class Certificate:
             "within_limits": self.within_limits,
             "limit_margins": self.margins,
             "violations": self.violations,
+            **({} if self.end_gap_m is None else {"closest_to_path_end_m": self.end_gap_m}),
             "executed_profile": None if ex is None else {
                 "theta_range_deg": [math.degrees(ex.theta_min), math.degrees(ex.theta_max)],
                 "max_abs_rate_deg_s": math.degrees(ex.max_abs_rate),
@@ -83,12 +85,15 @@ class Certificate:
 
 def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
             stall: tuple[float, float], max_rate: float | None, max_accel: float | None,
-            rate_hz: float, tank=None) -> Certificate:
-    """Certify the tail law ``law`` from the state ``x0`` at t = 0 against the desired path
-    sampled at ``t`` (a :class:`~fishocp.paths.PathSample`).  Limits in rad, rad/s, rad/s²
-    (None: no limit); ``rate_hz`` the servo frame rate; ``tolerance`` [m]; ``tank`` a
+            rate_hz: float, tank=None, end=None) -> Certificate:
+    """Certify the tail law ``law`` from the state ``x0`` at t = 0 (where the servo frames
+    start: the fish at rest before a run-up) against the desired path sampled at ``t`` (a
+    :class:`~fishocp.paths.PathSample` whose X, Y are NaN where nothing is scored: a run-up,
+    or a free timing's fish past the curve's end).  Limits in rad, rad/s, rad/s² (None: no
+    limit); ``rate_hz`` the servo frame rate; ``tolerance`` [m]; ``tank`` a
     :class:`~fishocp.spec.TankSpec` whose allowed region the re-simulated centre of mass must
-    not leave at any sample."""
+    not leave at any sample; ``end`` (X, Y) [m] a point the re-simulated fish must come
+    within the tolerance of by the last sample (the end of a free timing's curve)."""
     t = np.asarray(t, float)
     tf, thf = frames(law, float(t[-1]), rate_hz)
     executed = servo_law(tf, thf)
@@ -114,10 +119,18 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         return Certificate(False, f"not certified: the re-simulation failed ({sim.message})",
                            rate_hz, tf, thf, sim, dev, math.inf, math.nan, tolerance, ex, margins,
                            violations)
-    dev = np.hypot(sim.x[:, 0] - desired.X, sim.x[:, 1] - desired.Y)
+    dev = np.hypot(sim.x[:, 0] - np.asarray(desired.X, float),
+                   sim.x[:, 1] - np.asarray(desired.Y, float))
+    dev = np.where(np.isnan(dev), 0.0, dev)          # unscored samples
     walls = [] if tank is None else tank.outside(t, sim.x[:, 0], sim.x[:, 1])
     violations += [f"{w['wall']}: the re-simulated fish crosses it by {w['by_m'] * 1e3:.3g} mm "
                    f"at t = {w['at_s']:.2f} s" for w in walls]
+    end_gap = None
+    if end is not None:
+        end_gap = float(np.min(np.hypot(sim.x[:, 0] - end[0], sim.x[:, 1] - end[1])))
+        if end_gap > tolerance:
+            violations.append(f"the re-simulated fish does not reach the path's end by "
+                              f"t = {t[-1]:.2f} s (it comes within {end_gap * 1e3:.3g} mm)")
     i = int(np.argmax(dev))
     mx, when = float(dev[i]), float(t[i])
     ok = mx <= tolerance and not violations
@@ -138,4 +151,4 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         why += violations
         msg = "not certified: " + "; ".join(why)
     return Certificate(ok, msg, rate_hz, tf, thf, sim, dev, mx, when, tolerance, ex, margins,
-                       violations, walls)
+                       violations, walls, end_gap)

@@ -8,6 +8,7 @@ Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``), 2 bad input,
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -80,11 +81,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
     p.add_argument("--quiet", action="store_true", help="no progress lines (the verdict and "
                    "warnings only)")
+    p.add_argument("--no-suggest", action="store_true", help="an infeasible path: do not "
+                   "search the fastest speed at which it is swimmable")
     p = sub.add_parser("check", help="one-line feasibility verdict (exit 0/1/3)",
                        description="Same question as solve; prints one line and writes nothing. "
                                    "Exit 0 feasible, 1 infeasible, 3 undecided, 2 bad input.")
     _add_problem(p, out=False)
     p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
+    p.add_argument("--no-suggest", action="store_true", help="an infeasible path: do not "
+                   "search the fastest speed at which it is swimmable")
     p = sub.add_parser("export", help="servo frames (CSV/JSON/C header) from a solve result",
                        description="Sample the tail profile of a `fishocp solve` result at the "
                                    "servo rate, check it against the limits, re-simulate it "
@@ -352,6 +357,15 @@ def _verdict_line(problem, s) -> str:
         parts.append(f"outside the tolerance during {shown}{more}")
     if s.get("active_constraints"):
         parts.append("active: " + ", ".join(s["active_constraints"]))
+    if s.get("starts_from_rest"):
+        x0 = s["initial_state"]
+        parts.append(f"from rest at ({x0[0]:.3f}, {x0[1]:.3f}) m, heading "
+                     f"{math.degrees(x0[2]):.0f} deg: run-up {s['runup_s']:g} s")
+    timing = s.get("timing")
+    if timing:
+        parts.append(f"the fish takes {timing['duration_s']:.1f} s along the path at "
+                     f"{timing['mean_speed_m_s']:.3g} m/s mean ({timing['min_speed_m_s']:.3g}"
+                     f" ... {timing['max_speed_m_s']:.3g} m/s)")
     law = s["tail"]["law"]
     if law["type"] == "sinusoid" and (law["free"] or law.get("varying")):
         parts.append(f"tail {law_text(law)}")
@@ -383,7 +397,7 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
     check = args.command == "check"
     progress = args.verbose if check else not args.quiet
     result = api.solve(problem, progress=progress, verbose=args.verbose,
-                       crosscheck=not check)
+                       crosscheck=not check, suggest=not args.no_suggest)
     if check:
         print(_verdict_line(problem, result.summary))
         _print_warnings(result.summary, files=False)

@@ -17,8 +17,9 @@ from .errors import ProblemError
 
 
 def read_table(path: Path, *, key: str, problem_file, required: tuple, optional: tuple = (),
-               min_rows: int = 2) -> dict:
-    """Read a CSV of numeric columns into ``{name: array}`` (optional columns only if present)."""
+               min_rows: int = 2, nullable: tuple = ()) -> dict:
+    """Read a CSV of numeric columns into ``{name: array}`` (optional columns only if present;
+    an empty cell of a ``nullable`` column is NaN: nothing there, as fishocp writes it)."""
     where = f"{key} ({path})"
     if not path.is_file():
         raise ProblemError(problem_file, key, f"file not found: {path}")
@@ -63,6 +64,9 @@ def read_table(path: Path, *, key: str, problem_file, required: tuple, optional:
                                f"the header has {len(header)}")
         vals = []
         for name, cell in zip(header, row):
+            if name in nullable and not cell.strip():
+                vals.append(math.nan)
+                continue
             try:
                 v = float(cell)
             except ValueError:
@@ -90,9 +94,10 @@ def read_table(path: Path, *, key: str, problem_file, required: tuple, optional:
 
 
 def format_rows(columns: list[np.ndarray]) -> str:
-    """Rows of ``%.12g`` numbers (deterministic, ~1e-12 relative)."""
+    """Rows of ``%.12g`` numbers (deterministic, ~1e-12 relative); NaN (nothing there: the
+    desired path during a run-up) is an empty cell."""
     data = np.column_stack(columns)
-    return "\n".join(",".join(f"{v:.12g}" for v in row) for row in data) + "\n"
+    return "\n".join(",".join("" if v != v else f"{v:.12g}" for v in row) for row in data) + "\n"
 
 
 def write_csv(path: Path, header: list[str], columns: list[np.ndarray], comments=()) -> None:

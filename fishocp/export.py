@@ -36,7 +36,7 @@ from .params import FishParams
 from .folders import read_summary, staged_dir, write_json
 from .servo import (DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  # noqa: F401
                     pulse_map)
-from .tail import ModulatedSinusoid, PiecewiseCubic, Sinusoid
+from .tail import Joined, ModulatedSinusoid, PiecewiseCubic, Sinusoid
 
 
 #: servo.csv's columns (pulse_us only with a calibration)
@@ -62,7 +62,8 @@ def load_solution(result_dir: Path) -> tuple[dict, dict]:
     cols = read_table(result_dir / "solution.csv", key="solution.csv", problem_file=result_dir,
                       required=("t", "X", "Y", "theta"),
                       optional=("X_desired", "Y_desired", "psi", "v_cx", "v_cy", "omega_z",
-                                "theta_dot", "theta_ddot", "residual_26"))
+                                "theta_dot", "theta_ddot", "residual_26", "s_m", "speed_m_s"),
+                      nullable=("X_desired", "Y_desired"))
     return summary, cols
 
 
@@ -88,6 +89,22 @@ def law_from_summary(summary: dict, cols: dict):
     """The tail law of a solve, from its summary.json (``tail.law``); for a result folder that
     predates it, a not-a-knot spline through solution.csv's θ."""
     law = (summary.get("tail") or {}).get("law") or {}
+    main = _law_from(law)
+    if main is None:
+        return PiecewiseCubic(cols["t"], cols["theta"], source="solution.csv")
+    up = law.get("runup")
+    if up:
+        try:
+            first = PiecewiseCubic.from_bspline(up["knots_s"], np.radians(up["coefficients_deg"]),
+                                                "run-up")
+            return Joined(first, main, float(up["t_end_s"]))
+        except (KeyError, TypeError, ValueError):
+            return PiecewiseCubic(cols["t"], cols["theta"], source="solution.csv")
+    return main
+
+
+def _law_from(law: dict):
+    """The main tail law of summary.json's ``tail.law`` (None if it cannot be read)."""
     r = math.radians
     try:
         if law.get("type") == "free" and "knots_s" in law:
@@ -105,7 +122,7 @@ def law_from_summary(summary: dict, cols: dict):
                             r(law["phase_deg"]))
     except (KeyError, TypeError, ValueError):
         pass
-    return PiecewiseCubic(cols["t"], cols["theta"], source="solution.csv")
+    return None
 
 
 def check_frames(t, theta_deg, *, stall_deg, max_rate_deg_s, calibration, clip: bool,
@@ -172,8 +189,9 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
         desired = SimpleNamespace(X=cols["X_desired"], Y=cols["Y_desired"]) \
             if "X_desired" in cols else SimpleNamespace(X=cols["X"], Y=cols["Y"])
         rad = lambda v: None if v is None else math.radians(v)     # noqa: E731
+        end = (summary.get("timing") or {}).get("end_point_m")
         certificate = certify(FishParams(**summary["fish"]), law, summary["initial_state"],
-                              desired, cols["t"], tolerance=summary["tolerance_m"],
+                              desired, cols["t"], tolerance=summary["tolerance_m"], end=end,
                               stall=tuple(math.radians(v) for v in lim["stall_deg"]),
                               max_rate=rad(lim.get("max_rate_deg_s")),
                               max_accel=rad(lim.get("max_accel_deg_s2")), rate_hz=rate_hz,
@@ -197,13 +215,21 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
                               "v_cx_m_s": x0[3], "v_cy_m_s": x0[4], "omega_z_rad_s": x0[5]},
             # at rest: the problem's initial state, or velocities below what Ipopt's relaxed
             # bounds leave of a fixed zero (~1e-8 of their scale)
-            "starts_from_rest": bool(summary.get("initial_state_mode") == "rest" or
+            "starts_from_rest": bool(summary.get("starts_from_rest") or
+                                     summary.get("initial_state_mode") == "rest" or
                                      np.all(np.abs(x0[3:]) < REST_SPEED)),
+            "runup_s": summary.get("runup_s", 0.0),
             "certified": bool(certificate.ok and not clipped and not warnings),
             "certificate": certificate.message,
             "max_deviation_from_path_m": certificate.max_deviation_m,
             "export_resimulation_error_m": err, "tolerance_m": tol,
             "within_tolerance": certificate.within_tolerance}
+    if meta["starts_from_rest"]:
+        meta["pose"] = {"X_m": x0[0], "Y_m": x0[1], "psi_deg": math.degrees(x0[2]),
+                        "where": f"put the fish at rest at X = {x0[0]:.3f} m, Y = {x0[1]:.3f} m, "
+                                 f"heading {math.degrees(x0[2]):.1f} deg, tail straight "
+                                 f"(theta 0); start the frames; the path begins "
+                                 f"{summary.get('runup_s', 0.0):g} s later"}
     if not meta["starts_from_rest"]:
         warnings.append("the frames assume the fish already swimming at the first frame "
                         "(initial_state in this file), not at rest")

@@ -71,6 +71,10 @@ PROGRESS_EVERY_S = 10.0
 #: at 400 intervals took 2 min 40 s and all found the same 1.05 m)
 FAR_FACTOR = 3.0
 FAR_STARTS = 3
+#: a probe (``method["probe"]``: one of several variants of a problem tried in a row, such as
+#: the run-ups of ``runup_s: auto``) is refined and minimaxed only when its plan comes within
+#: this many tolerances of the path: farther, it is evidence enough that the variant fails
+PROBE_NEAR = 3.0
 
 
 @dataclass
@@ -85,6 +89,7 @@ class Candidate:
     deviation: np.ndarray               # plan vs desired path [m]
     cert: Certificate | None            # None: the iterate is not finite
     resimulation_error: float           # plan vs its re-simulation [m]
+    desired: object = None              # the desired point at the output times (NaN: unscored)
 
     @property
     def max_deviation(self) -> float:
@@ -125,6 +130,11 @@ class Study:
     budget_exhausted: bool = False
     best_max_deviation_m: float | None = None   # infeasible: the smallest largest deviation
 
+    def best_converged(self) -> Candidate | None:
+        """The converged candidate whose executed frames come closest to the path."""
+        ok = [c for c in self.candidates if c.sol.success]
+        return min(ok, key=lambda c: (c.executed_deviation, c.max_deviation)) if ok else None
+
     def record(self) -> dict:
         devs = [c.max_deviation for c in self.candidates if c.sol.success]
         return {"starts": self.starts, "solves": len(self.candidates),
@@ -144,20 +154,25 @@ class Study:
 class Search:
     """Runs the study of one problem (module docstring)."""
 
-    def __init__(self, ocp: OcpProblem, t, desired, *, method: dict, options: dict, grid_for,
-                 fits, rate_hz: float, progress=True, verbose=False, should_stop=None):
-        """``t`` [s] and ``desired`` (the path there) are the output grid the deviations are
-        reported on; ``method`` the problem's ``method:`` keys, ``options`` Ipopt's;
-        ``rate_hz`` the servo frame rate the certificate executes."""
-        self.ocp, self.t, self.desired = ocp, t, desired
+    def __init__(self, ocp: OcpProblem, t, desired=None, *, method: dict, options: dict,
+                 grid_for, fits, rate_hz: float, progress=True, verbose=False,
+                 should_stop=None, deadline: float | None = None, seed=None):
+        """``t`` [s] is the output grid the deviations are reported on (the desired path there
+        is each transcription's, :meth:`~fishocp.ocp.Transcription.desired`: NaN where
+        nothing is scored; ``desired`` is accepted for compatibility and ignored); ``method``
+        the problem's ``method:`` keys, ``options`` Ipopt's; ``rate_hz`` the servo frame rate
+        the certificate executes; ``deadline`` (time.monotonic() seconds) ends the search
+        before ``method.time_budget_s`` does, when a caller shares that budget; ``seed`` a
+        function of a transcription giving the first start's guess in place of the tool's (a
+        neighbouring variant's solution, e.g. another run-up's)."""
+        self.ocp, self.t = ocp, t
         # the certificate samples the path at least at CERTIFY_RATE_HZ: between 100 Hz samples
         # the largest deviation can grow by ~3 µm (the wiggle's curvature), well below any
         # tolerance; measured against DOP853 sampled at 1 kHz: < 10 µm
         if len(t) > 1 and np.max(np.diff(t)) <= 1.0 / CERTIFY_RATE_HZ + TIME_EPS_S:
-            self.t_cert, self.desired_cert = t, desired
+            self.t_cert = t
         else:
             self.t_cert = output_grid(ocp.horizon, CERTIFY_RATE_HZ)
-            self.desired_cert = ocp.path(self.t_cert)
         self.method, self.options = method, options
         self.grid_for, self.fits = grid_for, fits
         self.rate_hz = rate_hz
@@ -166,6 +181,8 @@ class Search:
         self.budget = float(self.method["time_budget_s"])
         self.t_start = time.monotonic()
         self.deadline = self.t_start + self.budget
+        if deadline is not None:
+            self.deadline = min(self.deadline, deadline)
         self.candidates: list[Candidate] = []
         self.grids: list[dict] = []
         self.starts = 0
@@ -173,6 +190,8 @@ class Search:
         self._transcriptions: dict = {}
         self._solvers: dict = {}
         self.repeated = False      # further starts: solvers expanded (see solver())
+        self.probe = bool(method.get("probe", False))
+        self.seed = seed
 
     # ------------------------------------------------------------------ plumbing
     def say(self, msg):
@@ -252,20 +271,27 @@ class Search:
     def evaluate(self, label: str, tr: Transcription, sol: NlpSolution) -> Candidate:
         """Sample the plan and certify its tail."""
         sample = tr.sample(sol.w, self.t)
-        dev = np.hypot(sample["x"][:, 0] - self.desired.X, sample["x"][:, 1] - self.desired.Y)
+        desired = tr.desired(sol.w, self.t)
+        dev = np.nan_to_num(np.hypot(sample["x"][:, 0] - desired.X,
+                                     sample["x"][:, 1] - desired.Y), nan=0.0)
         cert, err = None, math.nan
         if np.all(np.isfinite(sol.w)):
             ocp = tr.ocp
+            end = None
+            if ocp.free_timing:
+                ex, ey = ocp.geometry.point([ocp.geometry.length])
+                end = (float(ex[0]), float(ey[0]))
             cert = certify(self.ocp.model.params, tr.tail_law(sol.w), tr.initial_state(sol.w),
-                           self.desired_cert, self.t_cert, tolerance=ocp.tolerance,
-                           stall=ocp.stall, max_rate=ocp.max_rate, max_accel=ocp.max_accel,
-                           rate_hz=self.rate_hz, tank=ocp.tank)
+                           tr.desired(sol.w, self.t_cert), self.t_cert,
+                           tolerance=ocp.tolerance, stall=ocp.stall, max_rate=ocp.max_rate,
+                           max_accel=ocp.max_accel, rate_hz=self.rate_hz, tank=ocp.tank,
+                           end=end)
             if cert.resim.success:
                 plan = sample if self.t_cert is self.t else tr.sample(sol.w, self.t_cert)
                 err = float(np.max(np.hypot(cert.resim.x[:, 0] - plan["x"][:, 0],
                                             cert.resim.x[:, 1] - plan["x"][:, 1])))
         c = Candidate(label, "minimax" if tr.ocp.minimax else "mean-square", tr, sol, sample,
-                      dev, cert, err)
+                      dev, cert, err, desired)
         self.candidates.append(c)
         verdict = ("certified" if c.certified else
                    f"not certified ({'converged' if sol.success else sol.status})")
@@ -276,10 +302,14 @@ class Search:
 
     # ------------------------------------------------------------------ one start
     def solve_start(self, grid: Grid, p=None, label="start 1 (the tool's guess)",
-                    warm: Candidate | None = None) -> Candidate:
+                    warm: Candidate | None = None, seed=None) -> Candidate:
         """Mean-square solve on ``grid`` from a guess with sinusoid parameters ``p`` (None:
-        the default) or warm from ``warm``; a free tail goes through the sinusoid first."""
+        the default), warm from ``warm``, or from ``seed(tr)``; a free tail goes through the
+        sinusoid first (not from a seed)."""
         ocp = self.ocp
+        if seed is not None:
+            tr, sol = self.nlp(ocp, grid, seed, warm=True)
+            return self.evaluate(label, tr, sol)
         if warm is not None:
             tr, sol = self.nlp(ocp, grid, lambda tr: G.from_solution(tr, warm.tr, warm.sol.w),
                                warm=True)
@@ -352,7 +382,10 @@ class Search:
             grid = self.grid_for(self.ocp, m, factor)
             self.say(f"{grid.intervals} intervals x degree {grid.degree}, "
                      f"{_kind(self.ocp)} tail")
-            c = self.solve_start(grid, warm=warm, label="start 1 (the tool's guess)" +
+            seed = self.seed if warm is None else None
+            c = self.solve_start(grid, warm=warm, seed=seed,
+                                 label=("start 1 (a neighbouring variant's plan)" if seed else
+                                        "start 1 (the tool's guess)") +
                                  (f", refined to {grid.intervals} intervals" if warm else ""))
             self.grids.append({"intervals": grid.intervals, "degree": grid.degree,
                                "scheme": grid.scheme, "ipopt_status": c.sol.status,
@@ -364,8 +397,11 @@ class Search:
             accurate = c.resimulation_error <= REFINE_FRACTION * tol
             # a finer grid buys accuracy: worth it when the plan is not accurate, or when it is
             # within the tolerance but its executed frames are not (an accurate plan outside
-            # the tolerance stays outside on a finer grid)
+            # the tolerance stays outside on a finer grid); a probe (one of several variants
+            # tried, e.g. run-ups) refines only a plan near the tolerance
             worth = not accurate or (not c.certified and c.max_deviation <= tol)
+            if self.probe and (c.certified or c.max_deviation > PROBE_NEAR * tol):
+                worth = False
             if not worth or not c.sol.success or self.out_of_time():
                 break
             why = self.refinement_futile(c)
@@ -386,6 +422,10 @@ class Search:
         final = grid
         if not self.any_certified() and not self.out_of_time():
             best = self.best_converged(final)
+            if best is not None and self.probe and best.executed_deviation > PROBE_NEAR * tol:
+                best = None                 # a probe far outside: no minimax, no more starts
+                self.far = self.best_converged().executed_deviation / tol
+                self.method = {**self.method, "starts": 1}
             if best is not None:
                 self.say("no certified tail yet: minimising the largest deviation")
                 self.minimax_from(best)
@@ -487,7 +527,7 @@ def decide(s: Search) -> Study:
     tol = s.ocp.tolerance
     elapsed = time.monotonic() - s.t_start
     study = Study("undecided", "", None, s.candidates, s.grids, s.starts, s.budget, elapsed,
-                  elapsed >= s.budget)
+                  time.monotonic() >= s.deadline)
     searched = (f"{s.starts} start{'s' if s.starts > 1 else ''}"
                 + (", stopped by the time budget method.time_budget_s = "
                    f"{s.budget:g} s" if study.budget_exhausted else "")

@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 from .ocp import SIN_PARAMS, Transcription
+from .paths import Path, PathSample
 from .spec import FREE, TIME_EPS_S, VARYING
 from .tail import Sinusoid
 
@@ -52,11 +53,79 @@ def moving_average(v, n: int) -> np.ndarray:
     return np.convolve(v, np.ones(n) / n, mode="same")
 
 
-def travel_heading(ocp, t, psi0=None) -> np.ndarray:
-    """Unwrapped heading guess [rad] at times ``t`` (module docstring)."""
+class RunupGuide(Path):
+    """The path the guess follows when the fish starts at rest at a pose before a run-up: a
+    cubic Hermite curve from the pose (along its heading) to the path's start (along the
+    path's direction there), with tangents as long as the gap (plus a fish length, so that a
+    turn-about becomes a loop rather than a cusp), swum from rest (speed 0 at t = 0) to the
+    path's speed at the run-up's end; the path itself after it."""
+
+    def __init__(self, path: Path, x0, runup: float):
+        self.inner, self.x0, self.T = path, np.asarray(x0, float), float(runup)
+        ps = path(np.array([self.T]))
+        self.p0, self.p1 = self.x0[:2], np.array([ps.X[0], ps.Y[0]])
+        v1 = np.array([ps.X_dot[0], ps.Y_dot[0]])
+        speed = float(np.hypot(*v1))
+        d1 = v1 / speed if speed > 0 else np.array([math.cos(self.x0[2]), math.sin(self.x0[2])])
+        k = float(np.hypot(*(self.p1 - self.p0))) + RUNUP_GUIDE_REACH_M
+        self.m0 = k * np.array([math.cos(self.x0[2]), math.sin(self.x0[2])])
+        self.m1 = k * d1
+        # the curve's parameter u(t) = σ(t/T): σ(0) = σ'(0) = 0 (from rest), σ(1) = 1 and
+        # σ'(1) the path's speed over the curve's length (clipped so that σ stays monotone)
+        uu = np.linspace(0.0, 1.0, 201)
+        length = float(np.sum(np.hypot(*np.diff(self._curve(uu, 0), axis=1))))
+        self.m_end = min(3.0, speed * self.T / max(length, 1e-9))
+
+    def _curve(self, u, nu):
+        """The Hermite curve's ``nu``-th derivative with respect to u, shape (2, len(u))."""
+        u = np.asarray(u, float)
+        h = [(2 * u ** 3 - 3 * u ** 2 + 1, u ** 3 - 2 * u ** 2 + u, -2 * u ** 3 + 3 * u ** 2,
+              u ** 3 - u ** 2),
+             (6 * u ** 2 - 6 * u, 3 * u ** 2 - 4 * u + 1, -6 * u ** 2 + 6 * u, 3 * u ** 2 - 2 * u),
+             (12 * u - 6, 6 * u - 4, -12 * u + 6, 6 * u - 2)][nu]
+        return (np.outer(self.p0, h[0]) + np.outer(self.m0, h[1]) + np.outer(self.p1, h[2]) +
+                np.outer(self.m1, h[3]))
+
+    def __call__(self, t) -> PathSample:
+        t = np.atleast_1d(np.asarray(t, float))
+        ps = self.inner(t)
+        X, Y = ps.X.copy(), ps.Y.copy()
+        Xd, Yd, Xdd, Ydd = ps.X_dot.copy(), ps.Y_dot.copy(), ps.X_ddot.copy(), ps.Y_ddot.copy()
+        e = t < self.T
+        if e.any():
+            tau = np.clip(t[e] / self.T, 0.0, 1.0)
+            m = self.m_end
+            sig = -2 * tau ** 3 + 3 * tau ** 2 + m * (tau ** 3 - tau ** 2)
+            sig1 = (-6 * tau ** 2 + 6 * tau + m * (3 * tau ** 2 - 2 * tau)) / self.T
+            sig2 = (-12 * tau + 6 + m * (6 * tau - 2)) / self.T ** 2
+            c0, c1, c2 = (self._curve(sig, nu) for nu in range(3))
+            X[e], Y[e] = c0
+            Xd[e], Yd[e] = c1 * sig1
+            Xdd[e], Ydd[e] = c2 * sig1 ** 2 + c1 * sig2
+        return PathSample(t, X, Y, Xd, Yd, Xdd, Ydd)
+
+
+#: the run-up guess's tangents are as long as the gap from the pose to the path plus this [m]
+#: (about the fish's length: a turn-about is then a loop of a fish's turning size)
+RUNUP_GUIDE_REACH_M = 0.25
+
+
+def guide_path(ocp) -> Path:
+    """The path the guess's body states follow: the desired path, blended from the pose at
+    rest into it over a run-up (:class:`RunupGuide`)."""
+    if ocp.runup > 0 and not isinstance(ocp.initial, str):
+        return RunupGuide(ocp.path, ocp.initial, ocp.runup)
+    if ocp.runup > 0:
+        return RunupGuide(ocp.path, np.zeros(6), ocp.runup)
+    return ocp.path
+
+
+def travel_heading(ocp, t, psi0=None, path=None) -> np.ndarray:
+    """Unwrapped heading guess [rad] at times ``t`` (module docstring) along ``path`` (default
+    :func:`guide_path`)."""
     period = 1.0 / ocp.frequency_guess
     fine = np.arange(0.0, ocp.horizon + TIME_EPS_S, min(period / 20, ocp.horizon / 50))
-    ps = ocp.path(fine)
+    ps = (path or guide_path(ocp))(fine)
     n = max(1, int(round(period / (fine[1] - fine[0]))))
     vx, vy = moving_average(ps.X_dot, n), moving_average(ps.Y_dot, n)
     speed = np.hypot(vx, vy)
@@ -79,7 +148,8 @@ def path_following_guess(tr: Transcription, p: np.ndarray | None = None) -> np.n
     """Scaled initial guess for ``tr`` (see the module docstring)."""
     ocp = tr.ocp
     t = tr.t_points
-    ps = ocp.path(np.maximum(t, 0.0))
+    guide = guide_path(ocp)
+    ps = guide(np.maximum(t, 0.0))
     back = np.minimum(t, 0.0)
     X = ps.X + back * ps.X_dot
     Y = ps.Y + back * ps.Y_dot
@@ -87,7 +157,7 @@ def path_following_guess(tr: Transcription, p: np.ndarray | None = None) -> np.n
     x0 = None
     if not isinstance(init, str) or init == "rest":
         x0 = np.zeros(6) if isinstance(init, str) else np.asarray(init, float)
-    psi = travel_heading(ocp, np.maximum(t, 0.0), None if x0 is None else x0[2])
+    psi = travel_heading(ocp, np.maximum(t, 0.0), None if x0 is None else x0[2], guide)
     c, si = np.cos(psi), np.sin(psi)
     vx = ps.X_dot * c + ps.Y_dot * si                                      # (28)
     vy = ps.Y_dot * c - ps.X_dot * si
@@ -156,14 +226,21 @@ def from_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.nda
     are the same, else fitted to the old tail."""
     XS = tr_old.sample(w_old, tr_new.t_points)["x"].T
     p = tr_old.split(w_old)[1]
-    coefs = None
+    coefs = {}
     if tr_new.ocp.free_tail:
         same = tr_old.ocp.free_tail and np.array_equal(tr_new.knots, tr_old.knots)
         coefs = {"theta": tr_old.spline_coefs(w_old)["theta"] if same
-                 else tr_new.fit_theta(tr_old.tail_law(w_old))}
+                 else tr_new.fit_theta(tr_old.tail_law(w_old), fade=False)}
     elif tr_old.ocp.free_tail:
         p = default_sinusoid(tr_new)
     elif tr_new.varying and tr_old.varying:   # same knots (they do not depend on the grid)
         assert np.array_equal(tr_new.knots, tr_old.knots)
-        coefs = tr_old.spline_coefs(w_old)
-    return tr_new.join(XS, p, coefs)
+        coefs = dict(tr_old.spline_coefs(w_old))
+    if (tr_new.ocp.runup_spline and tr_old.ocp.runup_spline and
+            np.array_equal(tr_new.runup_knots, tr_old.runup_knots)):
+        coefs["runup"] = tr_old.runup_coefs(w_old)
+    if (tr_new.ocp.free_timing and tr_old.ocp.free_timing and
+            np.array_equal(tr_new.progress_knots, tr_old.progress_knots)):
+        coefs["progress"] = tr_old.progress_coefs(w_old)
+    return tr_new.join(XS, p, coefs or None)
+

@@ -76,10 +76,11 @@ import numpy as np
 from . import interrupt
 from .collocation import Collocation
 from .model import NX, FishModel
-from .paths import Path
+from .paths import Geometry, Path, PathSample
 from .spec import FREE, ROUND_EPS, TIME_EPS_S, LawSpec, TankSpec
-from .tail import (ModulatedSinusoid, PiecewiseCubic, Sinusoid, bernstein_points, bspline_design,
-                   bspline_fit, modulated_expr)
+from .tail import (Joined, ModulatedSinusoid, PiecewiseCubic, Sinusoid, bernstein_points,
+                   bspline_derivative_matrix, bspline_design, bspline_fit, fade_in,
+                   modulated_expr)
 
 SIN_PARAMS = ("offset", "amplitude", "frequency", "phase")
 VARYING_ROWS = {"offset": 0, "amplitude": 3}   # rows of the envelope (θ0, θ0', θ0'', A, A', A'')
@@ -132,10 +133,39 @@ class OcpProblem:
     knot_spacing: float = 0.1          # s between the free tail's B-spline breakpoints
     minimax: bool = False              # objective: the largest deviation (epigraph)
     tank: TankSpec | None = None       # the walls the centre of mass stays inside
+    score_from: float = 0.0            # s: the deviation is scored from here (after a run-up)
+    rest_start: bool = False           # the tail at rest (θ = θ̇ = θ̈ = 0) at the grid start
+    geometry: Geometry | None = None   # free timing: the curve, by arc length
+    speed_range: tuple = (0.0, 0.1)    # free timing: progression speed bounds [m/s]
 
     @property
     def free_tail(self) -> bool:
         return self.law.type == "free"
+
+    @property
+    def runup(self) -> float:
+        """Length [s] of the run-up from rest before the scored path (0: none)."""
+        return self.score_from if self.rest_start else 0.0
+
+    @property
+    def runup_spline(self) -> bool:
+        """A sinusoid law after a run-up: the run-up's tail is a B-spline of its own, starting
+        at rest and joining the law C² at :attr:`runup` (a free tail is one B-spline
+        throughout, starting at rest)."""
+        return self.runup > 0 and not self.free_tail
+
+    @property
+    def free_timing(self) -> bool:
+        return self.geometry is not None
+
+    @cached_property
+    def nominal_speed(self) -> float:
+        """Free timing: the constant progression speed [m/s] the initial guess swims the curve
+        at: 0.6 × the fish's full-stroke top speed (:attr:`top_speed`), at least what reaches
+        the end by the horizon, within ``speed_range``."""
+        lo, hi = self.speed_range
+        need = self.geometry.length / max(self.horizon - self.score_from, 1e-9)
+        return float(min(hi, max(lo, need, 0.6 * self.top_speed)))
 
     @property
     def full_stroke(self):
@@ -176,15 +206,21 @@ class OcpProblem:
         f = self.frequency_guess
         half = 0.5 * (self.stall[1] - self.stall[0])
         w = 2 * math.pi * f
-        ps = self.path(np.linspace(0, self.horizon, 201))  # the scored part only
-        speed = float(np.mean(np.hypot(ps.X_dot, ps.Y_dot)))
-        extent = float(max(np.ptp(ps.X), np.ptp(ps.Y), 0.05))
-        v = max(speed, 0.005)
+        if self.free_timing:
+            sx, sy = self.geometry.point(np.linspace(0, self.geometry.length, 201))
+            extent = float(max(np.ptp(sx), np.ptp(sy), 0.05))
+            v = max(min(self.speed_range[1], 0.05), 0.005)
+        else:
+            ps = self.path(np.linspace(self.score_from, self.horizon, 201))  # the scored part
+            speed = float(np.mean(np.hypot(ps.X_dot, ps.Y_dot)))
+            extent = float(max(np.ptp(ps.X), np.ptp(ps.Y), 0.05))
+            v = max(speed, 0.005)
         return {"x": np.array([extent, extent, 1.0, v, v, 0.5]),
                 "z": np.array([half, half * w, half * w ** 2]),
                 "jerk": half * w ** 3,
                 "p": np.array([half, half, f, 1.0]),
-                "acc": half * w ** 2}
+                "acc": half * w ** 2,
+                "s": max(self.geometry.length, 0.05) if self.free_timing else 1.0}
 
 
 @functools.lru_cache(maxsize=8)
@@ -225,16 +261,43 @@ def knot_times(ocp: OcpProblem) -> np.ndarray:
         return s * np.arange(k0, k1 + 1)
     if not ocp.varying:
         return np.zeros(0)
+    t0 = max(t0, ocp.runup) if ocp.runup_spline else t0       # the law starts after a run-up
     nk = max(2, math.ceil((H - t0) / ocp.law.knot_spacing - ROUND_EPS) + 1)
     return np.linspace(t0, H, nk)
 
 
+def runup_knots(ocp: OcpProblem) -> np.ndarray:
+    """Breakpoints [s] of the run-up's own tail B-spline (a sinusoid law after a run-up):
+    [0, runup] split into pieces of at most ``ocp.knot_spacing``; none without one."""
+    if not ocp.runup_spline:
+        return np.zeros(0)
+    n = max(2, math.ceil(ocp.runup / ocp.knot_spacing - ROUND_EPS))
+    return np.linspace(0.0, ocp.runup, n + 1)
+
+
+#: breakpoint spacing of the progress s(t) of a free timing [s]: the speed along the path is
+#: a C¹ quadratic spline that changes its slope once a second, far slower than the stroke
+PROGRESS_KNOT_S = 1.0
+
+
+def progress_knots(ocp: OcpProblem) -> np.ndarray:
+    """Breakpoints [s] of the progress B-spline s(t) of a free timing over the scored part
+    [score_from, horizon]; none for a fixed timing."""
+    if not ocp.free_timing:
+        return np.zeros(0)
+    n = max(2, math.ceil((ocp.horizon - ocp.score_from) / PROGRESS_KNOT_S - ROUND_EPS))
+    return np.linspace(ocp.score_from, ocp.horizon, n + 1)
+
+
 def variable_sizes(ocp: OcpProblem, grid: "Grid") -> dict:
     """Number of NLP variables per block of the layout (the NLP need not be built): body
-    states, sinusoid parameters, B-spline coefficients, the epigraph variable."""
+    states, sinusoid parameters, B-spline coefficients (the law's, the run-up's, the
+    progress'), the epigraph variable."""
     npts = grid.intervals * (grid.degree + 1) + 1
     nk = len(knot_times(ocp))
+    nr, ns = len(runup_knots(ocp)), len(progress_knots(ocp))
     return {"x": NX * npts, "p": 4, "q": len(ocp.spline_names) * (nk + 2 if nk else 0),
+            "r": nr + 2 if nr else 0, "s": ns + 2 if ns else 0,
             "e": 1 if ocp.minimax else 0}
 
 
@@ -270,6 +333,8 @@ class Transcription:
         self.t_colloc = np.concatenate([self.t0 + (k + tau[1:]) * self.h for k in range(N)])
         self.varying = ocp.varying
         self.knots = knot_times(ocp)
+        self.runup_knots = runup_knots(ocp)
+        self.progress_knots = progress_knots(ocp)
         self._build()
 
     # ----------------------------------------------------------------- layout
@@ -286,6 +351,9 @@ class Transcription:
         w = np.asarray(w, float).ravel()
         XS = w[self.slices["x"]].reshape(NX, self.npts, order="F") * s["x"][:, None]
         p = w[self.slices["p"]] * s["p"]
+        init = self.ocp.initial
+        if not isinstance(init, str) or init == "rest":   # fixed: exactly (Ipopt relaxes
+            XS[:, 0] = 0.0 if isinstance(init, str) else np.asarray(init, float)   # by ~1e-8)
         return XS, p
 
     @property
@@ -296,8 +364,46 @@ class Transcription:
     def spline_coefs(self, w) -> dict:
         """B-spline coefficients [rad] by name ('theta', 'offset', 'amplitude')."""
         q = np.asarray(w, float).ravel()[self.slices["q"]] * self.ocp.scales["z"][0]
-        return {n: q[i * self.n_coef:(i + 1) * self.n_coef]
-                for i, n in enumerate(self.ocp.spline_names)}
+        out = {n: q[i * self.n_coef:(i + 1) * self.n_coef].copy()
+               for i, n in enumerate(self.ocp.spline_names)}
+        if self.ocp.free_tail and self.ocp.rest_start:     # held at 0: exactly
+            out["theta"][:3] = 0.0
+        return out
+
+    def runup_coefs(self, w) -> np.ndarray:
+        """The run-up tail B-spline's coefficients [rad] (empty without one)."""
+        r = np.asarray(w, float).ravel()[self.slices["r"]] * self.ocp.scales["z"][0]
+        r[:3] = 0.0                      # held at 0 (the tail at rest): exactly
+        return r
+
+    def progress_coefs(self, w) -> np.ndarray:
+        """The progress B-spline's coefficients [m] (empty for a fixed timing)."""
+        return np.asarray(w, float).ravel()[self.slices["s"]] * self.ocp.scales["s"]
+
+    def progress(self, w, t, nu: int = 0) -> np.ndarray:
+        """Progress s(t) [m] along a free timing's curve (``nu`` = 1: its speed [m/s]), at
+        times ``t`` [s]; before the scored part it is 0."""
+        t = np.atleast_1d(np.asarray(t, float))
+        B = bspline_design(self.progress_knots, np.maximum(t, self.ocp.score_from), nu)
+        v = B @ self.progress_coefs(w)
+        return np.where(t < self.ocp.score_from, 0.0, v)
+
+    def desired(self, w, t):
+        """The desired point at times ``t`` [s] as a :class:`~fishocp.paths.PathSample`
+        whose X, Y are NaN where nothing is scored: the run-up, and for a free timing the
+        time after the fish has reached the curve's end (there, ``w`` decides the progress)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        early = t < self.ocp.score_from - TIME_EPS_S
+        if not self.ocp.free_timing:
+            ps = self.ocp.path(t)
+            X, Y = ps.X.copy(), ps.Y.copy()
+        else:
+            sv = self.progress(w, t)
+            X, Y = self.ocp.geometry.point(sv)
+            early = early | (sv > self.ocp.geometry.length * (1 + 1e-9) + 1e-12)
+        X[early], Y[early] = np.nan, np.nan
+        z = np.zeros_like(t)
+        return PathSample(t, X, Y, z, z, z, z)
 
     def join(self, XS, p, coefs: dict | None = None) -> np.ndarray:
         """SI arrays -> scaled vector (inverse of :meth:`split` and :meth:`spline_coefs`).
@@ -321,15 +427,70 @@ class Transcription:
         w[self.slices["p"]] = p / s["p"]
         if q:
             w[self.slices["q"]] = np.concatenate(q) / s["z"][0]
+        if self.ocp.runup_spline:
+            r = (coefs or {}).get("runup")
+            if r is None:
+                r = self.fit_runup(self._law(p, dict(zip(self.ocp.spline_names, q))))
+            w[self.slices["r"]] = np.asarray(r, float) / s["z"][0]
+        if self.ocp.free_timing:
+            sc = (coefs or {}).get("progress")
+            if sc is None:
+                sc = self.progress_guess()
+            w[self.slices["s"]] = np.asarray(sc, float) / s["s"]
         if self.ocp.minimax:
             w[self.slices["e"]] = float(np.max(np.array(self.dev2_fun(w))))
         return w
 
-    def fit_theta(self, law) -> np.ndarray:
+    def fit_theta(self, law, fade: bool = True) -> np.ndarray:
         """Coefficients [rad] of the free tail's B-spline closest (least squares, four samples
-        per knot interval) to the tail law ``law``."""
+        per knot interval) to the tail law ``law``; from rest (the first three coefficients
+        0: θ = θ̇ = θ̈ = 0 at the start) when the problem starts at rest, ``law`` then faded in
+        over the run-up (``fade``)."""
         t = bernstein_points(self.knots, BERNSTEIN_PIECE_S)[0]
-        return bspline_fit(self.knots, t, law.theta(t))
+        th = law.theta(t)
+        if self.ocp.rest_start and fade:
+            th = th * fade_in(t, self.ocp.runup or self.ocp.knot_spacing * 10)
+        c = bspline_fit(self.knots, t, th)
+        if self.ocp.rest_start:
+            c[:3] = 0.0
+        return c
+
+    def fit_runup(self, law) -> np.ndarray:
+        """Coefficients [rad] of the run-up's tail B-spline: ``law`` faded in from rest over
+        the run-up (the first three coefficients 0), the last three matching the law's value,
+        slope and curvature at the run-up's end, so that they join C²."""
+        k = self.runup_knots
+        t = bernstein_points(k, BERNSTEIN_PIECE_S)[0]
+        c = bspline_fit(k, t, law.theta(t) * fade_in(t, self.ocp.runup))
+        c[:3] = 0.0
+        T = self.ocp.runup
+        end = np.array([law.theta(T), law.theta_dot(T), law.theta_ddot(T)], float).ravel()
+        B = np.vstack([bspline_design(k, [T], nu).toarray() for nu in range(3)])
+        # the last three coefficients solve B[:, -3:] c[-3:] = end - B[:, :-3] c[:-3]
+        c[-3:] = np.linalg.solve(B[:, -3:], end - B[:, :-3] @ c[:-3])
+        return c
+
+    def progress_guess(self) -> np.ndarray:
+        """Coefficients [m] of the progress s(t) of the guess: a constant speed (the fish's
+        full-stroke top speed times 0.6, at least what reaches the end by the horizon, within
+        path.speed_range)."""
+        ocp = self.ocp
+        v = ocp.nominal_speed
+        k = self.progress_knots
+        t = bernstein_points(k, BERNSTEIN_PIECE_S)[0]
+        c = bspline_fit(k, t, v * (t - ocp.score_from))
+        c[0] = 0.0
+        return np.maximum.accumulate(c)
+
+    def _law(self, p, coefs: dict):
+        """The main tail law of sinusoid parameters ``p`` and B-spline coefficients [rad]."""
+        if self.ocp.free_tail:
+            return PiecewiseCubic.from_bspline(self.knots, coefs["theta"], "collocation")
+        if not self.varying:
+            return Sinusoid(*p)
+        full = {n: coefs.get(n, np.full(self.n_coef, p[i])) for i, n in
+                enumerate(SIN_PARAMS[:2])}
+        return ModulatedSinusoid(self.knots, full["offset"], full["amplitude"], p[2], p[3])
 
     # ----------------------------------------------------------------- the tail's splines
     def spline_basis(self, t) -> list:
@@ -352,10 +513,36 @@ class Transcription:
                          ca.MX(1, len(t)), ca.MX(1, len(t))]
         return ca.vertcat(*rows)
 
-    def _free_tail(self, Q, t):
-        """(θ, θ̇, θ̈) of the free tail at times ``t`` as a 3 × len(t) expression of its
-        B-spline coefficients Q [rad]."""
-        return ca.vertcat(*[(B @ Q).T for B in self.spline_basis(t)])
+    def _free_tail(self, Q, t, knots=None):
+        """(θ, θ̇, θ̈) of the free tail (or of the B-spline on ``knots``) at times ``t`` as a
+        3 × len(t) expression of its B-spline coefficients Q [rad]."""
+        k = self.knots if knots is None else knots
+        return ca.vertcat(*[(_to_dm(bspline_design(k, np.asarray(t, float), nu)) @ Q).T
+                            for nu in range(3)])
+
+    def _law_rows(self, P, Q, t):
+        """(θ, θ̇, θ̈) of the main tail law at times ``t`` (3 × len(t) expressions)."""
+        if self.ocp.free_tail:
+            return self._free_tail(Q, t)
+        E = self._envelope(P, Q, t)
+        th, thd, thdd = modulated_expr(ca.DM(np.asarray(t, float)).T, [E[i, :] for i in range(6)],
+                                       P[2], P[3])
+        return ca.vertcat(th, thd, thdd)
+
+    def tail_rows(self, P, Q, R, t):
+        """(θ, θ̇, θ̈) of the tail the servo executes at the increasing times ``t``: the
+        run-up's B-spline before the run-up's end (a sinusoid law after a run-up), the law
+        after."""
+        t = np.asarray(t, float)
+        if not self.ocp.runup_spline:
+            return self._law_rows(P, Q, t)
+        early = t < self.ocp.runup
+        parts = []
+        if early.any():
+            parts.append(self._free_tail(R, t[early], self.runup_knots))
+        if (~early).any():
+            parts.append(self._law_rows(P, Q, t[~early]))
+        return ca.horzcat(*parts)
 
     def envelope_limits(self, E, f):
         """The sinusoid's limits as expressions of its envelope E (6 × n, symbolic or numeric)
@@ -378,18 +565,19 @@ class Transcription:
                 "amplitude": [E[3, :]],
                 "rate": combos(d1, E[3, :] * w), "accel": combos(d2, E[3, :] * w ** 2)}
 
-    def limit_rows(self, P, Q, t):
+    def limit_rows(self, P, Q, t, knots=None):
         """The limited quantities at times ``t`` (expressions, one row each) with their bounds,
         tightened by :data:`LIMIT_BACKOFF`: a list of (row, lower, upper, name), ``name`` the
-        problem key of the limit."""
+        problem key of the limit.  With ``knots``: those of the B-spline of coefficients
+        ``Q`` on them (the run-up's tail)."""
         ocp = self.ocp
         lo, hi = ocp.stall
         b = LIMIT_BACKOFF["stall"] * 0.5 * (hi - lo)
         r = None if ocp.max_rate is None else ocp.max_rate * (1 - LIMIT_BACKOFF["rate"])
         a = None if ocp.max_accel is None else ocp.max_accel * (1 - LIMIT_BACKOFF["accel"])
         out = []
-        if ocp.free_tail:
-            th = self._free_tail(Q, t)
+        if ocp.free_tail or knots is not None:
+            th = self._free_tail(Q, t, knots)
             out.append((th[0, :], lo + b, hi - b, "tail.stall_deg"))
             if r is not None:
                 out.append((th[1, :], -r, r, "tail.max_rate_deg_s"))
@@ -431,22 +619,14 @@ class Transcription:
         m = ocp.model
         s = ocp.scales
         xs = ca.SX.sym("xs", NX, d + 1)
-        p = ca.SX.sym("p", 4)
-        t0 = ca.SX.sym("t0")
-        ref = ca.SX.sym("ref", 3, d)     # desired X, Y [m] and weight (0 in the lead-in)
-        # the tail at the points (SI): (θ, θ̇, θ̈) of the free law, or the sinusoid's envelope
-        tail = ca.SX.sym("tail", 3 if ocp.free_tail else 6, d)
+        ref = ca.SX.sym("ref", 3, d)     # desired X, Y [m] and weight (0 where unscored)
+        tail = ca.SX.sym("tail", 2, d)   # θ [rad], θ̈ [rad/s²] the servo executes
         Xs = ca.diag(ca.DM(s["x"])) @ xs
-        P = p * ca.DM(s["p"])
-        g, cost, dev2 = [], 0, []
+        g, cost, wsum, dev2 = [], 0, 0, []
         for j in range(1, d + 1):
-            tj = t0 + cl.tau[j] * h
             xp = sum(cl.C[r, j] * Xs[:, r] for r in range(d + 1)) / h
             x = Xs[:, j]
-            if ocp.free_tail:
-                th, thdd = tail[0, j - 1], tail[2, j - 1]
-            else:
-                th, _, thdd = modulated_expr(tj, tail[:, j - 1], P[2], P[3])
+            th, thdd = tail[0, j - 1], tail[1, j - 1]
             psi, vx, vy, w = x[2], x[3], x[4], x[5]
             vel = ca.vertcat(vx, vy, w)
             acc = xp[3:6]
@@ -461,11 +641,28 @@ class Transcription:
             g.append(dyn / s["acc"])
             e2 = ((x[0] - ref[0, j - 1]) ** 2 + (x[1] - ref[1, j - 1]) ** 2) / ocp.tolerance ** 2
             dev2.append(ref[2, j - 1] * e2)
-            cost = cost + ref[2, j - 1] * cl.B[j] * h * e2 / ocp.horizon
+            cost = cost + ref[2, j - 1] * cl.B[j] * h * e2
+            wsum = wsum + ref[2, j - 1] * cl.B[j] * h
         x_end = sum(cl.D[r] * xs[:, r] for r in range(d + 1))
-        return ca.Function("interval", [xs, p, t0, ref, tail],
-                           [ca.vertcat(*g), x_end, cost, ca.horzcat(*dev2)],
-                           ["xs", "p", "t0", "ref", "tail"], ["g", "x_end", "cost", "dev2"])
+        return ca.Function("interval", [xs, ref, tail],
+                           [ca.vertcat(*g), x_end, cost, wsum, ca.horzcat(*dev2)],
+                           ["xs", "ref", "tail"], ["g", "x_end", "cost", "wsum", "dev2"])
+
+    def reference(self, S):
+        """The desired X, Y [m] and the weight of each collocation point (3 × points; 1 where
+        scored): the path at the points' times (fixed timing), or the curve at the progress S
+        (free timing; past the curve's end its continuation, :class:`~fishocp.paths.Geometry`,
+        which the fish that finishes early follows — the certificate scores only the curve)."""
+        ocp = self.ocp
+        scored = self.t_colloc >= ocp.score_from - TIME_EPS_S
+        if not ocp.free_timing:
+            ref = ocp.path(np.where(scored, self.t_colloc, ocp.score_from))
+            return ca.DM(np.vstack([ref.X, ref.Y, scored.astype(float)]))
+        Bs = _to_dm(bspline_design(self.progress_knots,
+                                   np.maximum(self.t_colloc, ocp.score_from)))
+        sv = (Bs @ S).T
+        xy = ocp.geometry.function().map(len(self.t_colloc))(sv)
+        return ca.vertcat(xy, ca.DM(scored.astype(float)).T)
 
     # ----------------------------------------------------------------- the NLP
     def _build(self):
@@ -476,43 +673,62 @@ class Transcription:
         p = w[self.slices["p"]]
         P = p * ca.DM(ocp.scales["p"])
         Q = w[self.slices["q"]] * ocp.scales["z"][0]
+        R = w[self.slices["r"]] * ocp.scales["z"][0]
+        S = w[self.slices["s"]] * ocp.scales["s"]
         F = self._interval_function().map(N, "serial")
-        scored = self.t_colloc >= 0
-        ref = self.ocp.path(np.where(scored, self.t_colloc, 0.0))
-        self.ref = np.vstack([ref.X, ref.Y, scored.astype(float)])
+        scored = self.t_colloc >= ocp.score_from - TIME_EPS_S
+        ref = self.reference(S)
+        self.ref = ref if isinstance(ref, ca.DM) else None
         cols = XS[:, : N * (d + 1)]
-        tail = (self._free_tail(Q, self.t_colloc) if ocp.free_tail
-                else self._envelope(P, Q, self.t_colloc))
-        g_col, x_end, cost, dev2 = F(cols, ca.repmat(p, 1, N), ca.DM(self.t_nodes[:-1]).T,
-                                     ca.DM(self.ref), tail)
+        tail = self.tail_rows(P, Q, R, self.t_colloc)
+        g_col, x_end, cost, wsum, dev2 = F(cols, ref, tail[[0, 2], :])
         nodes = [(k + 1) * (d + 1) for k in range(N)]
         g = [ca.vec(g_col), ca.vec(x_end - XS[:, nodes])]
+        z = ocp.scales["z"]
+        if ocp.runup_spline:           # the run-up's tail joins the law C² at its end
+            T = np.array([ocp.runup])
+            g.append((self._free_tail(R, T, self.runup_knots) - self._law_rows(P, Q, T))
+                     / ca.DM(z))
         self.n_eq = sum(gi.shape[0] for gi in g)
         lbg, ubg = [np.zeros(self.n_eq)], [np.zeros(self.n_eq)]
+        self.limit_blocks = []            # (limit name, slice of g, scale)
+        scale = {"tail.max_rate_deg_s": z[1], "tail.max_accel_deg_s2": z[2]}
+        at = self.n_eq
         # tail limits at every instant: exact once for a constant sinusoid, else on the
-        # Bernstein coefficients of every piece
+        # Bernstein coefficients of every piece (the run-up's spline too)
         if ocp.free_tail or self.varying:
             tb, H = bernstein_points(self.knots, BERNSTEIN_PIECE_S)
             H = _to_dm(H)
         else:
             tb, H = np.zeros(1), None
-        self.limit_blocks = []            # (limit name, slice of g, scale)
-        scale = {"tail.max_rate_deg_s": ocp.scales["z"][1],
-                 "tail.max_accel_deg_s2": ocp.scales["z"][2]}
-        at = sum(len(lb) for lb in lbg)
-        for row, lo, hi, name in self.limit_rows(P, Q, tb):
-            g.append(row.T if H is None else H @ row.T)
-            lbg.append(np.full(len(tb), lo))
-            ubg.append(np.full(len(tb), hi))
-            self.limit_blocks.append((name, slice(at, at + len(tb)),
-                                      scale.get(name, ocp.scales["z"][0])))
-            at += len(tb)
-        self.cost_dev = ca.sum2(cost)
+        groups = [(self.limit_rows(P, Q, tb), tb, H)]
+        if ocp.runup_spline:
+            tr_, Hr = bernstein_points(self.runup_knots, BERNSTEIN_PIECE_S)
+            groups.append((self.limit_rows(P, R, tr_, self.runup_knots), tr_, _to_dm(Hr)))
+        for rows, tb_, H_ in groups:
+            for row, lo, hi, name in rows:
+                g.append(row.T if H_ is None else H_ @ row.T)
+                lbg.append(np.full(len(tb_), lo))
+                ubg.append(np.full(len(tb_), hi))
+                self.limit_blocks.append((name, slice(at, at + len(tb_)),
+                                          scale.get(name, z[0])))
+                at += len(tb_)
+        if ocp.free_timing:            # progression speed within path.speed_range
+            D = _to_dm(bspline_derivative_matrix(self.progress_knots))
+            g.append(D @ S)
+            lo_v, hi_v = ocp.speed_range
+            lbg.append(np.full(D.shape[0], lo_v))
+            ubg.append(np.full(D.shape[0], hi_v))
+            self.limit_blocks.append(("path.speed_range", slice(at, at + D.shape[0]),
+                                      max(hi_v, 1e-3)))
+            at += D.shape[0]
+        span = max(ocp.horizon - ocp.score_from, TIME_EPS_S)     # the scored duration
+        self.cost_dev = ca.sum2(cost) / span
         self.cost_reg = ca.MX(0)
         if ocp.free_tail:               # the jerk, constant on each knot interval
             mid = 0.5 * (self.knots[1:] + self.knots[:-1])
             jerk = _to_dm(bspline_design(self.knots, mid, 3)) @ Q / ocp.scales["jerk"]
-            self.cost_reg = REG_WEIGHT * ca.sum1(ca.DM(np.diff(self.knots)) * jerk ** 2) / ocp.horizon
+            self.cost_reg = REG_WEIGHT * ca.sum1(ca.DM(np.diff(self.knots)) * jerk ** 2) / span
         f = self.cost_dev + self.cost_reg
         if ocp.minimax:                 # e >= (deviation / tolerance)^2 at every scored point
             e = w[self.slices["e"]]
@@ -556,8 +772,27 @@ class Transcription:
         ub.append(phi / s["p"])
         for n in ocp.spline_names:
             r = self.parameter_ranges[n]
-            lb.append(np.full(self.n_coef, r[0] / s["z"][0]))
-            ub.append(np.full(self.n_coef, r[1] / s["z"][0]))
+            lo_q, hi_q = np.full(self.n_coef, r[0]), np.full(self.n_coef, r[1])
+            if n == "theta" and ocp.rest_start:     # θ = θ̇ = θ̈ = 0 at the start
+                lo_q[:3] = hi_q[:3] = 0.0
+            lb.append(lo_q / s["z"][0])
+            ub.append(hi_q / s["z"][0])
+        if ocp.runup_spline:
+            r = self.parameter_ranges["theta"]
+            n = len(self.runup_knots) + 2
+            lo_r, hi_r = np.full(n, r[0]), np.full(n, r[1])
+            lo_r[:3] = hi_r[:3] = 0.0                # the run-up starts with the tail at rest
+            lb.append(lo_r / s["z"][0])
+            ub.append(hi_r / s["z"][0])
+        if ocp.free_timing:            # s(start) = 0; s(end) >= the curve's length
+            L = ocp.geometry.length
+            n = len(self.progress_knots) + 2
+            top = L + ocp.speed_range[1] * (ocp.horizon - ocp.score_from)
+            lo_s, hi_s = np.zeros(n), np.full(n, top)
+            hi_s[0] = 0.0
+            lo_s[-1] = L
+            lb.append(lo_s / s["s"])
+            ub.append(hi_s / s["s"])
         if ocp.minimax:
             lb.append([0.0])
             ub.append([np.inf])
@@ -596,23 +831,26 @@ class Transcription:
 
     def sample(self, w, t) -> dict:
         """The collocation polynomials evaluated at times ``t`` [s] (SI), with (26)'s residual
-        between the nodes."""
-        return sample_plan(self.states(w), self.tail_law(w), self.ocp.model, t)
+        between the nodes; for a free timing the progress ``s`` [m] and its speed [m/s]."""
+        out = sample_plan(self.states(w), self.tail_law(w), self.ocp.model, t)
+        if self.ocp.free_timing:
+            out["s"] = self.progress(w, out["t"])
+            out["speed"] = self.progress(w, out["t"], 1)
+        return out
 
     def tail_law(self, w):
         """The optimal tail as a TailLaw: the free law's C² B-spline, (6), or (6) with a
-        varying offset/amplitude."""
+        varying offset/amplitude; after a run-up, the run-up's B-spline joined to it."""
         XS, p = self.split(w)
-        q = self.spline_coefs(w)
-        if self.ocp.free_tail:
-            return PiecewiseCubic.from_bspline(self.knots, q["theta"], "collocation")
-        if not self.varying:
-            return Sinusoid(*p)
-        full = {n: q.get(n, np.full(self.n_coef, p[i])) for i, n in enumerate(SIN_PARAMS[:2])}
-        return ModulatedSinusoid(self.knots, full["offset"], full["amplitude"], p[2], p[3])
+        law = self._law(p, self.spline_coefs(w))
+        if self.ocp.runup_spline:
+            first = PiecewiseCubic.from_bspline(self.runup_knots, self.runup_coefs(w), "run-up")
+            return Joined(first, law, self.ocp.runup)
+        return law
 
     def initial_state(self, w) -> np.ndarray:
-        """The body state at t = 0 (after the lead-in, if any)."""
+        """The body state at t = 0, where the servo frames start (after the lead-in of a free
+        initial state; the fish at rest at its pose before a run-up)."""
         return self.sample(w, np.array([0.0]))["x"][0]
 
 

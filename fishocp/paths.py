@@ -301,3 +301,219 @@ def _padded(p, ncoef):
     if c.shape[0] < ncoef:
         c = np.vstack([np.zeros((ncoef - c.shape[0], c.shape[1])), c])
     return PPoly(c, x, extrapolate=True)
+
+
+class Delayed(Path):
+    """``path`` on a clock that starts ``delay`` [s] later: its value at t is path(t − delay),
+    so that a run-up of ``delay`` seconds comes before the path's own t = 0.  Before that (the
+    run-up, never scored) the start is continued backwards along its tangent, which only the
+    initial guesses see."""
+
+    def __init__(self, path: Path, delay: float):
+        self.inner, self.delay = path, float(delay)
+        self.t_start = path.t_start + self.delay
+        self.t_end = path.t_end + self.delay
+        self.n_u = path.n_u
+        self.breakpoints = np.asarray(path.breakpoints, float) + self.delay
+        self.speed = getattr(path, "speed", None)
+
+    def __call__(self, t) -> PathSample:
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        tau = t - self.delay
+        ps = self.inner(np.maximum(tau, 0.0))
+        back = np.minimum(tau, 0.0)
+        return PathSample(t, ps.X + back * ps.X_dot, ps.Y + back * ps.Y_dot,
+                          ps.X_dot, ps.Y_dot, np.where(back < 0, 0.0, ps.X_ddot),
+                          np.where(back < 0, 0.0, ps.Y_ddot))
+
+    def symbolic(self, t, u):
+        return self.inner.symbolic(t - self.delay, u)
+
+    def u_columns(self, grid):
+        return self.inner.u_columns(np.asarray(grid, float) - self.delay)
+
+    def describe(self):
+        return self.inner.describe()
+
+
+# ============================================================================ free timing
+class Geometry:
+    """A path drawn without its timing: the curve (X(s), Y(s)) by its arc length s in
+    [0, ``length``] [m].  ``point(s)`` evaluates it with numpy, ``symbolic(s)`` as CasADi
+    expressions (for the NLP of a free timing).  Beyond its ends the curve goes on (a circle
+    keeps circling, a line and a drawn curve along their end tangents), so that a fish that
+    has reached the end may swim on; that part is never scored."""
+
+    length: float = 0.0
+    kind: str = "geometry"
+
+    def point(self, s) -> tuple[np.ndarray, np.ndarray]:
+        f = self.function()
+        s = np.atleast_1d(np.asarray(s, float))
+        xy = np.array(f(s[None, :]))
+        return xy[0], xy[1]
+
+    def symbolic(self, s):
+        return self.function()(s)
+
+    def function(self) -> ca.Function:
+        """(X, Y) [m] of s [m] as a CasADi Function (row vectors in, 2 rows out)."""
+        raise NotImplementedError
+
+    def describe(self) -> dict:
+        raise NotImplementedError
+
+
+@dataclass
+class CircleGeometry(Geometry):
+    """``laps`` laps of a circle of ``radius`` [m] about ``center`` from the polar angle
+    ``start_angle`` [rad], counter-clockwise (``direction`` +1) or clockwise (−1)."""
+
+    center: tuple
+    radius: float
+    direction: int = 1
+    start_angle: float = 0.0
+    laps: float = 1.0
+    kind: str = "circle"
+
+    @property
+    def length(self) -> float:
+        return 2 * math.pi * self.radius * self.laps
+
+    def function(self):
+        s = ca.MX.sym("s", 1, 1)
+        a = self.start_angle + self.direction * s / self.radius
+        f = ca.Function("circle", [s], [ca.vertcat(self.center[0] + self.radius * ca.cos(a),
+                                                   self.center[1] + self.radius * ca.sin(a))])
+        return f
+
+    def describe(self):
+        return {"type": "circle", "center": list(self.center), "radius": self.radius,
+                "direction": "ccw" if self.direction > 0 else "cw",
+                "start_angle_deg": math.degrees(self.start_angle), "laps": self.laps,
+                "length_m": self.length}
+
+
+@dataclass
+class LineGeometry(Geometry):
+    """A straight line of ``length_m`` from ``start`` [m] along ``heading`` [rad]."""
+
+    start: tuple
+    heading: float
+    length_m: float
+    kind: str = "line"
+
+    @property
+    def length(self) -> float:
+        return self.length_m
+
+    def function(self):
+        s = ca.MX.sym("s", 1, 1)
+        return ca.Function("line", [s], [ca.vertcat(self.start[0] + s * math.cos(self.heading),
+                                                    self.start[1] + s * math.sin(self.heading))])
+
+    def describe(self):
+        return {"type": "line", "start": list(self.start),
+                "heading_deg": math.degrees(self.heading), "length_m": self.length}
+
+
+#: the spacing of the arc-length table of a drawn curve [m]: its cubic interpolation is
+#: within ~kappa^2 ds^4 / 384 of the curve (far below a micrometre for curvatures of a fish's
+#: turn, kappa < 100 1/m)
+TABLE_DS_M = 2e-3
+
+
+class DrawnGeometry(Geometry):
+    """A curve drawn through points (x, y) [m] without times: an interpolating cubic spline
+    (``fit`` "cubic", chord-length parametrised) or straight segments ("linear"); tabulated by
+    arc length every :data:`TABLE_DS_M` and interpolated by a cubic B-spline (CasADi's
+    ``interpolant``), continued along the end tangents."""
+
+    def __init__(self, x, y, *, fit: str = "cubic", kind: str = "waypoints", source=None,
+                 smooth: bool = False):
+        from scipy.interpolate import CubicSpline, make_interp_spline, make_smoothing_spline
+
+        x, y = np.asarray(x, float), np.asarray(y, float)
+        chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+        if np.any(np.diff(chord) <= 0):
+            raise ValueError("two consecutive points are the same")
+        if smooth:
+            sx = make_smoothing_spline(chord, x, lam=gcv_lambda(chord, x))
+            sy = make_smoothing_spline(chord, y, lam=gcv_lambda(chord, y))
+        elif fit == "linear":
+            sx, sy = make_interp_spline(chord, x, k=1), make_interp_spline(chord, y, k=1)
+        else:
+            sx, sy = CubicSpline(chord, x), CubicSpline(chord, y)
+        if fit == "linear" and not smooth:          # straight segments: u is the arc length
+            u = chord.copy()
+            arc = chord.copy()
+        else:
+            u = np.linspace(0.0, chord[-1], max(4000, 80 * len(x)))
+            du = np.hypot(sx(u, 1), sy(u, 1))
+            arc = np.concatenate([[0.0], np.cumsum(0.5 * (du[1:] + du[:-1]) * np.diff(u))])
+        self.length = float(arc[-1])
+        n = max(8, int(math.ceil(self.length / TABLE_DS_M)))
+        s = np.linspace(0.0, self.length, n + 1)
+        uu = np.interp(s, arc, u)
+        X, Y = sx(uu), sy(uu)
+        # the end tangents, continued for as long as the curve itself (a fish finishing early)
+        ext = max(self.length, 0.5)
+        m = max(1, int(math.ceil(ext / (s[1] - s[0]))))
+        ds = s[1] - s[0]
+        if fit == "linear" and not smooth:
+            t0 = np.array([x[1] - x[0], y[1] - y[0]])
+            t1 = np.array([x[-1] - x[-2], y[-1] - y[-2]])
+        else:                                    # the spline's own end tangents
+            t0 = np.array([sx(u[0], 1), sy(u[0], 1)], float)
+            t1 = np.array([sx(u[-1], 1), sy(u[-1], 1)], float)
+        t0, t1 = t0 / np.hypot(*t0), t1 / np.hypot(*t1)
+        k = np.arange(1, m + 1) * ds
+        self.s_table = np.concatenate([-k[::-1], s, self.length + k])
+        self.x_table = np.concatenate([X[0] - k[::-1] * t0[0], X, X[-1] + k * t1[0]])
+        self.y_table = np.concatenate([Y[0] - k[::-1] * t0[1], Y, Y[-1] + k * t1[1]])
+        self.kind, self.source, self.fit, self.n_points = kind, source, fit, len(x)
+        self.points = np.column_stack([x, y])
+        self._f = None
+
+    def function(self):
+        if self._f is None:
+            grid = [self.s_table.tolist()]
+            gx = ca.interpolant("gx", "bspline", grid, self.x_table.tolist())
+            gy = ca.interpolant("gy", "bspline", grid, self.y_table.tolist())
+            s = ca.MX.sym("s", 1, 1)
+            self._f = ca.Function("drawn", [s], [ca.vertcat(gx(s), gy(s))])
+        return self._f
+
+    def __getstate__(self):               # CasADi Functions are rebuilt after unpickling
+        d = dict(self.__dict__)
+        d["_f"] = None
+        return d
+
+    def describe(self):
+        d = {"type": self.kind, "points": self.n_points, "length_m": self.length,
+             "fit": self.fit}
+        if self.source:
+            d["file"] = self.source
+        return d
+
+
+class TimedGeometry(Path):
+    """A curve swum at a constant ``speed`` [m/s] from ``t0`` [s] (before it, its start
+    continued backwards): the nominal timing the initial guesses of a free timing follow."""
+
+    def __init__(self, geometry: Geometry, speed: float, t0: float = 0.0):
+        self.geometry, self.speed, self.t0 = geometry, float(speed), float(t0)
+
+    def __call__(self, t) -> PathSample:
+        t = np.atleast_1d(np.asarray(t, float))
+        s = self.speed * (t - self.t0)
+        ds = 1e-4
+        X, Y = self.geometry.point(s)
+        Xp, Yp = self.geometry.point(s + ds)
+        Xm, Ym = self.geometry.point(s - ds)
+        v = self.speed
+        return PathSample(t, X, Y, (Xp - Xm) / (2 * ds) * v, (Yp - Ym) / (2 * ds) * v,
+                          (Xp - 2 * X + Xm) / ds ** 2 * v * v, (Yp - 2 * Y + Ym) / ds ** 2 * v * v)
+
+    def describe(self):
+        return self.geometry.describe()

@@ -33,6 +33,13 @@ from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
 
 #: a key without a default: the problem must give it
 REQUIRED = "required"
+#: ``runup_s: auto`` tries run-ups in steps of this [s], up to RUNUP_MAX_AUTO_S
+RUNUP_STEP_S = 0.25
+RUNUP_MAX_AUTO_S = 10.0
+#: the longest run-up a problem may give [s]
+RUNUP_MAX_S = 600.0
+#: the default bounds of a free timing's progression speed [m/s]
+DEFAULT_SPEED_RANGE = (0.0, 0.1)
 
 
 @dataclass(frozen=True)
@@ -109,9 +116,19 @@ SCHEMA: dict[str, Key] = {
                                 'SI), added_mass_ratio, added_mass_ratio_x, added_mass_ratio_y '
                                 '([0, 10))'),
     'initial_state': Key(allowed='rest | free | map', default_text='rest',
-                         meaning='rest: all states zero; free: chosen by the solver (the fish is '
-                                 'already swimming); map: X, Y [m], psi_deg, v_cx, v_cy [m/s], '
-                                 'omega_z [rad/s] (missing entries are 0)'),
+                         meaning='where the fish is put: rest: at rest at the origin, heading '
+                                 '+X; a map: X, Y [m], psi_deg (a pose, at rest), or with '
+                                 'v_cx, v_cy [m/s], omega_z [rad/s] a moving fish (missing '
+                                 'entries are 0); free: chosen by the solver (the fish is '
+                                 'already swimming)'),
+    'runup_s': Key(allowed='auto or number in [0, 600]',
+                   default_text='auto (a start at rest), 0 (free or moving)',
+                   meaning='the run-up [s]: from rest at initial_state onto the path, not '
+                           'scored; the path (its own t = 0) starts at t = runup_s, the servo '
+                           'file at t = 0 with the tail at rest.  auto: the shortest, to '
+                           f'{RUNUP_STEP_S:g} s, whose plan is certified (up to '
+                           f'{RUNUP_MAX_AUTO_S:g} s); 0: no run-up, the tail law as it is '
+                           'from t = 0'),
     'tail.stall_deg': Key(allowed='number in (0, 90) or [min, max]',
                           default_text=f"{DEFAULT_STALL_DEG:g}",
                           meaning='stall bounds on theta [deg]'),
@@ -169,7 +186,26 @@ SCHEMA: dict[str, Key] = {
     'path.radius': Key(kind='number', default=REQUIRED, lo=0, lo_open=True,
                        meaning='circle (figure_eight lobe) radius [m]'),
     'path.speed': Key(kind='number', default=REQUIRED, lo=0, hi=5, lo_open=True,
-                      meaning='progression speed along a circle, line or figure_eight [m/s]'),
+                      meaning='progression speed along a circle, line or figure_eight [m/s] '
+                              '(timing fixed)'),
+    'path.timing': Key(kind='choice', default='fixed', choices=('fixed', 'free'),
+                       meaning='fixed: the path says where the fish is when (speed or time '
+                               'stamps); free: only the curve is given (circle: radius, laps; '
+                               'line: length_m; waypoints [[x, y], ...]; csv X,Y) and the tool '
+                               'chooses how fast the fish goes along it, within '
+                               'path.speed_range, reaching its end by horizon_s'),
+    'path.speed_range': Key(allowed='[min, max]', default_text='[0, 0.1]',
+                            meaning='timing free: bounds of the progression speed along the '
+                                    'curve [m/s]'),
+    'path.time_scale': Key(kind='number', default=1.0, lo=0, hi=1000, lo_open=True,
+                           meaning="stretches a fixed timing's clock: 2 swims the path in "
+                                   'twice the time (for circle, line and figure_eight the same '
+                                   'as dividing path.speed; waypoints and csv: their times '
+                                   'multiplied)'),
+    'path.laps': Key(kind='number', default=1.0, lo=0, hi=1000, lo_open=True,
+                     meaning='timing free: laps of the circle'),
+    'path.length_m': Key(kind='number', default=REQUIRED, lo=0, hi=1000, lo_open=True,
+                         meaning='timing free: length of the line [m]'),
     'path.direction': Key(kind='choice', default='ccw', choices=('ccw', 'cw'),
                           meaning='circle direction, seen from above'),
     'path.start_angle_deg': Key(kind='number', default=-90.0,
@@ -180,11 +216,13 @@ SCHEMA: dict[str, Key] = {
                      meaning='lemniscate half-width [m]'),
     'path.period_s': Key(kind='number', default=REQUIRED, lo=0, lo_open=True,
                          meaning='lemniscate period [s]'),
-    'path.points': Key(allowed='[[t, x, y], ...]', default_text='required',
+    'path.points': Key(allowed='[[t, x, y], ...] or (timing free) [[x, y], ...]',
+                       default_text='required',
                        meaning='waypoints, t increasing [s, m, m]; >= 4 for fit cubic, >= 2 for '
                                'linear'),
     'path.file': Key(allowed='path', default_text='required for csv',
-                     meaning='CSV t,X,Y[,X_dot,Y_dot,X_ddot,Y_ddot], relative to the YAML file'),
+                     meaning='CSV t,X,Y[,X_dot,Y_dot,X_ddot,Y_ddot] (timing free: X,Y), '
+                             'relative to the YAML file'),
     'path.fit': Key(allowed='smooth | interpolate; cubic | linear', default_text='smooth; cubic',
                     meaning='csv without derivative columns: GCV cubic smoothing spline (measured'
                             ' data) or interpolating quintic spline (noise-free); waypoints: '
@@ -494,6 +532,21 @@ class Problem:
     export: dict | None
     tank: TankSpec | None = None
     raw: dict = field(default_factory=dict, repr=False)
+    runup: float | str = 0.0          # s, or "auto" (a start at rest)
+    geometry: P.Geometry | None = None   # timing free: the curve
+    speed_range: tuple = DEFAULT_SPEED_RANGE
+    time_scale: float = 1.0
+
+    @property
+    def starts_at_rest(self) -> bool:
+        """The fish is put into the tank at rest (``initial_state`` rest or a pose)."""
+        if isinstance(self.initial_state, str):
+            return self.initial_state == "rest"
+        return bool(np.all(np.asarray(self.initial_state)[3:] == 0.0))
+
+    @property
+    def free_timing(self) -> bool:
+        return self.geometry is not None
 
     def x0(self) -> np.ndarray:
         if isinstance(self.initial_state, str):
@@ -520,6 +573,10 @@ class Problem:
 
     def require_path(self) -> P.Path:
         if self.path is None:
+            if self.geometry is not None:
+                raise ProblemError(self.file, "path.timing", "free: this command needs a "
+                                   "time-stamped path (path.timing fixed); only "
+                                   "`fishocp solve`/`check` choose the timing")
             raise ProblemError(self.file, "path", "missing (required for this command)")
         return self.path
 
@@ -529,7 +586,8 @@ class Problem:
 
         return {"fishocp_version": __version__, "problem": self.name,
                 "problem_file": self.file.name, "description": self.description,
-                "horizon_s": self.horizon_s, "fish": self.fish.as_dict(),
+                "horizon_s": self.horizon_s, "runup_s": self.runup if isinstance(self.runup, float)
+                else None, "fish": self.fish.as_dict(),
                 "coefficients": self.fish.coefficients.as_dict()}
 
     def results_dir(self, root: FsPath | None = None, suffix: str = "") -> FsPath:
@@ -609,8 +667,11 @@ def problem_from_document(doc, file) -> Problem:
                             f"{rate * horizon:.3g} output rows, more than {MAX_OUTPUT_ROWS:,}; "
                             "lower the rate")
         out.finish()
+    runup = _runup(top, init)
     path_sec = top.sub("path")
-    path = _path(path_sec, file, horizon) if path_sec is not None else None
+    path, geometry, speed_range, time_scale = (_path(path_sec, file, horizon)
+                                               if path_sec is not None else
+                                               (None, None, DEFAULT_SPEED_RANGE, 1.0))
     tol = top.get("tolerance_m")
     forward = top.get("forward_only")
     method = _method(top.sub("method"))
@@ -622,7 +683,23 @@ def problem_from_document(doc, file) -> Problem:
     if export is not None and export["calibration"] is not None:
         _check_calibration_covers_stall(export["calibration"], tail, file)
     return Problem(file, name, description, fish, horizon, init, tail, rate, path, tol, forward,
-                   method, solver, export, tank=tank, raw=doc)
+                   method, solver, export, tank=tank, raw=doc, runup=runup, geometry=geometry,
+                   speed_range=speed_range, time_scale=time_scale)
+
+
+def _runup(top: _Section, init):
+    """``runup_s``: 'auto' or seconds; the default 'auto' for a start at rest, 0 otherwise."""
+    at_rest = (init == "rest") if isinstance(init, str) else bool(np.all(init[3:] == 0.0))
+    if not top.has("runup_s"):
+        return "auto" if at_rest else 0.0
+    v = top.number("runup_s", lo=0, hi=RUNUP_MAX_S, allow_free=("auto",))
+    if v == "auto" or v > 0:
+        if not at_rest:
+            what = "free (already swimming)" if isinstance(init, str) else "a moving state"
+            raise top.error("runup_s", f"a run-up starts the fish from rest; initial_state is "
+                            f"{what}: give initial_state rest or a pose {{X, Y, psi_deg}}, or "
+                            "runup_s: 0")
+    return v
 
 
 def _fish(sec: _Section | None, file) -> FishParams:
@@ -773,41 +850,40 @@ def _law(sec: _Section, file) -> LawSpec:
     return law
 
 
-def _path(sec: _Section, file, horizon) -> P.Path:
+def _path(sec: _Section, file, horizon):
+    """The desired path: (timed path or None, curve or None, speed range, time scale)."""
     kind = sec.choice("type", ("circle", "line", "lemniscate", "figure_eight", "waypoints", "csv"),
                       required=True)
+    timing = sec.get("timing")
+    if timing == "free":
+        geom, rng = _free_path(sec, file, kind, horizon)
+        return None, geom, rng, 1.0
+    for k in ("speed_range", "laps", "length_m"):
+        if sec.has(k):
+            raise sec.error(k, "is for path.timing: free (the tool chooses the timing); with "
+                            "a fixed timing the path gives its speed or time stamps")
+    k = sec.get("time_scale")
     if kind == "circle":
-        p = P.Circle(center=sec.get("center"), radius=sec.get("radius"), speed=sec.get("speed"),
+        p = P.Circle(center=sec.get("center"), radius=sec.get("radius"),
+                     speed=sec.get("speed") / k,
                      direction=1 if sec.get("direction") == "ccw" else -1,
                      start_angle=math.radians(sec.get("start_angle_deg")))
     elif kind == "line":
         p = P.Line(start=sec.get("start"), heading=math.radians(sec.get("heading_deg")),
-                   speed=sec.get("speed"))
+                   speed=sec.get("speed") / k)
     elif kind == "figure_eight":
         p = P.FigureEight(center=sec.get("center"), radius=sec.get("radius"),
-                          speed=sec.get("speed"))
+                          speed=sec.get("speed") / k)
     elif kind == "lemniscate":
         p = P.Lemniscate(center=sec.get("center"), size=sec.get("size"),
-                         period=sec.get("period_s"))
+                         period=sec.get("period_s") * k)
     elif kind == "waypoints":
-        pts = sec.raw("points")
-        if pts is None:
-            raise sec.error("points", "missing (required): a list of [t, x, y] in s and m")
-        if (not isinstance(pts, list) or
-                not all(isinstance(r, (list, tuple)) and len(r) == 3 for r in pts)):
-            raise sec.error("points", f"must be a list of [t, x, y] triples, got {_show(pts)}")
-        for i, r in enumerate(pts):
-            if not all(_is_finite_number(c) for c in r):
-                raise sec.error(f"points[{i}]", f"must be three finite numbers, got {_show(r)}")
-        arr = np.array(pts, float)
-        fit = sec.choice("fit", ("cubic", "linear"), "cubic")
-        need = 4 if fit == "cubic" else 2
-        if len(arr) < need:
-            raise sec.error("points", f"{len(arr)} point(s); a {fit} fit needs at least {need}")
+        arr, fit = _points(sec, 3, "[t, x, y]")
+        arr[:, 0] *= k
         bad = np.nonzero(np.diff(arr[:, 0]) <= 0)[0]
         if bad.size:
-            raise sec.error(f"points[{bad[0] + 1}]", f"t = {arr[bad[0] + 1, 0]:g} s does not "
-                            "increase; t must be strictly increasing")
+            raise sec.error(f"points[{bad[0] + 1}]", f"t = {arr[bad[0] + 1, 0] / k:g} s does "
+                            "not increase; t must be strictly increasing")
         p = P.SplinePath(arr[:, 0], arr[:, 1], arr[:, 2], fit=fit, kind="waypoints")
     else:
         rel = sec.string("file", required=True)
@@ -819,24 +895,101 @@ def _path(sec: _Section, file, horizon) -> P.Path:
         if any(present) and not all(present):
             raise ProblemError(file, f"path.file ({path})", "give all of X_dot,Y_dot,X_ddot,Y_ddot "
                                "or none")
-        derivs = [cols[d] for d in dnames] if all(present) else None
+        derivs = ([cols[d] / k ** (1 + i // 2) for i, d in enumerate(dnames)]
+                  if all(present) else None)
         fit = sec.choice("fit", ("smooth", "interpolate"), "smooth")
         if fit == "smooth" and derivs is None and len(cols["t"]) > MAX_SMOOTH_ROWS:
             raise ProblemError(file, "path.fit", f"{rel} has {len(cols['t']):,} rows, more than "
                                f"the {MAX_SMOOTH_ROWS:,} the smoothing fit takes; resample the "
                                "track, or use fit: interpolate for noise-free data")
         try:
-            p = P.SplinePath(cols["t"], cols["X"], cols["Y"], derivs=derivs, fit=fit, kind="csv",
-                             source=rel)
+            p = P.SplinePath(cols["t"] * k, cols["X"], cols["Y"], derivs=derivs, fit=fit,
+                             kind="csv", source=rel)
         except (ValueError, np.linalg.LinAlgError) as exc:    # scipy's fit refused the data
             raise ProblemError(file, "path.fit", f"the {fit} fit of {rel} "
                                f"({len(cols['t'])} rows) failed: {exc}; try fit: interpolate, "
                                "or fewer rows") from None
     sec.finish()
     if p.t_start > TIME_EPS_S or p.t_end < horizon - TIME_EPS_S:
-        raise ProblemError(file, "path", f"covers t = {p.t_start:g}...{p.t_end:g} s; it must "
-                           f"cover 0...horizon_s = {horizon:g} s")
-    return p
+        scaled = f" (path.time_scale {k:g})" if k != 1 else ""
+        raise ProblemError(file, "path", f"covers t = {p.t_start:g}...{p.t_end:g} s{scaled}; "
+                           f"it must cover 0...horizon_s = {horizon:g} s")
+    p.time_scale = k
+    return p, None, DEFAULT_SPEED_RANGE, k
+
+
+def _points(sec: _Section, width: int, what: str):
+    """``path.points`` as an array of rows of ``width`` numbers, and ``path.fit``."""
+    pts = sec.raw("points")
+    if pts is None:
+        raise sec.error("points", f"missing (required): a list of {what} in s and m"
+                        if width == 3 else f"missing (required): a list of {what} in m")
+    if (not isinstance(pts, list) or
+            not all(isinstance(r, (list, tuple)) and len(r) == width for r in pts)):
+        other = ("; [x, y] pairs are for path.timing: free" if width == 3 and
+                 isinstance(pts, list) and pts and all(isinstance(r, (list, tuple)) and
+                                                       len(r) == 2 for r in pts) else
+                 "; [t, x, y] triples are for path.timing: fixed" if width == 2 and
+                 isinstance(pts, list) and pts and all(isinstance(r, (list, tuple)) and
+                                                       len(r) == 3 for r in pts) else "")
+        raise sec.error("points", f"must be a list of {what}, got {_show(pts)}{other}")
+    for i, r in enumerate(pts):
+        if not all(_is_finite_number(c) for c in r):
+            raise sec.error(f"points[{i}]", f"must be {width} finite numbers, got {_show(r)}")
+    arr = np.array(pts, float)
+    fit = sec.choice("fit", ("cubic", "linear"), "cubic")
+    need = 4 if fit == "cubic" else 2
+    if len(arr) < need:
+        raise sec.error("points", f"{len(arr)} point(s); a {fit} fit needs at least {need}")
+    return arr, fit
+
+
+def _free_path(sec: _Section, file, kind, horizon):
+    """A path without its timing (``path.timing: free``): the curve and the speed range."""
+    if kind in ("figure_eight", "lemniscate"):
+        raise sec.error("timing", f"free is for circle, line, waypoints and csv paths, not "
+                        f"{kind}")
+    for k in ("speed", "time_scale", "period_s"):
+        if sec.has(k):
+            raise sec.error(k, "is for path.timing: fixed; with timing free the tool chooses "
+                            "the speed (bound it with path.speed_range: [min, max] m/s)")
+    rng = DEFAULT_SPEED_RANGE
+    if sec.has("speed_range"):
+        v = sec.raw("speed_range")
+        if (not isinstance(v, (list, tuple)) or len(v) != 2 or
+                not all(_is_finite_number(c) for c in v) or not 0 <= v[0] < v[1] <= 5):
+            raise sec.error("speed_range", f"must be [min, max] in m/s with 0 <= min < max "
+                            f"<= 5, got {_show(v)}")
+        rng = (float(v[0]), float(v[1]))
+    try:
+        if kind == "circle":
+            g = P.CircleGeometry(center=sec.get("center"), radius=sec.get("radius"),
+                                 direction=1 if sec.get("direction") == "ccw" else -1,
+                                 start_angle=math.radians(sec.get("start_angle_deg")),
+                                 laps=sec.get("laps"))
+        elif kind == "line":
+            g = P.LineGeometry(start=sec.get("start"),
+                               heading=math.radians(sec.get("heading_deg")),
+                               length_m=sec.get("length_m"))
+        elif kind == "waypoints":
+            arr, fit = _points(sec, 2, "[x, y]")
+            g = P.DrawnGeometry(arr[:, 0], arr[:, 1], fit=fit, kind="waypoints")
+        else:
+            rel = sec.string("file", required=True)
+            cols = read_table(file.parent / rel, key="path.file", problem_file=file,
+                              required=("X", "Y"), min_rows=2)
+            fit = sec.choice("fit", ("smooth", "interpolate"), "interpolate")
+            g = P.DrawnGeometry(cols["X"], cols["Y"], fit="cubic", kind="csv", source=rel,
+                                smooth=fit == "smooth")
+    except ValueError as exc:
+        key = "points" if kind == "waypoints" else "file"
+        raise sec.error(key, f"cannot make a curve of it: {exc}") from None
+    sec.finish()
+    if g.length > rng[1] * horizon:
+        raise sec.error("speed_range", f"the curve is {g.length:.3g} m long: at most "
+                        f"{rng[1]:g} m/s over horizon_s = {horizon:g} s does not reach its end "
+                        f"({rng[1] * horizon:.3g} m); raise horizon_s or the speed range")
+    return g, rng
 
 
 #: the keys of ``method:`` (each typed in SCHEMA)

@@ -82,10 +82,36 @@ class SolveResult(Result):
     initial_state: np.ndarray | None = None
     states: object = None                   # fishocp.ocp.CollocatedStates
     certificate: object = None              # fishocp.certificate.Certificate
+    runup_s: float = 0.0                    # the path starts here [s] (servo clock)
+    progress: object = None                 # free timing: s(t) [m] (a PiecewiseCubic)
+
+    @property
+    def plan_s(self) -> float:
+        """How long the plan (and the servo file) runs [s]: the run-up and the path."""
+        return self.runup_s + self.problem.horizon_s
+
+    def desired(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """The desired point (X, Y) [m] at times ``t`` [s] of the servo clock; NaN where
+        nothing is scored (the run-up; a free timing's fish past the curve's end)."""
+        t = np.atleast_1d(np.asarray(t, float))
+        early = t < self.runup_s - 1e-9
+        if self.progress is not None:
+            g = self.problem.geometry
+            sv = np.where(early, 0.0, self.progress.theta(np.maximum(t, self.runup_s)))
+            X, Y = g.point(sv)
+            early = early | (sv > g.length * (1 + 1e-9) + 1e-12)
+        else:
+            p = self.problem.path(np.maximum(t - self.runup_s, 0.0))
+            X, Y = p.X.copy(), p.Y.copy()
+        X, Y = np.array(X, float), np.array(Y, float)
+        X[early], Y[early] = np.nan, np.nan
+        return X, Y
 
     def sample(self, t) -> dict:
-        """The plan at times ``t`` [s]: X, Y (the closest path), X_desired, Y_desired, psi,
-        v_cx, v_cy, omega_z, theta, theta_dot, theta_ddot, residual_26 (SI, rad)."""
+        """The plan at times ``t`` [s] (from the first servo frame): X, Y (the closest path),
+        X_desired, Y_desired (NaN where unscored), psi, v_cx, v_cy, omega_z, theta, theta_dot,
+        theta_ddot, residual_26 (SI, rad); for a free timing s_m, the progress along the curve
+        [m], and speed_m_s."""
         if self.states is None:
             raise ValueError(f"an {self.status} solve without a plan has nothing to sample "
                              f"({self.message})")
@@ -95,9 +121,14 @@ class SolveResult(Result):
         m = self.problem.method
         s = sample_plan(self.states, self.tail, FishModel(self.problem.fish, eps_v=m["eps_v"],
                                                           eps_w=m["eps_w"]), t)
-        desired = self.problem.path(s["t"])
-        out = {"t": s["t"], "X": s["x"][:, 0], "Y": s["x"][:, 1], "X_desired": desired.X,
-               "Y_desired": desired.Y}
+        Xd, Yd = self.desired(s["t"])
+        out = {"t": s["t"], "X": s["x"][:, 0], "Y": s["x"][:, 1], "X_desired": Xd,
+               "Y_desired": Yd}
+        if self.progress is not None:
+            tt = np.maximum(s["t"], self.runup_s)
+            early = s["t"] < self.runup_s
+            out["s_m"] = np.where(early, 0.0, self.progress.theta(tt))
+            out["speed_m_s"] = np.where(early, 0.0, self.progress.theta_dot(tt))
         out.update({n: s["x"][:, i] for i, n in enumerate(("psi", "v_cx", "v_cy", "omega_z"),
                                                           start=2)})
         out.update({k: s[k] for k in ("theta", "theta_dot", "theta_ddot", "residual_26")})

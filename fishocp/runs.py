@@ -36,6 +36,8 @@ PATH_HEADER = ["t", "X", "Y", "X_dot", "Y_dot", "X_ddot", "Y_ddot"]
 INVERSE_HEADER = ["t", "X", "Y", "psi", "omega_z", "theta", "theta_ddot", "consistency"]
 SOLUTION_HEADER = ["t", "X", "Y", "X_desired", "Y_desired", "psi", "v_cx", "v_cy", "omega_z",
                    "theta", "theta_dot", "theta_ddot", "residual_26"]
+#: solution.csv's extra columns for a free timing: the progress along the curve and its speed
+TIMING_COLUMNS = ["s_m", "speed_m_s"]
 
 
 #: the unit of every column of the CSV files fishocp writes (the README's table of files is
@@ -44,7 +46,8 @@ COLUMN_UNITS = {"t": "s", "X": "m", "Y": "m", "X_desired": "m", "Y_desired": "m"
                 "v_cx": "m/s", "v_cy": "m/s", "omega_z": "rad/s", "theta": "rad",
                 "theta_dot": "rad/s", "theta_ddot": "rad/s^2", "residual_26": "rad/s^2",
                 "X_dot": "m/s", "Y_dot": "m/s", "X_ddot": "m/s^2", "Y_ddot": "m/s^2",
-                "consistency": "rad/s^2", "theta_deg": "deg", "pulse_us": "µs"}
+                "consistency": "rad/s^2", "theta_deg": "deg", "pulse_us": "µs", "s_m": "m",
+                "speed_m_s": "m/s"}
 #: the CSV files and what they hold
 CSV_FILES = {
     "trajectory.csv": (TRAJECTORY_HEADER, "`simulate`: the motion on the output grid"),
@@ -52,8 +55,11 @@ CSV_FILES = {
                  "(16), usable as a desired path (`path.type: csv`)"),
     "inverse.csv": (INVERSE_HEADER, "`inverse`: (23), (24), (27) along the desired path; "
                     "consistency = d²θ/dt² − θ̈"),
-    "solution.csv": (SOLUTION_HEADER, "`solve`: the plan on the output grid; residual_26 of the "
-                     "compatibility condition (26)"),
+    "solution.csv": (SOLUTION_HEADER + TIMING_COLUMNS, "`solve`: the plan on the output grid "
+                     "from the first servo frame (t = 0: the fish at rest before a run-up; "
+                     "X_desired, Y_desired empty where unscored); residual_26 of the "
+                     "compatibility condition (26); s_m, speed_m_s (timing free only): the "
+                     "progress along the curve and its speed"),
     "servo.csv": (SERVO_HEADER, "`solve`/`export`: the servo frames (pulse_us "
                   "with a calibration)"),
 }
@@ -218,9 +224,10 @@ def write_solution(result, out: Path, *, plots: bool = True, figures=("png",),
     with _result_dir(out, "solve") as tmp:
         meta = None
         if result.states is not None:
-            t = output_grid(problem.horizon_s, problem.rate_hz)
+            t = output_grid(result.plan_s, problem.rate_hz)
             s = result.sample(t)
-            write_csv(tmp / "solution.csv", SOLUTION_HEADER, [s[k] for k in SOLUTION_HEADER])
+            header = SOLUTION_HEADER + (TIMING_COLUMNS if result.progress is not None else [])
+            write_csv(tmp / "solution.csv", header, [s[k] for k in header])
         write_json(tmp / "summary.json", _with_tracks(
             result.summary, result, tracks if result.states is not None else ()))
         if result.states is not None:

@@ -11,7 +11,9 @@
 """
 from __future__ import annotations
 
+import dataclasses
 import math
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -22,8 +24,8 @@ from .inverse import closed_form_inverse
 from .model import FishModel
 from .ocp import (WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
                   variable_sizes)
-from .paths import SplinePath
-from .problem import Problem
+from .paths import Delayed, SplinePath, TimedGeometry
+from .problem import RUNUP_MAX_AUTO_S, RUNUP_STEP_S, Problem
 from .spec import FREE, ROUND_EPS, LawSpec
 from .simulate import Trajectory, output_grid
 from .errors import ProblemError
@@ -119,19 +121,26 @@ class SolveReport:
     summary: dict = field(default_factory=dict)
     certificate: Certificate | None = None
     study: Study | None = None
+    runup_search: dict | None = None
+    suggestion: dict | None = None
 
     @property
     def feasible(self) -> bool:
         return self.status == "feasible"
 
 
-def build_ocp(problem: Problem) -> OcpProblem:
-    """The problem file's "what to achieve" as an :class:`OcpProblem`."""
-    path = problem.require_path()
+def build_ocp(problem: Problem, runup: float | None = None,
+              path_horizon: float | None = None) -> OcpProblem:
+    """The problem file's "what to achieve" as an :class:`OcpProblem`, on the servo's clock
+    (t = 0 at the first frame): a run-up of ``runup`` seconds (default the problem's
+    ``runup_s``; 'auto' is resolved by :func:`solve_problem`) from rest at the pose, then the
+    path, scored, over ``horizon_s`` (or its first ``path_horizon`` seconds)."""
     law = problem.tail.law or LawSpec("free")
     if law.type == "table":
         raise ProblemError(problem.file, "tail.law.type", "a table law is for `fishocp simulate`; "
                            "to solve, use free or sinusoid")
+    if problem.geometry is None:
+        problem.require_path()
     f = problem.tail.frequency or (law.frequency if law.type == "sinusoid" and
                                    law.frequency != FREE else 1.0)
     m = problem.method
@@ -142,16 +151,45 @@ def build_ocp(problem: Problem) -> OcpProblem:
         free_knot_spacing(export_rate(problem))
     if problem.tank is not None and not free_init:
         X0, Y0 = problem.x0()[:2]
-        if problem.tank.outside([0.0], [X0], [Y0]):
+        if problem.tank.outside([0.0], [X0], [Y0], slack=TANK_EDGE_SLACK_M):
             a0, a1, b0, b1 = problem.tank.allowed
             raise ProblemError(problem.file, "initial_state", f"the fish starts at ({X0:g}, "
                                f"{Y0:g}) m, outside the tank's allowed region X in [{a0:g}, "
                                f"{a1:g}], Y in [{b0:g}, {b1:g}] m (tank, less tank.margin_m); "
                                "give a start inside it")
-    return OcpProblem(model, problem.horizon_s, path, problem.tolerance_m,
-                      problem.initial_state, (problem.tail.stall_min, problem.tail.stall_max),
-                      problem.tail.max_rate, problem.tail.max_accel, law, problem.forward_only,
-                      f, lead_in=lead, knot_spacing=spacing, tank=problem.tank)
+    if runup is None:
+        runup = problem.runup if problem.runup != "auto" else first_runup(problem)
+    runup = float(runup)
+    # a start at rest: the tail starts at rest too (unless runup_s: 0 asks for the law as it is)
+    rest_start = problem.starts_at_rest and not (problem.runup == 0.0 and runup == 0.0)
+    if problem.geometry is not None:
+        path = None
+    else:
+        path = Delayed(problem.path, runup) if runup > 0 else problem.path
+    H = problem.horizon_s if path_horizon is None else min(path_horizon, problem.horizon_s)
+    ocp = OcpProblem(model, runup + H, path, problem.tolerance_m,
+                     problem.initial_state, (problem.tail.stall_min, problem.tail.stall_max),
+                     problem.tail.max_rate, problem.tail.max_accel, law, problem.forward_only,
+                     f, lead_in=lead, knot_spacing=spacing, tank=problem.tank,
+                     score_from=runup, rest_start=rest_start, geometry=problem.geometry,
+                     speed_range=problem.speed_range)
+    if ocp.free_timing:
+        ocp = dataclasses.replace(ocp, path=TimedGeometry(problem.geometry, ocp.nominal_speed,
+                                                          runup))
+    return ocp
+
+
+#: a start this close outside the tank's allowed region counts as on its edge [m] (rounding of
+#: the margin's arithmetic: 0.1 + 0.02 is not 0.12)
+TANK_EDGE_SLACK_M = 1e-9
+
+
+def first_runup(problem: Problem) -> float:
+    """The shortest run-up ``runup_s: auto`` tries [s]: 0 for a free tail (its B-spline starts
+    at rest by itself), one step for a sinusoid law (which needs a run-up's tail to start from
+    rest)."""
+    law = problem.tail.law
+    return 0.0 if law is None or law.type == "free" else RUNUP_STEP_S
 
 
 def free_knot_spacing(rate_hz: float) -> float:
@@ -167,27 +205,33 @@ def grid_for(ocp: OcpProblem, method: dict, factor: int = 1) -> Grid:
 
 
 def solve_problem(problem: Problem, *, verbose=False, progress=True,
-                  with_crosscheck=True, should_stop=None) -> SolveReport:
+                  with_crosscheck=True, should_stop=None, with_suggestion=True) -> SolveReport:
     """The feasibility study (:mod:`fishocp.feasibility`) and its report; ``with_crosscheck``
     runs the closed-form method on the desired and the closest path too (`fishocp check`
-    skips it: 2.4 of its 4.9 s on circle.yaml, for files it does not write)."""
-    ocp = build_ocp(problem)
-    t = output_grid(problem.horizon_s, problem.rate_hz)
-    desired = ocp.path(t)
-    ok, why = fits_in_memory(ocp, grid_for(ocp, problem.method))
-    if not ok:
-        _not_solved(problem, f"not solved: {why}; shorten horizon_s or lower "
-                    "method.intervals_per_s", "Not_Run_Too_Large")
-    search = Search(ocp, t, desired, method=problem.method, options=problem.solver,
-                    grid_for=grid_for, fits=fits_in_memory,
-                    rate_hz=export_rate(problem), progress=progress, verbose=verbose,
-                    should_stop=should_stop)
-    try:
-        study = search.run()
-    except MemoryError:
-        _not_solved(problem, "out of memory building or solving the NLP; shorten horizon_s "
-                    "or lower method.intervals_per_s", "Out_Of_Memory")
-    if ocp.tank is not None:
+    skips it: 2.4 of its 4.9 s on circle.yaml, for files it does not write).  With
+    ``runup_s: auto`` the run-up is searched first (:func:`auto_runup`); an infeasible
+    time-stamped path gets a suggestion, the fastest speed at which it is certified
+    (:func:`suggest`), unless ``with_suggestion`` is False."""
+    budget = float(problem.method["time_budget_s"])
+    deadline = time.monotonic() + budget
+    say = _sayer(progress)
+    kw = dict(verbose=verbose, progress=progress, should_stop=should_stop)
+    if problem.runup == "auto":
+        study, ocp, runup_search = auto_runup(problem, deadline, say, **kw)
+    else:
+        ocp = build_ocp(problem)
+        study, runup_search = run_study(problem, ocp, deadline, **kw), None
+    suggestion = None
+    if (with_suggestion and study.status == "infeasible" and not problem.free_timing
+            and time.monotonic() < deadline):
+        say("infeasible: searching the fastest speed at which the path is swimmable")
+        suggestion = suggest(problem, ocp.score_from, deadline, say, **kw)
+        study.message += "; " + suggestion["message"]
+    study.elapsed_s = budget - max(0.0, deadline - time.monotonic())
+    c = study.chosen
+    t = output_grid(ocp.horizon, problem.rate_hz)
+    desired = c.desired
+    if ocp.tank is not None and desired is not None:
         leaves = ocp.tank.outside(t, desired.X, desired.Y)
         if leaves:
             w = max(leaves, key=lambda v: v["by_m"])
@@ -195,15 +239,284 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
                               f"({w['wall']}, by {w['by_m'] * 1e3:.3g} mm at t = "
                               f"{w['at_s']:.2f} s, first at t = {w['first_s']:.2f} s): the "
                               "closest path inside the walls is planned")
-    c = study.chosen
     resim = c.cert.resim if c.cert is not None and c.cert.resim.success else None
     rep = SolveReport(study.status, study.message, c.tr, c.sol, t, c.sample, desired,
                       c.deviation, resim, c.resimulation_error, study.grids,
                       certificate=c.cert, study=study)
+    rep.runup_search = runup_search
+    rep.suggestion = suggestion
     if c.sol.success and with_crosscheck:
         rep.crosscheck = crosscheck(rep, problem)
     rep.summary = _summary(rep, problem)
     return rep
+
+
+def _sayer(progress):
+    """A progress line printer for the stages of a solve (run-ups tried, suggestions), each
+    with the time elapsed since the solve began."""
+    t0 = time.monotonic()
+
+    def say(msg):
+        line = f"{msg} [{time.monotonic() - t0:.0f} s]"
+        if callable(progress):
+            progress(line)
+        elif progress:
+            import sys
+            print(f"fishocp: {line}", file=sys.stderr, flush=True)
+    return say
+
+
+def run_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None,
+              verbose=False, progress=True, should_stop=None, seed=None) -> Study:
+    """The feasibility study of one problem variant ``ocp`` (its run-up fixed), stopping at
+    ``deadline`` (time.monotonic() seconds); ``method`` overrides the problem's keys."""
+    m = {**problem.method, **(method or {})}
+    ok, why = fits_in_memory(ocp, grid_for(ocp, m))
+    if not ok:
+        _not_solved(problem, f"not solved: {why}; shorten horizon_s or lower "
+                    "method.intervals_per_s", "Not_Run_Too_Large")
+    t = output_grid(ocp.horizon, problem.rate_hz)
+    search = Search(ocp, t, method=m, options=problem.solver, grid_for=grid_for,
+                    fits=fits_in_memory, rate_hz=export_rate(problem), progress=progress,
+                    verbose=verbose, should_stop=should_stop, deadline=deadline, seed=seed)
+    try:
+        return search.run()
+    except MemoryError:
+        _not_solved(problem, "out of memory building or solving the NLP; shorten horizon_s "
+                    "or lower method.intervals_per_s", "Out_Of_Memory")
+
+
+#: the run-ups `auto` tries are searched with at most this many starts each (a probe that
+#: fails is only evidence that a longer run-up is needed), on the path's first
+#: RUNUP_PROBE_PATH_S seconds
+RUNUP_PROBE_STARTS = 1
+RUNUP_PROBE_PATH_S = 5.0
+#: the run-up's doubling stops when the longer one leaves the fish more than this fraction of
+#: the shorter one's deviation from the path (the run-up is not what fails)
+RUNUP_STALL = 0.8
+
+
+def runup_estimate(problem: Problem, ocp: OcpProblem) -> float:
+    """A run-up [s] too short to be worth trying: half the time the fish needs to cover the
+    distance from its pose to the path's start at its full-stroke top speed, in
+    :data:`RUNUP_STEP_S` steps."""
+    x0 = problem.x0()
+    if ocp.free_timing:
+        px, py = ocp.geometry.point([0.0])
+        start = (float(px[0]), float(py[0]))
+    else:
+        p0 = problem.path(np.array([0.0]))
+        start = (float(p0.X[0]), float(p0.Y[0]))
+    d = math.hypot(start[0] - x0[0], start[1] - x0[1])
+    v = max(ocp.top_speed, 1e-3)
+    return RUNUP_STEP_S * math.floor(0.5 * d / v / RUNUP_STEP_S)
+
+
+def auto_runup(problem: Problem, deadline: float, say, **kw):
+    """``runup_s: auto``: the shortest run-up, in :data:`RUNUP_STEP_S` steps up to
+    :data:`RUNUP_MAX_AUTO_S`, whose plan is certified.
+
+    Run-ups are tried on the first :data:`RUNUP_PROBE_PATH_S` seconds of the path (what a
+    run-up decides is whether the fish gets onto it), doubling from a lower estimate
+    (:func:`runup_estimate`) until one is certified, then by bisection; each is a study of its
+    own with at most :data:`RUNUP_PROBE_STARTS` starts, refined and minimaxed only near the
+    tolerance (``method["probe"]``).  The shortest certified run-up is then solved over the
+    whole path with the full search: that study is the verdict.  With none certified up to
+    the longest, the longest is solved so.  Returns the study, its problem variant and the
+    record of the run-ups tried."""
+    step = RUNUP_STEP_S
+    lo_T = first_runup(problem)
+    probe_h = None if problem.free_timing else RUNUP_PROBE_PATH_S
+    T = min(RUNUP_MAX_AUTO_S, max(lo_T, runup_estimate(problem, build_ocp(problem, lo_T))))
+    tried: dict[float, tuple] = {}
+    record = []
+
+    def key(T):
+        return round(T / step) * step
+
+    def probe(T):
+        T = key(T)
+        if T in tried:
+            return tried[T][0]
+        ocp = build_ocp(problem, T, probe_h)
+        starts = min(problem.method["starts"], RUNUP_PROBE_STARTS)
+        study = run_study(problem, ocp, deadline, method={"starts": starts, "probe": True},
+                          **{**kw, "progress": False})
+        ok = study.status == "feasible"
+        best = study.best_converged()
+        dev = best.executed_deviation if best is not None else math.inf
+        record.append({"runup_s": T, "status": study.status, "path_s": ocp.horizon - T,
+                       "max_deviation_resimulated_m": dev if math.isfinite(dev) else None})
+        say(f"run-up {T:g} s (on the path's first {ocp.horizon - T:g} s): "
+            f"{'certified' if ok else study.status}"
+            + (f" ({dev * 1e3:.3g} mm)" if math.isfinite(dev) else ""))
+        tried[T] = (ok, study, ocp)
+        return ok
+
+    def out_of_time():
+        return time.monotonic() >= deadline
+
+    good, bad = None, lo_T - step        # shortest certified; longest known not certified
+    devs = []
+    stalled = False
+    while True:
+        if probe(T):
+            good = T
+            break
+        bad = T
+        devs.append(record[-1]["max_deviation_resimulated_m"] or math.inf)
+        # a longer run-up that does not bring the fish closer: the path is what fails
+        stalled = (len(devs) >= 2 and math.isfinite(devs[-2]) and
+                   devs[-1] > RUNUP_STALL * devs[-2])
+        if T >= RUNUP_MAX_AUTO_S or out_of_time() or stalled:
+            break
+        T = min(RUNUP_MAX_AUTO_S, max(2 * T, T + step, 4 * step))
+    while good is not None and good - bad > step + 1e-9 and not out_of_time():
+        mid = step * math.floor((good + bad) / 2 / step + 1e-9)
+        mid = max(mid, bad + step)
+        if probe(mid):
+            good = mid
+        else:
+            bad = mid
+    chosen = good if good is not None else max(tried)
+    say(f"run-up {chosen:g} s: the whole path" +
+        ("" if good is not None else f" (no run-up up to {chosen:g} s certified on its start)"))
+    ocp = build_ocp(problem, chosen)
+    study = run_study(problem, ocp, deadline, **kw)
+    if good is None:
+        why = (f"a longer run-up did not bring the fish closer (the last two tried: "
+               f"{devs[-2] * 1e3:.3g} and {devs[-1] * 1e3:.3g} mm)" if stalled else
+               f"no run-up up to {chosen:g} s is certified")
+        study.message = (f"{why} on the path's first {probe_h or problem.horizon_s:g} s; with "
+                         f"a run-up of {chosen:g} s: " + study.message)
+    return study, ocp, {"tried": sorted(record, key=lambda r: r["runup_s"]),
+                        "chosen_runup_s": chosen, "certified_on_probe": good is not None,
+                        "stalled": stalled,
+                        "step_s": step, "searched_up_to_s": max(tried)}
+
+
+#: the suggestion's search: slower speeds are tried at these fractions of the path's speed
+#: until one is certified, then bisected until the fastest certified and the slowest not
+#: certified are within SUGGEST_RESOLUTION of each other
+SUGGEST_FRACTIONS = (0.8, 0.6, 0.4, 0.2)
+SUGGEST_RESOLUTION = 0.05
+#: the suggested values are rounded to this many significant digits (the value printed is the
+#: value certified)
+SUGGEST_DIGITS = 3
+
+
+def _round_sig(v: float, digits: int = SUGGEST_DIGITS, down: bool = True) -> float:
+    """``v`` to ``digits`` significant digits, rounded down (or up)."""
+    if v == 0:
+        return 0.0
+    f = 10.0 ** (math.floor(math.log10(abs(v))) - digits + 1)
+    q = math.floor(v / f + 1e-9) if down else math.ceil(v / f - 1e-9)
+    return round(q * f, 12)
+
+
+def suggestion_key(problem: Problem) -> str:
+    """The key a slower version of the path is asked with: ``path.speed`` where the path has
+    one (circle, line, figure_eight), else ``path.time_scale``."""
+    return "path.speed" if hasattr(problem.path, "speed") else "path.time_scale"
+
+
+def slower_problem(problem: Problem, fraction: float, runup) -> tuple[Problem, dict]:
+    """The problem with its path swum at ``fraction`` of its speed (rounded as
+    :data:`SUGGEST_DIGITS` says), and the keys that say so.  A path with time stamps
+    (waypoints, csv) is slowed by ``path.time_scale`` and its horizon_s stretched with it, so
+    that the whole path is swum; the run-up is ``runup`` (the one the problem's own search
+    found)."""
+    import copy
+
+    from .problem import problem_from_document
+
+    doc = copy.deepcopy(problem.raw)
+    path = doc.setdefault("path", {})
+    keys = {}
+    if suggestion_key(problem) == "path.speed":
+        v = _round_sig(problem.path.speed * fraction)
+        path["speed"] = v * problem.time_scale        # the document's speed, before its scale
+        keys["path.speed"] = v
+    else:
+        k = _round_sig(problem.time_scale / fraction, down=False)
+        path["time_scale"] = k
+        keys["path.time_scale"] = k
+        if path.get("type") in ("waypoints", "csv"):
+            h = _round_sig(problem.horizon_s * k / problem.time_scale, down=True)
+            doc["horizon_s"] = h
+            keys["horizon_s"] = h
+    doc["runup_s"] = runup
+    return problem_from_document(doc, problem.file), keys
+
+
+def suggest(problem: Problem, runup: float, deadline: float, say, **kw) -> dict:
+    """What to change when a time-stamped path is not swimmable: the fastest speed (to
+    :data:`SUGGEST_RESOLUTION`) at which it is certified, by bisection on certified checks,
+    each a study of its own (:func:`run_study`, the probe search of one start); within the
+    deadline.  Returns summary.json's ``suggestion``: the key and value, the certified
+    deviation, the fastest value found not certified, and every value tried."""
+    key = suggestion_key(problem)
+    tried = []
+    good = bad = None       # (fraction, keys, study)
+
+    def probe(fraction):
+        variant, keys = slower_problem(problem, fraction, runup)
+        shown = ", ".join(f"{k} {v:g}" for k, v in keys.items())
+        ocp = build_ocp(variant, runup)
+        study = run_study(variant, ocp, deadline, method={"starts": 1, "probe": True},
+                          **{**kw, "progress": False})
+        best = study.best_converged()
+        dev = best.executed_deviation if best is not None else math.inf
+        say(f"suggestion: {shown}: {'certified' if study.status == 'feasible' else study.status}"
+            + (f" ({dev * 1e3:.3g} mm)" if math.isfinite(dev) else ""))
+        tried.append({**keys, "status": study.status,
+                      "max_deviation_resimulated_m": dev if math.isfinite(dev) else None})
+        return study.status == "feasible", keys, study
+
+    hi = 1.0
+    for fraction in SUGGEST_FRACTIONS:
+        if time.monotonic() >= deadline:
+            break
+        ok, keys, study = probe(fraction)
+        if ok:
+            good = (fraction, keys, study)
+            break
+        bad, hi = (fraction, keys, study), fraction
+    if good is not None:
+        lo = good[0]
+        while hi / lo > 1 + SUGGEST_RESOLUTION and time.monotonic() < deadline:
+            mid = math.sqrt(lo * hi)
+            ok, keys, study = probe(mid)
+            if keys == good[1] or (bad is not None and keys == bad[1]):
+                break                           # the rounding leaves nothing in between
+            if ok:
+                good, lo = (mid, keys, study), mid
+            else:
+                bad, hi = (mid, keys, study), mid
+    out = {"key": key, "searched": tried, "resolution": SUGGEST_RESOLUTION}
+    if good is None:
+        slowest = tried[-1] if tried else None
+        out.update(value=None, message=(
+            "no slower speed is swimmable" + (f" down to {', '.join(f'{k} {v:g}' for k, v in slowest.items() if k not in ('status', 'max_deviation_resimulated_m'))}"
+                                             if slowest else "") + " (local search)"))
+        return out
+    cert = good[2].chosen.cert
+    out.update(value=good[1][key], keys=good[1],
+               certified_max_deviation_m=cert.max_deviation_m if cert else None)
+    swim = ", ".join(f"{k} {v:g}{' m/s' if k == 'path.speed' else ' s' if k == 'horizon_s' else ''}"
+                     for k, v in good[1].items())
+    msg = f"swimmable at {swim} (certified {out['certified_max_deviation_m'] * 1e3:.3g} mm)"
+    if bad is not None:
+        b = bad[1]
+        msg += "; not at " + ", ".join(
+            f"{k} {v:g}{' m/s' if k == 'path.speed' else ''}" for k, v in b.items()
+            if k != "horizon_s")
+        out["not_certified_at"] = b
+    else:
+        original = problem.path.speed if key == "path.speed" else problem.time_scale
+        msg += f"; not at {key} {original:g}"
+    out["message"] = msg
+    return out
 
 
 def export_rate(problem: Problem) -> float:
@@ -260,29 +573,39 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
 
 def crosscheck(rep: SolveReport, problem: Problem) -> dict:
     """The paper's closed-form method on the desired path and on the closest feasible path,
-    from the collocation's ψ(0), ω_z(0)."""
-    tr, s, t = rep.tr, rep.sample, rep.t
+    from the collocation's ψ, ω_z where the path starts (after a run-up), on the path's own
+    clock; a free timing has no desired timed path: only the closest path is compared."""
+    tr, s = rep.tr, rep.sample
     ocp = tr.ocp
+    T = ocp.score_from
+    on = rep.t >= T - 1e-9
+    t = rep.t[on] - T
+    theta_plan = s["theta"][on]
     model = FishModel(problem.fish)
-    x0 = tr.initial_state(rep.nlp.w)
+    x0 = tr.sample(rep.nlp.w, np.array([T]))["x"][0]
     sign = problem.method["sign"]
     f, ph = problem.tail.frequency, problem.tail.phase
     if not ocp.free_tail:
         p = tr.split(rep.nlp.w)[1]
-        f, ph = float(p[2]), float(p[3])
+        f = float(p[2])
+        ph = float(p[3]) + 2 * math.pi * f * T          # the phase on the path's clock
     if sign == "frequency" and not f:
         sign = "state"
     kw = dict(sign=sign, frequency=f, phase=ph, stall=ocp.stall,
               consistency_rel_tol=problem.method["consistency_rel_tol"])
-    out = {"sign_rule": sign, "initial_psi_rad": float(x0[2]), "initial_omega_z_rad_s": float(x0[5])}
-    paths = [("desired_path", ocp.path)]
+    out = {"sign_rule": sign, "initial_psi_rad": float(x0[2]),
+           "initial_omega_z_rad_s": float(x0[5]), "from_s": T}
+    paths = [] if ocp.free_timing else [("desired_path", problem.path)]
     r = rep.resim
-    if r is not None and r.success:
+    if r is not None and r.success and on.sum() >= 6:
         # the closest feasible path as the direct model swims it with the collocated tail (its
         # derivatives exact), so that both methods see a path that is exactly swimmable
-        pd = np.array(model.path_derivs.map(len(r.t))(r.x.T, r.theta, r.theta_ddot))
-        paths.append(("closest_feasible_path", SplinePath(r.t, r.x[:, 0], r.x[:, 1],
-                                                          derivs=list(pd), kind="resimulated")))
+        rt = r.t >= T - 1e-9
+        pd = np.array(model.path_derivs.map(int(rt.sum()))(r.x[rt].T, r.theta[rt],
+                                                           r.theta_ddot[rt]))
+        paths.append(("closest_feasible_path", SplinePath(r.t[rt] - T, r.x[rt, 0],
+                                                          r.x[rt, 1], derivs=list(pd),
+                                                          kind="resimulated")))
     for name, path in paths:
         inv = closed_form_inverse(model, path, t, x0[2], x0[5], **kw)
         if not inv.success:
@@ -290,7 +613,7 @@ def crosscheck(rep: SolveReport, problem: Problem) -> dict:
             continue
         d = inv.diagnostics
         m = inv.trusted & np.isfinite(inv.theta)
-        diff = np.abs(inv.theta - s["theta"])[m]
+        diff = np.abs(inv.theta - theta_plan)[m]
         out[name] = {
             "feasible_by_paper_method": d["feasible_by_paper_method"],
             "failed_conditions": d["failed_conditions"],
@@ -322,7 +645,7 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "feasible": rep.feasible,
         "message": rep.message,
         "max_deviation_m": float(rep.deviation.max()),
-        "rms_deviation_m": float(np.sqrt(np.mean(rep.deviation ** 2))),
+        "rms_deviation_m": scored_rms(rep.deviation, rep.desired),
         "time_of_max_deviation_s": float(rep.t[np.argmax(rep.deviation)]),
         "outside_tolerance": _outside(rep.t, rep.deviation, problem.tolerance_m),
         "tolerance_m": problem.tolerance_m,
@@ -339,7 +662,14 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
                    "options": {**problem.solver}},
         "method": {**problem.method, "intervals": tr.N, "lead_in_s": ocp.lead_in},
         "grids": rep.grids,
-        "path": ocp.path.describe(),
+        "runup_s": ocp.score_from,
+        "plan_s": ocp.horizon,
+        "starts_from_rest": bool(ocp.rest_start),
+        "runup_search": rep.runup_search,
+        "suggestion": rep.suggestion,
+        "timing": timing_summary(rep) if ocp.free_timing else None,
+        "path": {**ocp.path.describe(), "timing": "free" if ocp.free_timing else "fixed",
+                 **({"time_scale": problem.time_scale} if problem.time_scale != 1 else {})},
         "initial_state_mode": problem.initial_state if isinstance(problem.initial_state, str)
         else "given",
         "initial_state": tr.initial_state(sol.w).tolist(),
@@ -393,24 +723,109 @@ def _warnings(rep: SolveReport, problem: Problem) -> list[str]:
                    (f"(not refined: {skipped})" if skipped
                     else "(refine with method.intervals_per_s)"))
     x0 = tr.initial_state(sol.w)
-    p0 = ocp.path(np.array([0.0]))
-    gap = float(np.hypot(x0[0] - p0.X[0], x0[1] - p0.Y[0]))
     mode = problem.initial_state if isinstance(problem.initial_state, str) else "given"
-    if mode != "free" and gap > FAR_START_TOLERANCES * problem.tolerance_m:
-        def xy(a, b):
-            return f"({round(a, 3) + 0.0:.3f}, {round(b, 3) + 0.0:.3f}) m"
-        out.append(f"the fish starts {gap:.3g} m from the path's start (initial_state {mode}: "
-                   f"at {xy(x0[0], x0[1])}; the path starts at {xy(p0.X[0], p0.Y[0])})")
+    if mode != "free" and ocp.score_from == 0 and not ocp.free_timing:
+        p0 = ocp.path(np.array([0.0]))
+        gap = float(np.hypot(x0[0] - p0.X[0], x0[1] - p0.Y[0]))
+        if gap > FAR_START_TOLERANCES * problem.tolerance_m:
+            def xy(a, b):
+                return f"({round(a, 3) + 0.0:.3f}, {round(b, 3) + 0.0:.3f}) m"
+            out.append(f"the fish starts {gap:.3g} m from the path's start (initial_state "
+                       f"{mode}: at {xy(x0[0], x0[1])}; the path starts at "
+                       f"{xy(p0.X[0], p0.Y[0])}) with no run-up (runup_s: 0)")
     if mode == "free":
         out.append(f"the servo file assumes the fish already swimming at its first frame "
                    f"(initial_state free: v_cx {x0[3]:.3g} m/s, v_cy {x0[4]:.3g} m/s, omega_z "
                    f"{x0[5]:.3g} rad/s), not at rest")
+    elif problem.starts_at_rest and not ocp.rest_start:
+        th0 = float(np.degrees(tr.tail_law(sol.w).theta(0.0)))
+        if abs(th0) > 0.5:
+            out.append(f"the servo file starts the tail at {th0:.3g} deg with the fish at rest "
+                       "(runup_s: 0): a step the servo makes at once; runup_s: auto starts it "
+                       "from rest")
     speed = getattr(ocp.path, "speed", None)
-    if rep.status != "feasible" and speed is not None and speed > ocp.top_speed:
-        out.append(f"path.speed {speed:g} m/s is above the fish's top mean speed, "
-                   f"{ocp.top_speed:.3f} m/s with these limits (the fullest stroke at "
-                   f"{ocp.frequency_guess:g} Hz)")
+    if rep.status != "feasible" and speed is not None:
+        best = rep.study.best_converged() if rep.study else None
+        swum = best is not None and best.executed_deviation <= TOP_SPEED_SWUM * ocp.tolerance
+        top, f = stroke_top_speed(ocp)
+        sug = rep.suggestion or {}
+        faster = (sug.get("key") == "path.speed" and sug.get("value") is not None and
+                  top is not None and sug["value"] > top)   # the search swam faster: no claim
+        if top is not None and speed > top and not swum and not faster:
+            how = (f"the fullest stroke at {f:g} Hz" if not _frequency_free(ocp) else
+                   f"the fullest sinusoidal stroke the rate and acceleration limits allow, at "
+                   f"{f:g} Hz")
+            out.append(f"path.speed {speed:g} m/s is above the fish's top mean speed, "
+                       f"{top:.3f} m/s with these limits ({how})")
     return out
+
+
+#: a plan whose frames come within this many tolerances of the path swims it nearly: no
+#: top-speed warning contradicts it
+TOP_SPEED_SWUM = 2.0
+#: the tail frequencies [Hz] at which the top speed of a free tail (or a free frequency) is
+#: looked for: the fullest stroke that the rate and acceleration limits allow at each
+TOP_SPEED_FREQUENCIES_HZ = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)
+
+
+def _frequency_free(ocp: OcpProblem) -> bool:
+    return ocp.free_tail or ocp.law.frequency == FREE
+
+
+def stroke_top_speed(ocp: OcpProblem) -> tuple[float | None, float | None]:
+    """The fish's top mean progression speed [m/s] with these limits, and the stroke
+    frequency [Hz] it is reached at: the fullest stroke at the law's frequency; for a free
+    tail or a free frequency, the fastest of the fullest strokes the rate and acceleration
+    limits allow at each of :data:`TOP_SPEED_FREQUENCIES_HZ` — (None, None) without a rate
+    or acceleration limit (no stroke is fastest then)."""
+    if not _frequency_free(ocp):
+        return ocp.top_speed, ocp.frequency_guess
+    if ocp.max_rate is None and ocp.max_accel is None:
+        return None, None
+    best = (0.0, None)
+    for f in TOP_SPEED_FREQUENCIES_HZ:
+        v = dataclasses.replace(ocp, frequency_guess=f).top_speed
+        if v > best[0]:
+            best = (v, f)
+    return best
+
+
+def scored_rms(dev, desired) -> float:
+    """RMS [m] of the deviations ``dev`` over the samples where something is scored (the
+    desired point is defined: not the run-up, not a free timing's fish past the end)."""
+    m = np.isfinite(np.asarray(desired.X, float)) if desired is not None else \
+        np.ones(len(dev), bool)
+    return float(np.sqrt(np.mean(dev[m] ** 2))) if m.any() else 0.0
+
+
+def timing_summary(rep: SolveReport) -> dict:
+    """A free timing's outcome: how long the fish takes along the curve (from the run-up's
+    end until its progress reaches the curve's end) and its progression speeds."""
+    tr, w = rep.tr, rep.nlp.w
+    ocp = tr.ocp
+    L = ocp.geometry.length
+    t = rep.t
+    s = tr.progress(w, t)
+    v = tr.progress(w, t, 1)
+    done = np.flatnonzero((s >= L * (1 - 1e-6)) & (t >= ocp.score_from))
+    if done.size:
+        i = int(done[0])
+        # the crossing, between samples
+        if i > 0 and s[i] > s[i - 1]:
+            t_end = t[i - 1] + (L - s[i - 1]) / (s[i] - s[i - 1]) * (t[i] - t[i - 1])
+        else:
+            t_end = float(t[i])
+    else:
+        t_end = float(t[-1])
+    on = (t >= ocp.score_from) & (t <= t_end)
+    dur = float(t_end - ocp.score_from)
+    return {"duration_s": dur, "length_m": L,
+            "mean_speed_m_s": L / dur if dur > 0 else None,
+            "min_speed_m_s": float(v[on].min()) if on.any() else None,
+            "max_speed_m_s": float(v[on].max()) if on.any() else None,
+            "end_reached_s": float(t_end) if done.size else None,
+            "end_point_m": [float(v[0]) for v in ocp.geometry.point([L])],
+            "speed_range_m_s": list(ocp.speed_range)}
 
 
 def _outside(t, dev, tol) -> list[dict]:
@@ -439,10 +854,14 @@ def _law_summary(rep: SolveReport) -> dict:
            "phase_deg": math.degrees(p[3]),
            "free": [n for n in ("offset", "amplitude", "frequency", "phase")
                     if getattr(law, n) == FREE]}
+    if tr.ocp.runup_spline:    # the run-up's own tail, from rest, joined C² to the law
+        out["runup"] = {"t_end_s": tr.ocp.runup, "knots_s": tr.runup_knots.tolist(),
+                        "coefficients_deg": np.degrees(tr.runup_coefs(rep.nlp.w)).tolist(),
+                        "representation": "C2 cubic B-spline (clamped) from rest"}
     if tr.varying:       # a varying parameter: its spline, and its range over the horizon
         out["varying"] = list(tr.varying)
         out["knots_s"] = tr.knots.tolist()
-        env = tr.tail_law(rep.nlp.w).envelope(rep.t)
+        env = tr.tail_law(rep.nlp.w).envelope(rep.t[rep.t >= tr.ocp.score_from])
         at_knots = tr.tail_law(rep.nlp.w).envelope(tr.knots)
         for name, q in tr.spline_coefs(rep.nlp.w).items():
             r = 0 if name == "offset" else 3

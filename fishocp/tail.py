@@ -293,6 +293,69 @@ class ModulatedSinusoid(_Stroke):
                 "frequency_hz": self.frequency, "phase_deg": math.degrees(self.phase)}
 
 
+def fade_in(t, duration: float, nu: int = 0):
+    """A C² step from 0 (t <= 0) to 1 (t >= ``duration`` [s]): 10u³ − 15u⁴ + 6u⁵, u = t/T
+    (value, slope and curvature 0 at both ends): a law faded in from rest; ``nu`` = 1, 2 its
+    time derivatives [1/s, 1/s²]."""
+    T = max(duration, 1e-12)
+    u = np.clip(np.asarray(t, float) / T, 0.0, 1.0)
+    if nu == 1:
+        return 30 * u ** 2 * (1 - u) ** 2 / T
+    if nu == 2:
+        return 60 * u * (1 - u) * (1 - 2 * u) / T ** 2
+    return u ** 3 * (10 - 15 * u + 6 * u ** 2)
+
+
+class Joined(TailLaw):
+    """``first`` before ``t_switch`` [s] and ``then`` from it on: the run-up's tail (a B-spline
+    from rest) and the law of the path after it, joined C² (the NLP holds θ, θ̇, θ̈ equal at
+    the switch)."""
+
+    def __init__(self, first: TailLaw, then: TailLaw, t_switch: float):
+        self.first, self.then, self.t_switch = first, then, float(t_switch)
+        bp = [b for b in np.asarray(first.breakpoints, float) if b < self.t_switch]
+        bp += [self.t_switch] + [b for b in np.asarray(then.breakpoints, float)
+                                  if b > self.t_switch]
+        self.breakpoints = np.asarray(bp, float)
+        self.n_u = 1 + first.n_u + then.n_u
+
+    def _pick(self, t, name):
+        t = np.asarray(t, float)
+        a, b = getattr(self.first, name)(t), getattr(self.then, name)(t)
+        return np.where(t < self.t_switch, a, b)
+
+    def theta(self, t):
+        return self._pick(t, "theta")
+
+    def theta_dot(self, t):
+        return self._pick(t, "theta_dot")
+
+    def theta_ddot(self, t):
+        return self._pick(t, "theta_ddot")
+
+    def __getattr__(self, name):
+        # the law's own parameters (offset_deg, frequency_hz, envelope, ...) are the path's
+        if name in ("first", "then", "t_switch"):
+            raise AttributeError(name)
+        return getattr(self.then, name)
+
+    def symbolic(self, t, u):
+        n1 = self.first.n_u
+        a = self.first.symbolic(t, u[1:1 + n1])
+        b = self.then.symbolic(t, u[1 + n1:])
+        return (ca.if_else(u[0] > 0.5, a[0], b[0]), ca.if_else(u[0] > 0.5, a[1], b[1]))
+
+    def u_columns(self, grid):
+        grid = np.asarray(grid, float)
+        mid = np.concatenate([[grid[0]], 0.5 * (grid[1:] + grid[:-1])])
+        flag = (mid < self.t_switch).astype(float)[None, :]
+        return np.vstack([flag, self.first.u_columns(grid), self.then.u_columns(grid)])
+
+    def describe(self):
+        return {"type": "joined", "t_switch_s": self.t_switch, "runup": self.first.describe(),
+                "law": self.then.describe()}
+
+
 # ============================================================================ B-spline algebra
 def clamped_knots(breakpoints) -> np.ndarray:
     """The knot vector of a clamped cubic B-spline with these breakpoints (ends repeated four
@@ -322,6 +385,20 @@ def bspline_design(breakpoints, t, nu: int = 0):
         D = sparse.diags(p / span) @ diff @ D
         knots, p = knots[1:-1], p - 1
     return (BSpline.design_matrix(t, knots, p) @ D).tocsr()
+
+
+def bspline_derivative_matrix(breakpoints):
+    """Sparse matrix D mapping the coefficients c of the clamped cubic B-spline on
+    ``breakpoints`` to those of its derivative, a quadratic B-spline (``len(c) - 1`` of them):
+    the derivative lies within the range of D @ c at every instant (convex hull)."""
+    from scipy import sparse
+
+    tk = clamped_knots(breakpoints)
+    p = 3
+    span = tk[p + 1:-1] - tk[1:-p - 1]
+    n = len(span)
+    diff = sparse.diags([-np.ones(n), np.ones(n)], [0, 1], shape=(n, n + 1), format="csr")
+    return (sparse.diags(p / span) @ diff).tocsr()
 
 
 def bspline_fit(breakpoints, t, values) -> np.ndarray:

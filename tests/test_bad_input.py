@@ -183,6 +183,37 @@ CASES: dict[str, list[tuple[str, str, str]]] = {
         ("unknown", CIRCLE + "export: {calibration: {centre_us: 1500}}\n",
          "export.calibration.centre_us"),
     ],
+    "initial state, run-up": [
+        ("missing", "initial_state: {X: 0}\nrunup_s: 1\npath: {type: circle, radius: 0.3}\n",
+         "path.speed"),
+        ("unknown", "runup: 2\n", "runup"),
+        ("range", "runup_s: -1\n", "runup_s"),
+        ("type", "runup_s: soon\n", "runup_s"),
+        ("range", "runup_s: 601\n", "runup_s"),
+        ("range", "initial_state: free\nrunup_s: 2\n", "runup_s"),
+        ("range", "initial_state: {v_cx: 0.01}\nrunup_s: auto\n", "runup_s"),
+    ],
+    "free timing": [
+        ("type", "path: {type: circle, radius: 0.05, timing: later}\n", "path.timing"),
+        ("unknown", "path: {type: circle, radius: 0.05, timing: free, speed: 0.02}\n",
+         "path.speed"),
+        ("unknown", "path: {type: circle, radius: 0.3, speed: 0.02, laps: 2}\n", "path.laps"),
+        ("range", "path: {type: figure_eight, radius: 0.3, timing: free}\n", "path.timing"),
+        ("missing", "path: {type: line, timing: free}\n", "path.length_m"),
+        ("range", "path: {type: line, timing: free, length_m: 0.1, speed_range: [0.05, 0.01]}\n",
+         "path.speed_range"),
+        ("range", "path: {type: line, timing: free, length_m: 5}\n", "path.speed_range"),
+        ("type", "path: {type: waypoints, timing: free, points: [[0, 0, 0], [1, 0.1, 0], "
+                 "[2, 0.2, 0], [3, 0.3, 0]]}\n", "path.points"),
+        ("type", "path: {type: waypoints, points: [[0, 0], [0.1, 0], [0.2, 0], [0.3, 0]]}\n",
+         "path.points"),
+        ("range", "path: {type: waypoints, timing: free, points: [[0, 0], [0, 0], [0.2, 0], "
+                  "[0.3, 0]]}\n", "path.points"),
+        ("range", "path: {type: circle, radius: 0.3, speed: 0.02, time_scale: 0}\n",
+         "path.time_scale"),
+        ("unknown", "path: {type: circle, radius: 0.05, timing: free, time_scale: 2}\n",
+         "path.time_scale"),
+    ],
     "output": [
         ("type", "output: {rate_hz: high}\n", "output.rate_hz"),
         ("range", "output: {rate_hz: -5}\n", "output.rate_hz"),
@@ -342,6 +373,14 @@ VALID = {
     "tank.y": "tank: {x: [0, 5], y: [-0.5, 0.5]}\n",
     "tank.margin_m": "tank: {x: [0, 5], y: [0, 1], margin_m: 0}\n",
     "tank.points": "tank: {x: [0, 5], y: [0, 1], points: outline}\n",
+    "runup_s": "runup_s: 2.5\n",
+    "path.timing": "path: {type: circle, radius: 0.05, timing: free}\n",
+    "path.speed_range": "path: {type: line, length_m: 0.2, timing: free, "
+                        "speed_range: [0.01, 0.05]}\n",
+    "path.time_scale": "path: {type: waypoints, time_scale: 2, points: [[0, 0, 0], [2, 0.04, 0], "
+                       "[3, 0.06, 0.01], [4, 0.08, 0.02]]}\n",
+    "path.laps": "path: {type: circle, radius: 0.05, timing: free, laps: 0.5}\n",
+    "path.length_m": "path: {type: line, length_m: 0.2, timing: free}\n",
 }
 
 

@@ -194,7 +194,7 @@ def test_too_tight_circle_is_infeasible_with_a_closest_path_within_limits(tmp_pa
     """A 5 cm circle at 2 cm/s: no sinusoid within 1 cm in any of the starts (13 mm at best).
     (An 8 cm circle was the example here until the minimax stage found a certified 8.9 mm.)"""
     f = sinusoid_circle(tmp_path, 0.05)
-    rep = solve_problem(load_problem(f), progress=False)
+    rep = solve_problem(load_problem(f), progress=False, with_suggestion=False)
     assert rep.status == "infeasible", rep.message
     s = rep.sample
     assert np.abs(s["theta"]).max() <= math.radians(30) + 1e-6
@@ -337,10 +337,10 @@ def test_a_corner_is_infeasible_there_and_feasible_elsewhere(tmp_path, run_cli):
         method: {starts: 2}     # what is asserted is where it fails, not how hard it looked
     """)
     out = tmp_path / "o"
-    code, stdout, err = run_cli("solve", f, "--out", out, "--no-plots")
+    code, stdout, err = run_cli("solve", f, "--out", out, "--no-plots", "--no-suggest")
     assert code == 0, err
     s = json.loads((out / "summary.json").read_text())
-    assert s["status"] == "infeasible" and s["resimulation_ok"]
+    assert s["status"] == "infeasible" and s["resimulation_ok"] and s["suggestion"] is None
     spans = s["outside_tolerance"]
     assert spans and all(abs(sp["t_start_s"] - 20) < 3 and abs(sp["t_end_s"] - 20) < 3
                          for sp in spans), spans

@@ -15,24 +15,37 @@ def check(run_cli, tmp_path, text):
 
 def test_a_line_too_fast_says_the_speed_the_fish_can_reach(tmp_path, run_cli):
     """0.05 m/s: infeasible; the spans outside the tolerance, the stall bounds active, and
-    the top speed with these limits (the fullest stroke, 30 s from rest: 0.040 m/s)."""
+    what to change: the fastest speed certified (the fullest 1 Hz stroke, 30 s from rest,
+    progresses at 0.040 m/s: the suggestion lands there).  With --no-suggest the line says
+    the top speed instead."""
     code, out, err = check(run_cli, tmp_path, "horizon_s: 10\ninitial_state: free\npath: "
                            "{type: line, speed: 0.05}\n" + FREE_SINUSOID + "method: {starts: 1}\n")
     assert code == 1 and "\n" not in out
     assert "solution" not in out and "written" not in out     # check writes nothing
     assert "outside the tolerance during 0.00-" in out
     assert "active: tail.stall_deg (max), tail.stall_deg (min)" in out
+    v = float(out.split("swimmable at path.speed ")[1].split(" m/s")[0])
+    assert 0.036 <= v <= 0.045 and "; not at path.speed " in out
+    top = [w for w in err.splitlines() if "top mean speed" in w]    # none that contradicts it
+    assert all(float(w.split("top mean speed, ")[1].split(" m/s")[0]) >= v for w in top)
+    code, out, err = run_cli("check", write_problem(tmp_path, "horizon_s: 10\ninitial_state: "
+                             "free\npath: {type: line, speed: 0.05}\n" + FREE_SINUSOID +
+                             "method: {starts: 1}\n"), "--no-suggest")
+    assert code == 1 and "swimmable at" not in out
     assert "path.speed 0.05 m/s is above the fish's top mean speed, 0.040 m/s" in err
 
 
 def test_a_fish_at_rest_far_from_the_path_start_is_named(tmp_path, run_cli):
-    """The default initial_state (rest at the origin) and a circle starting 0.159 m away."""
-    code, out, err = check(run_cli, tmp_path, "horizon_s: 6\npath: {type: circle, radius: "
-                           "0.3413, speed: 0.0206, center: [0, 0.5]}\n" + FREE_SINUSOID +
+    """The default initial_state (rest at the origin) and a circle starting 0.159 m away,
+    with no run-up (runup_s: 0): the fish cannot be on the path at t = 0, and the line says
+    why."""
+    code, out, err = check(run_cli, tmp_path, "horizon_s: 6\nrunup_s: 0\npath: {type: circle, "
+                           "radius: 0.3413, speed: 0.0206, center: [0, 0.5]}\n" + FREE_SINUSOID +
                            "method: {starts: 1}\n")
     assert code == 1
     assert ("the fish starts 0.159 m from the path's start (initial_state rest: at "
-            "(0.000, 0.000) m; the path starts at (0.000, 0.159) m)") in err
+            "(0.000, 0.000) m; the path starts at (0.000, 0.159) m) with no run-up "
+            "(runup_s: 0)") in err
 
 
 def test_forward_only_is_named_when_it_shapes_the_answer(tmp_path, run_cli):
@@ -43,8 +56,8 @@ def test_forward_only_is_named_when_it_shapes_the_answer(tmp_path, run_cli):
                         "offset_deg: -9.5, amplitude_deg: 15.5, frequency_hz: 1.0}}\n", "sim.yaml")
     code, _, _ = run_cli("simulate", sim, "--out", tmp_path / "sim", "--no-plots")
     assert code == 0
-    code, out, err = check(run_cli, tmp_path, "horizon_s: 8\npath: {type: csv, file: "
-                           "sim/path.csv}\n" + FREE_SINUSOID + "method: {starts: 1}\n")
+    code, out, err = check(run_cli, tmp_path, "horizon_s: 8\nrunup_s: 0\npath: {type: csv, "
+                           "file: sim/path.csv}\n" + FREE_SINUSOID + "method: {starts: 1}\n")
     assert code in (0, 1) and "forward_only (v_cx >= 0)" in out.split("active: ")[1]
 
 

@@ -75,10 +75,10 @@ def assert_frames_inside_limits(folder):
     assert sp(fine).min() >= lo - 1e-6 and sp(fine).max() <= hi + 1e-6
 
 
-def solved(run_cli, tmp_path, text):
+def solved(run_cli, tmp_path, text, *options):
     f = write_problem(tmp_path, text)
     out = tmp_path / "out"
-    code, stdout, err = run_cli("solve", f, "--out", out, "--no-plots")
+    code, stdout, err = run_cli("solve", f, "--out", out, "--no-plots", *options)
     assert "Traceback" not in err
     return f, out, code, json.loads((out / "summary.json").read_text())
 
@@ -145,14 +145,15 @@ def test_a_line_too_fast_for_the_servo_is_decided_with_every_frame_inside_the_li
     servo spline between frames inside the limits."""
     f, out, code, s = solved(run_cli, tmp_path, """
         horizon_s: 6
+        runup_s: 0
         path: {type: line, speed: 0.15}
         tail: {max_rate_deg_s: 200, law: {type: free}}
-    """)
+    """, "--no-suggest")
     assert s["status"] == "infeasible" and code == 0, s["message"]
     assert s["max_deviation_m"] > 10 * s["tolerance_m"]
     assert "starts" in s["message"] and s["search"]["starts"] >= 1
     assert_frames_inside_limits(out)
-    assert run_cli("check", f)[0] == 1
+    assert run_cli("check", f, "--no-suggest")[0] == 1
     meta = json.loads((out / "servo_meta.json").read_text())
     assert meta["starts_from_rest"] and "already swimming" not in meta.get("warning", "")
 
@@ -239,11 +240,13 @@ def test_tail_limits_hold_at_every_instant_of_a_plan(tmp_path):
     from fishocp.solution import solve_problem
     f = write_problem(tmp_path, """
         horizon_s: 4
+        runup_s: 0
         path: {type: line, speed: 0.15}
         tail: {max_rate_deg_s: 200, law: {type: free}}
         method: {starts: 1}
     """)
-    rep = solve_problem(load_problem(f), progress=False, with_crosscheck=False)
+    rep = solve_problem(load_problem(f), progress=False, with_crosscheck=False,
+                        with_suggestion=False)
     assert rep.nlp.success
     law = rep.tr.tail_law(rep.nlp.w)
     ex = extremes(law, rep.tr.knots[0], rep.tr.knots[-1])
@@ -295,6 +298,7 @@ def _stub_search(candidates, tol=0.01):
     return types.SimpleNamespace(ocp=types.SimpleNamespace(tolerance=tol),
                                  candidates=candidates, grids=[], t=np.linspace(0, 1, 11), starts=3,
                                  budget=600.0, t_start=__import__("time").monotonic(), far=None,
+                                 deadline=__import__("time").monotonic() + 600.0,
                                  best_converged=lambda: min(
                                      (c for c in candidates if c.sol.success),
                                      key=lambda c: c.executed_deviation, default=None))
