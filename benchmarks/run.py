@@ -65,8 +65,10 @@ FIG3 = Sinusoid(math.radians(-9.5), math.radians(15.5), 1.0)   # the paper's Fig
 
 # ============================================================================ 1. the NLP
 def circle_ocp(problem_file: Path, horizon: float):
+    """The NLP of the problem's circle over ``horizon`` [s], the fish already swimming (the
+    NLP's scaling is the question, not the run-up: problems/circle.yaml starts from rest)."""
     problem = load_problem(problem_file)
-    problem = dataclasses.replace(problem, horizon_s=horizon)
+    problem = dataclasses.replace(problem, horizon_s=horizon, initial_state="free", runup=0.0)
     ocp = build_ocp(problem)
     return problem, ocp, grid_for(ocp, problem.method)
 

@@ -37,20 +37,28 @@ def load_problem(source) -> Problem:
 
 # ============================================================================ the methods
 def solve(problem, *, progress=None, verbose: bool = False,
-          crosscheck: bool = True, suggest: bool = True) -> SolveResult:
+          crosscheck: bool = True, suggest: bool = True, executor=None,
+          workers: int | None = None) -> SolveResult:
     """Decide the problem's feasibility and find the closest path and the tail profile
     (:mod:`fishocp.feasibility`); in memory: writes nothing, and prints nothing unless
     ``progress`` is True (lines on stderr) or a callable (given each line); ``verbose`` shows
     Ipopt's own log; ``crosscheck`` runs the paper's closed-form method on the desired and the
     closest path too (summary's ``crosscheck``; `fishocp check` skips it); ``suggest``: for an
     infeasible time-stamped path, search the fastest speed at which it is certified
-    (summary's ``suggestion``).  Never raises for a solver failure (status "undecided")."""
+    (summary's ``suggestion``); ``executor`` (a ``dask.distributed`` Client, or any executor
+    with ``submit``) runs the search's further starts in parallel on ``workers`` workers (default
+    the client's), with the same verdict and tail as in process.  Never raises for a solver
+    failure (status "undecided")."""
     from .solution import NotSolved, solve_problem
 
     problem = load_problem(problem)
     try:
+        if executor is not None and workers is None:
+            info = getattr(executor, "scheduler_info", None)
+            workers = len(info()["workers"]) if info else 1
         rep = solve_problem(problem, verbose=verbose, progress=progress,
-                            with_crosscheck=crosscheck, with_suggestion=suggest)
+                            with_crosscheck=crosscheck, with_suggestion=suggest,
+                            executor=executor, workers=max(1, workers or 1))
     except NotSolved as exc:
         return SolveResult(exc.summary["status"], exc.summary["message"], problem, exc.summary)
     tr, w = rep.tr, rep.nlp.w

@@ -52,6 +52,15 @@ def _add_study(p, default_out):
     p.add_argument("--no-plots", action="store_true", help="write no figure")
 
 
+def _add_workers(p):
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=None, metavar="N",
+                       help="run the search's further starts on N local worker processes (a "
+                            "dask LocalCluster; default: in this process)")
+    where.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                       help="run them on a running dask scheduler (e.g. tcp://10.0.0.5:8786)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="fishocp",
@@ -83,6 +92,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "warnings only)")
     p.add_argument("--no-suggest", action="store_true", help="an infeasible path: do not "
                    "search the fastest speed at which it is swimmable")
+    _add_workers(p)
     p = sub.add_parser("check", help="one-line feasibility verdict (exit 0/1/3)",
                        description="Same question as solve; prints one line and writes nothing. "
                                    "Exit 0 feasible, 1 infeasible, 3 undecided, 2 bad input.")
@@ -90,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
     p.add_argument("--no-suggest", action="store_true", help="an infeasible path: do not "
                    "search the fastest speed at which it is swimmable")
+    _add_workers(p)
     p = sub.add_parser("export", help="servo frames (CSV/JSON/C header) from a solve result",
                        description="Sample the tail profile of a `fishocp solve` result at the "
                                    "servo rate, check it against the limits, re-simulate it "
@@ -148,7 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--problem", type=Path, help="the commanded tail: this problem's tail.law "
                      "(and its fish as the starting values)")
     p.add_argument("--estimate", required=True, metavar="KEYS",
-                   help="fish parameters to estimate, comma-separated (e.g. C_D or C_D,K_D)")
+                   help="fish parameters to estimate, comma-separated (e.g. C_D or C_D,K_D), "
+                        "and clock_offset_s: the offset of the track's clock from the tail's")
     p.add_argument("--fish", type=Path, default=None, help="YAML with a fish: block: the "
                    "starting and fixed values (default the problem's fish, else Table I)")
     p.add_argument("--out", type=Path, default=None, help="result folder (default "
@@ -357,7 +369,7 @@ def _verdict_line(problem, s) -> str:
         parts.append(f"outside the tolerance during {shown}{more}")
     if s.get("active_constraints"):
         parts.append("active: " + ", ".join(s["active_constraints"]))
-    if s.get("starts_from_rest"):
+    if s.get("tail_starts_at_rest"):
         x0 = s["initial_state"]
         parts.append(f"from rest at ({x0[0]:.3f}, {x0[1]:.3f}) m, heading "
                      f"{math.degrees(x0[2]):.0f} deg: run-up {s['runup_s']:g} s")
@@ -371,8 +383,17 @@ def _verdict_line(problem, s) -> str:
         parts.append(f"tail {law_text(law)}")
     search = s.get("search") or {}
     n = search.get("solves", 0)
-    parts.append(f"{search['ipopt_iterations']} Ipopt iterations in {n} solve{'s' * (n != 1)}, "
-                 f"{search['elapsed_s']:.1f} s in all" if search else
+    tried = (s.get("runup_search") or {}).get("tried") or []
+    more = [r for r in (s.get("suggestion") or {}).get("searched", [])]
+    before = ""
+    if tried or more:
+        it = sum(r.get("ipopt_iterations", 0) for r in tried)
+        before = (f" (after {len(tried)} run-up{'s' * (len(tried) != 1)} tried on the path's "
+                  f"start, {it} iterations)" if tried else "")
+        if more:
+            before += f" (and {len(more)} slower speed{'s' * (len(more) != 1)} tried)"
+    parts.append(f"{search['ipopt_iterations']} Ipopt iterations in {n} solve{'s' * (n != 1)}"
+                 f"{before}, {search['elapsed_s']:.1f} s in all" if search else
                  f"Ipopt {s['solver']['status']} ({s['solver']['iterations']} iterations)")
     return "; ".join(parts)
 
@@ -396,8 +417,18 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
     codes = {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE, "undecided": EXIT_UNDECIDED}
     check = args.command == "check"
     progress = args.verbose if check else not args.quiet
-    result = api.solve(problem, progress=progress, verbose=args.verbose,
-                       crosscheck=not check, suggest=not args.no_suggest)
+    if args.workers is not None or args.scheduler is not None:
+        from . import studies
+
+        if args.workers is not None and not 1 <= args.workers <= studies.MAX_WORKERS:
+            raise ProblemError(None, "--workers", f"must be 1 ... {studies.MAX_WORKERS}, got "
+                               f"{args.workers}")
+        with studies.client(args.scheduler, args.workers) as c:
+            result = api.solve(problem, progress=progress, verbose=args.verbose,
+                               crosscheck=not check, suggest=not args.no_suggest, executor=c)
+    else:
+        result = api.solve(problem, progress=progress, verbose=args.verbose,
+                           crosscheck=not check, suggest=not args.no_suggest)
     if check:
         print(_verdict_line(problem, result.summary))
         _print_warnings(result.summary, files=False)

@@ -225,11 +225,12 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
             "export_resimulation_error_m": err, "tolerance_m": tol,
             "within_tolerance": certificate.within_tolerance}
     if meta["starts_from_rest"]:
+        tail = ("tail straight (theta 0)" if summary.get("tail_starts_at_rest") else
+                f"tail at the first frame's {float(np.degrees(certificate.theta_frames[0])):.3g} deg")
         meta["pose"] = {"X_m": x0[0], "Y_m": x0[1], "psi_deg": math.degrees(x0[2]),
                         "where": f"put the fish at rest at X = {x0[0]:.3f} m, Y = {x0[1]:.3f} m, "
-                                 f"heading {math.degrees(x0[2]):.1f} deg, tail straight "
-                                 f"(theta 0); start the frames; the path begins "
-                                 f"{summary.get('runup_s', 0.0):g} s later"}
+                                 f"heading {math.degrees(x0[2]) + 0.0:.1f} deg, {tail}; start the "
+                                 f"frames; the path begins {summary.get('runup_s', 0.0):g} s later"}
     if not meta["starts_from_rest"]:
         warnings.append("the frames assume the fish already swimming at the first frame "
                         "(initial_state in this file), not at rest")

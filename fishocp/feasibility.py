@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -41,8 +42,8 @@ import numpy as np
 
 from . import guess as G
 from .certificate import Certificate, certify
-from .ocp import (EXPAND_MAX_VARIABLES, Grid, NlpSolution, OcpProblem, Transcription,
-                  build_solver, solve_nlp)
+from .ocp import (EXPAND_MAX_VARIABLES, FREQ_BOUNDS_HZ, Grid, NlpSolution, OcpProblem,
+                  Transcription, build_solver, full_stroke_amplitude, solve_nlp)
 from .spec import FREE, TIME_EPS_S, LawSpec
 from .simulate import output_grid, simulate
 
@@ -77,6 +78,58 @@ FAR_STARTS = 3
 PROBE_NEAR = 3.0
 
 
+#: the further starts' stroke frequencies [Hz] (a free tail or a free frequency), tried
+#: nearest 2 Hz first (the fullest strokes near the stall bound at about 2 Hz are where the
+#: fish turns tightest and swims fastest within a 200 deg/s servo)
+STROKE_FREQUENCIES_HZ = (0.5, 0.75, 1.5, 2.0, 2.5, 3.0, 4.0)
+#: the turning strokes' frequencies [Hz] (the tail frequency among them for a fixed one)
+TURNING_FREQUENCIES_HZ = (1.0, 2.0, 1.5, 2.5)
+#: a frequency is tried only where the limits leave a stroke of at least this fraction of half
+#: the stall range
+MIN_STROKE_FRACTION = 0.25
+#: a plan "strokes" when its tail sweeps at least this fraction of the stall range, or reaches
+#: this fraction of the servo's rate limit: the early stop far outside the tolerance needs it
+#: (a tail that barely moves is no evidence that no stroke swims the path)
+STROKE_EVIDENCE_FRACTION = 0.4
+#: far outside the tolerance, the search goes on while the last starts bring the best plan
+#: at least this fraction closer
+FAR_IMPROVEMENT = 0.1
+
+
+@dataclass(frozen=True)
+class Start:
+    """One further start of the search: its family and name, the sinusoid parameters of its
+    guess ``p`` = (θ0, A, f, φ) [rad, Hz] (None: the coarse grid's, or the inverse's tail),
+    ``direct``: a free tail solved from this stroke without the sinusoid first stage;
+    ``inverse``: from the closed-form inverse's tail."""
+
+    family: str
+    name: str
+    p: tuple | None
+    direct: bool = False
+    inverse: bool = False
+
+    def stroke(self) -> dict | None:
+        """The stroke of the guess, in the units of a problem file."""
+        if self.p is None:
+            return None
+        return {"offset_deg": math.degrees(self.p[0]), "amplitude_deg": math.degrees(self.p[1]),
+                "frequency_hz": self.p[2], "phase_deg": math.degrees(self.p[3])}
+
+
+def strokes(c: "Candidate") -> bool:
+    """Whether the plan of ``c`` strokes (:data:`STROKE_EVIDENCE_FRACTION`)."""
+    ocp = c.tr.ocp
+    th = c.sample["theta"][np.isfinite(c.desired.X)] if c.desired is not None else \
+        c.sample["theta"]
+    if th.size == 0:
+        return False
+    span = float(np.ptp(th)) / (ocp.stall[1] - ocp.stall[0])
+    rate = (float(np.max(np.abs(c.sample["theta_dot"]))) / ocp.max_rate
+            if ocp.max_rate else 0.0)
+    return span >= STROKE_EVIDENCE_FRACTION or rate >= STROKE_EVIDENCE_FRACTION
+
+
 @dataclass
 class Candidate:
     """One solve of the study and what its tail does when executed."""
@@ -90,6 +143,7 @@ class Candidate:
     cert: Certificate | None            # None: the iterate is not finite
     resimulation_error: float           # plan vs its re-simulation [m]
     desired: object = None              # the desired point at the output times (NaN: unscored)
+    start_index: int = 1                # the start it belongs to (1: the first)
 
     @property
     def max_deviation(self) -> float:
@@ -112,7 +166,7 @@ class Candidate:
                 "max_deviation_resimulated_m": None if self.cert is None
                 else self.cert.max_deviation_m,
                 "resimulation_error_m": self.resimulation_error,
-                "certified": self.certified}
+                "certified": self.certified, "start_index": self.start_index}
 
 
 @dataclass
@@ -129,6 +183,8 @@ class Study:
     elapsed_s: float = 0.0
     budget_exhausted: bool = False
     best_max_deviation_m: float | None = None   # infeasible: the smallest largest deviation
+    start_log: list = field(default_factory=list)   # the further starts (Search.start_log)
+    workers: int = 1
 
     def best_converged(self) -> Candidate | None:
         """The converged candidate whose executed frames come closest to the path."""
@@ -148,6 +204,9 @@ class Study:
                 "ipopt_iterations": sum(c.sol.iterations for c in self.candidates),
                 "ipopt_time_s": sum(c.sol.time_s for c in self.candidates),
                 "local_search": True,
+                "workers": self.workers,
+                "further_starts": self.start_log,
+                "families": families(self.start_log),
                 "candidates": [c.record() for c in self.candidates]}
 
 
@@ -156,7 +215,8 @@ class Search:
 
     def __init__(self, ocp: OcpProblem, t, desired=None, *, method: dict, options: dict,
                  grid_for, fits, rate_hz: float, progress=True, verbose=False,
-                 should_stop=None, deadline: float | None = None, seed=None):
+                 should_stop=None, deadline: float | None = None, seed=None, executor=None,
+                 workers: int = 1):
         """``t`` [s] is the output grid the deviations are reported on (the desired path there
         is each transcription's, :meth:`~fishocp.ocp.Transcription.desired`: NaN where
         nothing is scored; ``desired`` is accepted for compatibility and ignored); ``method``
@@ -164,7 +224,9 @@ class Search:
         the certificate executes; ``deadline`` (time.monotonic() seconds) ends the search
         before ``method.time_budget_s`` does, when a caller shares that budget; ``seed`` a
         function of a transcription giving the first start's guess in place of the tool's (a
-        neighbouring variant's solution, e.g. another run-up's)."""
+        neighbouring variant's solution, e.g. another run-up's): a pair (what it is, the
+        function); ``executor`` (with ``submit``, as a dask Client or a concurrent.futures
+        executor) runs the further starts on ``workers`` workers."""
         self.ocp, self.t = ocp, t
         # the certificate samples the path at least at CERTIFY_RATE_HZ: between 100 Hz samples
         # the largest deviation can grow by ~3 µm (the wiggle's curvature), well below any
@@ -192,6 +254,9 @@ class Search:
         self.repeated = False      # further starts: solvers expanded (see solver())
         self.probe = bool(method.get("probe", False))
         self.seed = seed
+        self.executor, self.workers = executor, workers
+        self.start_log: list[dict] = []     # each further start: family, stroke, best
+        self.start_index = 1
 
     # ------------------------------------------------------------------ plumbing
     def say(self, msg):
@@ -278,7 +343,7 @@ class Search:
         if np.all(np.isfinite(sol.w)):
             ocp = tr.ocp
             end = None
-            if ocp.free_timing:
+            if ocp.free_timing and ocp.reach_end:
                 ex, ey = ocp.geometry.point([ocp.geometry.length])
                 end = (float(ex[0]), float(ey[0]))
             cert = certify(self.ocp.model.params, tr.tail_law(sol.w), tr.initial_state(sol.w),
@@ -291,32 +356,39 @@ class Search:
                 err = float(np.max(np.hypot(cert.resim.x[:, 0] - plan["x"][:, 0],
                                             cert.resim.x[:, 1] - plan["x"][:, 1])))
         c = Candidate(label, "minimax" if tr.ocp.minimax else "mean-square", tr, sol, sample,
-                      dev, cert, err, desired)
+                      dev, cert, err, desired, self.start_index)
         self.candidates.append(c)
-        verdict = ("certified" if c.certified else
-                   f"not certified ({'converged' if sol.success else sol.status})")
-        self.say(f"  {label}, {c.objective}: {sol.iterations} iterations, max deviation "
-                 f"{c.max_deviation * 1e3:.3g} mm (re-simulated "
-                 f"{(cert.max_deviation_m if cert else math.inf) * 1e3:.3g} mm), {verdict}")
+        self.say_candidate(c)
         return c
+
+    def say_candidate(self, c: Candidate, where: str = ""):
+        """The progress line of one solve: iterations, deviations, certified or not."""
+        verdict = ("certified" if c.certified else
+                   f"not certified ({'converged' if c.sol.success else c.sol.status})")
+        self.say(f"  {c.label}, {c.objective}{where}: {c.sol.iterations} iterations, max "
+                 f"deviation {c.max_deviation * 1e3:.3g} mm (re-simulated "
+                 f"{c.executed_deviation * 1e3:.3g} mm), {verdict}")
 
     # ------------------------------------------------------------------ one start
     def solve_start(self, grid: Grid, p=None, label="start 1 (the tool's guess)",
-                    warm: Candidate | None = None, seed=None) -> Candidate:
+                    warm: Candidate | None = None, seed=None, direct: bool = False) -> Candidate:
         """Mean-square solve on ``grid`` from a guess with sinusoid parameters ``p`` (None:
         the default), warm from ``warm``, or from ``seed(tr)``; a free tail goes through the
-        sinusoid first (not from a seed)."""
+        sinusoid first (at the frequency of ``p``), unless ``direct`` (or from a seed)."""
         ocp = self.ocp
         if seed is not None:
             tr, sol = self.nlp(ocp, grid, seed, warm=True)
+            return self.evaluate(label, tr, sol)
+        if direct and ocp.free_tail:
+            tr, sol = self.nlp(ocp, grid, lambda tr: G.path_following_guess(tr, p), warm=False)
             return self.evaluate(label, tr, sol)
         if warm is not None:
             tr, sol = self.nlp(ocp, grid, lambda tr: G.from_solution(tr, warm.tr, warm.sol.w),
                                warm=True)
             return self.evaluate(label, tr, sol)
         if ocp.free_tail:
-            pre = dataclasses.replace(ocp, law=LawSpec("sinusoid", FREE, FREE,
-                                                       ocp.frequency_guess, FREE))
+            f = ocp.frequency_guess if p is None else float(p[2])
+            pre = dataclasses.replace(ocp, law=LawSpec("sinusoid", FREE, FREE, f, FREE))
             tr_s, sol_s = self.nlp(pre, grid, lambda tr: G.path_following_guess(tr, p), warm=False)
             if sol_s.success:
                 w0 = lambda tr: G.from_solution(tr, tr_s, sol_s.w)      # noqa: E731
@@ -338,39 +410,110 @@ class Search:
         tr, sol = self.nlp(mm, c.tr.grid, lambda tr: G.from_solution(tr, c.tr, c.sol.w), warm=True)
         return self.evaluate(c.label, tr, sol)
 
-    def start_guesses(self, tr: Transcription) -> list[tuple[str, np.ndarray]]:
-        """Other sinusoid parameters for the guess: phases, offsets and amplitudes the law
-        leaves free (for a free tail, those of its sinusoid first stage), in a fixed order."""
+    def start_plan(self, tr: Transcription, n: int) -> list[Start]:
+        """The further starts, in the order they are made (at most ``n``): the families
+        interleaved so that a few starts already span the tail's range (:class:`Start`).
+
+        * ``coarse grid``: the tool's guess on half the intervals, carried over;
+        * ``frequency``: the fullest stroke the stall, rate and acceleration limits allow at
+          other frequencies (a free tail, or a free frequency), the free tail solved from it
+          directly;
+        * ``full stroke``: the fullest stroke at the tail frequency (a free tail or a free
+          amplitude);
+        * ``inverse``: the closed-form inverse's tail (23)-(29) on the desired path, clipped to
+          the stall bounds, where it mostly stays inside them;
+        * ``phase``, ``offset``, ``amplitude``: other values of the parameters the law leaves
+          free (a free tail: those of its sinusoid first stage)."""
         ocp = self.ocp
         law = LawSpec("sinusoid", FREE, FREE, ocp.frequency_guess, FREE) if ocp.free_tail \
             else ocp.law
         base = G.default_sinusoid(tr)
         lo, hi = ocp.stall
         half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
-        free = {n for n in ("offset", "amplitude", "phase")
-                if getattr(law, n) in (FREE, "varying")}
-        variants = []
-        if "phase" in free:
-            variants += [("phase 180 deg", {"phase": math.pi})]
-        if "offset" in free:
-            variants += [("offset -half-stall/2", {"offset": mid - 0.5 * half}),
-                         ("offset +half-stall/2", {"offset": mid + 0.5 * half})]
-        if "phase" in free:
-            variants += [("phase 90 deg", {"phase": 0.5 * math.pi}),
-                         ("phase 270 deg", {"phase": 1.5 * math.pi})]
-        if "amplitude" in free:
-            variants += [("amplitude 3/4 half-stall", {"amplitude": 0.75 * half})]
-        if "offset" in free and "phase" in free:
-            variants += [("offset -half-stall/2, phase 180 deg",
-                          {"offset": mid - 0.5 * half, "phase": math.pi}),
-                         ("offset +half-stall/2, phase 180 deg",
-                          {"offset": mid + 0.5 * half, "phase": math.pi})]
-        out = []
-        for name, change in variants:
+        free = {n_: getattr(law, n_) in (FREE, "varying")
+                for n_ in ("offset", "amplitude", "frequency", "phase")}
+        strokes = ocp.free_tail or free["frequency"]
+
+        def sin(**change):
             p = base.copy()
             for k, v in change.items():
                 p[("offset", "amplitude", "frequency", "phase").index(k)] = v
-            out.append((name, p))
+            return tuple(float(v) for v in p)
+
+        def fullest(f):
+            return full_stroke_amplitude(half, f, ocp.max_rate, ocp.max_accel)
+
+        fam: dict[str, list[Start]] = {k: [] for k in ("coarse", "turning", "frequency", "full",
+                                                        "inverse", "phase", "offset",
+                                                        "amplitude")}
+        solved = {g["intervals"] for g in self.grids}
+        grid = tr.grid
+        if grid.intervals >= 4 and max(2, grid.intervals // 2) not in solved:
+            fam["coarse"].append(Start("coarse grid", "coarse grid", None))
+        f0 = ocp.frequency_guess
+        if strokes:
+            for f in sorted(STROKE_FREQUENCIES_HZ, key=lambda f: abs(math.log(f / 2.0))):
+                if abs(f - f0) < 1e-9 or not FREQ_BOUNDS_HZ[0] <= f <= FREQ_BOUNDS_HZ[1]:
+                    continue
+                A = fullest(f)
+                if A < MIN_STROKE_FRACTION * half:     # the limits leave no stroke there
+                    continue
+                fam["frequency"] += [Start("frequency", f"{f:g} Hz, fullest stroke "
+                                           f"{math.degrees(A):.3g} deg",
+                                           sin(offset=mid, amplitude=A, frequency=f),
+                                           direct=ocp.free_tail),
+                                     Start("frequency", f"{f:g} Hz, fullest stroke "
+                                           f"{math.degrees(A):.3g} deg, phase 180 deg",
+                                           sin(offset=mid, amplitude=A, frequency=f,
+                                               phase=math.pi), direct=ocp.free_tail)]
+        if (ocp.free_tail or free["offset"]) and abs(G.path_curvature(ocp)) > 1e-9:
+            # strokes biased to turn on the path's curvature, at frequencies and amplitudes up
+            # to the fullest the limits allow (pressed against a stall bound where they must)
+            fs = [f for f in TURNING_FREQUENCIES_HZ if FREQ_BOUNDS_HZ[0] <= f <= FREQ_BOUNDS_HZ[1]
+                  and (strokes or abs(f - f0) < 1e-9)]
+            for f in fs:
+                for frac in (0.75, 1.0) if (ocp.free_tail or free["amplitude"]) else (None,):
+                    A = base[1] if frac is None else frac * fullest(f)
+                    if A < MIN_STROKE_FRACTION * half or A > (1 - 1e-6) * half:
+                        continue        # no stroke, or no room left to steer with
+                    off = G.turning_offset(ocp, A, f)
+                    fam["turning"].append(Start(
+                        "turning", f"turning stroke {f:g} Hz, {math.degrees(A):.3g} deg about "
+                        f"{math.degrees(off):.3g} deg", sin(offset=off, amplitude=A, frequency=f),
+                        direct=ocp.free_tail))
+        if ocp.free_tail or free["amplitude"]:
+            A = fullest(f0)
+            fam["full"] += [Start("full stroke", f"fullest stroke {math.degrees(A):.3g} deg at "
+                                  f"{f0:g} Hz", sin(offset=mid, amplitude=A), direct=ocp.free_tail)]
+            if free["phase"]:
+                fam["full"].append(Start("full stroke", f"fullest stroke {math.degrees(A):.3g} "
+                                         f"deg at {f0:g} Hz, phase 180 deg",
+                                         sin(offset=mid, amplitude=A, phase=math.pi),
+                                         direct=ocp.free_tail))
+        fam["inverse"] += [Start("inverse", "the closed-form inverse's tail", None, inverse=True)]
+        if free["phase"]:
+            fam["phase"] += [Start("phase", f"phase {d} deg", sin(phase=math.radians(d)))
+                             for d in (180, 90, 270)]
+        if free["offset"]:
+            for ph in ((None, math.pi) if free["phase"] else (None,)):
+                for sgn in (-1, 1):
+                    off = mid + 0.5 * sgn * half
+                    name = (f"offset {math.degrees(off):+.3g} deg (half of half the stall range "
+                            f"{'below' if sgn < 0 else 'above'} its middle)" +
+                            (", phase 180 deg" if ph else ""))
+                    fam["offset"].append(Start("offset", name, sin(offset=off) if ph is None
+                                               else sin(offset=off, phase=ph)))
+        if free["amplitude"]:
+            fam["amplitude"] += [Start("amplitude", "amplitude 3/4 of half the stall range",
+                                       sin(amplitude=0.75 * half))]
+        # interleave: one of each family in turn, the first families first
+        order = ["coarse", "turning", "frequency", "full", "phase", "inverse", "offset",
+                 "amplitude"]
+        out = []
+        while len(out) < n and any(fam[k] for k in order):
+            for k in order:
+                if fam[k] and len(out) < n:
+                    out.append(fam[k].pop(0))
         return out
 
     # ------------------------------------------------------------------ the study
@@ -383,8 +526,8 @@ class Search:
             self.say(f"{grid.intervals} intervals x degree {grid.degree}, "
                      f"{_kind(self.ocp)} tail")
             seed = self.seed if warm is None else None
-            c = self.solve_start(grid, warm=warm, seed=seed,
-                                 label=("start 1 (a neighbouring variant's plan)" if seed else
+            c = self.solve_start(grid, warm=warm, seed=seed[1] if seed else None,
+                                 label=(f"start 1 ({seed[0]})" if seed else
                                         "start 1 (the tool's guess)") +
                                  (f", refined to {grid.intervals} intervals" if warm else ""))
             self.grids.append({"intervals": grid.intervals, "degree": grid.degree,
@@ -473,36 +616,127 @@ class Search:
                                      sim.x[:, 1] - c.sample["x"][:, 1])))
 
     def more_starts(self, grid: Grid):
+        """Up to ``method.starts`` − 1 further starts (:meth:`start_plan`), each solved with
+        both objectives, in order, until one is certified.  With an ``executor`` they run in
+        batches of its workers; their results are taken in the starts' order and the same
+        rules applied as in process, so the verdict and the tail do not depend on which worker
+        finishes first.  Far outside the tolerance, the search stops early only on evidence:
+        after :data:`FAR_STARTS` starts, when the best plan strokes (it is not a tail that
+        barely moves) and the last starts did not bring it :data:`FAR_IMPROVEMENT` closer."""
         n = int(self.method["starts"])
-        best = self.best_converged()
-        if best is not None and best.executed_deviation > FAR_FACTOR * self.ocp.tolerance:
-            n = min(n, FAR_STARTS)
-            self.far = best.executed_deviation / self.ocp.tolerance
         if self.any_certified() or n <= 1:
             return
         tr = self.transcription(self.ocp, grid)
         self.repeated = True
-        plans = []
-        solved = {g["intervals"] for g in self.grids}
-        if grid.intervals >= 4 and max(2, grid.intervals // 2) not in solved:
-            plans.append(("coarse grid", None))
-        plans += self.start_guesses(tr)
-        for name, p in plans:
-            if self.starts >= n or self.any_certified() or self.out_of_time():
+        plan = self.start_plan(tr, n - self.starts)
+        if self.executor is None:
+            for k, start in enumerate(plan):
+                if self._stop():
+                    return
+                self._take(start, self.run_start(start, grid, self.starts + 1))
+            return
+        width = max(1, int(self.workers))
+        for b in range(0, len(plan), width):
+            if self._stop():
                 return
-            self.starts += 1
-            label = f"start {self.starts} ({name})"
-            self.say(f"{label}, {grid.intervals} intervals")
-            if p is None:
-                coarse = dataclasses.replace(grid, intervals=max(2, grid.intervals // 2))
-                c0 = self.solve_start(coarse, label=label + f", {coarse.intervals} intervals")
-                if not np.all(np.isfinite(c0.sol.w)) or c0.certified or self.out_of_time():
-                    continue
+            batch = plan[b:b + width]
+            first = self.starts + 1
+            futures = [self.executor.submit(run_start_remote, self.remote_state(), start, grid,
+                                            first + k, max(0.0, self.deadline - time.monotonic()))
+                       for k, start in enumerate(batch)]
+            results = []
+            for f in futures:          # in the starts' order, whichever finishes first
+                results.append(f.result())
+            for start, got in zip(batch, results):
+                if self._stop():
+                    return
+                self._take(start, [self.attach(c) for c in got])
+
+    def _stop(self) -> bool:
+        """Whether the further starts end here (certified, out of starts or time, or far on
+        evidence)."""
+        n = int(self.method["starts"])
+        if self.starts >= n or self.any_certified() or self.out_of_time():
+            return True
+        best = self.best_converged()
+        tol = self.ocp.tolerance
+        if best is None or best.executed_deviation <= FAR_FACTOR * tol:
+            return False
+        if self.starts < FAR_STARTS or not strokes(best):
+            return False
+        recent = [c.executed_deviation for c in self.candidates
+                  if c.sol.success and c.start_index > self.starts - (FAR_STARTS - 1)]
+        older = [c.executed_deviation for c in self.candidates
+                 if c.sol.success and c.start_index <= self.starts - (FAR_STARTS - 1)]
+        if older and recent and min(recent) < (1 - FAR_IMPROVEMENT) * min(older):
+            return False
+        self.far = best.executed_deviation / tol
+        return True
+
+    def _take(self, start: "Start", got: list):
+        """Record a start's candidates (solved here or on a worker)."""
+        self.starts += 1
+        self.start_log.append({"start": self.starts, "family": start.family, "name": start.name,
+                               "stroke": start.stroke(),
+                               "best_max_deviation_resimulated_m": min(
+                                   (c.executed_deviation for c in got if c.sol.success),
+                                   default=None),
+                               "certified": any(c.certified and c.sol.success for c in got)})
+        if not self.executor:
+            return                      # run_start appended them already
+        self.candidates.extend(got)
+
+    def run_start(self, start: "Start", grid: Grid, index: int) -> list:
+        """One further start on ``grid``: its mean-square solve (the coarse grid's carried
+        over), then the minimax solve from it unless certified.  Returns its candidates."""
+        label = f"start {index} ({start.name})"
+        self.say(f"{label}, {grid.intervals} intervals")
+        before = len(self.candidates)
+        self.start_index = index
+        if start.p is None and not start.inverse:
+            coarse = dataclasses.replace(grid, intervals=max(2, grid.intervals // 2))
+            c0 = self.solve_start(coarse, label=label + f", {coarse.intervals} intervals")
+            if np.all(np.isfinite(c0.sol.w)) and not c0.certified and not self.out_of_time():
                 c = self.solve_start(grid, label=label, warm=c0)
             else:
-                c = self.solve_start(grid, p, label=label)
-            if c.sol.success and not c.certified and not self.out_of_time():
-                self.minimax_from(c)
+                c = None
+        elif start.inverse:
+            law = G.inverse_tail(self.ocp)
+            if law is None:
+                self.say(f"  {label}: the closed-form inverse gives no tail inside the stall "
+                         "bounds on this path")
+                return self.candidates[before:]
+            c = self.solve_start(grid, label=label, seed=lambda tr: G.from_tail(tr, law))
+        else:
+            c = self.solve_start(grid, np.array(start.p), label=label, direct=start.direct)
+        if c is not None and c.sol.success and not c.certified and not self.out_of_time():
+            self.minimax_from(c)
+        return self.candidates[before:]
+
+    def remote_state(self):
+        """What a worker needs to run this search's starts: its problem and options (picklable)
+        and their fingerprint."""
+        if getattr(self, "_remote", None) is None:
+            import hashlib
+            import pickle
+
+            m = self.ocp.model          # a fresh model: no CasADi objects cached in it
+            ocp = dataclasses.replace(self.ocp, model=type(m)(m.params, eps_v=m.eps_v,
+                                                               eps_w=m.eps_w))
+            kwargs = {"ocp": ocp, "t": self.t, "method": self.method,
+                      "options": self.options, "grid_for": self.grid_for, "fits": self.fits,
+                      "rate_hz": self.rate_hz}
+            key = hashlib.sha256(pickle.dumps(kwargs)).hexdigest()
+            self._remote = (key, kwargs)
+        return self._remote
+
+    def attach(self, c: Candidate) -> Candidate:
+        """A candidate from a worker with this process's transcription of it."""
+        ref = c.tr
+        tr = self.transcription(dataclasses.replace(self.ocp, minimax=ref.minimax), ref.grid)
+        c = dataclasses.replace(c, tr=tr)
+        self.say_candidate(c, " (on a worker)")
+        return c
 
     def any_certified(self) -> bool:
         """A converged solve whose tail is certified (a failed solve's iterate never makes a
@@ -516,6 +750,60 @@ class Search:
         return min(ok, key=lambda c: (c.executed_deviation, c.max_deviation)) if ok else None
 
 
+@dataclass(frozen=True)
+class _TrRef:
+    """A candidate's transcription by what builds it (shipped from a worker without its
+    CasADi objects): the objective and the grid."""
+
+    minimax: bool
+    grid: Grid
+
+
+#: a worker's searches, by their problem's fingerprint: their transcriptions and solvers are
+#: built once per worker and reused by every start it runs
+_REMOTE_SEARCHES: dict = {}
+_ONE_SOLVE = threading.Lock()
+
+
+def run_start_remote(state, start: Start, grid: Grid, index: int, remaining_s: float) -> list:
+    """One further start on a worker (:meth:`Search.run_start`): its candidates without their
+    transcriptions (:class:`_TrRef` instead), to be attached again by the client."""
+    key, kwargs = state
+    with _ONE_SOLVE:                          # MUMPS is not thread-safe: one solve per process
+        search = _REMOTE_SEARCHES.get(key)
+        if search is None:
+            search = Search(**kwargs, progress=False)
+            search.repeated = True
+            _REMOTE_SEARCHES.clear()          # one problem at a time per worker
+            _REMOTE_SEARCHES[key] = search
+        search.deadline = time.monotonic() + remaining_s
+        search.candidates = []
+        got = search.run_start(start, grid, index)
+    return [dataclasses.replace(c, tr=_TrRef(c.tr.ocp.minimax, c.tr.grid)) for c in got]
+
+
+def families(log: list) -> dict:
+    """The further starts by family: how many, the strokes they started from (frequencies and
+    amplitudes), and the smallest largest deviation re-simulated among each family's plans."""
+    out = {}
+    for r in log:
+        f = out.setdefault(r["family"], {"starts": 0, "frequencies_hz": [], "amplitudes_deg": [],
+                                         "best_max_deviation_resimulated_m": None,
+                                         "certified": False})
+        f["starts"] += 1
+        if r["stroke"]:
+            for k, key in (("frequencies_hz", "frequency_hz"), ("amplitudes_deg", "amplitude_deg")):
+                v = round(r["stroke"][key], 3)
+                if v not in f[k]:
+                    f[k].append(v)
+        b = r["best_max_deviation_resimulated_m"]
+        if b is not None and math.isfinite(b) and (f["best_max_deviation_resimulated_m"] is None
+                                                    or b < f["best_max_deviation_resimulated_m"]):
+            f["best_max_deviation_resimulated_m"] = b
+        f["certified"] = f["certified"] or r["certified"]
+    return out
+
+
 def _kind(ocp: OcpProblem) -> str:
     if ocp.free_tail:
         return f"free (breakpoints every {ocp.knot_spacing:g} s)"
@@ -527,11 +815,16 @@ def decide(s: Search) -> Study:
     tol = s.ocp.tolerance
     elapsed = time.monotonic() - s.t_start
     study = Study("undecided", "", None, s.candidates, s.grids, s.starts, s.budget, elapsed,
-                  time.monotonic() >= s.deadline)
+                  time.monotonic() >= getattr(s, "deadline", math.inf),
+                  start_log=list(getattr(s, "start_log", [])),
+                  workers=getattr(s, "workers", 1) if getattr(s, "executor", None) else 1)
     searched = (f"{s.starts} start{'s' if s.starts > 1 else ''}"
                 + (", stopped by the time budget method.time_budget_s = "
                    f"{s.budget:g} s" if study.budget_exhausted else "")
-                + (f"; no more starts: the best is {s.far:.0f} x the tolerance" if s.far else ""))
+                + (("; a probe: no more starts" if getattr(s, "probe", False) else
+                    f"; no more starts: the best is {s.far:.0f} x the tolerance with a full "
+                    f"stroke, and the last {FAR_STARTS - 1} starts did not bring it "
+                    f"{FAR_IMPROVEMENT:.0%} closer") if s.far else ""))
     certified = [c for c in s.candidates if c.certified and c.sol.success]
     if certified:
         c = min(certified, key=lambda c: c.cert.max_deviation_m)
@@ -552,7 +845,10 @@ def decide(s: Search) -> Study:
         # its deviation up to that level everywhere); what is reported as the closest path is
         # the best mean-square solve, whose deviation stays low where the path is swimmable
         ms = [c for c in s.candidates if c.sol.success and c.objective == "mean-square"]
-        shown = min(ms, key=lambda c: (c.executed_deviation, c.max_deviation)) if ms else best
+        # the closest path in the mean among the accurate plans (within a tenth of the
+        # tolerance of their re-simulation) where there are some
+        shown = min(ms, key=lambda c: (not c.resimulation_error <= REFINE_FRACTION * tol,
+                                       c.executed_deviation, c.max_deviation)) if ms else best
         study.status, study.chosen = "infeasible", shown
         worst_t = float(s.t[np.argmax(shown.deviation)])
         study.message = (f"no tail within {tol * 1e3:g} mm in {searched} (local search); the "

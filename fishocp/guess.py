@@ -175,15 +175,17 @@ def path_following_guess(tr: Transcription, p: np.ndarray | None = None) -> np.n
     return tr.join(XS, p, coefs)
 
 
-def steering_map(ocp, offset: float, amplitude: float) -> tuple[float, float]:
+def steering_map(ocp, offset: float, amplitude: float,
+                 frequency: float | None = None) -> tuple[float, float]:
     """(signed path curvature per radian of offset [1/(m rad)], progression speed [m/s]) of the
-    steady turn the model swims with (6) at ``offset``, ``amplitude`` [rad] and the tail
-    frequency: a 40 s simulation from rest, the circle fitted on its last two thirds."""
+    steady turn the model swims with (6) at ``offset``, ``amplitude`` [rad] and ``frequency``
+    [Hz] (default the tail frequency): a 40 s simulation from rest, the circle fitted on its
+    last two thirds."""
     from .analysis import steady_circle
     from .simulate import simulate
     from .tail import Sinusoid
 
-    f = ocp.frequency_guess
+    f = ocp.frequency_guess if frequency is None else frequency
     t = np.arange(0.0, 40.0 + TIME_EPS_S, 0.05)
     r = simulate(ocp.model, Sinusoid(offset, amplitude, f), np.zeros(6), t)
     c = steady_circle(t, r.x, period_s=1.0 / f)
@@ -201,7 +203,8 @@ def steering_guess(tr: Transcription, p) -> dict:
     ocp = tr.ocp
     lo, hi = ocp.stall
     A = p[1]
-    k, speed = steering_map(ocp, -0.5 * (0.5 * (hi - lo) - A), A)
+    A_map = min(A, 0.8 * 0.5 * (hi - lo))       # leave the map an offset to measure with
+    k, speed = steering_map(ocp, -0.5 * (0.5 * (hi - lo) - A_map), A_map)
     period = 1.0 / ocp.frequency_guess
     t = np.linspace(tr.t0, ocp.horizon, max(200, int(20 * (ocp.horizon - tr.t0) / period)))
     ps = ocp.path(np.maximum(t, 0.0))
@@ -244,3 +247,167 @@ def from_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.nda
         coefs["progress"] = tr_old.progress_coefs(w_old)
     return tr_new.join(XS, p, coefs or None)
 
+
+
+def extend_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.ndarray:
+    """Warm start of a longer horizon from the solution of its beginning (the same problem on
+    the path's first seconds, e.g. a run-up's probe): that plan up to its end, the tool's own
+    guess (:func:`path_following_guess`) after it; the tail likewise (the old law, then the
+    guess's), fitted to the new transcription's splines."""
+    from .tail import Joined
+
+    t_end = tr_old.ocp.horizon
+    w_g = path_following_guess(tr_new)
+    XS_g, p_g = tr_new.split(w_g)
+    t = tr_new.t_points
+    early = t <= t_end
+    XS = XS_g.copy()
+    XS[:, early] = tr_old.sample(w_old, t[early])["x"].T
+    old_law = tr_old.tail_law(w_old)
+    p = tr_old.split(w_old)[1]
+    coefs = {}
+    if tr_new.ocp.free_tail:
+        law = Joined(old_law, tr_new.tail_law(w_g), t_end)
+        coefs["theta"] = tr_new.fit_theta(law, fade=False)
+    elif tr_new.varying:
+        # the old envelope up to its end, the guess's (its steering feed-forward) after it
+        k = tr_new.knots
+        env = np.where(k[None, :] <= t_end, old_law.envelope(np.minimum(k, t_end)),
+                       tr_new.tail_law(w_g).envelope(k))
+        B = np.array(tr_new.spline_basis(k)[0])
+        rng = tr_new.parameter_ranges
+        rows = {"offset": 0, "amplitude": 3}
+        coefs = {n: np.clip(np.linalg.lstsq(B, env[rows[n]], rcond=None)[0], *rng[n])
+                 for n in tr_new.varying}
+    if tr_new.ocp.runup_spline and np.array_equal(tr_new.runup_knots, tr_old.runup_knots):
+        coefs["runup"] = tr_old.runup_coefs(w_old)
+    if tr_new.ocp.free_timing:
+        # the old progress, then on at the guess's nominal speed; the states after the old end
+        # are the guess's where its nominal timing is at that progress
+        from .tail import bernstein_points, bspline_fit
+        v = tr_new.ocp.nominal_speed
+        s_end = float(tr_old.progress(w_old, [t_end])[0])
+        k = tr_new.progress_knots
+        tt = bernstein_points(k, 0.25)[0]
+        sv = np.where(tt <= t_end, tr_old.progress(w_old, np.minimum(tt, t_end)),
+                      s_end + v * (tt - t_end))
+        c = bspline_fit(k, tt, sv)
+        c[0] = 0.0
+        coefs["progress"] = np.maximum.accumulate(c)
+        late = ~early
+        if late.any():
+            t_guess = tr_new.ocp.score_from + (s_end + v * (t[late] - t_end)) / max(v, 1e-9)
+            XS[:, late] = tr_new.sample(w_g, np.minimum(t_guess, tr_new.ocp.horizon))["x"].T
+    return tr_new.join(XS, p, coefs or None)
+
+
+#: the inverse's tail is a start only where it mostly stays inside the stall bounds: at least
+#: this fraction of its trusted samples within 1.5 x the larger stall bound
+INVERSE_INSIDE_FRACTION = 0.8
+
+
+def inverse_tail(ocp):
+    """The closed-form inverse's tail (23)-(29) on the desired path as a start (a TailLaw on
+    the servo's clock, faded in over a run-up), or None where the path does not allow it: no
+    time-stamped path, the integration of (27) failed, or θ mostly outside the stall bounds.
+    The heading at the path's start is its direction of travel, the yaw rate its rate of turn;
+    θ is clipped to the stall bounds."""
+    from .inverse import closed_form_inverse
+    from .model import FishModel
+    from .paths import Delayed
+    from .tail import PiecewiseCubic
+
+    if ocp.free_timing or ocp.path is None:
+        return None
+    path = ocp.path.inner if isinstance(ocp.path, Delayed) else ocp.path
+    T = ocp.score_from
+    H = ocp.horizon - T
+    t = np.linspace(0.0, H, max(8, int(round(H * 50)) + 1))
+    p0 = path(t[:1])
+    v2 = float(p0.X_dot[0] ** 2 + p0.Y_dot[0] ** 2)
+    if v2 <= 0:
+        return None
+    psi0 = math.atan2(p0.Y_dot[0], p0.X_dot[0])
+    w0 = float((p0.X_dot[0] * p0.Y_ddot[0] - p0.Y_dot[0] * p0.X_ddot[0]) / v2)
+    try:
+        inv = closed_form_inverse(FishModel(ocp.model.params), path, t, psi0, w0,
+                                  stall=ocp.stall)
+    except (RuntimeError, ValueError):
+        return None
+    if not inv.success:
+        return None
+    th = np.asarray(inv.theta, float)
+    ok = inv.trusted & np.isfinite(th)
+    bound = 1.5 * max(abs(ocp.stall[0]), abs(ocp.stall[1]))
+    if ok.sum() < 4 or np.mean(np.abs(th[ok]) <= bound) < INVERSE_INSIDE_FRACTION:
+        return None
+    th = np.clip(np.where(ok, th, np.interp(t, t[ok], th[ok])), *ocp.stall)
+    if T > 0:
+        tr_ = np.linspace(0.0, T, max(4, int(round(T * 50)) + 1))[:-1]
+        from .tail import fade_in
+        ts = np.concatenate([tr_, t + T])
+        vals = np.concatenate([th[0] * fade_in(tr_, T), th])
+    else:
+        ts, vals = t, th
+    return PiecewiseCubic(ts, vals, source="closed-form inverse")
+
+
+def from_tail(tr: Transcription, law) -> np.ndarray:
+    """The tool's guess (:func:`path_following_guess`) with the tail ``law`` instead of its
+    sinusoid: a free tail's B-spline fitted to it; a sinusoid's offset, amplitude and phase
+    fitted to it by least squares at the law's frequency (those the law leaves free)."""
+    w = path_following_guess(tr)
+    XS, p = tr.split(w)
+    ocp = tr.ocp
+    coefs = {}
+    if ocp.free_tail:
+        coefs["theta"] = tr.fit_theta(law, fade=False)
+    else:
+        t = np.linspace(ocp.score_from, ocp.horizon, 2000)
+        f = p[2]
+        M = np.column_stack([np.ones_like(t), np.sin(2 * math.pi * f * t),
+                             np.cos(2 * math.pi * f * t)])
+        c = np.linalg.lstsq(M, law.theta(t), rcond=None)[0]
+        fit = {"offset": c[0], "amplitude": float(np.hypot(c[1], c[2])),
+               "phase": float(math.atan2(c[2], c[1]))}
+        lo, hi = ocp.stall
+        for i, name in enumerate(SIN_PARAMS):
+            if name in fit and getattr(ocp.law, name) in (FREE, VARYING):
+                p[i] = fit[name]
+        p[1] = min(p[1], 0.5 * (hi - lo))
+        p[0] = float(np.clip(p[0], lo + p[1], hi - p[1]))
+        if tr.varying:
+            coefs.update(tr.spline_coefs(w))
+            for n in tr.varying:
+                coefs[n] = np.full(tr.n_coef, p[SIN_PARAMS.index(n)])
+    return tr.join(XS, p, coefs or None)
+
+
+def path_curvature(ocp) -> float:
+    """The desired path's mean signed curvature [1/m] over its scored part, each sample
+    averaged over a tail period (a tracked path wiggles): > 0 turning left."""
+    if ocp.free_timing or ocp.path is None:
+        return 0.0
+    t = np.linspace(ocp.score_from, ocp.horizon, 400)
+    ps = ocp.path(t)
+    v = np.hypot(ps.X_dot, ps.Y_dot)
+    k = (ps.X_dot * ps.Y_ddot - ps.Y_dot * ps.X_ddot) / np.maximum(v, 1e-9) ** 3
+    ok = v > 0.2 * max(float(np.median(v)), 1e-12)
+    return float(np.mean(k[ok])) if ok.any() else 0.0
+
+
+def turning_offset(ocp, amplitude: float, frequency: float) -> float:
+    """The offset θ0 [rad] of (6) that turns the fish, stroking at ``amplitude`` [rad] and
+    ``frequency`` [Hz], on the path's mean curvature (:func:`steering_map`, linear in the
+    offset), kept inside the stall bounds with that amplitude."""
+    lo, hi = ocp.stall
+    kappa = path_curvature(ocp)
+    room = 0.5 * (hi - lo) - amplitude
+    if abs(kappa) < 1e-9 or room <= 0:
+        return 0.5 * (lo + hi)
+    probe = -0.5 * room if kappa > 0 else 0.5 * room
+    if abs(probe) < 1e-6:
+        return 0.5 * (lo + hi)
+    k, _ = steering_map(ocp, probe, amplitude, frequency)
+    off = kappa / k if abs(k) > 1e-12 else 0.5 * (lo + hi)
+    return float(np.clip(off, lo + amplitude, hi - amplitude))

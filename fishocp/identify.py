@@ -77,9 +77,45 @@ EPS_V = 1e-5
 EPS_W = 1e-4
 
 
+#: the name of the clock offset between the track and the tail [s] as an estimate: a sample at
+#: track time t was taken when the tail's clock read t + clock_offset_s
+CLOCK_OFFSET = "clock_offset_s"
+#: the clock offset is searched within this range [s] (a camera's time stamps against the
+#: servo's: frames of latency, a late start)
+CLOCK_OFFSET_RANGE_S = 0.5
+#: a residual that a clock offset lowers by more than this fraction is flagged
+CLOCK_FLAG_FRACTION = 0.05
+#: Gauss-Newton steps of the refinement that includes the clock offset
+GN_STEPS = 8
+
+
 def estimable() -> list[str]:
-    """The fish parameters that may be estimated: every field of FishParams."""
-    return [f.name for f in dataclasses.fields(FishParams)]
+    """What may be estimated: every field of FishParams, and the clock offset."""
+    return [f.name for f in dataclasses.fields(FishParams)] + [CLOCK_OFFSET]
+
+
+class ShiftedLaw:
+    """A tail law read on a clock ``offset`` [s] ahead: θ(t + offset)."""
+
+    def __init__(self, law, offset: float):
+        self.law, self.offset = law, float(offset)
+        self.n_u = law.n_u
+        self.breakpoints = np.asarray(getattr(law, "breakpoints", np.zeros(0)), float) - offset
+
+    def theta(self, t):
+        return self.law.theta(np.asarray(t, float) + self.offset)
+
+    def theta_dot(self, t):
+        return self.law.theta_dot(np.asarray(t, float) + self.offset)
+
+    def theta_ddot(self, t):
+        return self.law.theta_ddot(np.asarray(t, float) + self.offset)
+
+    def symbolic(self, t, u):
+        return self.law.symbolic(t + self.offset, u)
+
+    def u_columns(self, grid):
+        return self.law.u_columns(np.asarray(grid, float) + self.offset)
 
 
 @dataclass
@@ -133,6 +169,8 @@ class Identification:
     residual: np.ndarray | None = None         # (n, 2) fitted - tracked [m]
     at_bounds: list = field(default_factory=list)
     flat_direction: dict | None = None
+    nuisance_flat_direction: dict | None = None   # among the initial state only: reported
+    clock: dict | None = None                  # the clock offset found (estimated or flagged)
 
     @property
     def success(self) -> bool:
@@ -156,12 +194,16 @@ class Identification:
             "residual_rms_m": self.residual_rms_m,
             "collocation_residual_rms_m": self.collocation_rms_m,
             "at_bounds": self.at_bounds, "flat_direction": self.flat_direction,
+            "nuisance_flat_direction": self.nuisance_flat_direction,
+            "clock_offset": self.clock,
             "solver": {"status": self.solver_status, "iterations": self.iterations},
             "samples": None if self.t is None else len(self.t),
         }
 
 
 def _unit(name: str) -> str:
+    if name == CLOCK_OFFSET:
+        return "s"
     for f in dataclasses.fields(FishParams):
         if f.name == name:
             return f.metadata["unit"]
@@ -186,92 +228,136 @@ def check_names(names, where=None) -> list[str]:
 
 
 def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> Identification:
-    """Estimate the fish parameters ``names`` (and the state at the first sample) from
-    ``track`` driven by the commanded tail ``law`` (a TailLaw covering the track's times);
-    ``fish`` gives the starting values and the fixed parameters (module docstring)."""
+    """Estimate the fish parameters ``names`` (and the state at the first sample; with
+    :data:`CLOCK_OFFSET` among the names, the offset of the track's clock from the tail's too)
+    from ``track`` driven by the commanded tail ``law`` (a TailLaw covering the track's
+    times); ``fish`` gives the starting values and the fixed parameters (module docstring).
+
+    The parameters asked for are identifiable when their own Fisher information — the
+    initial state, a nuisance, eliminated (its Schur complement) — is well conditioned and no
+    two of them correlate beyond :data:`CORRELATION_LIMIT`; a flat direction among the initial
+    state alone is reported (``nuisance_flat_direction``), not held against them.  Whether or
+    not the clock offset is asked for, the fit is refined by Gauss-Newton on the CVODES
+    re-simulation with the offset free: an offset that lowers the residual by more than
+    :data:`CLOCK_FLAG_FRACTION` and differs from 0 by more than two standard deviations is
+    flagged."""
     names = check_names(names, track.source)
+    want_clock = CLOCK_OFFSET in names
+    fnames = [n for n in names if n != CLOCK_OFFSET]
     t = np.asarray(track.t, float)
     t0_law, t1_law = law_span(law)
     if t[0] < t0_law - 1e-9 or t[-1] > t1_law + 1e-9:
         raise ProblemError(track.source, "t", f"the track covers {t[0]:g} ... {t[-1]:g} s but "
                            f"the tail commands only {t0_law:g} ... {t1_law:g} s; trim the track "
                            "or give the whole tail")
-    p0 = np.array([_start(fish, n) for n in names])
-    lo, hi = _bounds(names, p0)
+    p0 = np.array([_start(fish, n) for n in fnames])
+    lo, hi = _bounds(fnames, p0)
     grid, at_sample = _grid(t)
-    fit = _collocation_fit(_model(fish), names, law, grid, at_sample, track, p0, lo, hi,
+    fit = _collocation_fit(_model(fish), fnames, law, grid, at_sample, track, p0, lo, hi,
                            degree)
     if not fit["success"]:
         return Identification("failed", f"not identified: Ipopt did not converge "
                               f"({fit['status']}); no estimate", names,
                               iterations=fit["iterations"], solver_status=fit["status"])
     p, x0 = fit["p"], fit["x0"]
-    est_fish = dataclasses.replace(fish, **dict(zip(names, map(float, p))))
+    est_fish = dataclasses.replace(fish, **dict(zip(fnames, map(float, p))))
     # the second evaluation: CVODES from x0 with the estimates, and its sensitivities
     theta = np.concatenate([p, x0])
-    r = _residuals(est_fish, names, law, track, theta)
+    r = _residuals(est_fish, fnames, law, track, theta)
     if r is None:
         return Identification("failed", "not identified: the fitted motion cannot be "
                               "re-simulated", names, iterations=fit["iterations"],
                               solver_status=fit["status"])
-    n_res, n_th = r.size, theta.size
-    rms = float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2)) if n_res else math.nan
+    rms = _rms(r)
     coll_rms = fit["rms"]
     if not math.isclose(rms, coll_rms, rel_tol=0.05, abs_tol=1e-4):
         return Identification("failed", f"not identified: the collocation fit (residual RMS "
                               f"{coll_rms * 1e3:.3g} mm) is not a motion of the model "
                               f"(re-simulated: {rms * 1e3:.3g} mm)", names,
                               iterations=fit["iterations"], solver_status=fit["status"])
-    J = _jacobian(est_fish, names, law, track, theta)
-    if not np.all(np.isfinite(J)) or not np.any(J):
+    # the clock: Gauss-Newton with the offset free, from the fit at offset 0
+    th_c, r_c, J_c = _gauss_newton(est_fish, fnames, law, track, np.append(theta, 0.0), lo, hi)
+    clock = None
+    if th_c is not None:
+        sig2_c = float(r_c @ r_c) / max(r_c.size - th_c.size, 1)
+        cov_c = sig2_c * np.linalg.pinv(J_c.T @ J_c)
+        sd = float(math.sqrt(max(cov_c[-1, -1], 0.0)))
+        rms_c = _rms(r_c)
+        clock = {"offset_s": float(th_c[-1]), "std_s": sd, "estimated": want_clock,
+                 "residual_rms_m_at_zero": rms, "residual_rms_m_at_offset": rms_c,
+                 "flagged": bool(not want_clock and rms_c < (1 - CLOCK_FLAG_FRACTION) * rms
+                                 and abs(th_c[-1]) > 2 * sd)}
+    if want_clock:
+        if th_c is None:
+            return Identification("failed", "not identified: the refinement with the clock "
+                                  "offset free could not re-simulate the track", names,
+                                  iterations=fit["iterations"], solver_status=fit["status"])
+        theta, r, J = th_c, r_c, J_c
+        rms = _rms(r)
+        p, x0 = theta[:len(fnames)], theta[len(fnames):len(fnames) + NX]
+        est_fish = dataclasses.replace(fish, **dict(zip(fnames, map(float, p))))
+    else:
+        J = _jacobian(est_fish, fnames, law, track, theta)
+    # the estimates' order: the fish parameters, then the clock offset (if asked), then x0
+    k = len(fnames)
+    if want_clock:
+        order = list(range(k)) + [J.shape[1] - 1] + list(range(k, k + NX))
+        J, theta = J[:, order], theta[order]
+    labels = fnames + ([CLOCK_OFFSET] if want_clock else [])
+    m = len(labels)
+    if not np.all(np.isfinite(J)) or not np.any(J[:, :m]):
         return Identification("not_identifiable", "not identifiable from this track: the "
                               "residuals do not change with the estimated parameters", names,
-                              {n: float(v) for n, v in zip(names, p)}, x0=x0,
+                              dict(zip(labels, map(float, theta[:m]))), x0=x0,
                               residual_rms_m=rms, iterations=fit["iterations"],
-                              solver_status=fit["status"], fish=est_fish)
+                              solver_status=fit["status"], fish=est_fish, clock=clock)
+    n_res, n_th = r.size, theta.size
     dof = max(n_res - n_th, 1)
     sigma2 = float(r @ r) / dof
     scale = np.where(np.abs(theta) > 0, np.abs(theta), 1.0)
+    if want_clock:
+        scale[m - 1] = 0.01                    # the offset's scale: 10 ms, not its value
     Js = J * scale                                         # columns of relative sensitivity
     F = Js.T @ Js
-    d = np.sqrt(np.diag(F))
-    Fc = F / np.outer(np.maximum(d, 1e-300), np.maximum(d, 1e-300))   # correlation form
     try:
-        cond = float(np.linalg.cond(Fc))
         cov = sigma2 * np.linalg.pinv(F) * np.outer(scale, scale)
+        # the parameters' own information: the initial state (a nuisance) eliminated
+        Fpp, Fpx, Fxx = F[:m, :m], F[:m, m:], F[m:, m:]
+        Sch = Fpp - Fpx @ np.linalg.pinv(Fxx) @ Fpx.T
+        d = np.sqrt(np.maximum(np.diag(Sch), 1e-300))
+        cond = float(np.linalg.cond(Sch / np.outer(d, d)))
+        dx = np.sqrt(np.maximum(np.diag(Fxx), 1e-300))
+        cond_x = float(np.linalg.cond(Fxx / np.outer(dx, dx)))
     except np.linalg.LinAlgError:                           # SVD did not converge
-        cond, cov = math.inf, np.full(F.shape, math.inf)
+        cond = cond_x = math.inf
+        cov, Sch = np.full(F.shape, math.inf), np.full((m, m), math.inf)
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     corr_all = cov / np.outer(np.maximum(std, 1e-300), np.maximum(std, 1e-300))
-    k = len(names)
-    values = {n: float(v) for n, v in zip(names, p)}
-    stds = {n: float(s) for n, s in zip(names, std[:k])}
-    ci = {n: [values[n] - 1.96 * stds[n], values[n] + 1.96 * stds[n]] for n in names}
-    at_bounds = [n for n, v, a, b in zip(names, p, lo, hi)
+    values = {n: float(v) for n, v in zip(labels, theta[:m])}
+    stds = {n: float(v) for n, v in zip(labels, std[:m])}
+    ci = {n: [values[n] - 1.96 * stds[n], values[n] + 1.96 * stds[n]] for n in labels}
+    at_bounds = [n for n, v, a, b in zip(fnames, p, lo, hi)
                  if v <= a * (1 + 1e-6) or v >= b * (1 - 1e-6)]
     problems = []
-    for i in range(k):
-        for j in range(i + 1, k):
+    for i in range(m):
+        for j in range(i + 1, m):
             if abs(corr_all[i, j]) > CORRELATION_LIMIT:
-                problems.append(f"{names[i]} and {names[j]} correlate at "
+                problems.append(f"{labels[i]} and {labels[j]} correlate at "
                                 f"{corr_all[i, j]:+.3f}")
-    flat = None
+    flat = nuisance = None
     if cond > CONDITION_LIMIT:
-        try:
-            w, v = np.linalg.eigh(Fc)
-            vec = v[:, 0]
-        except np.linalg.LinAlgError:
-            vec = np.zeros(len(Fc))
-        labels = names + [f"x0.{s}" for s in STATE_NAMES]
-        big = np.argsort(-np.abs(vec))[:3]
-        flat = {"condition_number": cond,
-                "direction": {labels[i]: float(vec[i]) for i in big}}
+        flat = _flat(Sch, labels, cond)
         problems.append(f"the data leave a flat direction (condition number {cond:.2g}): "
-                        + ", ".join(f"{labels[i]} {vec[i]:+.2f}" for i in big))
+                        + ", ".join(f"{n} {v:+.2f}" for n, v in flat["direction"].items()))
+    if cond_x > CONDITION_LIMIT:
+        nuisance = _flat(F[m:, m:], [f"x0.{s_}" for s_ in STATE_NAMES], cond_x)
     if at_bounds:
         problems.append(f"{', '.join(at_bounds)} at the bound of its range: the interval "
                         "means nothing")
-    shown = ", ".join(f"{n} = {values[n]:.4g} ± {1.96 * stds[n]:.2g}" for n in names)
+    wide = [n for n in labels if n != CLOCK_OFFSET and 1.96 * stds[n] > abs(values[n])]
+    if wide:
+        problems.append(f"the 95 % interval of {', '.join(wide)} is wider than the estimate")
+    shown = ", ".join(f"{n} = {_shown(values[n], 1.96 * stds[n])}" for n in labels)
     if problems:
         status = "not_identifiable"
         msg = f"not identifiable from this track: {'; '.join(problems)} ({shown}, 95 %)"
@@ -279,10 +365,82 @@ def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> 
         status = "identified"
         msg = (f"identified {shown} (95 %), residual RMS {rms * 1e3:.3g} mm over "
                f"{len(t)} samples")
+    if nuisance is not None:
+        msg += ("; the initial state has a flat direction of its own (" +
+                ", ".join(f"{n} {v:+.2f}" for n, v in nuisance["direction"].items()) +
+                "), which the estimates do not depend on")
+    if clock is not None and clock["flagged"]:
+        msg += (f"; the track's clock appears offset from the tail's by "
+                f"{clock['offset_s'] * 1e3:+.0f} ms (± {1.96 * clock['std_s'] * 1e3:.0f} ms): it "
+                f"lowers the residual RMS from {clock['residual_rms_m_at_zero'] * 1e3:.3g} to "
+                f"{clock['residual_rms_m_at_offset'] * 1e3:.3g} mm; estimate it with "
+                f"--estimate {CLOCK_OFFSET}")
     fitted = np.column_stack([track.X, track.Y]) + r.reshape(-1, 2)
-    return Identification(status, msg, names, values, stds, ci, corr_all[:k, :k], x0,
-                          std[k:], rms, coll_rms, fit["iterations"], fit["status"], est_fish, t,
-                          fitted, r.reshape(-1, 2), at_bounds, flat)
+    return Identification(status, msg, labels, values, stds, ci, corr_all[:m, :m], x0,
+                          std[m:], rms, coll_rms, fit["iterations"], fit["status"], est_fish,
+                          t, fitted, r.reshape(-1, 2), at_bounds, flat, nuisance, clock)
+
+
+def _rms(r) -> float:
+    """RMS distance [m] of interleaved (X, Y) residuals."""
+    return float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2)) if r.size else math.nan
+
+
+def _shown(value: float, half: float) -> str:
+    """``value ± half`` with as many digits as the interval warrants (two of the interval)."""
+    if not (math.isfinite(half) and half > 0):
+        return f"{value:.4g} ± {half:.2g}"
+    d = max(0, 1 - math.floor(math.log10(half)))
+    return f"{value:.{d}f} ± {half:.{d}f}" if d < 12 else f"{value:.4g} ± {half:.2g}"
+
+
+def _flat(F, labels, cond) -> dict:
+    """The flattest direction of the information ``F`` (its three largest components)."""
+    d = np.sqrt(np.maximum(np.diag(F), 1e-300))
+    try:
+        _, v = np.linalg.eigh(F / np.outer(d, d))
+        vec = v[:, 0]
+    except np.linalg.LinAlgError:
+        vec = np.zeros(len(F))
+    big = np.argsort(-np.abs(vec))[:3]
+    return {"condition_number": cond, "direction": {labels[i]: float(vec[i]) for i in big}}
+
+
+def _gauss_newton(fish, names, law, track, theta, lo, hi):
+    """Levenberg-Marquardt refinement of (parameters, x0, clock offset) on the CVODES
+    residuals, from ``theta``; (theta, residuals, Jacobian) at the end, or (None, None, None)
+    when a re-simulation fails."""
+    k = len(names)
+    r = _residuals(fish, names, law, track, theta, clock=True)
+    if r is None:
+        return None, None, None
+    lam = 1e-3
+    J = None
+    for _ in range(GN_STEPS):
+        J = _jacobian(fish, names, law, track, theta, clock=True)
+        if not np.all(np.isfinite(J)):
+            return None, None, None
+        A, b = J.T @ J, J.T @ r
+        D = np.diag(np.maximum(np.diag(A), 1e-300))
+        improved = False
+        for _ in range(6):
+            try:
+                step = -np.linalg.solve(A + lam * D, b)
+            except np.linalg.LinAlgError:
+                lam *= 10
+                continue
+            new = theta + step
+            new[:k] = np.clip(new[:k], lo, hi)
+            new[-1] = float(np.clip(new[-1], -CLOCK_OFFSET_RANGE_S, CLOCK_OFFSET_RANGE_S))
+            rn = _residuals(fish, names, law, track, new, clock=True)
+            if rn is not None and rn @ rn < r @ r:
+                theta, r, lam, improved = new, rn, max(lam / 10, 1e-9), True
+                break
+            lam *= 10
+        if not improved or abs(step[-1]) < 1e-5:
+            break
+    J = _jacobian(fish, names, law, track, theta, clock=True)
+    return theta, r, J
 
 
 def law_span(law) -> tuple[float, float]:
@@ -405,9 +563,11 @@ def _collocation_fit(model: FishModel, names, law, grid, at_sample, track, p0, l
             "rms": float(np.sqrt(np.mean(np.sum(dev ** 2, axis=1))))}
 
 
-def _residuals(fish: FishParams, names, law, track: Track, theta) -> np.ndarray | None:
+def _residuals(fish: FishParams, names, law, track: Track, theta,
+               clock: bool = False) -> np.ndarray | None:
     """Fitted minus tracked positions [m], (X, Y) interleaved: CVODES from the state
-    theta[k:] at the first sample with the parameters theta[:k]; None if it fails."""
+    theta[k:k+6] at the first sample with the parameters theta[:k] (and with ``clock`` the
+    tail read theta[-1] s ahead); None if it fails."""
     from .simulate import simulate
 
     k = len(names)
@@ -415,21 +575,29 @@ def _residuals(fish: FishParams, names, law, track: Track, theta) -> np.ndarray 
         f = dataclasses.replace(fish, **dict(zip(names, map(float, theta[:k]))))
     except (TypeError, ValueError):          # a step outside the parameter's range
         return None
-    sim = simulate(_model(f), law, np.asarray(theta[k:], float), np.asarray(track.t, float))
+    if clock:
+        law = ShiftedLaw(law, float(theta[-1]))
+    sim = simulate(_model(f), law, np.asarray(theta[k:k + NX], float),
+                   np.asarray(track.t, float))
     if not sim.success:
         return None
     return (sim.x[:, :2] - np.column_stack([track.X, track.Y])).ravel()
 
 
-def _jacobian(fish, names, law, track, theta) -> np.ndarray:
+#: the clock offset's central-difference step [s]
+CLOCK_STEP_S = 1e-3
+
+
+def _jacobian(fish, names, law, track, theta, clock: bool = False) -> np.ndarray:
     k = len(names)
-    steps = np.concatenate([REL_STEP * np.maximum(np.abs(theta[:k]), 1e-12), X0_STEPS])
+    steps = np.concatenate([REL_STEP * np.maximum(np.abs(theta[:k]), 1e-12), X0_STEPS] +
+                           ([[CLOCK_STEP_S]] if clock else []))
     cols = []
     for j in range(theta.size):
         up, dn = theta.copy(), theta.copy()
         up[j] += steps[j]
         dn[j] -= steps[j]
-        ru, rd = (_residuals(fish, names, law, track, v) for v in (up, dn))
+        ru, rd = (_residuals(fish, names, law, track, v, clock) for v in (up, dn))
         if ru is None or rd is None:
             raise ProblemError(track.source, "", "the sensitivities could not be computed "
                                "(a re-simulation failed near the estimate)")

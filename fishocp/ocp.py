@@ -137,6 +137,7 @@ class OcpProblem:
     rest_start: bool = False           # the tail at rest (θ = θ̇ = θ̈ = 0) at the grid start
     geometry: Geometry | None = None   # free timing: the curve, by arc length
     speed_range: tuple = (0.0, 0.1)    # free timing: progression speed bounds [m/s]
+    reach_end: bool = True             # free timing: the curve's end is reached by the horizon
 
     @property
     def free_tail(self) -> bool:
@@ -164,7 +165,8 @@ class OcpProblem:
         at: 0.6 × the fish's full-stroke top speed (:attr:`top_speed`), at least what reaches
         the end by the horizon, within ``speed_range``."""
         lo, hi = self.speed_range
-        need = self.geometry.length / max(self.horizon - self.score_from, 1e-9)
+        need = (self.geometry.length / max(self.horizon - self.score_from, 1e-9)
+                if self.reach_end else 0.0)
         return float(min(hi, max(lo, need, 0.6 * self.top_speed)))
 
     @property
@@ -223,6 +225,19 @@ class OcpProblem:
                 "s": max(self.geometry.length, 0.05) if self.free_timing else 1.0}
 
 
+def full_stroke_amplitude(half: float, frequency: float, max_rate, max_accel) -> float:
+    """The largest amplitude [rad] of (6) at ``frequency`` [Hz] inside half the stall range
+    ``half`` [rad], the servo's rate limit [rad/s] (A·2πf) and the acceleration limit
+    [rad/s²] (A·(2πf)²); None: no such limit."""
+    w = 2 * math.pi * frequency
+    A = half
+    if max_rate is not None:
+        A = min(A, max_rate / w)
+    if max_accel is not None:
+        A = min(A, max_accel / w ** 2)
+    return A
+
+
 @functools.lru_cache(maxsize=8)
 def full_stroke(model: FishModel, stall: tuple, max_rate, max_accel, frequency: float):
     """The fish swimming from rest for :data:`FULL_STROKE_S` with the fullest stroke the
@@ -232,12 +247,7 @@ def full_stroke(model: FishModel, stall: tuple, max_rate, max_accel, frequency: 
     from .simulate import simulate
 
     lo, hi = stall
-    w = 2 * math.pi * frequency
-    A = 0.5 * (hi - lo)
-    if max_rate is not None:
-        A = min(A, max_rate / w)
-    if max_accel is not None:
-        A = min(A, max_accel / w ** 2)
+    A = full_stroke_amplitude(0.5 * (hi - lo), frequency, max_rate, max_accel)
     t = np.arange(0.0, FULL_STROKE_S + TIME_EPS_S, 0.01)
     return simulate(model, Sinusoid(0.5 * (lo + hi), A, frequency), np.zeros(6), t)
 
@@ -790,7 +800,8 @@ class Transcription:
             top = L + ocp.speed_range[1] * (ocp.horizon - ocp.score_from)
             lo_s, hi_s = np.zeros(n), np.full(n, top)
             hi_s[0] = 0.0
-            lo_s[-1] = L
+            if ocp.reach_end:
+                lo_s[-1] = L
             lb.append(lo_s / s["s"])
             ub.append(hi_s / s["s"])
         if ocp.minimax:

@@ -96,8 +96,10 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
         xs = np.concatenate([x[:, 0]] + ([desired[0]] if desired is not None else []))
         ys = np.concatenate([x[:, 1]] + ([desired[1]] if desired is not None else []))
         pad = TANK_VIEW_PAD_M
-        ax.set_xlim(max(xs.min() - pad, tank.x[0] - 0.05), min(xs.max() + pad, tank.x[1] + 0.05))
-        ax.set_ylim(max(ys.min() - pad, tank.y[0] - 0.05), min(ys.max() + pad, tank.y[1] + 0.05))
+        ax.set_xlim(max(np.nanmin(xs) - pad, tank.x[0] - 0.05),
+                    min(np.nanmax(xs) + pad, tank.x[1] + 0.05))
+        ax.set_ylim(max(np.nanmin(ys) - pad, tank.y[0] - 0.05),
+                    min(np.nanmax(ys) + pad, tank.y[1] + 0.05))
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.set_title(title)
@@ -280,10 +282,12 @@ def solution_figures(result) -> dict:
     from .tail import ModulatedSinusoid
 
     problem = result.problem
-    t = output_grid(problem.horizon_s, problem.rate_hz)
+    t = output_grid(result.plan_s, problem.rate_hz)
     s = result.sample(t)
     x = np.column_stack([s[k] for k in ("X", "Y", "psi", "v_cx", "v_cy", "omega_z")])
-    deviation = np.hypot(s["X"] - s["X_desired"], s["Y"] - s["Y_desired"])
+    # the distance from the desired path where it is scored (0 during a run-up, after a free
+    # timing's end)
+    deviation = np.nan_to_num(np.hypot(s["X"] - s["X_desired"], s["Y"] - s["Y_desired"]))
     tol = problem.tolerance_m
     extra = []
     cert = result.certificate
@@ -310,8 +314,10 @@ def solution_figures(result) -> dict:
     tail = problem.tail
     fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
     a1.plot(t, np.degrees(s["theta"]), "C0", lw=1)
-    if isinstance(result.tail, ModulatedSinusoid):    # the envelope it steers the stroke with
-        env = np.degrees(result.tail.envelope(t))
+    main = getattr(result.tail, "then", result.tail)    # the law after a run-up
+    if isinstance(main, ModulatedSinusoid):    # the envelope it steers the stroke with
+        env = np.degrees(main.envelope(t))
+        env[:, t < result.runup_s] = np.nan
         a1.plot(t, env[0], "k", lw=1.2, label="offset theta0(t)")
         a1.plot(t, env[0] + env[3], "k:", lw=0.8, label="theta0(t) +- A(t)")
         a1.plot(t, env[0] - env[3], "k:", lw=0.8)
@@ -330,6 +336,10 @@ def solution_figures(result) -> dict:
         for ax_ in (a1, a2, a3):
             ax_.axvspan(t[a], t[b - 1], color="tab:red", alpha=0.12, lw=0,
                         label="outside the tolerance" if (k == 0 and ax_ is a3) else None)
+    if result.runup_s > 0:
+        for ax_ in (a1, a2, a3):
+            ax_.axvspan(0.0, result.runup_s, color="0.5", alpha=0.12, lw=0,
+                        label="run-up from rest (not scored)" if ax_ is a3 else None)
     a3.set_ylabel("deviation [mm]")
     a3.set_xlabel("t [s]")
     a3.legend(fontsize=8)

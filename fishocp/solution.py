@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import guess as G
 from .certificate import Certificate
 from .feasibility import REFINE_FRACTION, Search, Study
 from .inverse import closed_form_inverse
@@ -167,12 +168,13 @@ def build_ocp(problem: Problem, runup: float | None = None,
     else:
         path = Delayed(problem.path, runup) if runup > 0 else problem.path
     H = problem.horizon_s if path_horizon is None else min(path_horizon, problem.horizon_s)
+    reach_end = H >= problem.horizon_s        # the path's beginning only: its end not reached
     ocp = OcpProblem(model, runup + H, path, problem.tolerance_m,
                      problem.initial_state, (problem.tail.stall_min, problem.tail.stall_max),
                      problem.tail.max_rate, problem.tail.max_accel, law, problem.forward_only,
                      f, lead_in=lead, knot_spacing=spacing, tank=problem.tank,
                      score_from=runup, rest_start=rest_start, geometry=problem.geometry,
-                     speed_range=problem.speed_range)
+                     speed_range=problem.speed_range, reach_end=reach_end)
     if ocp.free_timing:
         ocp = dataclasses.replace(ocp, path=TimedGeometry(problem.geometry, ocp.nominal_speed,
                                                           runup))
@@ -205,22 +207,25 @@ def grid_for(ocp: OcpProblem, method: dict, factor: int = 1) -> Grid:
 
 
 def solve_problem(problem: Problem, *, verbose=False, progress=True,
-                  with_crosscheck=True, should_stop=None, with_suggestion=True) -> SolveReport:
+                  with_crosscheck=True, should_stop=None, with_suggestion=True,
+                  executor=None, workers: int = 1) -> SolveReport:
     """The feasibility study (:mod:`fishocp.feasibility`) and its report; ``with_crosscheck``
     runs the closed-form method on the desired and the closest path too (`fishocp check`
     skips it: 2.4 of its 4.9 s on circle.yaml, for files it does not write).  With
     ``runup_s: auto`` the run-up is searched first (:func:`auto_runup`); an infeasible
     time-stamped path gets a suggestion, the fastest speed at which it is certified
-    (:func:`suggest`), unless ``with_suggestion`` is False."""
+    (:func:`suggest`), unless ``with_suggestion`` is False.  ``executor`` (a dask Client, or
+    anything with ``submit``) runs the whole path's further starts on ``workers`` workers."""
     budget = float(problem.method["time_budget_s"])
     deadline = time.monotonic() + budget
     say = _sayer(progress)
     kw = dict(verbose=verbose, progress=progress, should_stop=should_stop)
+    par = dict(executor=executor, workers=workers)
     if problem.runup == "auto":
-        study, ocp, runup_search = auto_runup(problem, deadline, say, **kw)
+        study, ocp, runup_search = auto_runup(problem, deadline, say, parallel=par, **kw)
     else:
         ocp = build_ocp(problem)
-        study, runup_search = run_study(problem, ocp, deadline, **kw), None
+        study, runup_search = staged_study(problem, ocp, deadline, **par, **kw), None
     suggestion = None
     if (with_suggestion and study.status == "infeasible" and not problem.free_timing
             and time.monotonic() < deadline):
@@ -267,7 +272,8 @@ def _sayer(progress):
 
 
 def run_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None,
-              verbose=False, progress=True, should_stop=None, seed=None) -> Study:
+              verbose=False, progress=True, should_stop=None, seed=None, executor=None,
+              workers: int = 1) -> Study:
     """The feasibility study of one problem variant ``ocp`` (its run-up fixed), stopping at
     ``deadline`` (time.monotonic() seconds); ``method`` overrides the problem's keys."""
     m = {**problem.method, **(method or {})}
@@ -278,7 +284,8 @@ def run_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None
     t = output_grid(ocp.horizon, problem.rate_hz)
     search = Search(ocp, t, method=m, options=problem.solver, grid_for=grid_for,
                     fits=fits_in_memory, rate_hz=export_rate(problem), progress=progress,
-                    verbose=verbose, should_stop=should_stop, deadline=deadline, seed=seed)
+                    verbose=verbose, should_stop=should_stop, deadline=deadline, seed=seed,
+                    executor=executor, workers=workers)
     try:
         return search.run()
     except MemoryError:
@@ -286,14 +293,38 @@ def run_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None
                     "or lower method.intervals_per_s", "Out_Of_Memory")
 
 
+def staged_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None,
+                 executor=None, workers: int = 1, **kw):
+    """:func:`run_study` of ``ocp``; after a run-up from rest on a path longer than
+    :data:`RUNUP_PROBE_PATH_S`, its first start is the plan of the run-up and the path's first
+    seconds (a probe study of its own) extended to the whole path: a single start over the
+    whole horizon often settles in a poor local optimum of the run-up (the paper's circle from
+    0.1 m behind, 8 s: 23.9 mm from the tool's guess, 9.2 mm and certified so)."""
+    seed = None
+    T = ocp.score_from
+    if ocp.rest_start and T > 0 and problem.horizon_s > RUNUP_PROBE_PATH_S + 1e-9:
+        short = run_study(problem, build_ocp(problem, T, RUNUP_PROBE_PATH_S), deadline,
+                          method={"starts": 1, "probe": True}, **{**kw, "progress": False})
+        best = short.best_converged()
+        if best is not None:
+            seed = ("the plan of the run-up and the path's first "
+                    f"{RUNUP_PROBE_PATH_S:g} s, extended to the whole path",
+                    lambda tr, c=best: G.extend_solution(tr, c.tr, c.sol.w))
+    return run_study(problem, ocp, deadline, method=method, seed=seed, executor=executor,
+                     workers=workers, **kw)
+
+
 #: the run-ups `auto` tries are searched with at most this many starts each (a probe that
 #: fails is only evidence that a longer run-up is needed), on the path's first
 #: RUNUP_PROBE_PATH_S seconds
 RUNUP_PROBE_STARTS = 1
-RUNUP_PROBE_PATH_S = 5.0
+RUNUP_PROBE_PATH_S = 4.0
 #: the run-up's doubling stops when the longer one leaves the fish more than this fraction of
 #: the shorter one's deviation from the path (the run-up is not what fails)
 RUNUP_STALL = 0.8
+#: ... once the run-up is at least this long [s] (a shorter one may not reach the path at all,
+#: however much longer it is made)
+RUNUP_STALL_MIN_S = 4.0
 
 
 def runup_estimate(problem: Problem, ocp: OcpProblem) -> float:
@@ -312,7 +343,7 @@ def runup_estimate(problem: Problem, ocp: OcpProblem) -> float:
     return RUNUP_STEP_S * math.floor(0.5 * d / v / RUNUP_STEP_S)
 
 
-def auto_runup(problem: Problem, deadline: float, say, **kw):
+def auto_runup(problem: Problem, deadline: float, say, parallel=None, **kw):
     """``runup_s: auto``: the shortest run-up, in :data:`RUNUP_STEP_S` steps up to
     :data:`RUNUP_MAX_AUTO_S`, whose plan is certified.
 
@@ -326,7 +357,7 @@ def auto_runup(problem: Problem, deadline: float, say, **kw):
     record of the run-ups tried."""
     step = RUNUP_STEP_S
     lo_T = first_runup(problem)
-    probe_h = None if problem.free_timing else RUNUP_PROBE_PATH_S
+    probe_h = RUNUP_PROBE_PATH_S
     T = min(RUNUP_MAX_AUTO_S, max(lo_T, runup_estimate(problem, build_ocp(problem, lo_T))))
     tried: dict[float, tuple] = {}
     record = []
@@ -346,7 +377,9 @@ def auto_runup(problem: Problem, deadline: float, say, **kw):
         best = study.best_converged()
         dev = best.executed_deviation if best is not None else math.inf
         record.append({"runup_s": T, "status": study.status, "path_s": ocp.horizon - T,
-                       "max_deviation_resimulated_m": dev if math.isfinite(dev) else None})
+                       "max_deviation_resimulated_m": dev if math.isfinite(dev) else None,
+                       "ipopt_iterations": sum(c.sol.iterations for c in study.candidates),
+                       "solves": len(study.candidates)})
         say(f"run-up {T:g} s (on the path's first {ocp.horizon - T:g} s): "
             f"{'certified' if ok else study.status}"
             + (f" ({dev * 1e3:.3g} mm)" if math.isfinite(dev) else ""))
@@ -366,7 +399,7 @@ def auto_runup(problem: Problem, deadline: float, say, **kw):
         bad = T
         devs.append(record[-1]["max_deviation_resimulated_m"] or math.inf)
         # a longer run-up that does not bring the fish closer: the path is what fails
-        stalled = (len(devs) >= 2 and math.isfinite(devs[-2]) and
+        stalled = (len(devs) >= 2 and T >= RUNUP_STALL_MIN_S and math.isfinite(devs[-2]) and
                    devs[-1] > RUNUP_STALL * devs[-2])
         if T >= RUNUP_MAX_AUTO_S or out_of_time() or stalled:
             break
@@ -382,7 +415,13 @@ def auto_runup(problem: Problem, deadline: float, say, **kw):
     say(f"run-up {chosen:g} s: the whole path" +
         ("" if good is not None else f" (no run-up up to {chosen:g} s certified on its start)"))
     ocp = build_ocp(problem, chosen)
-    study = run_study(problem, ocp, deadline, **kw)
+    seed = None
+    probed = tried[key(chosen)][1].chosen
+    if probed is not None and probed.sol.success and probe_h is not None:
+        # the whole path starts from the probe's plan of its beginning
+        seed = ("the run-up probe's plan, extended to the whole path",
+                lambda tr, c=probed: G.extend_solution(tr, c.tr, c.sol.w))
+    study = run_study(problem, ocp, deadline, seed=seed, **(parallel or {}), **kw)
     if good is None:
         why = (f"a longer run-up did not bring the fish closer (the last two tried: "
                f"{devs[-2] * 1e3:.3g} and {devs[-1] * 1e3:.3g} mm)" if stalled else
@@ -463,8 +502,8 @@ def suggest(problem: Problem, runup: float, deadline: float, say, **kw) -> dict:
         variant, keys = slower_problem(problem, fraction, runup)
         shown = ", ".join(f"{k} {v:g}" for k, v in keys.items())
         ocp = build_ocp(variant, runup)
-        study = run_study(variant, ocp, deadline, method={"starts": 1, "probe": True},
-                          **{**kw, "progress": False})
+        study = staged_study(variant, ocp, deadline, method={"starts": 1, "probe": True},
+                             **{**kw, "progress": False})
         best = study.best_converged()
         dev = best.executed_deviation if best is not None else math.inf
         say(f"suggestion: {shown}: {'certified' if study.status == 'feasible' else study.status}"
@@ -500,17 +539,30 @@ def suggest(problem: Problem, runup: float, deadline: float, say, **kw) -> dict:
             "no slower speed is swimmable" + (f" down to {', '.join(f'{k} {v:g}' for k, v in slowest.items() if k not in ('status', 'max_deviation_resimulated_m'))}"
                                              if slowest else "") + " (local search)"))
         return out
+    if problem.runup == "auto" and time.monotonic() < deadline:
+        # the probes kept the problem's run-up; `check` with the suggested value searches its
+        # own: confirm it so, else the suggestion names the run-up too
+        variant, keys = slower_problem(problem, good[0], "auto")
+        say(f"suggestion: confirming {', '.join(f'{k} {v:g}' for k, v in keys.items())} with "
+            "its own run-up search")
+        rep = solve_problem(variant, with_crosscheck=False, with_suggestion=False,
+                            **{**kw, "progress": False})
+        if rep.status == "feasible":
+            good = (good[0], keys, rep.study)
+            out["confirmed"] = True
+        else:
+            good = (good[0], {**good[1], "runup_s": runup}, good[2])
+            out["confirmed"] = False
     cert = good[2].chosen.cert
     out.update(value=good[1][key], keys=good[1],
                certified_max_deviation_m=cert.max_deviation_m if cert else None)
-    swim = ", ".join(f"{k} {v:g}{' m/s' if k == 'path.speed' else ' s' if k == 'horizon_s' else ''}"
-                     for k, v in good[1].items())
+    unit = {"path.speed": " m/s", "horizon_s": " s", "runup_s": " s"}
+    swim = ", ".join(f"{k} {v:g}{unit.get(k, '')}" for k, v in good[1].items())
     msg = f"swimmable at {swim} (certified {out['certified_max_deviation_m'] * 1e3:.3g} mm)"
     if bad is not None:
         b = bad[1]
-        msg += "; not at " + ", ".join(
-            f"{k} {v:g}{' m/s' if k == 'path.speed' else ''}" for k, v in b.items()
-            if k != "horizon_s")
+        msg += "; not at " + ", ".join(f"{k} {v:g}{unit.get(k, '')}" for k, v in b.items()
+                                       if k not in ("horizon_s", "runup_s"))
         out["not_certified_at"] = b
     else:
         original = problem.path.speed if key == "path.speed" else problem.time_scale
@@ -664,7 +716,8 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "grids": rep.grids,
         "runup_s": ocp.score_from,
         "plan_s": ocp.horizon,
-        "starts_from_rest": bool(ocp.rest_start),
+        "starts_from_rest": bool(problem.starts_at_rest),
+        "tail_starts_at_rest": bool(ocp.rest_start),
         "runup_search": rep.runup_search,
         "suggestion": rep.suggestion,
         "timing": timing_summary(rep) if ocp.free_timing else None,
@@ -815,6 +868,7 @@ def timing_summary(rep: SolveReport) -> dict:
             t_end = t[i - 1] + (L - s[i - 1]) / (s[i] - s[i - 1]) * (t[i] - t[i - 1])
         else:
             t_end = float(t[i])
+        t_end = min(float(t_end), float(t[-1]))
     else:
         t_end = float(t[-1])
     on = (t >= ocp.score_from) & (t <= t_end)

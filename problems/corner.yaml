@@ -4,6 +4,7 @@
 # path is.  The stroke (6) at 1 Hz steers by a slowly varying offset (B-spline, 2 s
 # breakpoints), amplitude and phase free.  Expected: infeasible at the two corners
 # (outside_tolerance in the summary lists the spans), feasible on the legs between them.
+# The fish is already swimming (initial_state: free): the question is the corners.
 name: corner
 horizon_s: 60
 initial_state: free

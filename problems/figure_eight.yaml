@@ -4,13 +4,14 @@
 # the fish must bias its stroke one way and then the other: the paper's sinusoid (6) at 1 Hz
 # with its offset and amplitude varying slowly (B-splines, 4 s breakpoints).  The path's
 # curvature flips at the crossing, which no fish can do at once: the question is how closely
-# it can swim the eight, and what the servo must do at the switch.
+# it can swim the eight, and what the servo must do at the switch.  The fish is put at rest
+# 0.1 m behind the crossing, facing +X; a run-up (runup_s: auto) brings it onto the first lobe.
 # Grid: 20 intervals/s from the start.  At the default 10/s the re-simulation error is 4.0 mm
 # (> tolerance/10) and the refinement to 20/s, warm-started, took 26 + 191 Ipopt iterations
 # (7 min 27 s in all); started cold at 20/s: 139 iterations, 5 min 14 s, the same result.
 name: figure_eight
 horizon_s: 171.4
-initial_state: free
+initial_state: {X: -0.1, Y: 0.0, psi_deg: 0}
 path: {type: figure_eight, center: [0.0, 0.0], radius: 0.3, speed: 0.022}
 tail:
   stall_deg: 30

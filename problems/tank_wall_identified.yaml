@@ -3,7 +3,7 @@
 # identified.yaml, pasted.
 name: tank_wall_identified
 horizon_s: 20
-initial_state: free
+initial_state: {X: 0.4, Y: 0.125, psi_deg: 0}
 tolerance_m: 0.01
 tank: {x: [0.0, 5.0], y: [0.0, 1.0]}
 path: {type: line, start: [0.5, 0.125], heading_deg: 0, speed: 0.02}

@@ -47,3 +47,39 @@ def run_cli(capsys):
         return code, cap.out, cap.err
 
     return _run
+
+
+def read_servo(folder: Path):
+    """servo.csv's frames: t [s], theta [deg]."""
+    import numpy as np
+    data = np.loadtxt(folder / "servo.csv", delimiter=",", skiprows=1, comments="#")
+    return data[:, 0], data[:, 1]
+
+
+def independent_run(folder: Path, x0, t, fish=None):
+    """The fish driven by a result folder's servo.csv, re-simulated by an integrator that is
+    not the tool's: a not-a-knot cubic spline through the frames (the documented servo model),
+    the model's right-hand side (13)-(16) integrated by scipy's DOP853 from the state ``x0``
+    at the first frame, sampled at ``t`` [s]; ``fish`` overrides summary.json's fish.  Returns
+    the states (6, len(t))."""
+    import json
+
+    import numpy as np
+    from scipy.integrate import solve_ivp
+    from scipy.interpolate import CubicSpline
+
+    from fishocp.model import FishModel
+    from fishocp.params import FishParams
+
+    s = json.loads((folder / "summary.json").read_text())
+    t_f, th = read_servo(folder)
+    sp = CubicSpline(t_f, np.radians(th), bc_type="not-a-knot")
+    f = FishModel(FishParams(**{**s["fish"], **(fish or {})})).f
+
+    def rhs(tt, x):
+        return np.array(f(x, sp(tt), sp(tt, 2))).ravel()
+
+    sol = solve_ivp(rhs, (float(t[0]), float(t[-1])), np.asarray(x0, float), method="DOP853",
+                    t_eval=t, rtol=1e-10, atol=1e-12, max_step=t_f[1] - t_f[0])
+    assert sol.success, sol.message
+    return sol.y

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import PROBLEMS, write_problem
+from conftest import PROBLEMS, read_servo, write_problem
 from fishocp.model import FishModel
 from fishocp.ocp import Grid, Transcription
 from fishocp.problem import load_problem
@@ -97,7 +97,7 @@ def _transcription_on_simulation(ips, horizon=4.0):
 
     from fishocp.problem import LawSpec
     ocp = dataclasses.replace(ocp, horizon=horizon, lead_in=0.0, initial="free",
-                              law=LawSpec("free"))
+                              law=LawSpec("free"), rest_start=False, score_from=0.0)
     tr = Transcription(ocp, Grid(int(horizon * ips)))
     coefs = tr.fit_theta(FIG3)         # the free tail's B-spline closest to the Fig. 3 stroke
     law = PiecewiseCubic.from_bspline(tr.knots, coefs, "test")
@@ -173,16 +173,25 @@ def test_free_form_is_never_worse_than_the_sinusoid(tmp_path):
 
 
 def test_circle_yaml_recovers_the_paper_stroke(run_cli, tmp_path):
-    """The main job: the fish's own circle with the paper's sinusoid, offset/amplitude free."""
-    code, out, err = run_cli("solve", PROBLEMS / "circle.yaml", "--out", tmp_path / "c",
-                             "--no-plots")
+    """The main job: the fish's own circle with the paper's sinusoid, offset/amplitude free,
+    planned for a fish put at rest at the pose the problem names: the servo file is executed
+    from rest, after a run-up, and the tail on the circle is still the paper's stroke."""
+    out = tmp_path / "c"
+    code, stdout, err = run_cli("solve", PROBLEMS / "circle.yaml", "--out", out, "--no-plots")
     assert code == 0, err
-    s = json.loads((tmp_path / "c" / "summary.json").read_text())
+    s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "feasible" and s["feasible"] is True
     assert s["tail"]["law"]["offset_deg"] == pytest.approx(-9.5, abs=0.5)
     assert s["tail"]["law"]["amplitude_deg"] == pytest.approx(15.5, abs=0.5)
     assert s["resimulation_error_m"] < 0.1 * s["tolerance_m"]
-    assert s["min_v_cx_m_s"] > 0            # forwards, as the fish swims it
+    # forwards, as the fish swims it (the plan's polynomials between the collocation points,
+    # where v_cx >= 0 is held, dip by at most 0.1 mm/s as the fish starts from rest)
+    assert s["min_v_cx_m_s"] > -1e-4
+    meta = json.loads((out / "servo_meta.json").read_text())
+    assert meta["starts_from_rest"] and meta["certified"] and s["tail_starts_at_rest"]
+    assert 0 < s["runup_s"] <= 10 and "put the fish at rest at X = -0.100 m" in meta["pose"]["where"]
+    assert s["tail"]["law"]["runup"]["t_end_s"] == s["runup_s"]
+    assert read_servo(out)[1][0] == 0                          # the first frame: the rest angle
     head = (tmp_path / "c" / "solution.csv").read_text().splitlines()[0]
     assert head == ("t,X,Y,X_desired,Y_desired,psi,v_cx,v_cy,omega_z,theta,theta_dot,"
                     "theta_ddot,residual_26")

@@ -12,12 +12,9 @@ import types
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
-from conftest import write_problem
-from fishocp.model import FishModel
-from fishocp.params import FishParams
+from conftest import independent_run, read_servo, write_problem
 from fishocp.problem import load_problem
 
 SMALL_CIRCLE = """
@@ -32,32 +29,19 @@ tail:
 """
 
 
-def read_servo(folder):
-    data = np.loadtxt(folder / "servo.csv", delimiter=",", skiprows=1, comments="#")
-    return data[:, 0], data[:, 1]
-
-
 def independent_deviation(folder, problem_file, fish=None) -> float:
     """Largest distance [m] from the desired path of the fish driven by the written servo
-    frames: a not-a-knot cubic spline through servo.csv (the documented servo model), the
-    model's right-hand side (13)-(16) integrated by DOP853 from summary.json's initial state,
-    sampled at 1 kHz, against the path recomputed from the problem file; ``fish`` overrides
-    summary.json's fish parameters."""
+    frames (:func:`conftest.independent_run`: DOP853 at 1 kHz from summary.json's initial
+    state) against the path recomputed from the problem file, from the run-up's end on;
+    ``fish`` overrides summary.json's fish parameters."""
     s = json.loads((folder / "summary.json").read_text())
-    t_f, th = read_servo(folder)
-    sp = CubicSpline(t_f, np.radians(th), bc_type="not-a-knot")
-    f = FishModel(FishParams(**{**s["fish"], **(fish or {})})).f
-    horizon = s["horizon_s"]
-
-    def rhs(t, x):
-        return np.array(f(x, sp(t), sp(t, 2))).ravel()
-
-    t = np.linspace(0.0, horizon, int(horizon * 1000) + 1)
-    sol = solve_ivp(rhs, (0.0, horizon), s["initial_state"], method="DOP853", t_eval=t,
-                    rtol=1e-10, atol=1e-12, max_step=t_f[1] - t_f[0])
-    assert sol.success, sol.message
-    path = load_problem(problem_file).path(t)
-    return float(np.max(np.hypot(sol.y[0] - path.X, sol.y[1] - path.Y)))
+    runup = s.get("runup_s", 0.0)
+    horizon = s["horizon_s"] + runup
+    t = np.linspace(0.0, horizon, int(round(horizon * 1000)) + 1)
+    x = independent_run(folder, s["initial_state"], t, fish)
+    on = t >= runup - 1e-9
+    path = load_problem(problem_file).path(t[on] - runup)
+    return float(np.max(np.hypot(x[0][on] - path.X, x[1][on] - path.Y)))
 
 
 def assert_frames_inside_limits(folder):

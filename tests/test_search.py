@@ -1,0 +1,166 @@
+"""The search behind an `infeasible`: starts that span the tail's range, an early stop only on
+evidence, the same verdict with the starts on workers, and honest identification (the clock,
+nuisance directions)."""
+import math
+import types
+
+import numpy as np
+import pytest
+
+import fishocp
+from conftest import PROBLEMS, write_problem
+from fishocp.feasibility import FAR_STARTS, Search, Start, strokes
+from fishocp.model import FishModel
+from fishocp.params import FishParams
+from fishocp.problem import load_problem
+from fishocp.simulate import output_grid, simulate
+from fishocp.solution import build_ocp, export_rate, fits_in_memory, grid_for
+
+
+def search_of(f, **kw):
+    prob = load_problem(f)
+    ocp = build_ocp(prob, 0.0)
+    t = output_grid(ocp.horizon, prob.rate_hz)
+    return Search(ocp, t, method=prob.method, options=prob.solver, grid_for=grid_for,
+                  fits=fits_in_memory, rate_hz=export_rate(prob), progress=False, **kw), ocp
+
+
+def test_the_starts_of_a_free_tail_span_frequencies_and_the_fullest_strokes(tmp_path):
+    """A free tail with a 200 deg/s servo: the plan of further starts (without solving)
+    holds the fullest strokes the rate limit allows at other frequencies (A = 200 deg/s / 2 pi
+    f: 15.9 deg at 2 Hz), the fullest stroke at 1 Hz (the stall range), strokes turning on the
+    circle's curvature, the inverse's tail, and phases; the families interleave, so that the
+    first seven starts hold five families."""
+    f = write_problem(tmp_path, """
+        horizon_s: 4
+        initial_state: free
+        path: {type: circle, radius: 0.1, speed: 0.03}
+        tail: {stall_deg: 30, max_rate_deg_s: 200, law: {type: free}}
+        method: {starts: 32}
+    """)
+    s, ocp = search_of(f)
+    plan = s.start_plan(s.transcription(ocp, grid_for(ocp, s.method)), 31)
+    fams = [p.family for p in plan]
+    assert len(set(fams[:7])) >= 5 and len(plan) >= 15
+    freq = {round(p.p[2], 3): math.degrees(p.p[1]) for p in plan if p.family == "frequency"}
+    assert freq[2.0] == pytest.approx(200 / (2 * math.pi * 2), abs=1e-9)
+    assert freq[4.0] == pytest.approx(200 / (2 * math.pi * 4), abs=1e-9) and max(freq) == 4.0
+    full = [p for p in plan if p.family == "full stroke"]
+    assert full and math.degrees(full[0].p[1]) == pytest.approx(30.0)
+    assert all(p.direct for p in plan if p.family in ("frequency", "full stroke", "turning"))
+    turning = [p for p in plan if p.family == "turning"]
+    assert turning and all(p.p[0] < 0 for p in turning)   # a left turn: a negative offset,
+    assert any(p.inverse for p in plan)                    # as the paper's -9.5 deg circle
+
+
+def test_a_fixed_frequency_has_no_frequency_family(tmp_path):
+    f = write_problem(tmp_path, """
+        horizon_s: 4
+        initial_state: free
+        path: {type: circle, radius: 0.3413, speed: 0.0206}
+        tail: {law: {type: sinusoid, offset_deg: free, amplitude_deg: free, frequency_hz: 1,
+                     phase_deg: free}}
+    """)
+    s, ocp = search_of(f)
+    plan = s.start_plan(s.transcription(ocp, grid_for(ocp, s.method)), 31)
+    assert {p.family for p in plan} >= {"coarse grid", "turning", "full stroke", "phase",
+                                        "offset", "amplitude", "inverse"}
+    assert "frequency" not in {p.family for p in plan}
+    assert all(p.p is None or p.p[2] == 1.0 for p in plan)
+
+
+def _stub(dev, theta_span, start_index):
+    c = types.SimpleNamespace(executed_deviation=dev, max_deviation=dev, start_index=start_index,
+                              sol=types.SimpleNamespace(success=True), certified=False)
+    t = np.linspace(0, 1, 101)
+    c.sample = {"theta": 0.5 * theta_span * np.sin(2 * math.pi * 2 * t),
+                "theta_dot": 0.5 * theta_span * 4 * math.pi * np.cos(2 * math.pi * 2 * t)}
+    c.desired = types.SimpleNamespace(X=np.zeros_like(t))
+    c.tr = types.SimpleNamespace(ocp=types.SimpleNamespace(stall=(-0.52, 0.52), max_rate=3.49))
+    return c
+
+
+def test_far_outside_the_tolerance_the_search_stops_only_on_evidence(tmp_path):
+    """11 x the tolerance with a tail that barely moves (the audit's 6 cm circle: 107 mm): the
+    search goes on; with a full stroke that the last starts did not improve: it stops."""
+    f = write_problem(tmp_path, "horizon_s: 2\ninitial_state: free\npath: {type: line, "
+                      "speed: 0.02}\nmethod: {starts: 8}\n")
+    s, _ = search_of(f)
+    s.starts = FAR_STARTS
+    s.candidates = [_stub(0.107, math.radians(4), k) for k in range(1, FAR_STARTS + 1)]
+    assert not strokes(s.candidates[0]) and not s._stop()
+    s.candidates = [_stub(0.107, math.radians(55), k) for k in range(1, FAR_STARTS + 1)]
+    assert strokes(s.candidates[0]) and s._stop() and s.far == pytest.approx(10.7)
+    s.far = None                           # a recent start that came 20 % closer: go on
+    s.candidates[-1] = _stub(0.08, math.radians(55), FAR_STARTS)
+    assert not s._stop()
+
+
+def test_the_starts_on_two_workers_give_the_verdict_and_tail_of_the_search_in_process(
+        tmp_path):
+    """A search of four starts, in process and on a LocalCluster of 2 workers: the same
+    verdict, starts, deviations and tail (the results taken in the starts' order)."""
+    from fishocp.studies import client
+    f = write_problem(tmp_path, """
+        horizon_s: 4
+        initial_state: free
+        path: {type: circle, radius: 0.03, speed: 0.02}
+        tail: {max_rate_deg_s: 200, law: {type: sinusoid, offset_deg: free,
+               amplitude_deg: free, frequency_hz: 1, phase_deg: free}}
+        method: {starts: 4}
+    """)
+    here = fishocp.solve(load_problem(f), crosscheck=False, suggest=False)
+    with client(workers=2) as c:
+        there = fishocp.solve(load_problem(f), crosscheck=False, suggest=False, executor=c)
+    a, b = here.summary["search"], there.summary["search"]
+    assert there.summary["search"]["workers"] == 2 and here.summary["search"]["workers"] == 1
+    assert here.status == there.status == "infeasible" and a["starts"] == b["starts"] == 4
+    assert [r["start"] for r in a["candidates"]] == [r["start"] for r in b["candidates"]]
+    assert here.max_deviation_m == pytest.approx(there.max_deviation_m, abs=1e-12)
+    t = np.linspace(0, 4, 41)
+    assert np.max(np.abs(here.tail.theta(t) - there.tail.theta(t))) < 1e-12
+    assert a["families"].keys() == b["families"].keys()
+
+
+def clock_track(folder, delta, seconds=20.0):
+    """The Fig. 3 fish (K_D 0.0008) from rest seen by a camera whose clock is ``delta`` [s]
+    behind the tail's (a sample at track time t was taken at tail time t + delta), at 30 Hz
+    with 1 mm of noise."""
+    law = fishocp.load_problem(PROBLEMS / "paper_fig3.yaml").fixed_law()
+    t = np.arange(0.0, seconds + 1e-9, 1 / 30)
+    grid = np.union1d([0.0], t + delta)          # from rest at the tail's t = 0
+    sim = simulate(FishModel(FishParams(K_D=0.0008)), law, np.zeros(6), grid)
+    at = np.searchsorted(grid, t + delta)
+    rng = np.random.default_rng(4)
+    X = sim.x[at, 0] + rng.normal(0, 1e-3, t.size)
+    Y = sim.x[at, 1] + rng.normal(0, 1e-3, t.size)
+    path = folder / "track.csv"
+    path.write_text("t,X,Y\n" + "".join(f"{a:.4f},{b:.5f},{c:.5f}\n" for a, b, c in
+                                         zip(t, X, Y)))
+    return path
+
+
+def test_a_clock_offset_is_flagged_and_estimated_and_k_d_stays_identified(tmp_path):
+    """The camera's clock 50 ms behind: K_D is still identified within its interval; the
+    offset is flagged with the residual it explains; asked for, it is estimated with an
+    interval that covers the truth (the Gauss-Newton covariance of the re-simulation)."""
+    track = clock_track(tmp_path, 0.05)
+    r = fishocp.identify(track, problem=PROBLEMS / "paper_fig3.yaml", estimate=["K_D"])
+    assert r.status == "identified", r.message
+    assert r.ci95["K_D"][0] <= 0.0008 <= r.ci95["K_D"][1]
+    assert r.clock["flagged"] and abs(r.clock["offset_s"] - 0.05) < 3 * r.clock["std_s"] + 1e-3
+    assert "clock appears offset" in r.message and "--estimate clock_offset_s" in r.message
+    r2 = fishocp.identify(track, problem=PROBLEMS / "paper_fig3.yaml",
+                          estimate=["K_D", "clock_offset_s"])
+    assert r2.status == "identified", r2.message
+    est, sd = r2.values["clock_offset_s"], r2.std["clock_offset_s"]
+    assert abs(est - 0.05) <= 3 * sd and 1.96 * sd < 0.01    # within 3 sigma; sigma ~ 2 ms
+    assert r2.residual_rms_m < r.residual_rms_m and not r2.clock["flagged"]
+    assert r2.to_summary()["estimates"]["clock_offset_s"]["unit"] == "s"
+
+
+def test_no_clock_offset_is_not_flagged(tmp_path):
+    r = fishocp.identify(clock_track(tmp_path, 0.0, seconds=10.0),
+                         problem=PROBLEMS / "paper_fig3.yaml", estimate=["K_D"])
+    assert r.status == "identified" and not r.clock["flagged"]
+    assert abs(r.clock["offset_s"]) < 3 * r.clock["std_s"] + 1e-3
