@@ -12,14 +12,7 @@ The public API (:mod:`fishocp.api`): :func:`load_problem`, :func:`solve`, :func:
 The architecture is :data:`ARCHITECTURE`: layers from the bottom up, a module importing only
 from its own layer or those below (a test checks every import, lazy ones included).
 """
-import os
-
-# MUMPS (Ipopt's linear solver) and OpenBLAS spend more time in thread overhead than in work on
-# these small banded KKT systems: one thread each, unless the user says otherwise.
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-from ._version import __version__  # noqa: E402
+from ._version import __version__
 
 #: the layers of the package, bottom up: (name, what it does, its modules)
 ARCHITECTURE = (
@@ -42,18 +35,43 @@ ARCHITECTURE = (
                                                      "__init__")),
 )
 
-# the submodules named like API functions are imported first, so that the names below are the
-# functions (importing a submodule binds its name in the package)
-from . import identify as _identify_module, inverse as _inverse_module  # noqa: E402,F401
-from . import simulate as _simulate_module  # noqa: E402,F401
-from .api import (InverseResult, SimulationResult, SolveResult, ServoFrames,  # noqa: E402
-                  export_servo, keys, load_problem, plot, servo_frames, solve, write_report,
-                  write_results)
-from .api import identify, inverse, simulate, write_identification  # noqa: E402
-from .errors import ProblemError  # noqa: E402
-from .studies import robust, sweep  # noqa: E402
+#: the public names, and the module each comes from (imported on first use: ``import
+#: fishocp`` imports neither CasADi nor matplotlib, and changes nothing in ``os.environ``)
+_API = {n: "api" for n in ("InverseResult", "SimulationResult", "SolveResult", "ServoFrames",
+                           "export_servo", "keys", "load_problem", "load_result", "plot",
+                           "servo_frames", "solve", "write_report", "write_results",
+                           "write_identification")}
+_API.update({"ProblemError": "errors", "robust": "studies", "sweep": "studies"})
+#: the methods whose module has their name: ``fishocp.simulate`` is the module
+#: fishocp/simulate.py, callable as the API function (``fishocp.simulate(problem)``), so that
+#: ``import fishocp.simulate`` and ``importlib.import_module("fishocp.simulate")`` give the
+#: module and nothing in this namespace shadows it
+_CALLABLE_MODULES = ("simulate", "inverse", "identify")
 
-__all__ = ["load_problem", "solve", "simulate", "inverse", "servo_frames", "write_results",
-           "plot", "export_servo", "write_report", "keys", "sweep", "robust", "identify",
-           "write_identification", "SolveResult", "SimulationResult", "InverseResult", "ServoFrames",
-           "ProblemError", "__version__"]
+__all__ = sorted(set(_API) | set(_CALLABLE_MODULES) | {"__version__"})
+
+
+def __getattr__(name):
+    import importlib
+
+    if name in _API:
+        value = getattr(importlib.import_module(f".{_API[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    if name in _CALLABLE_MODULES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'fishocp' has no attribute {name!r}")
+
+
+def __dir__():
+    return __all__
+
+
+class CallableModule(__import__("types").ModuleType):
+    """The class of the modules named like API functions (:data:`_CALLABLE_MODULES`):
+    calling the module calls the API function of its name (:mod:`fishocp.api`)."""
+
+    def __call__(self, *args, **kwargs):
+        from . import api
+
+        return getattr(api, self.__name__.rsplit(".", 1)[1])(*args, **kwargs)

@@ -75,6 +75,70 @@ def solve(problem, *, progress=None, verbose: bool = False,
                        progress=progress)
 
 
+def load_result(folder) -> Result:
+    """The result object of a result folder that `fishocp solve` (or
+    :func:`write_results`) wrote: a :class:`SolveResult` with the same status, message,
+    deviations and summary, the tail law rebuilt from summary.json (exact), the plan's states
+    from solution.csv (splines through its samples), the certificate's figures in its
+    summary.  The folder must hold the problem's document (fishocp 0.x writes it into
+    summary.json); relative file names in it are read from where the problem file was.
+
+    Parameters
+    ----------
+    folder : str or path-like
+        A result folder of `fishocp solve`.
+
+    Returns
+    -------
+    SolveResult
+
+    Raises
+    ------
+    ProblemError
+        Not a solve result folder, or one written before results kept their problem.
+    """
+    from .csvio import read_table
+    from .export import law_from_summary
+    from .folders import read_summary
+    from .problem import problem_from_document
+    from .results import TableStates
+
+    folder = Path(folder)
+    s = read_summary(folder, need=("command", "status"))
+    if s.get("command") != "solve":
+        raise ProblemError(folder, "command", f"load_result reads a `fishocp solve` folder; this "
+                           f"one holds a `fishocp {s.get('command')}` result")
+    if "problem_document" not in s:
+        raise ProblemError(folder / "summary.json", "problem_document", "missing: this result "
+                           "was written by a fishocp that did not keep the problem in it; solve "
+                           "it again")
+    where = Path(s.get("problem_dir") or ".") / (s.get("problem_file") or "problem.yaml")
+    problem = problem_from_document(s["problem_document"], where)
+    states = tail = x0 = None
+    sol = folder / "solution.csv"
+    if s.get("status") != "undecided" and sol.is_file() and "tail" in s:
+        cols = read_table(sol, key="solution.csv", problem_file=folder,
+                          required=("t", "X", "Y", "psi", "v_cx", "v_cy", "omega_z", "theta"),
+                          optional=("X_desired", "Y_desired", "theta_dot", "theta_ddot",
+                                    "residual_26", "s_m", "speed_m_s"),
+                          nullable=("X_desired", "Y_desired"))
+        x = np.column_stack([cols[k] for k in ("X", "Y", "psi", "v_cx", "v_cy", "omega_z")])
+        states = TableStates(cols["t"], x)
+        tail = law_from_summary(s, cols)
+        x0 = np.asarray(s["initial_state"], float)
+        progress = None
+        if "s_m" in cols:
+            from .tail import PiecewiseCubic
+            progress = PiecewiseCubic(cols["t"], cols["s_m"], source="solution.csv")
+    else:
+        progress = None
+    return SolveResult(s["status"], s["message"], problem, s,
+                       max_deviation_m=s.get("max_deviation_m", math.nan),
+                       rms_deviation_m=s.get("rms_deviation_m", math.nan), tail=tail,
+                       initial_state=x0, states=states, certificate=None,
+                       runup_s=float(s.get("runup_s") or 0.0), progress=progress)
+
+
 def simulate(problem) -> SimulationResult:
     """The direct dynamics of the problem's tail law from its initial state (Fig. 3)."""
     from .runs import simulate_problem

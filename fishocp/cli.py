@@ -9,8 +9,16 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
+
+# MUMPS (Ipopt's linear solver) and OpenBLAS spend more time in thread overhead than in work on
+# these small banded KKT systems: one thread each in the command's process and the workers it
+# starts, unless the user says otherwise (set before CasADi loads: `import fishocp` leaves the
+# environment as it is)
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .errors import ProblemError
 from .report import law_text

@@ -603,3 +603,7 @@ def _jacobian(fish, names, law, track, theta, clock: bool = False) -> np.ndarray
                                "(a re-simulation failed near the estimate)")
         cols.append((ru - rd) / (2 * steps[j]))
     return np.column_stack(cols)
+
+
+# ``fishocp.identify(...)`` is the API function of this name (fishocp.CallableModule)
+__import__("sys").modules[__name__].__class__ = __import__("fishocp").CallableModule

@@ -289,3 +289,7 @@ def _sensitivity(t, growth) -> dict:
     out["note"] = ("an error of ψ of size e at t = 0 is of size e × growth later; "
                    "trust θ(t) only while the integration error (~1e-10) × growth stays small")
     return out
+
+
+# ``fishocp.inverse(...)`` is the API function of this name (fishocp.CallableModule)
+__import__("sys").modules[__name__].__class__ = __import__("fishocp").CallableModule

@@ -585,7 +585,11 @@ class Problem:
         from ._version import __version__
 
         return {"fishocp_version": __version__, "problem": self.name,
-                "problem_file": self.file.name, "description": self.description,
+                "problem_file": self.file.name,
+                # the document itself and where its relative file names point: what
+                # fishocp.load_result rebuilds the problem from
+                "problem_document": self.raw, "problem_dir": str(self.file.parent),
+                "description": self.description,
                 "horizon_s": self.horizon_s, "runup_s": self.runup if isinstance(self.runup, float)
                 else None, "fish": self.fish.as_dict(),
                 "coefficients": self.fish.coefficients.as_dict()}

@@ -39,7 +39,15 @@ class Result:
 
     @property
     def success(self) -> bool:
+        """The method did its job (a verdict was decided; an integration finished) — an
+        ``infeasible`` verdict is a success; see :attr:`feasible`."""
         return self.status not in FAILED_STATUSES
+
+    @property
+    def feasible(self) -> bool:
+        """The verdict is ``feasible`` (a certificate): a solve's; False for every other
+        status and every other method."""
+        return self.status == "feasible"
 
     def to_summary(self) -> dict:
         """What summary.json holds (JSON types; a copy)."""
@@ -202,3 +210,20 @@ class ServoFrames:
 
     def keys(self):
         return ["t", "theta_deg"] + (["pulse_us"] if self.pulse_us is not None else [])
+
+
+class TableStates:
+    """A plan's body states read back from its table (solution.csv): each state a not-a-knot
+    cubic spline through the table's samples, its derivative that spline's (what
+    :func:`fishocp.load_result` gives a solve result in place of the collocation
+    polynomials; exact at the samples)."""
+
+    def __init__(self, t, x):
+        from scipy.interpolate import CubicSpline
+
+        self.t0, self.t_end = float(t[0]), float(t[-1])
+        self.spline = CubicSpline(np.asarray(t, float), np.asarray(x, float), axis=0)
+
+    def __call__(self, t):
+        t = np.clip(np.asarray(t, float), self.t0, self.t_end)
+        return self.spline(t), self.spline(t, 1)

@@ -101,3 +101,7 @@ def simulate(model: FishModel, law: TailLaw, x0, t_out, *, rtol: float = DEFAULT
     st = F.stats()
     stats = {k: int(st[k]) for k in ("nsteps", "nfevals", "netfails") if k in st}
     return Trajectory(0, "integration successful", t_out, xs, theta, theta_ddot, stats)
+
+
+# ``fishocp.simulate(...)`` is the API function of this name (fishocp.CallableModule)
+__import__("sys").modules[__name__].__class__ = __import__("fishocp").CallableModule

@@ -155,3 +155,43 @@ def test_the_example_runs(tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("feasible") and (tmp_path / "qs" / "servo.csv").is_file()
     assert (tmp_path / "qs" / "path.png").is_file()
+
+
+def test_load_result_gives_back_the_result_a_solve_wrote(tmp_path, solved):
+    """The folder is the data: load_result rebuilds the result object (status, message,
+    deviations, the tail law to 1e-12, the plan at its samples) from what write_results
+    wrote."""
+    folder = fishocp.write_results(solved, tmp_path / "r", plots=False)
+    back = fishocp.load_result(folder)
+    assert isinstance(back, fishocp.SolveResult)
+    assert (back.status, back.message, back.feasible) == (solved.status, solved.message, True)
+    assert back.max_deviation_m == solved.max_deviation_m
+    t = np.linspace(0, solved.plan_s, 401)
+    assert np.max(np.abs(back.tail.theta(t) - solved.tail.theta(t))) < 1e-12
+    grid = np.linspace(0, solved.plan_s, 101)          # solution.csv's samples (100 Hz)
+    a, b = back.sample(grid), solved.sample(grid)
+    assert np.max(np.abs(a["X"] - b["X"])) < 1e-9 and np.max(np.abs(a["psi"] - b["psi"])) < 1e-9
+    assert back.problem.name == solved.problem.name
+    with pytest.raises(fishocp.ProblemError, match="load_result reads a `fishocp solve`"):
+        sim = fishocp.write_results(fishocp.simulate(PROBLEMS / "paper_fig3.yaml"),
+                                    tmp_path / "s", plots=False)
+        fishocp.load_result(sim)
+
+
+def test_feasible_is_the_verdict_and_success_is_a_decided_one(solved):
+    assert solved.feasible and solved.success
+    sim = fishocp.simulate(PROBLEMS / "paper_fig3.yaml")
+    assert sim.success and not sim.feasible
+
+
+def test_modules_are_not_shadowed_and_import_changes_no_environment():
+    code = ("import importlib, os, sys, types; env = dict(os.environ); import fishocp; "
+            "light = 'casadi' not in sys.modules; "
+            "m = importlib.import_module('fishocp.simulate'); "
+            "print(isinstance(m, types.ModuleType), m is fishocp.simulate, "
+            "dict(os.environ) == env, light, callable(fishocp.simulate))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=ROOT, check=True, env={k: v for k, v in __import__("os").environ.items()
+                                                   if k not in ("OMP_NUM_THREADS",
+                                                                "OPENBLAS_NUM_THREADS")})
+    assert out.stdout.split() == ["True"] * 5
