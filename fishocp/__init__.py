@@ -30,6 +30,8 @@ ARCHITECTURE = (
     ("orchestration", "a problem's solve, simulation and inverse, their files and figures",
      ("solution", "runs", "plots")),
     ("api", "the public Python API", ("api",)),
+    ("control", "the closed loop: a receding-horizon re-planner on the camera, its study",
+     ("control",)),
     ("studies", "sweeps and robustness studies on a Dask cluster", ("studies",)),
     ("cli", "the command line and its supervisor", ("cli", "supervise", "__main__",
                                                      "__init__")),
@@ -41,7 +43,8 @@ _API = {n: "api" for n in ("InverseResult", "SimulationResult", "SolveResult", "
                            "export_servo", "keys", "load_problem", "load_result", "plot",
                            "servo_frames", "solve", "write_report", "write_results",
                            "write_identification")}
-_API.update({"ProblemError": "errors", "robust": "studies", "sweep": "studies"})
+_API.update({"ProblemError": "errors", "robust": "studies", "sweep": "studies",
+             "Controller": "control", "closed_loop": "control"})
 #: the methods whose module has their name: ``fishocp.simulate`` is the module
 #: fishocp/simulate.py, callable as the API function (``fishocp.simulate(problem)``), so that
 #: ``import fishocp.simulate`` and ``importlib.import_module("fishocp.simulate")`` give the

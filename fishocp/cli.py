@@ -1,5 +1,5 @@
 """Command line: ``fishocp simulate | inverse | solve | check | export | report | keys | sweep |
-robust | identify``.
+robust | identify | closed-loop``.
 
 Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``), 2 bad input,
 3 undecided (solver did not converge), 4 the result could not be written, 130 interrupted
@@ -24,6 +24,7 @@ from .errors import ProblemError
 from .report import law_text
 from .folders import check_target
 from .servo import DEFAULT_RATE_HZ
+from . import spec as sp
 
 EXIT_OK, EXIT_INFEASIBLE, EXIT_BAD_INPUT, EXIT_UNDECIDED = 0, 1, 2, 3
 EXIT_WRITE_FAILED = 4          # the work was done, writing its result failed (disk full, ...)
@@ -153,6 +154,42 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default 16)")
     p.add_argument("--seed", type=int, default=0, help="its seed (default 0)")
     _add_study(p, "RESULT_DIR-robust/")
+    p = sub.add_parser("closed-loop", help="the plan with the re-planning controller in the "
+                       "loop, on a true fish that differs from the model",
+                       description="Simulate a `fishocp solve` plan on a 'true' fish (--fish "
+                       "KEY=VALUE changes the plan's fish) seen by an overhead camera (rate, "
+                       "latency, noise), with fishocp.Controller re-planning the tail from the "
+                       "camera at --replan-hz, and the same fish open loop beside it; write "
+                       "closed_loop.csv, servo_executed.csv, camera.csv, replans.csv, "
+                       "closed_loop.json and closed_loop.png. With --sample: that many true "
+                       "fish (a Latin hypercube) on a dask cluster, and the fraction within "
+                       "tolerance. Exit 0 within tolerance (a study: done), 1 outside it, "
+                       "2 bad input.")
+    p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
+    p.add_argument("--fish", action="append", default=[], metavar="KEY=VALUE",
+                   help="the true fish's parameter, e.g. fish.C_D=2.074 (repeat for several; "
+                        "default the plan's fish)")
+    p.add_argument("--sample", action="append", default=[], metavar="KEY=LO:HI",
+                   help="a study instead: a true fish parameter's range for the Latin "
+                        "hypercube, e.g. fish.C_D=1.952:2.928 (repeat for several)")
+    p.add_argument("--samples", type=int, default=16, help="true fish of the study (default "
+                   "16)")
+    p.add_argument("--camera-hz", type=float, default=sp.CAMERA_RATE_HZ, help="camera rate "
+                   f"[Hz] (default {sp.CAMERA_RATE_HZ:g}, the paper's)")
+    p.add_argument("--latency-s", type=float, default=sp.CAMERA_LATENCY_S, help="camera "
+                   f"latency, exposure to delivery [s] (default {sp.CAMERA_LATENCY_S:g})")
+    p.add_argument("--noise-m", type=float, default=sp.CAMERA_NOISE_M, help="camera noise of X "
+                   f"and Y, standard deviation [m] (default {sp.CAMERA_NOISE_M:g}; the "
+                   f"heading's {sp.CAMERA_HEADING_NOISE_PER_M:g} rad per m of it)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the camera noise and of the "
+                   "Latin hypercube (default 0)")
+    p.add_argument("--replan-hz", type=float, default=sp.REPLAN_HZ, help="re-plans per second "
+                   f"[Hz] (default {sp.REPLAN_HZ:g})")
+    p.add_argument("--horizon-s", type=float, default=sp.REPLAN_HORIZON_S, help="each "
+                   f"re-plan's horizon [s] (default {sp.REPLAN_HORIZON_S:g})")
+    _add_study(p, "RESULT_DIR-closed-loop/ (a study: RESULT_DIR-closed-loop-study/)")
+    p.add_argument("--figures", default="png", metavar="FORMATS",
+                   help="figure formats, comma-separated: png, pdf, svg (default png)")
     p = sub.add_parser("identify", help="estimate fish parameters from a tracked run",
                        description="Fit the model to a tracked centre-of-mass path (output-error "
                        "least squares, collocation + Ipopt): the --estimate parameters and the "
@@ -240,6 +277,8 @@ def _dispatch(args, supervise: bool = False) -> int:
 
     if args.command in ("sweep", "robust"):
         return _study(args)
+    if args.command == "closed-loop":
+        return _closed_loop(args)
     if args.command == "identify":
         out = args.out or Path("results") / f"{args.track.stem}-identify"
         check_target(out, command="identify")
@@ -342,6 +381,74 @@ def _study(args) -> int:
         return exc.exit_code
     print(f"{result.message} -> {result.folder}")
     return EXIT_OK
+
+
+def _closed_loop(args) -> int:
+    """`fishocp closed-loop` (fishocp.control; with --sample, fishocp.studies)."""
+    from . import api, control, studies
+    from .interrupt import Interrupted
+
+    options = {"--camera-hz": (args.camera_hz, 0.0, False), "--latency-s": (args.latency_s,
+                                                                          0.0, True),
+               "--noise-m": (args.noise_m, 0.0, True), "--replan-hz": (args.replan_hz, 0.0,
+                                                                       False),
+               "--horizon-s": (args.horizon_s, 0.0, False)}
+    for key, (v, lo, closed) in options.items():
+        if not (math.isfinite(v) and (v >= lo if closed else v > lo)):
+            raise ProblemError(None, key, f"must be a number {'>=' if closed else '>'} {lo:g}, "
+                               f"got {v:g}")
+    if args.replan_hz > args.camera_hz:
+        raise ProblemError(None, "--replan-hz", f"{args.replan_hz:g} Hz: at most the camera's "
+                           f"rate, {args.camera_hz:g} Hz (a re-plan needs a new measurement)")
+    if not 0 <= args.seed < 2 ** 32:
+        raise ProblemError(None, "--seed", f"must be a whole number in [0, 2^32), got "
+                           f"{args.seed}")
+    if args.fish and args.sample:
+        raise ProblemError(None, "--sample", "give --fish KEY=VALUE (one true fish) or --sample "
+                           "KEY=LO:HI (a study), not both")
+    if (args.workers is not None or args.scheduler is not None) and not args.sample:
+        raise ProblemError(None, "--workers" if args.workers is not None else "--scheduler",
+                           "runs a study's cases (--sample); one closed loop runs here")
+    camera = control.Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
+                            noise_m=args.noise_m, seed=args.seed)
+    figures = api.check_figures(args.figures)
+    if args.sample:
+        if args.workers is not None and not 1 <= args.workers <= studies.MAX_WORKERS:
+            raise ProblemError(None, "--workers", f"must be 1 ... {studies.MAX_WORKERS}, got "
+                               f"{args.workers}")
+        out = args.out or Path(f"{args.result_dir}-closed-loop-study")
+        try:
+            result = studies.closed_loop_study(
+                args.result_dir, sample=args.sample, samples=args.samples, seed=args.seed,
+                camera=camera, replan_hz=args.replan_hz, horizon_s=args.horizon_s, out=out,
+                scheduler=args.scheduler, workers=args.workers, progress=True,
+                plots=not args.no_plots)
+        except Interrupted as exc:
+            print(f"fishocp: interrupted ({exc}); the finished cases are kept in {out}; the "
+                  "same command resumes", file=sys.stderr)
+            return exc.exit_code
+        print(f"{result.message} -> {result.folder}")
+        return EXIT_OK
+    fish = {}
+    for item in args.fish:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ProblemError(None, "--fish", f"must be KEY=VALUE (e.g. fish.C_D=2.074), got "
+                               f"{item!r}")
+        if key.strip() in fish:
+            raise ProblemError(None, "--fish", f"{key.strip()} is given twice")
+        fish[key.strip()] = value.strip()
+    result = api.load_result(args.result_dir)
+    control.true_fish(result.problem.fish, fish)          # bad keys before any work
+    out = args.out or Path(f"{args.result_dir}-closed-loop")
+    check_target(out, command="closed-loop")
+    print(f"fishocp: closed loop of {args.result_dir} over {result.plan_s:g} s "
+          f"(re-plans at {args.replan_hz:g} Hz) ...", file=sys.stderr, flush=True)
+    cl = control.closed_loop(result, fish=fish, camera=camera, replan_hz=args.replan_hz,
+                             horizon_s=args.horizon_s)
+    control.write_closed_loop(cl, out, plots=not args.no_plots, figures=figures)
+    print(f"{result.problem.name}: {cl.message} -> {out}")
+    return EXIT_OK if cl.feasible else EXIT_INFEASIBLE
 
 
 def _print_export(meta, where, *, moving_said=False):

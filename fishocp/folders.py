@@ -116,12 +116,13 @@ def own_files(path: Path) -> set[str]:
 
 
 #: the JSON file that names the command of each kind of result folder
-COMMAND_FILES = ("summary.json", "identify.json", "sweep.json", "robust.json")
+COMMAND_FILES = ("summary.json", "identify.json", "sweep.json", "robust.json",
+                 "closed_loop.json", "closed_loop_study.json")
 
 
 def result_command(path: Path) -> str | None:
     """The command that wrote result folder ``path`` (solve, simulate, inverse, identify,
-    sweep, robust), or None when it cannot be told."""
+    sweep, robust, closed-loop), or None when it cannot be told."""
     for name in COMMAND_FILES:
         try:
             s = json.loads((Path(path) / name).read_text(encoding="utf-8"))

@@ -437,9 +437,10 @@ def sweep_figure(keys, values, rows, tolerance):
     return fig
 
 
-def robust_figure(keys, rows, plan):
+def robust_figure(keys, rows, plan, closed_loop: bool = False):
     """The fan: the desired path and each case's open-loop re-simulation of the servo
-    frames, coloured by its largest deviation."""
+    frames (``closed_loop``: its path with the controller in the loop), coloured by its
+    largest deviation."""
     fig, ax = plt.subplots(figsize=(6.4, 5.2), constrained_layout=True)
     ax.plot(plan.X_desired, plan.Y_desired, "k--", lw=1.2, label="desired path", zorder=3)
     ok = [r for r in rows if r["status"] == "done" and r.get("_path")]
@@ -458,9 +459,52 @@ def robust_figure(keys, rows, plan):
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
-    ax.set_title(f"Servo frames re-simulated open loop, {len(rows)} fish variants")
+    ax.set_title(f"The plan closed loop, {len(rows)} true fish" if closed_loop else
+                 f"Servo frames re-simulated open loop, {len(rows)} fish variants")
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
+    return fig
+
+
+def closed_loop_figure(cl):
+    """The closed loop (:class:`fishocp.control.ClosedLoopResult`): the true fish's path
+    closed and open loop over the desired one; their deviations over time with the
+    tolerance and the re-plans."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.4), constrained_layout=True)
+    Xd, Yd = cl.desired
+    tol = cl.summary["tolerance_m"]
+    a.plot(Xd, Yd, "k--", lw=1.2, label="desired path")
+    a.plot(cl.x_open[:, 0], cl.x_open[:, 1], "-", color="tab:red", lw=1.0, alpha=0.8,
+           label=f"open loop ({cl.summary['open_loop_max_deviation_m'] * 1e3:.3g} mm)")
+    a.plot(cl.x[:, 0], cl.x[:, 1], "-", color="tab:blue", lw=1.2,
+           label=f"closed loop ({cl.summary['max_deviation_m'] * 1e3:.3g} mm)")
+    a.plot(cl.x[0, 0], cl.x[0, 1], "o", mfc="none", color="k", label="put at rest")
+    a.set_aspect("equal", adjustable="datalim")
+    a.set_xlabel("X [m]")
+    a.set_ylabel("Y [m]")
+    a.legend(fontsize=8, loc="best")
+    a.grid(alpha=0.3)
+    a.set_title("The true fish, closed and open loop")
+    dev = np.hypot(cl.x[:, 0] - Xd, cl.x[:, 1] - Yd) * 1e3
+    dev_o = np.hypot(cl.x_open[:, 0] - Xd, cl.x_open[:, 1] - Yd) * 1e3
+    b.plot(cl.t, dev_o, color="tab:red", lw=1.0, label="open loop")
+    b.plot(cl.t, dev, color="tab:blue", lw=1.2, label="closed loop")
+    b.axhline(tol * 1e3, color="k", ls=":", lw=1.0, label=f"tolerance {tol * 1e3:g} mm")
+    runup = cl.summary.get("runup_s") or 0.0
+    if runup > 0:
+        b.axvspan(0.0, runup, color="0.9", label="run-up (not scored)")
+    missed = [r["t"] for r in cl.replans if r.get("missed")]
+    if missed:
+        b.plot(missed, np.zeros(len(missed)), "x", color="tab:orange",
+               label="deadline missed")
+    b.set_xlabel("t [s]")
+    b.set_ylabel("distance from the desired path [mm]")
+    b.set_yscale("symlog", linthresh=max(tol * 1e3, 1e-3))
+    b.legend(fontsize=8, loc="best")
+    b.grid(alpha=0.3)
+    c = cl.summary["camera"]
+    b.set_title(f"camera {c['rate_hz']:g} Hz, latency {c['latency_s']:g} s, noise "
+                f"{c['noise_m'] * 1e3:g} mm; re-plans at {cl.summary['replan_hz']:g} Hz")
     return fig
 
 

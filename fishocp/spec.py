@@ -85,6 +85,16 @@ TANK_MIN_ROOM_M = 0.01
 #: how far the nose is ahead of the centre of mass [m] (the 30 cm fish of section IV.B)
 NOSE_AHEAD_M = 0.13
 
+#: the closed loop's defaults (fishocp.control, `fishocp closed-loop`): the paper's overhead
+#: camera (30 fps, its latency [s], its noise of X and Y [m], the heading's noise per metre of
+#: it [rad/m]: two markers 10 cm apart), re-plans per second [Hz] and each re-plan's horizon [s]
+CAMERA_RATE_HZ = 30.0
+CAMERA_LATENCY_S = 0.1
+CAMERA_NOISE_M = 1e-3
+CAMERA_HEADING_NOISE_PER_M = 10.0
+REPLAN_HZ = 2.0
+REPLAN_HORIZON_S = 3.0
+
 
 @dataclass(frozen=True)
 class TankSpec:

@@ -692,6 +692,91 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
                 scheduler, workers, progress, plots, tolerance=plan.tolerance_m, plan=plan)
 
 
+#: a closed-loop study's table (closed_loop_study.csv)
+CLOSED_LOOP_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "time_of_max_deviation_s",
+                       "within_tolerance", "open_loop_max_deviation_m",
+                       "open_loop_within_tolerance", "replans", "deadline_misses",
+                       "replan_time_median_s", "replan_time_p95_s", "time_s", "worker",
+                       "error")
+
+
+def closed_loop_case(fish: dict, result_dir: str, camera: dict, options: dict) -> dict:
+    """One closed-loop case on a worker: :func:`fishocp.control.closed_loop` of the plan in
+    ``result_dir`` on the true fish ``fish`` (all its parameters), the camera and controller
+    ``options`` given."""
+    from .control import Camera, closed_loop
+    from .params import FishParams
+
+    t0 = time.perf_counter()
+    cl = closed_loop(result_dir, fish=FishParams(**fish), camera=Camera(**camera), **options)
+    row = {"status": "done" if cl.status != "failed" else "failed"}
+    if cl.status != "failed":
+        s = cl.summary
+        tol = s["tolerance_m"]
+        row.update(max_deviation_m=s["max_deviation_m"], rms_deviation_m=s["rms_deviation_m"],
+                   time_of_max_deviation_s=s["time_of_max_deviation_s"],
+                   within_tolerance=bool(s["within_tolerance"]),
+                   open_loop_max_deviation_m=s["open_loop_max_deviation_m"],
+                   open_loop_within_tolerance=bool(s["open_loop_max_deviation_m"] <= tol),
+                   replans=s["replans"], deadline_misses=s["deadline_misses"],
+                   replan_time_median_s=s["replan_time_s"]["median"],
+                   replan_time_p95_s=s["replan_time_s"]["p95"])
+        step = max(1, len(cl.t) // 400)                      # enough for the fan figure
+        row["_path"] = [cl.x[::step, 0].tolist(), cl.x[::step, 1].tolist()]
+    else:
+        row.update(max_deviation_m=math.nan, error=cl.message)
+    row["time_s"] = time.perf_counter() - t0
+    row["worker"] = _worker()
+    return row
+
+
+def closed_loop_study(result_dir, *, sample=(), samples: int = 16, seed: int = 0,
+                      camera=None, replan_hz: float | None = None,
+                      horizon_s: float | None = None, out=None, scheduler: str | None = None,
+                      workers: int | None = None, progress=None,
+                      plots: bool = True) -> StudyResult:
+    """`fishocp closed-loop --sample`: the closed loop (:func:`fishocp.control.closed_loop`)
+    of a solve's plan on ``samples`` true fish, a Latin hypercube over the ``sample`` ranges
+    (``"fish.C_D=1.952:2.928"``, seeded by ``seed``), on a Dask cluster;
+    closed_loop_study.csv, closed_loop_study.json (the fraction within tolerance closed loop
+    and open loop, the worst case, the parameter that matters most, the re-plans' times) and
+    closed_loop_study.png (the fan of closed-loop paths) in ``out`` (default
+    ``RESULT_DIR-closed-loop-study``).  ``camera`` is a :class:`fishocp.control.Camera`
+    (default the paper's); its seed is each case's, plus the case's index."""
+    import dataclasses
+
+    from .control import Camera
+
+    sample = [s if isinstance(s, Sample) else Sample.parse(s) for s in sample]
+    if not sample:
+        raise ProblemError(None, "--sample", "give at least one KEY=LO:HI (e.g. "
+                           "fish.C_D=1.952:2.928)")
+    plan = Plan.from_folder(result_dir)
+    values = latin_hypercube(sample, samples, seed)
+    keys = [s.key for s in sample]
+    fishes = robust_cases(plan, values)
+    camera = camera or Camera()
+    options = {k: v for k, v in (("replan_hz", replan_hz), ("horizon_s", horizon_s))
+               if v is not None}
+    out = Path(out) if out is not None else Path(f"{Path(result_dir)}-closed-loop-study")
+    how = {"latin_hypercube": {s.key: [s.lo, s.hi] for s in sample}, "samples": samples,
+           "seed": seed, "camera": camera.to_dict(), "controller": options}
+    folder = StudyFolder(out, "closed_loop_study",
+                         fingerprint(plan.source, plan.fish, plan.x0, plan.theta_deg, how),
+                         CLOSED_LOOP_COLUMNS)
+    desc = {"command": "closed-loop", "result": plan.source, "tolerance_m": plan.tolerance_m,
+            "fish": plan.fish, **how, "cases": len(values)}
+    items = {i: (f, str(result_dir), dataclasses.asdict(
+        dataclasses.replace(camera, seed=camera.seed + i)), options)
+        for i, f in enumerate(fishes)}
+    return _run(folder, desc, keys, values, _closed_loop_item, items, (), scheduler, workers,
+                progress, plots, tolerance=plan.tolerance_m, plan=plan)
+
+
+def _closed_loop_item(item) -> dict:
+    return closed_loop_case(*item)
+
+
 def robust_folder(result_dir) -> Path:
     """The default folder of a robustness study of ``result_dir``: its sibling NAME-robust."""
     return Path(f"{Path(result_dir)}-robust")
@@ -732,7 +817,8 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
         from . import plots as pl
 
         fig = (pl.sweep_figure(keys, values, rows, tolerance) if folder.kind == "sweep" else
-               pl.robust_figure(keys, rows, plan))
+               pl.robust_figure(keys, rows, plan,
+                                closed_loop=folder.kind == "closed_loop_study"))
         pl.save(fig, folder.dir / f"{folder.kind}.png")
     msg = _message(folder.kind, summary)
     return StudyResult(status, msg, rows, summary, folder.dir)
@@ -754,6 +840,13 @@ def _findings(kind, keys, values, rows, tolerance) -> dict:
         out["worst_case"] = {"values": worst["values"],
                              "max_deviation_m": worst["max_deviation_m"]}
         out["fraction_within_tolerance"] = sum(r["within_tolerance"] for r in ok) / len(ok)
+        if kind == "closed_loop_study":
+            out["open_loop_fraction_within_tolerance"] = sum(
+                r["open_loop_within_tolerance"] for r in ok) / len(ok)
+            out["open_loop_worst_max_deviation_m"] = max(r["open_loop_max_deviation_m"]
+                                                         for r in ok)
+            out["deadline_misses"] = int(sum(r["deadline_misses"] for r in ok))
+            out["replan_time_p95_s"] = max(r["replan_time_p95_s"] for r in ok)
         out["matters_most"] = _matters_most(keys, ok)
     return out
 
@@ -811,12 +904,16 @@ def _matters_most(keys, rows) -> dict | None:
 def _message(kind, s) -> str:
     counts = ", ".join(f"{n} {k}" for k, n in sorted(s["counts"].items()))
     head = f"{kind} {s['status']}: {s['finished']}/{s['cases']} cases ({counts or 'none'})"
-    if kind == "robust" and "worst_case" in s:
+    if kind in ("robust", "closed_loop_study") and "worst_case" in s:
         w = s["worst_case"]
         shown = ", ".join(f"{k}={v:g}" for k, v in w["values"].items())
         head += (f"; worst max deviation {w['max_deviation_m'] * 1e3:.3g} mm at {shown}; "
                  f"{s['fraction_within_tolerance']:.0%} within tolerance "
                  f"{s['tolerance_m'] * 1e3:.3g} mm")
+        if kind == "closed_loop_study":
+            head += (f" closed loop; open loop {s['open_loop_fraction_within_tolerance']:.0%} "
+                     f"(worst {s['open_loop_worst_max_deviation_m'] * 1e3:.3g} mm); "
+                     f"{s['deadline_misses']} deadline misses")
         if s.get("matters_most"):
             m = s["matters_most"]
             head += (f"; {m['key']} matters most (moves it by {m['main_effect_m'] * 1e3:.3g} "

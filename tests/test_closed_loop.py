@@ -1,0 +1,195 @@
+"""The closed loop (fishocp.control): re-planning from the camera on a true fish that differs
+from the model, checked against independent computations: the executed frames re-simulated by
+scipy's DOP853 through a not-a-knot spline (not the tool's integrator), the same fish open
+loop, the model fish (where the plan is exact), and the join conditions evaluated on the
+corrections themselves."""
+from __future__ import annotations
+
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+
+from fishocp.api import load_result
+from fishocp.control import Camera, Controller, closed_loop, true_fish, write_closed_loop
+from tests.conftest import ROOT
+
+PLAN = ROOT / "results" / "circle"          # the README's main job: from rest, 3 s run-up
+#: the paper's fish (C_D identified again, 2.44 -> 2.074) and camera (30 Hz, 0.1 s, 1 mm)
+PAPER_FISH = {"C_D": 2.074}
+
+
+@pytest.fixture(scope="module")
+def paper_case():
+    return closed_loop(PLAN, fish=PAPER_FISH, camera=Camera())
+
+
+def test_paper_case_stays_within_tolerance_where_open_loop_does_not(paper_case):
+    s = paper_case.summary
+    tol = s["tolerance_m"]
+    assert s["within_tolerance"] and s["max_deviation_m"] <= tol
+    # the same fish without the controller leaves the path by several tolerances
+    assert s["open_loop_max_deviation_m"] > 3 * tol
+    # a count with a margin, not a timing: re-plans take ~20 ms of a 180 ms budget here
+    assert s["replans"] == pytest.approx(2 * s["plan_s"], abs=2)
+    assert s["deadline_misses"] <= 0.1 * s["replans"]
+
+
+def test_executed_tail_inside_the_limits(paper_case):
+    e = paper_case.summary["executed_tail"]
+    lim = e["limits"]
+    assert e["max_abs_theta_deg"] <= max(abs(v) for v in lim["stall_deg"])
+    assert e["max_abs_theta_dot_deg_s"] <= lim["max_rate_deg_s"]
+
+
+def test_servo_executed_reproduces_the_closed_loop(paper_case, tmp_path):
+    """servo_executed.csv, re-simulated with the true fish from rest at the pose by an
+    integrator that is not the tool's (DOP853, rtol 1e-10, through scipy's not-a-knot spline
+    of the frames), gives closed_loop.csv's path: within 1 mm (the issue's bar); the tool's
+    RK4 at 2 ms is ~1e-9 m off, the servo spline's dependence on later frames ~1e-6 m."""
+    from scipy.integrate import solve_ivp
+    from scipy.interpolate import CubicSpline
+
+    from fishocp.model import FishModel
+
+    out = write_closed_loop(paper_case, tmp_path / "cl", plots=False)
+    frames = np.loadtxt(out / "servo_executed.csv", delimiter=",", skiprows=1)
+    rec = np.genfromtxt(out / "closed_loop.csv", delimiter=",", names=True)
+    s = json.loads((out / "closed_loop.json").read_text())
+    sp = CubicSpline(frames[:, 0], np.radians(frames[:, 1]), bc_type="not-a-knot")
+    f = FishModel(true_fish(load_result(PLAN).problem.fish, PAPER_FISH)).f
+    assert s["true_fish"]["C_D"] == 2.074
+
+    def rhs(t, x):
+        return np.array(f(x, sp(t), sp(t, 2))).ravel()
+
+    x0 = load_result(PLAN).initial_state
+    sol = solve_ivp(rhs, (0.0, rec["t"][-1]), x0, method="DOP853", t_eval=rec["t"],
+                    rtol=1e-10, atol=1e-12, max_step=frames[1, 0] - frames[0, 0])
+    assert sol.success
+    err = np.hypot(sol.y[0] - rec["X"], sol.y[1] - rec["Y"])
+    assert err.max() < 1e-3
+    # the deviation column is the distance from the desired path where it is scored
+    scored = np.isfinite(rec["X_desired"])
+    dev = np.hypot(rec["X"] - rec["X_desired"], rec["Y"] - rec["Y_desired"])[scored]
+    assert dev.max() == pytest.approx(s["max_deviation_m"], rel=1e-9)
+    assert not scored[rec["t"] < s["runup_s"] - 1e-9].any()
+    # the camera's file: every measurement, delivered latency_s after it was taken
+    cam = np.loadtxt(out / "camera.csv", delimiter=",", skiprows=1)
+    assert np.allclose(cam[:, 4] - cam[:, 0], 0.1)
+    assert len(cam) == pytest.approx(30 * s["plan_s"], abs=31 * 0.1 + 1)
+
+
+def test_model_fish_is_left_on_its_plan():
+    """On the model's own fish with a perfect camera the plan is exact: the controller keeps
+    the fish within 0.5 mm of the plan's own open-loop deviation (what the correction's
+    weight and the estimator's start at rest cost)."""
+    cl = closed_loop(PLAN, camera=Camera(noise_m=0.0, noise_psi_rad=0.0))
+    s = cl.summary
+    assert abs(s["max_deviation_m"] - s["open_loop_max_deviation_m"]) < 5e-4
+    shipped = json.loads((PLAN / "summary.json").read_text())
+    assert s["open_loop_max_deviation_m"] == pytest.approx(shipped["max_deviation_m"],
+                                                           abs=2e-4)
+
+
+def _theta3(ctrl, corr, t):
+    """θ, θ̇, θ̈ of the plan's tail with the correction ``corr`` at ``t`` [s]."""
+    saved = ctrl._corr
+    ctrl._corr = corr
+    try:
+        b = [ctrl._correction(t, nu)[0][0] for nu in range(3)]
+        a = [ctrl._correction(t, nu)[1][0] for nu in range(3)]
+    finally:
+        ctrl._corr = saved
+    p = ctrl._plan3(np.array([t]))[:, 0]
+    return np.array([p[0] + b[0] + a[0] * p[0],
+                     p[1] + b[1] + a[1] * p[0] + a[0] * p[1],
+                     p[2] + b[2] + a[2] * p[0] + 2 * a[1] * p[1] + a[0] * p[2]])
+
+
+def test_new_frames_join_the_running_ones_c2():
+    """Each re-plan's tail continues the running one at its start: θ, θ̇ and θ̈ of the old and
+    the new correction agree there (evaluated on the corrections, not on the frames); the
+    frames before the join are untouched."""
+    result = load_result(PLAN)
+    true = true_fish(result.problem.fish, PAPER_FISH)
+    from fishocp.model import FishModel
+    from fishocp.simulate import simulate
+
+    ctrl = Controller(result, camera=Camera(noise_m=0.0, noise_psi_rad=0.0))
+    cmd0 = ctrl.initial_command()
+    t_cam = np.arange(0.0, 4.0, 1 / 30)
+    sim = simulate(FishModel(true), result.tail, result.initial_state, t_cam)
+    joins = 0
+    for t, x in zip(t_cam, sim.x):
+        before, frames_before = ctrl._corr, ctrl.buffer.theta.copy()
+        cmd = ctrl.update(t, x[0], x[1], x[2])
+        if cmd is None:
+            continue
+        joins += 1
+        old = _theta3(ctrl, before, cmd.t0)
+        new = _theta3(ctrl, ctrl._corr, cmd.t0)
+        scale = np.array([1.0, 10.0, 100.0])          # rad, rad/s, rad/s² of a 1 Hz stroke
+        assert np.all(np.abs(new - old) / scale < 1e-9), (cmd.t0, old, new)
+        k0 = int(round(cmd.t0 * ctrl.rate_hz))
+        assert np.array_equal(ctrl.buffer.theta[:k0], frames_before[:k0])
+        assert math.isclose(cmd.theta_deg[0], math.degrees(ctrl.buffer.theta[k0]))
+    assert joins >= 6
+    assert cmd0.seq == 0 and cmd0.t0 == 0.0 and cmd0.theta_deg[0] == 0.0
+
+
+def test_a_missed_deadline_leaves_the_frames_running_and_is_counted():
+    ctrl = Controller(PLAN)
+    ctrl.initial_command()
+    ctrl._solver.solve = lambda w, *a, **k: (w, "deadline", 0)
+    before = ctrl.buffer.theta.copy()
+    x0 = ctrl.result.initial_state
+    cmds = [ctrl.update(t, x0[0], x0[1], x0[2]) for t in np.arange(0.0, 1.6, 1 / 30)]
+    assert all(c is None for c in cmds)
+    assert ctrl.deadline_misses == ctrl.replans == 3
+    assert np.array_equal(ctrl.buffer.theta, before)
+
+
+def test_out_of_order_measurement_is_ignored():
+    ctrl = Controller(PLAN)
+    ctrl.initial_command()
+    x0 = ctrl.result.initial_state
+    ctrl.update(0.2, x0[0], x0[1], x0[2])
+    est = ctrl._x.copy()
+    assert ctrl.update(0.1, x0[0] + 0.5, x0[1], x0[2]) is None
+    assert np.array_equal(ctrl._x, est)
+
+
+@pytest.mark.parametrize("args, key", [
+    (["--fish", "fish.C_X=2"], "--fish"),
+    (["--fish", "fish.C_D=-1"], "--fish"),
+    (["--fish", "C_D"], "--fish"),
+    (["--replan-hz", "0"], "--replan-hz"),
+    (["--replan-hz", "60"], "--replan-hz"),
+    (["--camera-hz", "nan"], "--camera-hz"),
+    (["--latency-s", "-0.1"], "--latency-s"),
+    (["--fish", "fish.C_D=2", "--sample", "fish.C_D=1:2"], "--sample"),
+    (["--workers", "2"], "--workers"),
+])
+def test_bad_options_are_refused_before_any_work(run_cli, tmp_path, args, key):
+    code, out, err = run_cli("closed-loop", PLAN, "--out", tmp_path / "cl", *args)
+    assert code == 2
+    assert err.count("\n") == 1 and key in err and "Traceback" not in err
+    assert not (tmp_path / "cl").exists()
+
+
+def test_a_users_folder_is_not_replaced(run_cli, tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    code, _, err = run_cli("closed-loop", PLAN, "--out", mine)
+    assert code == 2 and "--out" in err
+    assert (mine / "notes.txt").read_text() == "mine"
+
+
+def test_not_a_solve_folder(run_cli, tmp_path):
+    code, _, err = run_cli("closed-loop", tmp_path, "--out", tmp_path / "cl")
+    assert code == 2 and err.startswith("fishocp: error:")
+    shutil.rmtree(tmp_path / "cl", ignore_errors=True)
