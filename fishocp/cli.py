@@ -409,6 +409,10 @@ def _closed_loop(args) -> int:
     if (args.workers is not None or args.scheduler is not None) and not args.sample:
         raise ProblemError(None, "--workers" if args.workers is not None else "--scheduler",
                            "runs a study's cases (--sample); one closed loop runs here")
+    try:
+        control.Controller.check_options(replan_hz=args.replan_hz, horizon_s=args.horizon_s)
+    except ProblemError as exc:                 # the API's argument is the CLI's option
+        raise ProblemError(None, "--" + exc.key.replace("_", "-"), exc.message) from None
     camera = control.Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
                             noise_m=args.noise_m, seed=args.seed)
     figures = api.check_figures(args.figures)

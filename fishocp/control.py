@@ -20,8 +20,8 @@ solved plan.  It takes the camera's measurements of X, Y and ψ as they come
    three coefficients continue the running correction (θ, θ̇, θ̈ continuous where the new
    frames join the old ones), their last three are equal (the correction held after the
    horizon).  The NLP is a least-squares tracking of the plan's own motion (within the
-   tolerance of the path where it is scored; weighted :data:`RUNUP_WEIGHT` during the
-   run-up, which is not scored), the heading and, at the horizon's end, the velocities, by
+   tolerance of the path where it is scored, and during the run-up what brings the fish
+   onto the path), the heading and, at the horizon's end, the velocities, by
    the model with the estimated errors, single shooting with RK4 steps of ``step_s``.  The
    stall, rate and acceleration limits hold at every frame of the horizon and after it, the
    tank's walls at the shooting nodes.  It is solved by a Gauss-Newton method (a qpOASES QP
@@ -57,8 +57,11 @@ from .spec import CAMERA_LATENCY_S, CAMERA_NOISE_M, CAMERA_RATE_HZ  # noqa: E402
 from .spec import CAMERA_HEADING_NOISE_PER_M as HEADING_NOISE_PER_M  # noqa: E402
 from .spec import REPLAN_HORIZON_S as HORIZON_S, REPLAN_HZ  # noqa: E402
 LEAD_S = 0.2
-KNOT_S = 0.5
+KNOT_S = 0.2
 STEP_S = 0.1
+#: finer correction breakpoints [s] are refused: 0.1 s was seen to diverge on the paper's
+#: case (160-290 mm, where 0.2 s keeps it within 8 mm)
+MIN_KNOT_S = 0.2
 #: the estimator's process noise on the six states, as a random walk's intensity [per √s of
 #: X, Y [m], ψ [rad], v_cx, v_cy [m/s], ω_z [rad/s]]
 PROCESS_NOISE = np.array([1e-4, 1e-4, 1e-3, 5e-3, 5e-3, 5e-2])
@@ -76,9 +79,6 @@ PARAMETER_NOISE = 0.01
 PARAMETER_RANGE = (-0.6, 1.5)
 #: the reference's sampling [s]
 REFERENCE_STEP_S = 0.01
-#: the weight of the plan's motion during the run-up (not scored: where the fish is matters
-#: only from the path's start on), relative to the path's
-RUNUP_WEIGHT = 0.1
 #: the heading's lever in the tracking cost [m] (an error of 1 rad counts as this distance);
 #: the terminal velocities' weight [s] (a velocity error counts as the distance it makes in
 #: this time)
@@ -89,10 +89,18 @@ TERMINAL_S = 1.0
 CORRECTION_WEIGHT = 1e-3
 #: the correction's gain stays within ±this (the stroke between 0 and twice the plan's)
 GAIN_RANGE = 1.0
-#: the re-plan's Gauss-Newton: at most this many steps, stopped when a step changes the
-#: squared residual by less than this fraction
-GN_MAX_STEPS = 8
+#: the re-plan's Gauss-Newton: at most this many steps (warm-started from the running
+#: correction, three steps track as well as eight: 5.46 mm against 5.68 mm on the paper's
+#: case), stopped earlier when a step changes the squared residual by less than this fraction
+GN_MAX_STEPS = 3
 GN_RTOL = 1e-4
+#: a re-plan's tail may move this many times faster than the plan's (its largest |θ̈| and
+#: jerk): what bounds how far the servo's spline rises between the points where the limits
+#: are imposed (Controller._limits)
+PEAK_FACTOR = 3.0
+#: a re-plan's constraints count as kept to this (rad, rad/s, rad/s², m: the QP's accuracy
+#: and far below what a servo resolves); else its frames are not sent
+GN_FEASIBILITY = 1e-8
 
 
 @dataclass(frozen=True)
@@ -208,10 +216,8 @@ class Controller:
         if result.tail is None:
             raise ProblemError(result.problem.file, "status", f"the plan is {result.status} "
                                "without a tail: nothing to close the loop on")
-        for name, v, lo in (("replan_hz", replan_hz, 0), ("horizon_s", horizon_s, 0),
-                            ("lead_s", lead_s, 0)):
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > lo:
-                raise ProblemError(None, name, f"must be a number > {lo:g}, got {v!r}")
+        self.check_options(replan_hz=replan_hz, horizon_s=horizon_s, lead_s=lead_s,
+                           knot_s=knot_s, step_s=step_s)
         self.result, self.problem = result, result.problem
         self.camera = camera or Camera()
         self.replan_hz, self.horizon_s, self.lead_s = float(replan_hz), float(horizon_s), \
@@ -233,15 +239,6 @@ class Controller:
             raise ProblemError(None, "adapt", f"{bad[0]!r} is not a fish parameter; allowed: "
                                f"{', '.join(sorted(names))}")
         self.adapt = tuple(adapt)
-        # the tail limits, backed off as the plan's NLP does (ocp.LIMIT_BACKOFF): the
-        # servo's spline between the frames departs from the frames by a hair
-        from .ocp import LIMIT_BACKOFF as back
-        tail = self.problem.tail
-        b = back["stall"] * 0.5 * (tail.stall_max - tail.stall_min)
-        self.stall = (tail.stall_min + b, tail.stall_max - b)
-        self.max_rate = None if tail.max_rate is None else tail.max_rate * (1 - back["rate"])
-        self.max_accel = None if tail.max_accel is None else \
-            tail.max_accel * (1 - back["accel"])
         self.tolerance = self.problem.tolerance_m
         self.tank = self.problem.tank
         # the reference: the plan's own motion (within the tolerance of the path where it is
@@ -258,6 +255,7 @@ class Controller:
         rev = lambda v, op: op.accumulate(v[::-1])[::-1]         # noqa: E731
         self._suffix = (rev(P3[0], np.maximum), rev(P3[0], np.minimum),
                         rev(np.abs(P3[1]), np.maximum), rev(np.abs(P3[2]), np.maximum))
+        self._limits(P3)
         self.buffer = FrameBuffer(self.plan_frames, self.rate_hz)
         self.seq = 0
         self.replans = 0
@@ -271,6 +269,45 @@ class Controller:
         self._t = None
         self._w = None              # the last re-plan's solution (coefficients)
         self._build()
+
+    def _limits(self, P3):
+        """The tail limits a re-plan keeps: the problem's, backed off as the plan's NLP does
+        (ocp.LIMIT_BACKOFF), and by what the servo's spline can rise above them between the
+        points where they are imposed (the frames and the midpoints, Δ = half a frame
+        period): Δ²/8 times the next derivative's bound (the acceleration limit, else
+        :data:`PEAK_FACTOR` × the plan's largest |θ̈|; for the rate, that factor × the
+        plan's largest jerk by differences of its frames)."""
+        from .ocp import LIMIT_BACKOFF as back
+
+        tail = self.problem.tail
+        d = 0.5 / self.rate_hz
+        accel = tail.max_accel if tail.max_accel is not None else \
+            PEAK_FACTOR * float(np.max(np.abs(P3[2])))
+        jerk = PEAK_FACTOR * float(np.max(np.abs(np.diff(P3[2])))) * self.rate_hz
+        b = back["stall"] * 0.5 * (tail.stall_max - tail.stall_min) + accel * d * d / 8
+        self.stall = (tail.stall_min + b, tail.stall_max - b)
+        self.max_rate = None if tail.max_rate is None else \
+            tail.max_rate * (1 - back["rate"]) - jerk * d * d / 8
+        self.max_accel = None if tail.max_accel is None else \
+            tail.max_accel * (1 - back["accel"])
+        self.limit_margins = {"stall_deg": math.degrees(b),
+                              "rate_deg_s": None if tail.max_rate is None else
+                              math.degrees(tail.max_rate - self.max_rate)}
+
+    @staticmethod
+    def check_options(*, replan_hz=REPLAN_HZ, horizon_s=HORIZON_S, lead_s=LEAD_S,
+                      knot_s=KNOT_S, step_s=STEP_S) -> None:
+        """ProblemError naming the option that a controller cannot take (before any work)."""
+        from .errors import ProblemError
+
+        for name, v, lo in (("replan_hz", replan_hz, 0), ("horizon_s", horizon_s, 0),
+                            ("lead_s", lead_s, 0), ("step_s", step_s, 0),
+                            ("knot_s", knot_s, MIN_KNOT_S - 1e-12)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > lo:
+                raise ProblemError(None, name, f"must be a number > {lo:.3g}, got {v!r}")
+        if horizon_s < 3 * knot_s - 1e-9:
+            raise ProblemError(None, "horizon_s", f"{horizon_s:g} s: at least three correction "
+                               f"intervals, 3 x knot_s = {3 * knot_s:g} s")
 
     # ------------------------------------------------------------------ the NLP
     def _build(self):
@@ -330,12 +367,18 @@ class Controller:
         tt = np.concatenate([[k * h, (k + 0.5) * h, (k + 1) * h] for k in range(n)])
         self._stage_t = tt
         self._frame_tau = np.arange(int(round(H * self.rate_hz)) + 1) / self.rate_hz
+        # the correction's basis and its derivatives at the frames of a horizon (dense)
+        self._design = [bspline_design(self.knots, self._frame_tau, nu).toarray()
+                        for nu in range(3)]
         zb, za = ca.SX.sym("zb", nf), ca.SX.sym("za", nf)
         qb, qa = ca.SX.sym("qb", 3), ca.SX.sym("qa", 3)
         x0 = ca.SX.sym("x0", NX)
         dist = ca.SX.sym("dist", self._ne)         # the estimated error, held
         P = ca.SX.sym("P", 3, len(tt))             # θ_p, θ̇_p, θ̈_p at the stage times
-        PF = ca.SX.sym("PF", 3, len(self._frame_tau))     # ... at the frames
+        # the limits' points: the frames and the midpoints between them (the servo's
+        # spline between two frames peaks there)
+        self._limit_tau = np.arange(2 * (len(self._frame_tau) - 1) + 1) / (2 * self.rate_hz)
+        PF = ca.SX.sym("PF", 3, len(self._limit_tau))     # ... at the limits' points
         ref = ca.SX.sym("ref", 3, n)               # X, Y, psi of the plan at the nodes
         wt = ca.SX.sym("wt", n)                    # 1 within the plan, 0 after its end
         term = ca.SX.sym("term", 3)                # v_cx, v_cy, omega_z at the horizon's end
@@ -357,10 +400,11 @@ class Controller:
 
         thv, _, thddv = tail(tt, P, zb, za)
         x = x0
-        res = []
+        res, positions = [], []
         g, lbg, ubg = [], [], []
         for k in range(n):
             x = self._rk4(x, thv[3 * k:3 * k + 3], thddv[3 * k:3 * k + 3], h, dist)
+            positions.append(x[:2])
             sc = wt[k] / (self.tolerance * math.sqrt(n))
             res += [(x[0] - ref[0, k]) * sc, (x[1] - ref[1, k]) * sc,
                     (x[2] - ref[2, k]) * HEADING_ARM_M * sc]
@@ -369,9 +413,9 @@ class Controller:
                 g += [x[0], x[1]]
                 lbg += [a0, b0]
                 ubg += [a1, b1]
-        # the limits at every frame of the horizon
-        fth, fthd, fthdd = tail(self._frame_tau, PF, zb, za)
-        nfr = len(self._frame_tau)
+        # the limits at every frame of the horizon and between them
+        fth, fthd, fthdd = tail(self._limit_tau, PF, zb, za)
+        nfr = len(self._limit_tau)
         g.append(fth)
         lbg += [self.stall[0]] * nfr
         ubg += [self.stall[1]] * nfr
@@ -409,6 +453,8 @@ class Controller:
         r = ca.vertcat(ca.vertcat(*res), math.sqrt(CORRECTION_WEIGHT / nf) *
                        ca.vertcat(zb / half, za))
         gg = ca.vertcat(*g)
+        # the re-plan's own prediction of the path (X, Y at the nodes): its deviation
+        self._predict = ca.Function("predict", [w, p], [ca.horzcat(*positions)])
         self.budget_s = max(self.lead_s - 1.0 / self.rate_hz, 0.01)
         self._solver = GaussNewton(w, p, r, gg, budget_s=self.budget_s)
         self._lbg, self._ubg = np.array(lbg, float), np.array(ubg, float)
@@ -527,11 +573,10 @@ class Controller:
         xa = self._estimate(t0)
         x0, dist = xa[:NX], xa[NX:]
         qb, qa = self._join(t0)
-        plan_law = self.result.tail
         ts = t0 + self._stage_t
         tf = t0 + self._frame_tau
         P = self._plan3(ts)
-        PF = self._plan3(tf)
+        PF = self._plan3(t0 + self._limit_tau)
         tn = t0 + self._node_t
         ref, wt, term = self._reference(tn)
         p = np.concatenate([x0, dist, qb, qa, P.ravel(order="F"), PF.ravel(order="F"),
@@ -567,7 +612,7 @@ class Controller:
         self.seq += 1
         cmd = Command(self.seq, float(t0), self.rate_hz, np.degrees(theta), compute_s=elapsed)
         self.buffer.apply(cmd)
-        record["predicted_deviation_m"] = self._predicted_deviation(x0, dist, tn, ref)
+        record["predicted_deviation_m"] = self._predicted_deviation(z, p, ref)
         self.log.append(record)
         return cmd
 
@@ -594,7 +639,12 @@ class Controller:
             return np.zeros_like(t), np.zeros_like(t)
         t0, Cb, Ca = self._corr
         tau = np.clip(t - t0, self.knots[0], self.knots[-1])
-        D = bspline_design(self.knots, tau, nu)
+        k = tau * self.rate_hz
+        on_grid = np.abs(k - np.round(k)) < 1e-6
+        if on_grid.all():              # on the frame grid (frames, joins): the table's rows
+            D = self._design[nu][np.round(k).astype(int)]
+        else:
+            D = bspline_design(self.knots, tau, nu)
         held = (t - t0) > self.knots[-1]
         if nu > 0:
             return np.where(held, 0.0, D @ Cb), np.where(held, 0.0, D @ Ca)
@@ -622,31 +672,20 @@ class Controller:
 
     def _reference(self, tn):
         """The plan's X, Y, ψ at the nodes ``tn`` [s] (3 × n), their weights (0 past the
-        plan's end, :data:`RUNUP_WEIGHT` during the run-up, which is not scored) and its v_cx, v_cy, ω_z at the last node (weighted by the last
+        plan's end; during the run-up the fish tracks the plan's motion too: it is what
+        brings it onto the path) and its v_cx, v_cy, ω_z at the last node (weighted by the last
         weight)."""
         ref = np.vstack([np.interp(tn, self._ref_t, self._ref[i]) for i in range(3)])
-        wt = np.where(tn < self.result.runup_s - 1e-9, RUNUP_WEIGHT, 1.0) * \
-            (tn <= self.plan_s + 1e-9)
+        wt = (tn <= self.plan_s + 1e-9).astype(float)
         term = np.array([np.interp(tn[-1], self._ref_t, self._ref[i]) for i in range(3, 6)])
         return ref, wt, term
 
-    def _predicted_deviation(self, x0, dist, tn, ref) -> float:
-        """The largest distance [m] of the re-plan's own prediction (the model under the
-        corrected tail, from the predicted state) from its reference."""
-        h = self.step_s
-        x = np.asarray(x0, float)
-        worst = 0.0
-        for k, t in enumerate(tn - h):
-            tt = np.array([t, t + 0.5 * h, t + h])
-            b, a = self._correction(tt)
-            b2, a2 = self._correction(tt, 2)
-            b1, a1 = self._correction(tt, 1)
-            P = self._plan3(tt)
-            th = P[0] + b + a * P[0]
-            thdd = P[2] + b2 + a2 * P[0] + 2 * a1 * P[1] + a * P[2]
-            x = np.array(self._rk4(x, th, thdd, h, dist)).ravel()
-            worst = max(worst, math.hypot(x[0] - ref[0, k], x[1] - ref[1, k]))
-        return worst
+    def _predicted_deviation(self, z, p, ref) -> float:
+        """The largest distance [m] of the re-plan's own prediction (the model with the
+        estimated errors under the corrected tail, from the predicted state) from the plan's
+        motion at the nodes."""
+        xy = np.array(self._predict(z, p))
+        return float(np.max(np.hypot(xy[0] - ref[0], xy[1] - ref[1])))
 
     def stats(self) -> dict:
         """Re-plans, their compute time [s] (median, p95, max), deadline misses, failures."""
@@ -678,14 +717,21 @@ class GaussNewton:
         self.budget_s = budget_s
 
     def solve(self, w, p, lbx, ubx, lbg, ubg, deadline: float):
-        """(w, status, steps): status "converged", "max_iterations", "deadline" or
-        "failed"."""
+        """(w, status, steps): status "converged", "max_iterations" (both with every
+        constraint kept, to :data:`GN_FEASIBILITY`), "deadline", "infeasible" (no step
+        found that keeps the constraints: the frames must not be sent) or "failed"."""
+        def violation(w_, g_):
+            return max(0.0, float(np.max(lbg - g_, initial=0.0)),
+                       float(np.max(g_ - ubg, initial=0.0)), float(np.max(lbx - w_)),
+                       float(np.max(w_ - ubx)))
+
         w = np.asarray(w, float).copy()
         lam = 1e-6
         r, J, g, G = (np.array(v) for v in self.f(w, p))
         r = r.ravel()
         g = g.ravel()
         phi = float(r @ r)
+        status, steps = "max_iterations", GN_MAX_STEPS
         for k in range(GN_MAX_STEPS):
             if time.perf_counter() > deadline:
                 return w, "deadline", k
@@ -697,14 +743,21 @@ class GaussNewton:
                 continue
             d = np.array(sol["x"]).ravel()
             step = 1.0
-            while step > 1e-3:
-                wn = w + step * d
-                rn, gn = (np.array(v).ravel() for v in self.fr(wn, p))
-                if float(rn @ rn) < phi * (1 - 1e-4 * step) or float(rn @ rn) <= phi:
-                    break
-                step *= 0.5
+            if violation(w, g) > GN_FEASIBILITY:
+                # from a point that breaks a constraint (the warm start after a new join)
+                # the full step restores the linear ones: no line search
+                wn = w + d
+                rn, _ = (np.array(v).ravel() for v in self.fr(wn, p))
             else:
-                return w, "converged", k           # no descent: a stationary point
+                while step > 1e-3:
+                    wn = w + step * d
+                    rn, _ = (np.array(v).ravel() for v in self.fr(wn, p))
+                    if float(rn @ rn) < phi * (1 - 1e-4 * step) or float(rn @ rn) <= phi:
+                        break
+                    step *= 0.5
+                else:
+                    status, steps = "converged", k       # no descent: a stationary point
+                    break
             w = wn
             new = float(rn @ rn)
             done = phi - new <= GN_RTOL * max(phi, 1e-12)
@@ -712,8 +765,11 @@ class GaussNewton:
             r, g = r.ravel(), g.ravel()
             phi = float(r @ r)
             if done:
-                return w, "converged", k + 1
-        return w, "max_iterations", GN_MAX_STEPS
+                status, steps = "converged", k + 1
+                break
+        if violation(w, g) > GN_FEASIBILITY:
+            return w, "infeasible", steps
+        return w, status, steps
 
 
 @contextlib.contextmanager
@@ -800,7 +856,8 @@ def true_fish(base: FishParams, fish=None) -> FishParams:
 
 def closed_loop(result, *, fish=None, camera: Camera | None = None,
                 replan_hz: float = REPLAN_HZ, horizon_s: float = HORIZON_S,
-                lead_s: float = LEAD_S, record_hz: float = 100.0) -> ClosedLoopResult:
+                lead_s: float = LEAD_S, record_hz: float = 100.0,
+                controller=None) -> ClosedLoopResult:
     """The plan with the controller in the loop, on a "true" fish.
 
     Parameters
@@ -816,6 +873,10 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
         The controller's (:class:`Controller`).
     record_hz : float
         The rate of the record [Hz] (at least 50).
+    controller : type, optional
+        The controller's class (default :class:`Controller`): a subclass that re-plans its
+        own way overrides :meth:`Controller.replan` and keeps the estimator, the frame
+        buffer, the deadline and the counts (benchmarks/closed_loop.py puts do-mpc there).
 
     Returns
     -------
@@ -825,8 +886,8 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     """
     from .simulate import simulate
 
-    ctrl = Controller(result, replan_hz=replan_hz, horizon_s=horizon_s, lead_s=lead_s,
-                      camera=camera)
+    ctrl = (controller or Controller)(result, replan_hz=replan_hz, horizon_s=horizon_s,
+                                      lead_s=lead_s, camera=camera)
     cam = ctrl.camera
     res = ctrl.result
     problem = res.problem
@@ -910,7 +971,8 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
                    "max_rate_deg_s": None if tail.max_rate is None else
                    math.degrees(tail.max_rate),
                    "max_accel_deg_s2": None if tail.max_accel is None else
-                   math.degrees(tail.max_accel)}}
+                   math.degrees(tail.max_accel)},
+        "margins_kept": ctrl.limit_margins}
     theta = law.theta(record_t)
     return ClosedLoopResult(status, msg, summary, record_t, xr, open_.x, (Xd, Yd), theta,
                             ctrl.buffer.t, np.degrees(ctrl.buffer.theta), np.array(meas),

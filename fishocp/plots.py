@@ -499,7 +499,7 @@ def closed_loop_figure(cl):
                label="deadline missed")
     b.set_xlabel("t [s]")
     b.set_ylabel("distance from the desired path [mm]")
-    b.set_yscale("symlog", linthresh=max(tol * 1e3, 1e-3))
+    b.set_ylim(bottom=0.0)
     b.legend(fontsize=8, loc="best")
     b.grid(alpha=0.3)
     c = cl.summary["camera"]

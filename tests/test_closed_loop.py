@@ -172,6 +172,7 @@ def test_out_of_order_measurement_is_ignored():
     (["--latency-s", "-0.1"], "--latency-s"),
     (["--fish", "fish.C_D=2", "--sample", "fish.C_D=1:2"], "--sample"),
     (["--workers", "2"], "--workers"),
+    (["--horizon-s", "0.3"], "--horizon-s"),
 ])
 def test_bad_options_are_refused_before_any_work(run_cli, tmp_path, args, key):
     code, out, err = run_cli("closed-loop", PLAN, "--out", tmp_path / "cl", *args)
