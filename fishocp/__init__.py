@@ -30,8 +30,8 @@ ARCHITECTURE = (
     ("orchestration", "a problem's solve, simulation and inverse, their files and figures",
      ("solution", "runs", "plots")),
     ("api", "the public Python API", ("api",)),
-    ("control", "the closed loop: a receding-horizon re-planner on the camera, its study",
-     ("control",)),
+    ("control", "the closed loop: a receding-horizon re-planner on the camera, its "
+     "simulation, the live loop over UDP and a simulated tank", ("control", "live")),
     ("studies", "sweeps and robustness studies on a Dask cluster", ("studies",)),
     ("cli", "the command line and its supervisor", ("cli", "supervise", "__main__",
                                                      "__init__")),

@@ -1,5 +1,5 @@
 """Command line: ``fishocp simulate | inverse | solve | check | export | report | keys | sweep |
-robust | identify | closed-loop``.
+robust | identify | closed-loop | live | tank-sim``.
 
 Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``), 2 bad input,
 3 undecided (solver did not converge), 4 the result could not be written, 130 interrupted
@@ -75,7 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
         prog="fishocp",
         description="Trajectory design and feasibility checks for a carangiform robotic fish "
                     "(Makrodimitris, Nanos, Papadopoulos). Exit codes: 0 done/feasible, "
-                    "1 infeasible, 2 bad input, 3 undecided, 130 interrupted.")
+                    "1 infeasible (closed-loop: outside the tolerance), 2 bad input, "
+                    "3 undecided, 4 the result could not be written, 5 the camera fell "
+                    "silent (live), 130 interrupted (SIGINT), 143 terminated (SIGTERM).")
     from ._version import __version__
 
     ap.add_argument("--version", action="version", version=f"fishocp {__version__}")
@@ -190,6 +192,56 @@ def build_parser() -> argparse.ArgumentParser:
     _add_study(p, "RESULT_DIR-closed-loop/ (a study: RESULT_DIR-closed-loop-study/)")
     p.add_argument("--figures", default="png", metavar="FORMATS",
                    help="figure formats, comma-separated: png, pdf, svg (default png)")
+    p = sub.add_parser("live", help="run the plan in the tank: camera in, servo frames out, "
+                       "over UDP, re-planning in real time",
+                       description="Listen for the camera's measurements on --camera, send the "
+                       "plan's servo frames to the fish on --servo when the first one comes, "
+                       "and re-plan them from the camera at --replan-hz (fishocp.Controller). "
+                       "One JSON object per datagram (README 'The live loop'). The log folder "
+                       "(camera.csv, commands.csv, replans.csv, events.txt, live.json, "
+                       "servo_executed.csv, live.png) is written as the run goes. Exit 0 at "
+                       "the plan's end or --duration-s, 2 bad input, 5 the camera fell silent, "
+                       "130/143 interrupted; the stop datagram is always sent first.")
+    p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
+    p.add_argument("--camera", required=True, metavar="HOST:PORT",
+                   help="where fishocp listens for the camera's datagrams")
+    p.add_argument("--servo", required=True, metavar="HOST:PORT",
+                   help="where the fish listens for servo frames")
+    p.add_argument("--replan-hz", type=float, default=sp.REPLAN_HZ, help="re-plans per second "
+                   f"[Hz] (default {sp.REPLAN_HZ:g})")
+    p.add_argument("--duration-s", type=float, default=None, help="end after this long from "
+                   "the plan's start [s] (default: the plan's end)")
+    p.add_argument("--latency-s", type=float, default=sp.CAMERA_LATENCY_S, help="the camera's "
+                   f"latency, exposure to delivery [s] (default {sp.CAMERA_LATENCY_S:g})")
+    p.add_argument("--silence-s", type=float, default=None, help="end (exit 5) when the camera "
+                   "is silent this long [s] (default 1)")
+    p.add_argument("--out", type=Path, default=None, help="the log folder, new or empty "
+                   "(default RESULT_DIR-live-YYYYmmdd-HHMMSS)")
+    p = sub.add_parser("tank-sim", help="a simulated tank that speaks the live protocol in "
+                       "real time (for a rehearsal)",
+                       description="A true fish (the plan's fish with --fish changes) put at "
+                       "the plan's pose, driven by the servo model through the frames it "
+                       "receives on --servo, seen by a camera that sends its measurements to "
+                       "--camera with its latency and noise, in real time. It ends on the stop "
+                       "datagram or after --duration-s.")
+    p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
+    p.add_argument("--camera", required=True, metavar="HOST:PORT",
+                   help="where to send the camera's datagrams (fishocp live's --camera)")
+    p.add_argument("--servo", required=True, metavar="HOST:PORT",
+                   help="where to listen for servo frames (fishocp live's --servo)")
+    p.add_argument("--fish", action="append", default=[], metavar="KEY=VALUE",
+                   help="the true fish's parameter, e.g. fish.C_D=2.074 (repeat for several)")
+    p.add_argument("--camera-hz", type=float, default=sp.CAMERA_RATE_HZ,
+                   help=f"camera rate [Hz] (default {sp.CAMERA_RATE_HZ:g})")
+    p.add_argument("--latency-s", type=float, default=sp.CAMERA_LATENCY_S,
+                   help=f"camera latency [s] (default {sp.CAMERA_LATENCY_S:g})")
+    p.add_argument("--noise-m", type=float, default=sp.CAMERA_NOISE_M,
+                   help=f"camera noise of X and Y [m] (default {sp.CAMERA_NOISE_M:g})")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
+    p.add_argument("--duration-s", type=float, default=600.0, help="end after this long [s] "
+                   "(default 600)")
+    p.add_argument("--out", type=Path, default=None, help="write the true fish's path "
+                   "(truth.csv) here at the end")
     p = sub.add_parser("identify", help="estimate fish parameters from a tracked run",
                        description="Fit the model to a tracked centre-of-mass path (output-error "
                        "least squares, collocation + Ipopt): the --estimate parameters and the "
@@ -279,6 +331,10 @@ def _dispatch(args, supervise: bool = False) -> int:
         return _study(args)
     if args.command == "closed-loop":
         return _closed_loop(args)
+    if args.command == "live":
+        return _live(args)
+    if args.command == "tank-sim":
+        return _tank_sim(args)
     if args.command == "identify":
         out = args.out or Path("results") / f"{args.track.stem}-identify"
         check_target(out, command="identify")
@@ -433,15 +489,7 @@ def _closed_loop(args) -> int:
             return exc.exit_code
         print(f"{result.message} -> {result.folder}")
         return EXIT_OK
-    fish = {}
-    for item in args.fish:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ProblemError(None, "--fish", f"must be KEY=VALUE (e.g. fish.C_D=2.074), got "
-                               f"{item!r}")
-        if key.strip() in fish:
-            raise ProblemError(None, "--fish", f"{key.strip()} is given twice")
-        fish[key.strip()] = value.strip()
+    fish = _fish_changes(args.fish)
     result = api.load_result(args.result_dir)
     control.true_fish(result.problem.fish, fish)          # bad keys before any work
     out = args.out or Path(f"{args.result_dir}-closed-loop")
@@ -453,6 +501,82 @@ def _closed_loop(args) -> int:
     control.write_closed_loop(cl, out, plots=not args.no_plots, figures=figures)
     print(f"{result.problem.name}: {cl.message} -> {out}")
     return EXIT_OK if cl.feasible else EXIT_INFEASIBLE
+
+
+def _fish_changes(items) -> dict:
+    """--fish KEY=VALUE ... -> {KEY: VALUE}; ProblemError naming --fish otherwise."""
+    fish = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ProblemError(None, "--fish", f"must be KEY=VALUE (e.g. fish.C_D=2.074), got "
+                               f"{item!r}")
+        if key.strip() in fish:
+            raise ProblemError(None, "--fish", f"{key.strip()} is given twice")
+        fish[key.strip()] = value.strip()
+    return fish
+
+
+def _live(args) -> int:
+    """`fishocp live` (fishocp.live)."""
+    import time
+
+    from . import api, live
+
+    live.parse_address(args.camera, "--camera")
+    live.parse_address(args.servo, "--servo")
+    if not (math.isfinite(args.replan_hz) and args.replan_hz > 0):
+        raise ProblemError(None, "--replan-hz", f"must be a number > 0, got {args.replan_hz:g}")
+    result = api.load_result(args.result_dir)
+    if result.tail is None:
+        raise ProblemError(args.result_dir, "status", f"the plan is {result.status} without a "
+                           "tail: nothing to run")
+    out = args.out or Path(f"{args.result_dir}-live-{time.strftime('%Y%m%d-%H%M%S')}")
+    r = live.run_live(result, camera=args.camera, servo=args.servo, out=out,
+                      replan_hz=args.replan_hz, duration_s=args.duration_s,
+                      latency_s=args.latency_s,
+                      silence_s=live.SILENCE_S if args.silence_s is None else args.silence_s)
+    return r.exit_code
+
+
+def _tank_sim(args) -> int:
+    """`fishocp tank-sim` (fishocp.live.TankSim)."""
+    import numpy as np
+
+    from . import api, control, live
+    from .csvio import write_csv
+    from .interrupt import Interrupted
+
+    for key, v, lo in (("--camera-hz", args.camera_hz, 0), ("--latency-s", args.latency_s, -1),
+                       ("--noise-m", args.noise_m, -1), ("--duration-s", args.duration_s, 0)):
+        if not (math.isfinite(v) and (v > lo if lo == 0 else v >= 0)):
+            raise ProblemError(None, key, f"must be a number {'>' if lo == 0 else '>='} 0, got "
+                               f"{v:g}")
+    result = api.load_result(args.result_dir)
+    fish = _fish_changes(args.fish)
+    control.true_fish(result.problem.fish, fish)
+    if args.out is not None:
+        check_target(args.out, command="tank-sim")
+    cam = control.Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
+                         noise_m=args.noise_m, seed=args.seed)
+    sim = live.TankSim(result, camera=args.camera, servo=args.servo, fish=fish, cam=cam,
+                       duration_s=args.duration_s)
+    print(f"fishocp tank-sim: the fish at rest at the plan's pose; camera -> {args.camera}, "
+          f"servo frames <- {args.servo}", file=sys.stderr, flush=True)
+    code = EXIT_OK
+    try:
+        out = sim.run()
+    except Interrupted as exc:
+        out, code = {"truth": np.array(sim.truth), "stopped": False}, exc.exit_code
+    print(f"fishocp tank-sim: {'stopped by fishocp' if out['stopped'] else 'ended'}; "
+          f"{len(sim.received)} datagrams of frames", file=sys.stderr, flush=True)
+    if args.out is not None and len(out["truth"]):
+        from .folders import staged_dir
+
+        with staged_dir(args.out, command="tank-sim") as tmp:
+            tr = out["truth"]
+            write_csv(tmp / "truth.csv", ["t", "X", "Y", "psi"], [tr[:, i] for i in range(4)])
+    return code
 
 
 def _print_export(meta, where, *, moving_said=False):

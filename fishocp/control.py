@@ -195,7 +195,10 @@ class Controller:
     horizon_s : float
         How far each re-plan looks ahead [s].
     lead_s : float
-        How long before the new frames start a re-plan begins [s]: its compute budget.
+        How long before the new frames start a re-plan begins [s].
+    budget_s : float, optional
+        The re-plan's compute budget [s] (default ``lead_s`` less a frame period; the live
+        loop leaves the network's time out of it).
     latency_s : float
         The camera's latency [s] (measurement stamp to delivery), for the time "now".
     fish : FishParams, optional
@@ -207,7 +210,8 @@ class Controller:
     def __init__(self, result, *, replan_hz: float = REPLAN_HZ, horizon_s: float = HORIZON_S,
                  lead_s: float = LEAD_S, latency_s: float | None = None,
                  fish: FishParams | None = None, camera: Camera | None = None,
-                 knot_s: float = KNOT_S, step_s: float = STEP_S, adapt=ADAPT):
+                 knot_s: float = KNOT_S, step_s: float = STEP_S, adapt=ADAPT,
+                 budget_s: float | None = None):
         from .api import load_result
         from .errors import ProblemError
 
@@ -218,6 +222,10 @@ class Controller:
                                "without a tail: nothing to close the loop on")
         self.check_options(replan_hz=replan_hz, horizon_s=horizon_s, lead_s=lead_s,
                            knot_s=knot_s, step_s=step_s)
+        if budget_s is not None and not 0 < budget_s < lead_s:
+            raise ProblemError(None, "budget_s", f"must be > 0 and below lead_s ({lead_s:g} s), "
+                               f"got {budget_s!r}")
+        self._budget = budget_s
         self.result, self.problem = result, result.problem
         self.camera = camera or Camera()
         self.replan_hz, self.horizon_s, self.lead_s = float(replan_hz), float(horizon_s), \
@@ -455,7 +463,8 @@ class Controller:
         gg = ca.vertcat(*g)
         # the re-plan's own prediction of the path (X, Y at the nodes): its deviation
         self._predict = ca.Function("predict", [w, p], [ca.horzcat(*positions)])
-        self.budget_s = max(self.lead_s - 1.0 / self.rate_hz, 0.01)
+        self.budget_s = max(self.lead_s - 1.0 / self.rate_hz, 0.01) if self._budget is None \
+            else self._budget
         self._solver = GaussNewton(w, p, r, gg, budget_s=self.budget_s)
         self._lbg, self._ubg = np.array(lbg, float), np.array(ubg, float)
         half = 0.5 * (self.stall[1] - self.stall[0])

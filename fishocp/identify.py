@@ -136,7 +136,8 @@ class Track:
 
         path = Path(path)
         cols = read_table(path, key="TRACK", problem_file=path, required=("t", "X", "Y"),
-                          optional=("X_dot", "Y_dot", "X_ddot", "Y_ddot"),  # path.csv
+                          optional=("X_dot", "Y_dot", "X_ddot", "Y_ddot",     # path.csv
+                                    "psi", "received_s", "t_tank"),  # a live/closed-loop camera.csv
                           min_rows=MIN_SAMPLES)
         return cls(cols["t"], cols["X"], cols["Y"], str(path))
 

@@ -325,10 +325,12 @@ def resimulate_case(fish: dict, plan: Plan, keep_path: bool = True) -> dict:
     sim = simulate(FishModel(FishParams(**fish)), law, plan.x0, plan.t_out)
     row = {"status": "done" if sim.success else "failed"}
     if sim.success:
+        # scored where the path is (not during a run-up, whose desired path is empty)
         dev = np.hypot(sim.x[:, 0] - plan.X_desired, sim.x[:, 1] - plan.Y_desired)
-        i = int(np.argmax(dev))
+        scored = np.isfinite(dev)
+        i = int(np.argmax(np.where(scored, dev, -np.inf)))
         row.update(max_deviation_m=float(dev[i]), time_of_max_deviation_s=float(plan.t_out[i]),
-                   rms_deviation_m=float(np.sqrt(np.mean(dev ** 2))),
+                   rms_deviation_m=float(np.sqrt(np.mean(dev[scored] ** 2))),
                    within_tolerance=bool(dev[i] <= plan.tolerance_m))
         if keep_path:
             step = max(1, len(plan.t_out) // 400)          # enough for the fan figure

@@ -44,6 +44,7 @@ def test_executed_tail_inside_the_limits(paper_case):
     assert e["max_abs_theta_dot_deg_s"] <= lim["max_rate_deg_s"]
 
 
+@pytest.mark.slow
 def test_servo_executed_reproduces_the_closed_loop(paper_case, tmp_path):
     """servo_executed.csv, re-simulated with the true fish from rest at the pose by an
     integrator that is not the tool's (DOP853, rtol 1e-10, through scipy's not-a-knot spline
@@ -82,6 +83,7 @@ def test_servo_executed_reproduces_the_closed_loop(paper_case, tmp_path):
     assert len(cam) == pytest.approx(30 * s["plan_s"], abs=31 * 0.1 + 1)
 
 
+@pytest.mark.slow
 def test_model_fish_is_left_on_its_plan():
     """On the model's own fish with a perfect camera the plan is exact: the controller keeps
     the fish within 0.5 mm of the plan's own open-loop deviation (what the correction's

@@ -1,0 +1,319 @@
+"""The live loop over UDP (fishocp live), against a simulated tank written here, independently
+of fishocp's: its own frame store, scipy's not-a-knot spline through the frames it received,
+scipy's DOP853 between camera exposures, its own camera with noise and a network delay.  Only
+the model's equations (13)-(16) are shared.  Real-time tests assert what they can count (late
+commands, datagrams logged, exit codes), with margins; timings are reported, not asserted."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from tests.conftest import ROOT
+
+PLAN = ROOT / "results" / "circle"
+
+
+def free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class Tank(threading.Thread):
+    """A tank in real time: the true fish at the plan's pose, driven by the frames received,
+    a 30 Hz camera with ``noise_m`` and ``delay_s`` of network latency each way (frames are
+    applied ``delay_s`` after they arrive).  ``bad`` maps a camera tick to a datagram sent in
+    its place (bytes) or beside it; ``silent_after_s`` stops the camera."""
+
+    def __init__(self, camera_port, servo_port, *, fish=None, noise_m=1e-3, delay_s=0.05,
+                 duration_s=40.0, bad=None, silent_after_s=None, seed=1):
+        super().__init__(daemon=True)
+        from fishocp.api import load_result
+        from fishocp.model import FishModel
+        from fishocp.params import FishParams
+
+        plan = load_result(PLAN)
+        self.x = np.asarray(plan.initial_state, float)
+        params = {**plan.problem.fish.as_dict(), **(fish or {})}
+        self.f = FishModel(FishParams(**params)).f
+        self.cam = ("127.0.0.1", camera_port)
+        self.rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.rx.bind(("127.0.0.1", servo_port))
+        self.rx.settimeout(0.0)
+        self.tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.noise, self.delay, self.duration = noise_m, delay_s, duration_s
+        self.bad = bad or {}
+        self.silent_after = silent_after_s
+        self.rng = np.random.default_rng(seed)
+        self.grid = None                  # [t0, rate, theta rad]
+        self.spline = None
+        self.inbox = []                   # (apply at, datagram)
+        self.arrivals = []                # (arrival, t0) of each command datagram
+        self.sent = 0
+        self.sent_t = []                  # the camera's t of each measurement sent
+        self.truth = []
+        self.stop_msg = None
+
+    def theta(self, t):
+        if self.spline is None:
+            return 0.0, 0.0
+        t0, rate, th = self.grid
+        tau = min(max(t - t0, 0.0), (len(th) - 1) / rate)
+        if t < t0:
+            return 0.0, 0.0
+        return float(self.spline(tau)), float(self.spline(tau, 2))
+
+    def apply(self, d):
+        from scipy.interpolate import CubicSpline
+
+        if d.get("stop"):
+            self.stop_msg = d
+            return
+        t0, rate, th = d["t0"], d["rate_hz"], np.radians(d["theta_deg"])
+        if self.grid is None:
+            self.grid = [t0, rate, np.array(th)]
+        else:
+            g0, r, old = self.grid
+            k = int(round((t0 - g0) * r))
+            need = k + len(th)
+            if need > len(old):
+                old = np.concatenate([old, np.full(need - len(old), old[-1])])
+            old[k:need] = th
+            self.grid = [g0, r, old]
+        g0, r, old = self.grid
+        self.spline = CubicSpline(np.arange(len(old)) / r, old, bc_type="not-a-knot")
+
+    def run(self):
+        from scipy.integrate import solve_ivp
+
+        def rhs(t, x):
+            th, thdd = self.theta(t)
+            return np.array(self.f(x, th, thdd)).ravel()
+
+        start = time.monotonic()
+        k, outbox = 0, []
+        while self.stop_msg is None and time.monotonic() - start < self.duration:
+            now = time.monotonic() - start
+            while True:
+                try:
+                    data, _ = self.rx.recvfrom(65536)
+                except (BlockingIOError, socket.timeout):
+                    break
+                d = json.loads(data)
+                if "t0" in d:
+                    self.arrivals.append((now + self.delay, d["t0"]))
+                self.inbox.append((now + self.delay, d))
+            while self.inbox and self.inbox[0][0] <= now:
+                self.apply(self.inbox.pop(0)[1])
+            t_k = k / 30.0
+            if now >= t_k:                # the exposure: the fish moved on to it
+                t_prev = max((k - 1) / 30.0, 0.0)
+                if k > 0:
+                    sol = solve_ivp(rhs, (t_prev, t_k), self.x, method="DOP853", rtol=1e-8,
+                                    atol=1e-10, max_step=0.01)
+                    self.x = sol.y[:, -1]
+                self.truth.append((t_k, *self.x[:3]))
+                if self.silent_after is None or t_k < self.silent_after:
+                    z = {"t": t_k, "X": self.x[0] + self.rng.normal(0, self.noise),
+                         "Y": self.x[1] + self.rng.normal(0, self.noise),
+                         "psi": self.x[2] + self.rng.normal(0, 10 * self.noise)}
+                    extra = self.bad.get(k)
+                    data = json.dumps(z).encode()
+                    outbox.append((t_k + self.delay, data))
+                    if extra is not None:       # b"DUP": the same datagram twice
+                        outbox.append((t_k + self.delay, data if extra == b"DUP" else extra))
+                k += 1
+            while outbox and outbox[0][0] <= time.monotonic() - start:
+                data = outbox.pop(0)[1]
+                self.tx.sendto(data, self.cam)
+                self.sent += 1
+                try:
+                    self.sent_t.append(json.loads(data)["t"])
+                except (ValueError, KeyError, TypeError):
+                    pass
+            time.sleep(0.002)
+        self.rx.close()
+        self.tx.close()
+
+
+def live(camera_port, servo_port, out, *args):
+    return subprocess.Popen([sys.executable, "-m", "fishocp", "live", str(PLAN), "--camera",
+                             f"127.0.0.1:{camera_port}", "--servo", f"127.0.0.1:{servo_port}",
+                             "--latency-s", "0.05", "--out", str(out), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def ports():
+    return free_port(), free_port()
+
+
+def started(proc) -> str:
+    """Block until `fishocp live` says it listens (its first line), and return that line."""
+    line = proc.stderr.readline()
+    assert "waiting for the camera" in line, line + proc.stderr.read()
+    return line
+
+
+def finish(proc, head: str, timeout: float = 120):
+    out, err = proc.communicate(timeout=timeout)
+    return out, head + err
+
+
+def wait_rows(path, n: int, timeout: float = 60.0) -> None:
+    """Until the log file ``path`` holds ``n`` data rows."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if path.is_file() and len(path.read_text().splitlines()) > n:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"{path} did not reach {n} rows")
+
+
+@pytest.mark.slow
+def test_the_circle_live_on_the_papers_fish(tmp_path):
+    """The whole circle plan in real time on C_D 2.074, 30 Hz, 1 mm, 50 ms each way."""
+    from fishocp.api import load_result
+
+    cp, sp_ = ports()
+    proc = live(cp, sp_, tmp_path / "run")
+    head = started(proc)
+    tank = Tank(cp, sp_, fish={"C_D": 2.074})
+    tank.start()
+    out, err = finish(proc, head)
+    tank.join(timeout=10)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    s = json.loads((tmp_path / "run" / "live.json").read_text())
+    assert s["end_reason"] == "end of plan"
+    assert tank.stop_msg == {"stop": True, "theta_deg": 0.0}
+    # every datagram the camera sent while fishocp ran is in camera.csv (the tank sends on
+    # until the stop datagram reaches it, 50 ms later: those few are not)
+    cam = np.genfromtxt(tmp_path / "run" / "camera.csv", delimiter=",", names=True)
+    assert len(cam) == s["counts"]["measurements"]
+    before_end = [t for t in tank.sent_t if t <= cam["t_tank"][-1]]
+    assert np.array_equal(np.round(cam["t_tank"], 6), np.round(before_end, 6))
+    assert len(tank.sent_t) - len(before_end) <= 5
+    # at most 5 % of the commands arrive after their t0
+    late = sum(a > t0 for a, t0 in tank.arrivals)
+    assert late <= 0.05 * len(tank.arrivals)
+    assert len(tank.arrivals) >= 40
+    # the true fish stays within the tolerance of the desired path from the run-up's end on
+    plan = load_result(PLAN)
+    tr = np.array(tank.truth)
+    tp = tr[:, 0] - s["plan_start_tank_s"]
+    m = (tp >= plan.runup_s) & (tp <= plan.plan_s)
+    Xd, Yd = plan.desired(tp[m])
+    dev = np.hypot(tr[m, 1] - Xd, tr[m, 2] - Yd)
+    print(f"live circle: {dev.max() * 1e3:.2f} mm, re-plans median "
+          f"{s['replan_time_s']['median'] * 1e3:.0f} ms, p95 "
+          f"{s['replan_time_s']['p95'] * 1e3:.0f} ms, {s['deadline_misses']} misses")
+    assert dev.max() <= plan.problem.tolerance_m
+    assert s["deadline_misses"] <= 0.1 * s["replans"]
+
+
+def test_bad_datagrams_each_get_a_line_and_no_crash(tmp_path):
+    cp, sp_ = ports()
+    proc = live(cp, sp_, tmp_path / "run", "--duration-s", "3")
+    head = started(proc)
+    bad = {20: b"not json", 40: b'{"t": 1.0, "X": "a", "Y": 0, "psi": 0}',
+           60: json.dumps({"t": 60 / 30.0 - 1.0, "X": 0.0, "Y": 0.0, "psi": 0.0}).encode()}
+    bad[80] = b"DUP"                      # the same measurement twice
+    tank = Tank(cp, sp_, bad=bad)
+    tank.start()
+    out, err = finish(proc, head)
+    tank.join(timeout=10)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    assert err.count("malformed camera datagram") == 1    # two malformed: one line a second
+    assert err.count("out of order (t =") == 1
+    assert err.count("duplicated camera measurement") == 1
+    s = json.loads((tmp_path / "run" / "live.json").read_text())
+    assert s["counts"]["malformed"] == 2 and s["counts"]["out_of_order"] == 1
+    assert s["counts"]["duplicated"] == 1
+    assert tank.stop_msg is not None
+
+
+def test_silent_camera_ends_the_run_with_a_stop(tmp_path):
+    cp, sp_ = ports()
+    proc = live(cp, sp_, tmp_path / "run")
+    head = started(proc)
+    tank = Tank(cp, sp_, silent_after_s=2.5)
+    tank.start()
+    out, err = finish(proc, head)
+    tank.join(timeout=10)
+    assert proc.returncode == 5, err
+    assert err.count("has been silent") == 1 and "Traceback" not in err
+    assert tank.stop_msg is not None
+    s = json.loads((tmp_path / "run" / "live.json").read_text())
+    assert s["end_reason"].startswith("camera silent")
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_interrupt_sends_the_stop_and_keeps_the_log(tmp_path, sig, code):
+    cp, sp_ = ports()
+    proc = live(cp, sp_, tmp_path / "run")
+    head = started(proc)
+    tank = Tank(cp, sp_)
+    tank.start()
+    wait_rows(tmp_path / "run" / "camera.csv", 60)          # 2 s of the run logged
+    proc.send_signal(sig)
+    out, err = finish(proc, head, timeout=30)
+    tank.join(timeout=10)
+    assert proc.returncode == code, err
+    assert "Traceback" not in err
+    assert tank.stop_msg is not None
+    cam = np.genfromtxt(tmp_path / "run" / "camera.csv", delimiter=",", names=True)
+    assert len(cam) >= 60                 # ~3 s at 30 Hz were logged
+    s = json.loads((tmp_path / "run" / "live.json").read_text())
+    assert s["end_reason"].startswith("interrupted")
+
+
+def test_sigkill_keeps_the_log_up_to_the_last_second(tmp_path):
+    cp, sp_ = ports()
+    proc = live(cp, sp_, tmp_path / "run")
+    started(proc)
+    tank = Tank(cp, sp_)
+    tank.start()
+    wait_rows(tmp_path / "run" / "camera.csv", 90)
+    time.sleep(1.0)
+    sent = tank.sent
+    proc.kill()
+    proc.communicate(timeout=30)
+    cam = np.genfromtxt(tmp_path / "run" / "camera.csv", delimiter=",", names=True)
+    # every row is whole, and the rows reach to within a second of the kill
+    assert len(cam) >= sent - 30
+    cmds = (tmp_path / "run" / "commands.csv").read_text().splitlines()
+    assert len(cmds) >= 2 and all(len(c.split(",")) >= 6 for c in cmds[1:])
+    json.loads((tmp_path / "run" / "live.json").read_text())      # rewritten atomically
+
+
+@pytest.mark.parametrize("args, key", [
+    (["--camera", "nohost", "--servo", "127.0.0.1:9"], "--camera"),
+    (["--camera", "127.0.0.1:9", "--servo", "127.0.0.1:0"], "--servo"),
+    (["--camera", "127.0.0.1:9", "--servo", "127.0.0.1:10", "--replan-hz", "0"],
+     "--replan-hz"),
+])
+def test_bad_addresses_are_refused(run_cli, tmp_path, args, key):
+    code, out, err = run_cli("live", PLAN, *args, "--out", tmp_path / "run")
+    assert code == 2 and key in err and err.count("\n") == 1
+    assert not (tmp_path / "run").exists()
+
+
+def test_a_used_folder_is_refused(run_cli, tmp_path):
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "mine.txt").write_text("mine")
+    code, _, err = run_cli("live", PLAN, "--camera", f"127.0.0.1:{free_port()}", "--servo",
+                           "127.0.0.1:9", "--out", tmp_path / "run")
+    assert code == 2 and "--out" in err
+    assert (tmp_path / "run" / "mine.txt").read_text() == "mine"
