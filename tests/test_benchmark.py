@@ -1,5 +1,6 @@
 """The benchmark runs (on a tiny problem; its timings are not tested: they belong to
 results/benchmarks.md, as ratios measured side by side)."""
+import pytest
 import importlib.util
 
 from conftest import ROOT
@@ -12,6 +13,7 @@ def _bench():
     return mod
 
 
+@pytest.mark.slow
 def test_benchmark_runs_and_both_formulations_solve_the_same_problem(tmp_path):
     bench = _bench()
     out = tmp_path / "bench.md"

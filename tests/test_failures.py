@@ -118,6 +118,7 @@ def test_unconverged_is_never_feasible(tmp_path, run_cli, max_iter):
     assert code == 3 and "undecided" in stdout and "Maximum_Iterations_Exceeded" in stdout
 
 
+@pytest.mark.slow
 def test_running_out_of_memory_is_undecided_not_killed(tmp_path):
     """With the address space capped at 1.2 GB, a 600 s problem at 20 intervals/s (~290k
     variables, ~2 GB to solve) cannot be built and solved: the failed allocation is caught,

@@ -34,6 +34,7 @@ def make_track(folder, fish: FishParams, *, t0=0.0, t1=20.0, rate=30.0, seed=0, 
     return f
 
 
+@pytest.mark.slow
 def test_the_drag_coefficient_is_recovered_with_an_interval_that_covers_it(tmp_path, run_cli):
     """C_D = 2.15 (neither the CFD 2.44 the fit starts from, nor the paper's 2.074): within
     ±0.03 — the issue's bar; the 95 % interval covers the truth; identified.yaml is a fish
@@ -54,6 +55,7 @@ def test_the_drag_coefficient_is_recovered_with_an_interval_that_covers_it(tmp_p
     assert (out / "identify.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_a_track_that_starts_mid_run_and_a_servo_file_as_the_tail(tmp_path):
     """Tracking from t = 5 s of a run (the fish already swimming: its state is estimated
     too), the tail given as the servo frames it executed (50 Hz, servo model)."""
@@ -71,6 +73,7 @@ def test_a_track_that_starts_mid_run_and_a_servo_file_as_the_tail(tmp_path):
     assert np.abs(r.x0[:2] - truth[:2]).max() < 3e-3            # within 3 noise sigmas
 
 
+@pytest.mark.slow
 def test_two_parameters_and_two_that_the_track_cannot_tell_apart(tmp_path):
     """C_D and K_D (drag force and drag moment) are both recovered from the turning run;
     C_D and C_L, on the same run, correlate beyond 0.95 and are reported as such."""

@@ -96,6 +96,7 @@ def test_far_outside_the_tolerance_the_search_stops_only_on_evidence(tmp_path):
     assert not s._stop()
 
 
+@pytest.mark.slow
 def test_the_starts_on_two_workers_give_the_verdict_and_tail_of_the_search_in_process(
         tmp_path):
     """A search of four starts, in process and on a LocalCluster of 2 workers: the same
@@ -140,6 +141,7 @@ def clock_track(folder, delta, seconds=20.0):
     return path
 
 
+@pytest.mark.slow
 def test_a_clock_offset_is_flagged_and_estimated_and_k_d_stays_identified(tmp_path):
     """The camera's clock 50 ms behind: K_D is still identified within its interval; the
     offset is flagged with the residual it explains; asked for, it is estimated with an

@@ -172,6 +172,7 @@ def test_free_form_is_never_worse_than_the_sinusoid(tmp_path):
     assert c_f.sol.cost_deviation <= c_s.sol.cost_deviation * (1 + 1e-6) + 1e-6
 
 
+@pytest.mark.slow
 def test_circle_yaml_recovers_the_paper_stroke(run_cli, tmp_path):
     """The main job: the fish's own circle with the paper's sinusoid, offset/amplitude free,
     planned for a fish put at rest at the pose the problem names: the servo file is executed
@@ -199,6 +200,7 @@ def test_circle_yaml_recovers_the_paper_stroke(run_cli, tmp_path):
     assert s["crosscheck"]["desired_path"]["feasible_by_paper_method"] is False
 
 
+@pytest.mark.slow
 def test_too_tight_circle_is_infeasible_with_a_closest_path_within_limits(tmp_path, run_cli):
     """A 5 cm circle at 2 cm/s: no sinusoid within 1 cm in any of the starts (13 mm at best).
     (An 8 cm circle was the example here until the minimax stage found a certified 8.9 mm.)"""
@@ -329,6 +331,7 @@ def test_figure_eight_path_derivatives_and_symbolic_form():
         assert np.abs(np.array(F(ti)).ravel() - ref).max() < 1e-12
 
 
+@pytest.mark.slow
 def test_a_corner_is_infeasible_there_and_feasible_elsewhere(tmp_path, run_cli):
     """A polyline with a 45 deg corner at t = 20 s (0.4 m legs at 2 cm/s), the stroke steered by
     a varying offset: infeasible, but only within 3 s of the corner (measured: 19.15-20.44 s,

@@ -55,6 +55,7 @@ def test_every_case_is_validated_before_anything_runs(tmp_path, run_cli, vary, k
     assert "Traceback" not in err and not out.exists()
 
 
+@pytest.mark.slow
 def test_a_sweep_gives_the_verdicts_of_one_case_at_a_time(tmp_path):
     """Two local workers; each row's verdict and deviation are those of fishocp.solve run
     in this process on the same case (as `fishocp check` runs it); the figure is drawn."""
@@ -106,6 +107,7 @@ def test_an_interrupted_sweep_is_resumed_by_the_same_command(tmp_path):
     assert [p.name for p in mine.iterdir()] == ["notes.txt"]
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_the_finished_cases_and_the_same_command_resumes(tmp_path):
     """SIGINT to the whole process group (as Ctrl-C in a terminal) once a case has finished:
     exit 130, one line, no worker tracebacks, the finished case kept; the same command then
@@ -176,6 +178,7 @@ def test_a_sweep_on_a_scheduler_and_worker_started_from_the_dask_command_line(tm
             p.wait(timeout=30)
 
 
+@pytest.mark.slow
 def test_robust_reports_the_deviation_an_independent_resimulation_gives(tmp_path):
     """The circle plan's servo frames with the paper's identified C_D = 2.074 and the CFD
     2.44: robust.csv's deviations are those of DOP853 on the written servo.csv (sampled at

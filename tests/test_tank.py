@@ -60,6 +60,7 @@ def test_a_path_along_a_wall_stays_inside_and_names_the_wall(tmp_path, run_cli):
     assert plan[:, 2].min() >= MARGIN                    # the plan's Y column
 
 
+@pytest.mark.slow
 def test_a_desired_path_through_the_margin_gets_the_closest_path_inside(tmp_path, run_cli):
     """A line at y = 0.05 m, inside the 0.12 m margin: answered infeasible (it is 70 mm from
     the allowed region), the message says where the desired path leaves it, and the closest

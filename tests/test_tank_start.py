@@ -38,6 +38,7 @@ def circle_at(t, runup):
     return 0.3413 * np.cos(a), 0.3413 * np.sin(a)
 
 
+@pytest.mark.slow
 def test_a_fish_at_rest_behind_the_circle_is_certified_with_a_runup(tmp_path, run_cli):
     """The run-up takes the fish from rest at its pose onto the circle: feasible with a run-up
     of at most 5 s (the fish covers 0.1 m from rest in about 3 s with a full stroke); the
@@ -87,6 +88,7 @@ def arc_length_curve(points):
     return arc[-1], at
 
 
+@pytest.mark.slow
 def test_a_drawn_s_curve_with_free_timing_is_certified(tmp_path, run_cli):
     """Waypoints without times, timing free: the tool chooses the pace.  DOP853 on servo.csv
     stays within the tolerance of the curve's point at the reported progress s_m (the curve
@@ -123,6 +125,7 @@ def test_a_drawn_s_curve_with_free_timing_is_certified(tmp_path, run_cli):
     assert end.min() <= s["tolerance_m"]
 
 
+@pytest.mark.slow
 def test_a_circle_too_fast_is_infeasible_with_a_speed_that_check_confirms(tmp_path, run_cli):
     """The clockwise 0.25 m circle at 0.03 m/s with the 1 Hz sinusoid's offset and amplitude
     free: infeasible, and the line says what to change: the fastest certified speed, a

@@ -13,6 +13,7 @@ def check(run_cli, tmp_path, text):
     return code, out.strip(), err
 
 
+@pytest.mark.slow
 def test_a_line_too_fast_says_the_speed_the_fish_can_reach(tmp_path, run_cli):
     """0.05 m/s: infeasible; the spans outside the tolerance, the stall bounds active, and
     what to change: the fastest speed certified (the fullest 1 Hz stroke, 30 s from rest,

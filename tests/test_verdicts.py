@@ -103,6 +103,7 @@ def test_the_default_grid_finds_the_tail_the_mean_square_missed(tmp_path, run_cl
     assert abs(dev - s["certificate"]["max_deviation_resimulated_m"]) < 1e-5
 
 
+@pytest.mark.slow
 def test_a_small_fast_circle_with_a_free_tail_is_feasible(tmp_path, run_cli):
     """Case 3: a 5 cm circle at 3 cm/s, free tail.  The first version found a 4.3 mm tail on
     its first grid, then lost it when the refinements hit Ipopt's iteration limit ("undecided"
@@ -121,6 +122,7 @@ def test_a_small_fast_circle_with_a_free_tail_is_feasible(tmp_path, run_cli):
     assert not s["search"]["budget_exhausted"]
 
 
+@pytest.mark.slow
 def test_a_line_too_fast_for_the_servo_is_decided_with_every_frame_inside_the_limits(
         tmp_path, run_cli):
     """Case 4: a line at 0.15 m/s from rest with a 200 deg/s servo (the fish tops out at
@@ -143,6 +145,7 @@ def test_a_line_too_fast_for_the_servo_is_decided_with_every_frame_inside_the_li
 
 
 # ----------------------------------------------------------------------------- the parts
+@pytest.mark.slow
 def test_refinement_keeps_the_tail_and_only_buys_accuracy(tmp_path):
     """The tail has its own breakpoints: refining the state grid (warm-started, as the study
     does) keeps its coefficients and moves it little, while the re-simulation error falls.
