@@ -317,3 +317,30 @@ def test_a_used_folder_is_refused(run_cli, tmp_path):
                            "127.0.0.1:9", "--out", tmp_path / "run")
     assert code == 2 and "--out" in err
     assert (tmp_path / "run" / "mine.txt").read_text() == "mine"
+
+
+def test_a_rehearsal_with_fishocp_tank_sim(tmp_path):
+    """`fishocp tank-sim` and `fishocp live` on 127.0.0.1 for 4 s of the plan: both end by
+    themselves (live after --duration-s, the tank on the stop datagram), the tank's truth is
+    written, and every command live sent reached the tank."""
+    cp, sp_ = ports()
+    tank = subprocess.Popen([sys.executable, "-m", "fishocp", "tank-sim", str(PLAN), "--camera",
+                             f"127.0.0.1:{cp}", "--servo", f"127.0.0.1:{sp_}", "--fish",
+                             "fish.C_D=2.074", "--latency-s", "0.05", "--duration-s", "60",
+                             "--out", str(tmp_path / "tank")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = live(cp, sp_, tmp_path / "run", "--duration-s", "4")
+    head = started(proc)
+    out, err = finish(proc, head, timeout=90)
+    t_out, t_err = tank.communicate(timeout=30)
+    assert proc.returncode == 0, err
+    assert tank.returncode == 0, t_err
+    assert "stopped by fishocp" in t_err and "Traceback" not in t_err + err
+    s = json.loads((tmp_path / "run" / "live.json").read_text())
+    assert f"{s['counts']['datagrams']} datagrams of frames" in t_err
+    truth = np.genfromtxt(tmp_path / "tank" / "truth.csv", delimiter=",", names=True)
+    assert len(truth) >= 30 * 4
+    # the fish was put at the plan's pose, at rest, and has moved since
+    x0 = json.loads((PLAN / "summary.json").read_text())["initial_state"]
+    assert truth["X"][0] == pytest.approx(x0[0]) and truth["Y"][0] == pytest.approx(x0[1])
+    assert np.hypot(truth["X"][-1] - x0[0], truth["Y"][-1] - x0[1]) > 0.01
