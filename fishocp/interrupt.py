@@ -67,6 +67,20 @@ def pending() -> bool:
     return _state["pending"] is not None
 
 
+def check(message: str = "") -> None:
+    """Call after a C library call that runs Python's signal handlers inside (CasADi's
+    integrators check for signals: a handler's exception there is swallowed, reported as,
+    e.g., ``rhs failed: KeyboardInterrupt``, and the call returns as a failure).  Raises
+    :class:`Interrupted` for a signal that arrived (raised and swallowed, or only recorded),
+    or KeyboardInterrupt when the library's ``message`` says it swallowed one and no handler
+    of ours is installed (the library used from Python)."""
+    if _state["pending"] is not None and not _state["deferring"]:
+        _state["raised"] = True
+        raise Interrupted(_state["pending"])
+    if "KeyboardInterrupt" in message:
+        raise KeyboardInterrupt
+
+
 @contextlib.contextmanager
 def deferred():
     """While inside: signals are recorded, not raised; on leaving, a recorded one is raised."""

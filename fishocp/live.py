@@ -198,6 +198,7 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
     -------
     LiveResult
     """
+    from . import interrupt
     from .control import Camera, Controller
     from .interrupt import Interrupted
 
@@ -349,6 +350,7 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
                 counts["used"] += 1
                 n_before = len(ctrl.log)
                 cmd = ctrl.update(tp, X, Y, psi, now=tank_now() - state["T0"])
+                interrupt.check()        # a signal a C library swallowed during the re-plan
                 if cmd is not None:
                     send(cmd)
                 for rec in ctrl.log[n_before:]:

@@ -91,12 +91,16 @@ def simulate(model: FishModel, law: TailLaw, x0, t_out, *, rtol: float = DEFAULT
     F = ca.integrator("sim", "cvodes", {"x": x, "t": t, "u": u, "ode": ode}, grid[0], grid, opts)
     theta = law.theta(t_out)
     theta_ddot = law.theta_ddot(t_out)
+    from . import interrupt
+
     try:
         res = F(x0=x0, u=law.u_columns(grid))
     except RuntimeError as exc:  # CVODES failure: a result, not an exception
+        interrupt.check(str(exc))        # ... unless it was a signal CVODES swallowed
         msg = str(exc).strip().splitlines()[-1]
         nan = np.full((len(t_out), NX), np.nan)
         return Trajectory(-1, f"integrator failed: {msg}", t_out, nan, theta, theta_ddot)
+    interrupt.check()
     xs = np.array(res["xf"]).T[keep]
     st = F.stats()
     stats = {k: int(st[k]) for k in ("nsteps", "nfevals", "netfails") if k in st}

@@ -393,3 +393,32 @@ def test_a_sigterm_ends_a_solve_stuck_in_c_code(tmp_path, earlier):
     assert p.returncode == 143, (out, err)
     assert one_clean_line(err) == "fishocp: interrupted (SIGTERM); previous results left unchanged"
     assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_inside_cvodes_is_honoured(tmp_path, sig, code):
+    """A signal that lands inside CVODES (CasADi checks for signals there, runs the handler
+    and swallows its exception: "rhs failed: KeyboardInterrupt") ends the run with 130/143
+    and keeps the earlier result; before, the run went on and wrote "undecided" (exit 3).
+    The long simulation spends ~15 s in one CVODES call; the signal comes 5 s in."""
+    text = (ROOT / "problems" / "paper_fig3.yaml").read_text()
+    short = write_problem(tmp_path, text.replace("horizon_s: 60", "horizon_s: 5"), "short.yaml")
+    assert "horizon_s: 5\n" in short.read_text()
+    long_ = write_problem(tmp_path, text.replace("horizon_s: 60", "horizon_s: 3000"),
+                          "long.yaml")
+    out = tmp_path / "out"
+    r = subprocess.run([sys.executable, "-m", "fishocp", "simulate", str(short), "--out",
+                        str(out), "--no-plots"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    before = (out / "trajectory.csv").read_bytes()
+    p = subprocess.Popen([sys.executable, "-m", "fishocp", "simulate", str(long_), "--out",
+                          str(out), "--no-plots"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    import time
+    time.sleep(5.0)
+    p.send_signal(sig)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    assert "Traceback" not in err and "undecided" not in err
+    assert (out / "trajectory.csv").read_bytes() == before
+    assert json.loads((out / "summary.json").read_text())["horizon_s"] == 5
