@@ -1,6 +1,7 @@
 """Writing result folders atomically, without ever losing a file the user had.
 
-Files are written into a temporary sibling folder ``.NAME.tmp-PID-XXXX``, which replaces the
+Files are written into a temporary sibling folder ``.NAME.fishocp-tmp-PID-XXXX`` (holding the
+marker :data:`STAGING_MARKER`, which names its process), which replaces the
 target only when every file is complete: an interrupted or failed run leaves the previous
 results intact and no half-written folder.  The target may only be
 
@@ -163,7 +164,13 @@ def check_target(target: Path, key: str = "--out", command: str | None = None) -
                            f"{exc.strerror or exc}") from None
 
 
-_STAGING = re.compile(r"^\.(?P<name>.+)\.(?P<kind>tmp|old)-(?P<pid>\d+)(-.*)?$")
+#: the staging folders' names (a fishocp-specific word, the process and a random token) and
+#: the marker inside a temporary one naming its process: cleanup touches only folders that
+#: match, carry fishocp's marker (the staging marker, or an earlier result's) and whose
+#: process is gone — never a user's ``.cache.old-3999999``
+_STAGING = re.compile(r"^\.(?P<name>.+)\.fishocp-(?P<kind>tmp|old)-(?P<pid>\d+)-"
+                      r"(?P<token>[A-Za-z0-9_]+)$")
+STAGING_MARKER = ".fishocp-staging"
 
 
 def _alive(pid: int) -> bool:
@@ -178,17 +185,29 @@ def _alive(pid: int) -> bool:
 
 def clean_stale(parent: Path) -> None:
     """Remove the staging folders of killed runs in ``parent``; complete a cut swap (the old
-    result moved aside, the new one not yet in place: the old one goes back)."""
+    result moved aside, the new one not yet in place: the old one goes back).  Only folders
+    named as fishocp names them *and* carrying its marker are touched (:data:`_STAGING`)."""
     try:
         entries = list(Path(parent).iterdir())
     except OSError:
         return
     for p in entries:
         m = _STAGING.match(p.name)
-        if not m or not p.is_dir() or _alive(int(m["pid"])):
+        if not m or not p.is_dir() or p.is_symlink() or _alive(int(m["pid"])):
+            continue
+        if m["kind"] == "tmp":
+            try:
+                owner = json.loads((p / STAGING_MARKER).read_text(encoding="utf-8"))["pid"]
+            except (OSError, ValueError, KeyError, TypeError):
+                continue                      # not fishocp's staging folder
+            if owner != int(m["pid"]):
+                continue
+            shutil.rmtree(p, ignore_errors=True)
+            continue
+        if not is_result_dir(p):              # "old": an earlier result moved aside
             continue
         target = p.parent / m["name"]
-        if m["kind"] == "old" and not target.exists():
+        if not target.exists():
             os.replace(p, target)
         else:
             shutil.rmtree(p, ignore_errors=True)
@@ -201,12 +220,14 @@ def staged_dir(target: Path, *, update: bool = False, command: str | None = None
     With ``update=True`` the temporary folder starts as a copy of the existing ``target``, so a
     command can add or replace some files of a result folder (``fishocp export``) atomically.
     An OSError while writing (disk full, file size limit) keeps what was written in a
-    ``.NAME.partial-PID`` folder and raises :class:`WriteError`.
+    ``.NAME.fishocp-partial-PID`` folder and raises :class:`WriteError`.
     """
     target = Path(target)
     check_target(target, command=command)
     clean_stale(target.parent)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-{os.getpid()}-", dir=target.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.fishocp-tmp-{os.getpid()}-",
+                                dir=target.parent))
+    (tmp / STAGING_MARKER).write_text(json.dumps({"pid": os.getpid()}) + "\n", encoding="utf-8")
     mask = os.umask(0)                   # mkdtemp makes it private; a result folder is not
     os.umask(mask)
     os.chmod(tmp, 0o777 & ~mask)
@@ -214,6 +235,7 @@ def staged_dir(target: Path, *, update: bool = False, command: str | None = None
         if update and target.is_dir():
             shutil.copytree(target, tmp, dirs_exist_ok=True)
         yield tmp
+        (tmp / STAGING_MARKER).unlink(missing_ok=True)    # the result is complete
         written = sorted(p.name for p in tmp.iterdir())
         old = None
         if target.exists():
@@ -230,13 +252,14 @@ def staged_dir(target: Path, *, update: bool = False, command: str | None = None
                                   encoding="utf-8")
         with interrupt.deferred():           # the two renames are never cut apart
             if target.exists():
-                old = target.parent / f".{target.name}.old-{os.getpid()}"
+                old = target.parent / (f".{target.name}.fishocp-old-{os.getpid()}-"
+                                       f"{os.urandom(4).hex()}")
                 os.replace(target, old)
             os.replace(tmp, target)
         if old is not None:
             shutil.rmtree(old, ignore_errors=True)
     except OSError as exc:
-        partial = target.parent / f".{target.name}.partial-{os.getpid()}"
+        partial = target.parent / f".{target.name}.fishocp-partial-{os.getpid()}"
         try:
             os.replace(tmp, partial)
         except OSError:

@@ -121,7 +121,7 @@ def test_a_write_failure_after_the_solve_says_so_and_keeps_earlier_results(tmp_p
 
     code, _, err = fishocp("solve", f, "--out", d, "--no-plots", preexec_fn=small_files)
     line = one_clean_line(err)
-    assert code == 4 and "writing" in line and ".res.partial-" in line, err
+    assert code == 4 and "writing" in line and ".res.fishocp-partial-" in line, err
     assert snapshot(d) == before
 
 
@@ -190,10 +190,10 @@ def test_the_staging_folder_of_a_killed_run_is_removed_next_time(tmp_path, earli
     r = subprocess.run([sys.executable, str(runner), "writing", "SIGKILL", "solve", str(f),
                         "--out", str(d), "--no-plots"], cwd=ROOT, capture_output=True)
     assert r.returncode == -signal.SIGKILL
-    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".res.tmp-")]
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".res.fishocp-tmp-")]
     # an earlier result moved aside by a killed swap ("old"), with no result in place
     import shutil
-    shutil.copytree(res, tmp_path / ".other.old-999999999")
+    shutil.copytree(res, tmp_path / ".other.fishocp-old-999999999-ab12cd34")
     code, _, err = fishocp("solve", f, "--out", d, "--no-plots")
     assert code == 0, err
     left = sorted(p.name for p in tmp_path.iterdir())
@@ -422,3 +422,19 @@ def test_a_signal_inside_cvodes_is_honoured(tmp_path, sig, code):
     assert "Traceback" not in err and "undecided" not in err
     assert (out / "trajectory.csv").read_bytes() == before
     assert json.loads((out / "summary.json").read_text())["horizon_s"] == 5
+
+
+def test_a_users_hidden_folders_beside_out_are_never_cleaned(tmp_path, earlier):
+    """Folders of the user's named like staging folders (``.cache.old-3999999``), and one
+    named like fishocp's but without its marker, are left as they are by the cleanup."""
+    f, res = earlier
+    mine = [".cache.old-3999999", ".cache.tmp-3999999", ".x.fishocp-tmp-3999999-ab12",
+            ".y.fishocp-old-3999999-cd34"]
+    for name in mine:
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "data.txt").write_text(name)
+    code, _, err = fishocp("solve", f, "--out", tmp_path / "res2", "--no-plots")
+    assert code == 0, err
+    for name in mine:
+        assert (tmp_path / name / "data.txt").read_text() == name
+    assert not (tmp_path / "cache").exists() and not (tmp_path / "y").exists()
