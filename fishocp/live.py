@@ -49,7 +49,8 @@ LATE_S = 0.1
 #: at most this many frames in one datagram (a UDP datagram holds ~64 kB; a frame is ~10 B)
 MAX_FRAMES_PER_DATAGRAM = 4000
 #: the time allowed for a command to reach the fish [s]: the re-plan starts its frames this
-#: much later than in simulation (control.LEAD_S), and its compute budget is this much less
+#: much later than in simulation (control.LEAD_S) and keeps its compute budget (LEAD_S less
+#: 20 ms), so that a command sent at the budget's end still arrives before its t0
 NETWORK_S = 0.1
 #: the log's files are synced to disk at least this often [s]
 SYNC_S = 1.0
@@ -215,7 +216,7 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
     LiveLog.check(Path(out))
     cam = Camera() if latency_s is None else Camera(latency_s=latency_s)
     ctrl = Controller(result, replan_hz=replan_hz or REPLAN_HZ, camera=cam,
-                      lead_s=LEAD_S + NETWORK_S, budget_s=LEAD_S - NETWORK_S)
+                      lead_s=LEAD_S + NETWORK_S, budget_s=LEAD_S - 0.02)
     plan_s = ctrl.plan_s
     end_s = plan_s if duration_s is None else min(plan_s, duration_s)
     cal = (ctrl.problem.export or {}).get("calibration")

@@ -231,7 +231,13 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
             and time.monotonic() < deadline):
         say("infeasible: searching the fastest speed at which the path is swimmable")
         suggestion = suggest(problem, ocp.score_from, deadline, say, **kw)
-        study.message += "; " + suggestion["message"]
+        certified = suggestion.pop("_certified", None)
+        if certified is not None and time.monotonic() < deadline:
+            study, cont = continuation(problem, ocp, study, certified, deadline, say, **kw)
+            suggestion["continuation"] = cont
+            _raise_suggestion(suggestion, cont)
+        if study.status == "infeasible":
+            study.message += "; " + suggestion["message"]
     study.elapsed_s = budget - max(0.0, deadline - time.monotonic())
     c = study.chosen
     t = output_grid(ocp.horizon, problem.rate_hz)
@@ -554,6 +560,7 @@ def suggest(problem: Problem, runup: float, deadline: float, say, **kw) -> dict:
             good = (good[0], {**good[1], "runup_s": runup}, good[2])
             out["confirmed"] = False
     cert = good[2].chosen.cert
+    out["_certified"] = (good[0], good[2])      # for the continuation; not in summary.json
     out.update(value=good[1][key], keys=good[1],
                certified_max_deviation_m=cert.max_deviation_m if cert else None)
     unit = {"path.speed": " m/s", "horizon_s": " s", "runup_s": " s"}
@@ -569,6 +576,94 @@ def suggest(problem: Problem, runup: float, deadline: float, say, **kw) -> dict:
         msg += f"; not at {key} {original:g}"
     out["message"] = msg
     return out
+
+
+#: the continuation from the fastest certified slower speed to the path's own: the speed is
+#: raised in this many steps (geometrically), each solve started from the plan of the last
+CONTINUATION_STEPS = 2
+
+
+def continuation(problem: Problem, ocp: OcpProblem, study, certified, deadline: float, say,
+                 **kw):
+    """An infeasible verdict's last search: from the plan certified at a slower speed (the
+    suggestion's, ``certified`` = (fraction, study)) back up to the path's own speed in
+    :data:`CONTINUATION_STEPS` steps, each solve started from the plan of the step before (a
+    continuation: near the edge of what the fish can do, a local search from the tool's own
+    starts settles in poorer optima than one that follows the swimmable plan as the path
+    speeds up).  Returns (the study the verdict comes from: the continuation's where it is
+    certified or closer than the search's, else ``study``; its record for summary.json)."""
+    fraction, prev = certified
+    if problem.horizon_s is None or suggestion_key(problem) != "path.speed":
+        return study, {"tried": False, "why": "a continuation keeps the horizon: path.speed "
+                       "paths only"}
+    steps = [fraction ** (1 - k / CONTINUATION_STEPS) for k in range(1, CONTINUATION_STEPS)]
+    record = []
+    for f in steps + [1.0]:
+        if time.monotonic() >= deadline or prev.best_converged() is None:
+            break
+        c = prev.best_converged()
+        seed = (f"the plan at {fraction:.3g} of the speed, continued",
+                lambda tr, c=c: G.extend_solution(tr, c.tr, c.sol.w))
+        if f < 1.0:
+            variant, keys = slower_problem(problem, f, ocp.score_from)
+            target = build_ocp(variant, ocp.score_from)
+            method = {"starts": 1, "probe": True}
+        else:
+            variant, keys, target, method = problem, {}, ocp, {"starts": 1}
+        nxt = run_study(variant, target, deadline, method=method, seed=seed,
+                        **{**kw, "progress": False})
+        best = nxt.best_converged()
+        dev = best.executed_deviation if best is not None else math.inf
+        shown = ", ".join(f"{k} {v:g}" for k, v in keys.items()) or "the path's own speed"
+        say(f"continuation: {shown}: {nxt.status}" +
+            (f" ({dev * 1e3:.3g} mm)" if math.isfinite(dev) else ""))
+        record.append({**keys, "status": nxt.status,
+                       "max_deviation_resimulated_m": dev if math.isfinite(dev) else None})
+        prev, fraction = nxt, f
+    out = {"tried": True, "from_fraction": certified[0], "steps": record}
+    if fraction != 1.0 or not record:
+        return study, out
+    own = study.best_converged()
+    own_dev = own.executed_deviation if own is not None else math.inf
+    new = prev.best_converged()
+    if prev.status == "feasible" or (new is not None and prev.status == "infeasible" and
+                                     new.executed_deviation < own_dev):
+        out["used"] = True
+        prev.message += (f" (from the continuation of the plan certified at "
+                         f"{certified[0]:.3g} of the speed)")
+        return prev, out
+    out["used"] = False
+    return study, out
+
+
+def _raise_suggestion(suggestion: dict, cont: dict) -> None:
+    """A continuation step certified at a faster speed than the suggestion's bisection found
+    raises the suggestion to it (the value printed is still a value certified), and the
+    next step's speed is then the one not certified."""
+    steps = [st for st in cont.get("steps", []) if st.get("path.speed") is not None]
+    key = suggestion.get("key")
+    if key != "path.speed" or suggestion.get("value") is None:
+        return
+    best = None
+    for i, st in enumerate(steps):
+        if st["status"] == "feasible" and st[key] > suggestion["value"]:
+            best = i
+    if best is None:
+        return
+    st = steps[best]
+    suggestion.update(value=st[key], keys={key: st[key]},
+                      certified_max_deviation_m=st["max_deviation_resimulated_m"],
+                      raised_by_continuation=True)
+    msg = (f"swimmable at {key} {st[key]:g} m/s (certified "
+           f"{st['max_deviation_resimulated_m'] * 1e3:.3g} mm, by continuation)")
+    later = [x for x in steps[best + 1:] if x["status"] != "feasible"]
+    if later:
+        suggestion["not_certified_at"] = {key: later[0][key]}
+        msg += f"; not at {key} {later[0][key]:g} m/s"
+    else:
+        suggestion.pop("not_certified_at", None)
+        msg += "; not at the path's own speed"
+    suggestion["message"] = msg
 
 
 def export_rate(problem: Problem) -> float:

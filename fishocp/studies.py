@@ -509,24 +509,82 @@ class StudyFolder:
     same fingerprint is resumed; a new or empty folder is started; anything else is refused
     (a user's files are never replaced)."""
 
-    def __init__(self, target, kind: str, fingerprint: str, columns: tuple):
+    def __init__(self, target, kind: str, fingerprint: str, columns: tuple, identity=None):
         from .folders import check_target, is_result_dir
 
         self.dir, self.kind, self.fingerprint = Path(target), kind, fingerprint
+        # what a study is of (a robustness study: the result folder and the variations),
+        # apart from that folder's contents: a complete earlier study of the same identity
+        # whose plan was solved again is replaced (None: never)
+        self.identity = None if identity is None else _fingerprint(identity)
         self.columns = columns
+        self.final = None           # a complete earlier study this one replaces when done
         check_target(self.dir)
         meta = self.dir / f"{kind}.json"
         entries = list(self.dir.iterdir()) if self.dir.is_dir() else []
         if entries:
             try:
-                old = json.loads(meta.read_text(encoding="utf-8"))["fingerprint"]
+                m = json.loads(meta.read_text(encoding="utf-8"))
+                old, old_status, old_id = m["fingerprint"], m.get("status"), m.get("identity")
             except (OSError, ValueError, KeyError, TypeError):
-                old = None
-            if old != fingerprint:
-                what = ("a different " + kind) if old else (
+                old = old_status = old_id = None
+            if old != fingerprint and old is not None and old_status == "complete" and \
+                    self.identity is not None and old_id == self.identity and \
+                    is_result_dir(self.dir):
+                # a complete study of the same plan folder and variations, whose plan was
+                # solved again: this one runs beside it and replaces it once complete
+                self.final = self.dir
+            elif old != fingerprint:
+                what = (f"a different {kind}" if old_status == "complete" else
+                        f"an unfinished, different {kind}") if old else (
                     "another fishocp result" if is_result_dir(self.dir) else "other files")
                 raise ProblemError(self.dir, "--out", f"holds {what}; give a new folder (an "
                                    f"interrupted {kind} is resumed only by the same command)")
+
+    def stage(self) -> None:
+        """Write into a staging folder beside the complete study this one replaces."""
+        import tempfile
+
+        from .folders import STAGING_MARKER, clean_stale
+
+        if self.final is None:
+            return
+        clean_stale(self.final.parent)
+        self.dir = Path(tempfile.mkdtemp(prefix=f".{self.final.name}.fishocp-tmp-{os.getpid()}-",
+                                         dir=self.final.parent))
+        (self.dir / STAGING_MARKER).write_text(json.dumps({"pid": os.getpid()}) + "\n",
+                                               encoding="utf-8")
+
+    def swap(self, complete: bool) -> None:
+        """The staged study replaces the earlier one when ``complete`` (the user's own files
+        in the earlier folder travel with it); otherwise it is removed and the earlier study
+        stays as it was."""
+        import shutil
+
+        from . import interrupt
+        from .folders import STAGING_MARKER, own_files
+
+        if self.final is None:
+            return
+        staged, final = self.dir, self.final
+        if not complete:
+            shutil.rmtree(staged, ignore_errors=True)
+            self.dir, self.final = final, None
+            return
+        (staged / STAGING_MARKER).unlink(missing_ok=True)
+        mine = own_files(final)
+        for p in final.iterdir():
+            if p.name not in mine and not (staged / p.name).exists():
+                if p.is_dir():
+                    shutil.copytree(p, staged / p.name, symlinks=True)
+                else:
+                    shutil.copy2(p, staged / p.name, follow_symlinks=False)
+        aside = final.parent / f".{final.name}.fishocp-old-{os.getpid()}-{os.urandom(4).hex()}"
+        with interrupt.deferred():
+            os.replace(final, aside)
+            os.replace(staged, final)
+        shutil.rmtree(aside, ignore_errors=True)
+        self.dir, self.final = final, None
 
     def start(self, description: dict) -> dict:
         """Create the folder (or take up the interrupted study in it); the rows already done
@@ -585,8 +643,9 @@ class StudyFolder:
         from .folders import to_jsonable
 
         self._atomic(self.dir / f"{self.kind}.json", json.dumps(
-            to_jsonable({**meta, "fingerprint": self.fingerprint}), indent=2,
-            allow_nan=False) + "\n")
+            to_jsonable({**meta, "fingerprint": self.fingerprint,
+                         **({"identity": self.identity} if self.identity else {})}),
+            indent=2, allow_nan=False) + "\n")
 
     @staticmethod
     def _atomic(path: Path, text: str) -> None:
@@ -610,6 +669,9 @@ def fingerprint(*parts) -> str:
 
     text = json.dumps(to_jsonable(list(parts)), sort_keys=True, default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+_fingerprint = fingerprint        # StudyFolder's argument of that name shadows it
 
 
 def versions() -> dict:
@@ -687,7 +749,8 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
            {"latin_hypercube": {s.key: [s.lo, s.hi] for s in sample}, "samples": samples,
             "seed": seed})
     folder = StudyFolder(out, "robust", fingerprint(plan.source, plan.fish, plan.x0,
-                                                    plan.theta_deg, how), ROBUST_COLUMNS)
+                                                    plan.theta_deg, how), ROBUST_COLUMNS,
+                         identity=(os.path.normpath(plan.source), how))
     desc = {"command": "robust", "result": plan.source, "tolerance_m": plan.tolerance_m,
             "fish": plan.fish, **how, "cases": len(values)}
     return _run(folder, desc, keys, values, resimulate_case, dict(enumerate(fishes)), (plan,),
@@ -765,7 +828,7 @@ def closed_loop_study(result_dir, *, sample=(), samples: int = 16, seed: int = 0
            "seed": seed, "camera": camera.to_dict(), "controller": options}
     folder = StudyFolder(out, "closed_loop_study",
                          fingerprint(plan.source, plan.fish, plan.x0, plan.theta_deg, how),
-                         CLOSED_LOOP_COLUMNS)
+                         CLOSED_LOOP_COLUMNS, identity=(os.path.normpath(plan.source), how))
     desc = {"command": "closed-loop", "result": plan.source, "tolerance_m": plan.tolerance_m,
             "fish": plan.fish, **how, "cases": len(values)}
     items = {i: (f, str(result_dir), dataclasses.asdict(
@@ -789,39 +852,47 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
     # progress: True (a bar on stderr), a callable (done, total, failed, elapsed_s) or None
     show = progress_bar(folder.kind) if progress is True else progress
     t0 = time.monotonic()
-    with client(scheduler, workers) as c:          # the folder is written once it is up
-        where = describe(c)
-        before = folder.previous_wall_time()
-        done = folder.start({**desc, **where})
-        if done and progress is True:
-            print(f"fishocp {folder.kind}: resuming {folder.dir}: {len(done)} of "
-                  f"{len(values)} cases already done", file=sys.stderr, flush=True)
-        todo = {i: item for i, item in items.items() if i not in done}
-        status = "interrupted"
-        try:
-            def on_row(i, row):
-                folder.record(i, values[i], row)
-                folder.write_table(keys, len(values))
+    try:
+        with client(scheduler, workers) as c:          # the folder is written once it is up
+            where = describe(c)
+            before = folder.previous_wall_time() if folder.final is None else 0.0
+            folder.stage()
+            done = folder.start({**desc, **where})
+            if done and progress is True:
+                print(f"fishocp {folder.kind}: resuming {folder.dir}: {len(done)} of "
+                      f"{len(values)} cases already done", file=sys.stderr, flush=True)
+            todo = {i: item for i, item in items.items() if i not in done}
+            status = "interrupted"
+            try:
+                def on_row(i, row):
+                    folder.record(i, values[i], row)
+                    folder.write_table(keys, len(values))
 
-            bar = None if not show else (
-                lambda n, total, failed, el: show(n + len(done), len(values), failed, el))
-            stream(c, fn, todo, on_row=on_row, progress=bar, extra=extra)
-            status = "complete"
-        finally:
-            rows = folder.write_table(keys, len(values))
-            summary = {**desc, **where, "status": status, "resumed": len(done),
-                       "wall_time_s": time.monotonic() - t0,
-                       "wall_time_total_s": before + time.monotonic() - t0,
-                       "versions": versions(),
-                       **_findings(folder.kind, keys, values, rows, tolerance)}
-            folder.write_meta(summary)
-    if plots and rows:
-        from . import plots as pl
+                bar = None if not show else (
+                    lambda n, total, failed, el: show(n + len(done), len(values), failed, el))
+                stream(c, fn, todo, on_row=on_row, progress=bar, extra=extra)
+                status = "complete"
+            finally:
+                rows = folder.write_table(keys, len(values))
+                summary = {**desc, **where, "status": status, "resumed": len(done),
+                           "wall_time_s": time.monotonic() - t0,
+                           "wall_time_total_s": before + time.monotonic() - t0,
+                           "versions": versions(),
+                           **_findings(folder.kind, keys, values, rows, tolerance)}
+                folder.write_meta(summary)
+    except BaseException:
+        folder.swap(False)             # a replacing study cut short: the earlier one stays
+        raise
+    try:
+        if plots and rows and (status == "complete" or folder.final is None):
+            from . import plots as pl
 
-        fig = (pl.sweep_figure(keys, values, rows, tolerance) if folder.kind == "sweep" else
-               pl.robust_figure(keys, rows, plan,
-                                closed_loop=folder.kind == "closed_loop_study"))
-        pl.save(fig, folder.dir / f"{folder.kind}.png")
+            fig = (pl.sweep_figure(keys, values, rows, tolerance) if folder.kind == "sweep"
+                   else pl.robust_figure(keys, rows, plan,
+                                         closed_loop=folder.kind == "closed_loop_study"))
+            pl.save(fig, folder.dir / f"{folder.kind}.png")
+    finally:
+        folder.swap(status == "complete")
     msg = _message(folder.kind, summary)
     return StudyResult(status, msg, rows, summary, folder.dir)
 

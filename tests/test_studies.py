@@ -225,3 +225,33 @@ def test_bad_scheduler_addresses_and_cases_check_would_refuse(tmp_path, run_cli)
                            tmp_path / "s")
     assert code == 2 and "a table law is for `fishocp simulate`" in err
     assert "tolerance_m=0.01" in err and not (tmp_path / "s").exists()
+
+
+def test_a_robust_study_of_a_plan_solved_again_replaces_the_earlier_one(tmp_path):
+    """The README's `fishocp robust results/circle --vary ...` after the plan was solved again
+    (its frames' last digits change): the complete earlier study of the same folder and
+    variations is replaced once the new one is complete (a user's note in it travels with
+    it); a different variation, or an unfinished study, is still refused."""
+    import shutil
+
+    from tests.conftest import ROOT
+
+    plan = tmp_path / "circle"
+    shutil.copytree(ROOT / "results" / "circle", plan)
+    out = tmp_path / "circle-robust"
+    fishocp.robust(plan, vary=["fish.C_D=2.074"], out=out, workers=1, plots=False)
+    first = json.loads((out / "robust.json").read_text())
+    (out / "note.txt").write_text("mine")
+    servo = (plan / "servo.csv").read_text().splitlines()
+    t, th = servo[5].split(",")[:2]
+    servo[5] = f"{t},{float(th) + 1e-9:.12g}"          # as a new solve's last digits
+    (plan / "servo.csv").write_text("\n".join(servo) + "\n")
+    r = fishocp.robust(plan, vary=["fish.C_D=2.074"], out=out, workers=1, plots=False)
+    assert r.status == "complete"
+    second = json.loads((out / "robust.json").read_text())
+    assert second["fingerprint"] != first["fingerprint"]
+    assert second["identity"] == first["identity"]
+    assert (out / "note.txt").read_text() == "mine"
+    assert not [p for p in tmp_path.iterdir() if ".fishocp-" in p.name]
+    with pytest.raises(fishocp.ProblemError, match="different robust"):
+        fishocp.robust(plan, vary=["fish.C_D=2.2"], out=out, workers=1, plots=False)
