@@ -715,8 +715,13 @@ class GaussNewton:
 
     def __init__(self, w, p, r, g, *, budget_s: float):
         self.nw, self.ng = w.numel(), g.numel()
-        self.f = ca.Function("gn", [w, p], [r, ca.jacobian(r, w), g, ca.jacobian(g, w)])
-        self.fr = ca.Function("gn_r", [w, p], [r, g])
+        self.fJ = ca.Function("gn_rJ", [w, p], [r, ca.jacobian(r, w)])
+        self.fG = ca.Function("gn_gG", [w, p], [g, ca.jacobian(g, w)])
+        self.fr = ca.Function("gn_r", [w, p], [r])
+        self.fg = ca.Function("gn_g", [w, p], [g])
+        # constraints linear in w (the tail's limits; not the walls): their Jacobian is
+        # evaluated once a solve and g follows the steps exactly
+        self.linear = not ca.depends_on(ca.jacobian(g, w), w)
         H = ca.Sparsity.dense(self.nw, self.nw)
         A = ca.Sparsity.dense(self.ng, self.nw)
         with _silenced_stdout(True):      # qpOASES prints its banner when it is made
@@ -736,9 +741,9 @@ class GaussNewton:
 
         w = np.asarray(w, float).copy()
         lam = 1e-6
-        r, J, g, G = (np.array(v) for v in self.f(w, p))
-        r = r.ravel()
-        g = g.ravel()
+        r, J = (v.full() for v in self.fJ(w, p))
+        g, G = (v.full() for v in self.fG(w, p))
+        r, g = r.ravel(), g.ravel()
         phi = float(r @ r)
         status, steps = "max_iterations", GN_MAX_STEPS
         for k in range(GN_MAX_STEPS):
@@ -756,27 +761,32 @@ class GaussNewton:
                 # from a point that breaks a constraint (the warm start after a new join)
                 # the full step restores the linear ones: no line search
                 wn = w + d
-                rn, _ = (np.array(v).ravel() for v in self.fr(wn, p))
+                rn = self.fr(wn, p).full().ravel()
             else:
                 while step > 1e-3:
                     wn = w + step * d
-                    rn, _ = (np.array(v).ravel() for v in self.fr(wn, p))
+                    rn = self.fr(wn, p).full().ravel()
                     if float(rn @ rn) < phi * (1 - 1e-4 * step) or float(rn @ rn) <= phi:
                         break
                     step *= 0.5
                 else:
                     status, steps = "converged", k       # no descent: a stationary point
                     break
+            if self.linear:
+                g = g + G @ (wn - w)
+            else:
+                g, G = (v.full() for v in self.fG(wn, p))
+                g = g.ravel()
             w = wn
             new = float(rn @ rn)
             done = phi - new <= GN_RTOL * max(phi, 1e-12)
-            r, J, g, G = (np.array(v) for v in self.f(w, p))
-            r, g = r.ravel(), g.ravel()
+            r, J = (v.full() for v in self.fJ(w, p))
+            r = r.ravel()
             phi = float(r @ r)
             if done:
                 status, steps = "converged", k + 1
                 break
-        if violation(w, g) > GN_FEASIBILITY:
+        if violation(w, self.fg(w, p).full().ravel()) > GN_FEASIBILITY:     # as evaluated
             return w, "infeasible", steps
         return w, status, steps
 

@@ -58,7 +58,8 @@ def test_every_case_is_validated_before_anything_runs(tmp_path, run_cli, vary, k
 @pytest.mark.slow
 def test_a_sweep_gives_the_verdicts_of_one_case_at_a_time(tmp_path):
     """Two local workers; each row's verdict and deviation are those of fishocp.solve run
-    in this process on the same case (as `fishocp check` runs it); the figure is drawn."""
+    in this process on the same case as the sweep runs it (without the suggestion and its
+    continuation: the sweep is the search over speeds); the figure is drawn."""
     f = write_problem(tmp_path, BASE)
     r = fishocp.sweep(f, [SPEEDS], out=tmp_path / "two", workers=2)
     assert r.success and r.summary["cases"] == 2 and len(r.summary["workers"]) == 2
@@ -66,7 +67,8 @@ def test_a_sweep_gives_the_verdicts_of_one_case_at_a_time(tmp_path):
     assert [g["path.speed"] for g in got] == ["0.02", "0.08"]
     for g, speed in zip(got, (0.02, 0.08)):
         one = fishocp.solve(fishocp.load_problem({**_doc(f), "path": {
-            "type": "circle", "radius": 0.3413, "speed": speed}}), crosscheck=False)
+            "type": "circle", "radius": 0.3413, "speed": speed}}), crosscheck=False,
+            suggest=False)
         assert g["status"] == one.status
         assert float(g["max_deviation_m"]) == pytest.approx(one.max_deviation_m, rel=1e-9)
         assert g["worker"] in {w["name"] for w in r.summary["workers"].values()}
