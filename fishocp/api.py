@@ -164,9 +164,13 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
     from .export import DEFAULT_EXPORT, check_frames
     from .servo import MAX_RATE_HZ, MIN_RATE_HZ, frames
 
+    _check_result(result, "servo_frames", SolveResult)
     if result.tail is None:
         raise ProblemError(result.problem.file, "status", f"the solve was {result.status} "
                            "without a plan; there are no frames")
+    if rate_hz is not None and (isinstance(rate_hz, bool) or
+                                not isinstance(rate_hz, (int, float))):
+        raise ProblemError(None, "rate_hz", f"must be a number [Hz], got {rate_hz!r}")
     e = result.problem.export or DEFAULT_EXPORT
     rate = float(rate_hz if rate_hz is not None else e["rate_hz"])
     if not MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
@@ -191,6 +195,7 @@ def write_results(result: Result, folder, *, plots: bool = True, figures=("png",
     path figure of a simulation or a solve, as the paper's Fig. 3.  Returns the folder."""
     from . import runs
 
+    _check_result(result, "write_results")
     folder = Path(folder)
     figures = check_figures(figures)
     tracks = read_tracks(tracks)
@@ -228,7 +233,19 @@ def plot(result: Result) -> dict:
     "inverse"); matplotlib is imported here, never by ``import fishocp``; nothing is shown."""
     from . import plots
 
+    _check_result(result, "plot")
     return plots.figures(result)
+
+
+def _check_result(result, what: str, kind=None) -> None:
+    """ProblemError unless ``result`` is a result object (of ``kind``)."""
+    from .results import Result
+
+    want = kind or Result
+    if not isinstance(result, want):
+        raise ProblemError(None, "result", f"{what} takes a {want.__name__} (from "
+                           f"fishocp.solve, simulate, inverse or load_result), got "
+                           f"{type(result).__name__}")
 
 
 def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), clip: bool = False,

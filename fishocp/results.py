@@ -127,6 +127,7 @@ class SolveResult(Result):
         from .ocp import sample_plan
 
         m = self.problem.method
+        t = np.atleast_1d(np.asarray(t, float))          # a scalar time is one sample
         s = sample_plan(self.states, self.tail, FishModel(self.problem.fish, eps_v=m["eps_v"],
                                                           eps_w=m["eps_w"]), t)
         Xd, Yd = self.desired(s["t"])

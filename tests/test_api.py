@@ -195,3 +195,19 @@ def test_modules_are_not_shadowed_and_import_changes_no_environment():
                                                    if k not in ("OMP_NUM_THREADS",
                                                                 "OPENBLAS_NUM_THREADS")})
     assert out.stdout.split() == ["True"] * 5
+
+
+def test_the_api_checks_its_arguments():
+    """A scalar time is one sample (the same as the array of it); a boolean is not a rate;
+    a missing result is a ProblemError naming it, not an AttributeError or KeyError."""
+    import numpy as np
+
+    r = fishocp.load_result(ROOT / "results" / "circle")
+    one, arr = r.sample(1.234), r.sample(np.array([1.234]))
+    assert one["X"].shape == (1,) and one["X"][0] == arr["X"][0]
+    with pytest.raises(fishocp.ProblemError, match="rate_hz"):
+        fishocp.servo_frames(r, rate_hz=True)
+    for call in (lambda: fishocp.write_results(None, "nowhere"), lambda: fishocp.plot(None),
+                 lambda: fishocp.servo_frames(None)):
+        with pytest.raises(fishocp.ProblemError, match="takes a"):
+            call()
