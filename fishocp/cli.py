@@ -61,6 +61,19 @@ def _add_study(p, default_out):
     p.add_argument("--no-plots", action="store_true", help="write no figure")
 
 
+def _add_camera(p):
+    """The simulated camera's options (closed-loop, tank-sim)."""
+    p.add_argument("--camera-hz", type=float, default=sp.CAMERA_RATE_HZ, help="camera rate "
+                   f"[Hz] (default {sp.CAMERA_RATE_HZ:g}, the paper's)")
+    p.add_argument("--latency-s", type=float, default=sp.CAMERA_LATENCY_S, help="camera "
+                   f"latency, exposure to delivery [s] (default {sp.CAMERA_LATENCY_S:g})")
+    p.add_argument("--noise-m", type=float, default=sp.CAMERA_NOISE_M, help="camera noise of X "
+                   f"and Y, standard deviation [m] (default {sp.CAMERA_NOISE_M:g}; the "
+                   f"heading's {sp.CAMERA_HEADING_NOISE_PER_M:g} rad per m of it)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the camera noise (and of "
+                   "closed-loop's Latin hypercube; default 0)")
+
+
 def _add_workers(p):
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None, metavar="N",
@@ -176,15 +189,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "hypercube, e.g. fish.C_D=1.952:2.928 (repeat for several)")
     p.add_argument("--samples", type=int, default=16, help="true fish of the study (default "
                    "16)")
-    p.add_argument("--camera-hz", type=float, default=sp.CAMERA_RATE_HZ, help="camera rate "
-                   f"[Hz] (default {sp.CAMERA_RATE_HZ:g}, the paper's)")
-    p.add_argument("--latency-s", type=float, default=sp.CAMERA_LATENCY_S, help="camera "
-                   f"latency, exposure to delivery [s] (default {sp.CAMERA_LATENCY_S:g})")
-    p.add_argument("--noise-m", type=float, default=sp.CAMERA_NOISE_M, help="camera noise of X "
-                   f"and Y, standard deviation [m] (default {sp.CAMERA_NOISE_M:g}; the "
-                   f"heading's {sp.CAMERA_HEADING_NOISE_PER_M:g} rad per m of it)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the camera noise and of the "
-                   "Latin hypercube (default 0)")
+    _add_camera(p)
     p.add_argument("--replan-hz", type=float, default=sp.REPLAN_HZ, help="re-plans per second "
                    f"[Hz] (default {sp.REPLAN_HZ:g})")
     p.add_argument("--horizon-s", type=float, default=sp.REPLAN_HORIZON_S, help="each "
@@ -231,13 +236,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where to listen for servo frames (fishocp live's --servo)")
     p.add_argument("--fish", action="append", default=[], metavar="KEY=VALUE",
                    help="the true fish's parameter, e.g. fish.C_D=2.074 (repeat for several)")
-    p.add_argument("--camera-hz", type=float, default=sp.CAMERA_RATE_HZ,
-                   help=f"camera rate [Hz] (default {sp.CAMERA_RATE_HZ:g})")
-    p.add_argument("--latency-s", type=float, default=sp.CAMERA_LATENCY_S,
-                   help=f"camera latency [s] (default {sp.CAMERA_LATENCY_S:g})")
-    p.add_argument("--noise-m", type=float, default=sp.CAMERA_NOISE_M,
-                   help=f"camera noise of X and Y [m] (default {sp.CAMERA_NOISE_M:g})")
-    p.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
+    _add_camera(p)
     p.add_argument("--duration-s", type=float, default=600.0, help="end after this long [s] "
                    "(default 600)")
     p.add_argument("--out", type=Path, default=None, help="write the true fish's path "

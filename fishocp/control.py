@@ -239,9 +239,9 @@ class Controller:
         m = self.problem.method
         self.fish = fish or self.problem.fish
         self.model = FishModel(self.fish, eps_v=m["eps_v"], eps_w=m["eps_w"])
-        from .params import FishParams as _FP
-        import dataclasses as _dc
-        names = {f.name for f in _dc.fields(_FP)}
+        import dataclasses
+
+        names = {f.name for f in dataclasses.fields(FishParams)}
         bad = [n for n in adapt if n not in names]
         if bad:
             raise ProblemError(None, "adapt", f"{bad[0]!r} is not a fish parameter; allowed: "
@@ -275,7 +275,6 @@ class Controller:
         self._x = None              # the estimate and its covariance, at self._t
         self._P = None
         self._t = None
-        self._w = None              # the last re-plan's solution (coefficients)
         self._build()
 
     def _limits(self, P3):
@@ -354,11 +353,7 @@ class Controller:
                 self.model.f(x_, th_, thdd_)
             return base + ca.vertcat(ca.DM.zeros(3), e[na:])
 
-        k1 = fd(xs, th[0], thdd[0])
-        k2 = fd(xs + 0.5 * dt * k1, th[1], thdd[1])
-        k3 = fd(xs + 0.5 * dt * k2, th[1], thdd[1])
-        k4 = fd(xs + dt * k3, th[2], thdd[2])
-        xn = xs + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xn = _rk4(fd, xs, th, thdd, dt)
         self._rk4 = ca.Function("rk4", [xs, th, thdd, dt, e], [xn])
         xa = ca.vertcat(xs, e)
         xan = ca.vertcat(xn, e)                    # the errors: random walks
@@ -465,7 +460,7 @@ class Controller:
         self._predict = ca.Function("predict", [w, p], [ca.horzcat(*positions)])
         self.budget_s = max(self.lead_s - 1.0 / self.rate_hz, 0.01) if self._budget is None \
             else self._budget
-        self._solver = GaussNewton(w, p, r, gg, budget_s=self.budget_s)
+        self._solver = GaussNewton(w, p, r, gg)
         self._lbg, self._ubg = np.array(lbg, float), np.array(ubg, float)
         half = 0.5 * (self.stall[1] - self.stall[0])
         self._lbx = np.concatenate([np.full(nf, -half), np.full(nf, -GAIN_RANGE)])
@@ -614,7 +609,6 @@ class Controller:
         Cb = self._E @ z[:nf] + np.concatenate([qb, np.zeros(self.nc - 3)])
         Ca = self._E @ z[nf:] + np.concatenate([qa, np.zeros(self.nc - 3)])
         self._corr = (t0, Cb, Ca)
-        self._w = z
         tf_all = t0 + np.arange(int(round((self.plan_s - t0) * self.rate_hz)) + 1) / \
             self.rate_hz
         theta = np.clip(self.corrected_tail(tf_all), *self.stall)
@@ -713,7 +707,7 @@ class GaussNewton:
     converge in a few steps from the last solution, where an interior point method needs tens
     of iterations."""
 
-    def __init__(self, w, p, r, g, *, budget_s: float):
+    def __init__(self, w, p, r, g):
         self.nw, self.ng = w.numel(), g.numel()
         self.fJ = ca.Function("gn_rJ", [w, p], [r, ca.jacobian(r, w)])
         self.fG = ca.Function("gn_gG", [w, p], [g, ca.jacobian(g, w)])
@@ -728,7 +722,6 @@ class GaussNewton:
             self.qp = ca.conic("gn_qp", "qpoases", {"h": H, "a": A},
                                {"printLevel": "none", "error_on_fail": False,
                                 "verbose": False, "sparse": False})
-        self.budget_s = budget_s
 
     def solve(self, w, p, lbx, ubx, lbg, ubg, deadline: float):
         """(w, status, steps): status "converged", "max_iterations" (both with every
@@ -912,7 +905,8 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     problem = res.problem
     base = problem.fish
     true = true_fish(base, fish)
-    step = _rk4_step(FishModel(true))
+    model = FishModel(true)
+    step = _rk4_step(model)
     T = ctrl.plan_s
     rng = np.random.default_rng(cam.seed)
     t_cam = np.arange(0.0, T + 1e-9, 1.0 / cam.rate_hz)
@@ -946,7 +940,6 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
                  s_[2] + rng.normal(0, cam.psi_noise))
             meas.append((t_cam[i], *z, te))
             ctrl.update(t_cam[i], *z, now=te)       # a re-plan's frames go into the buffer
-    model = FishModel(true)
     # open loop: the plan's frames on the same fish
     open_ = simulate(model, servo_law(np.arange(len(cmd0.theta_deg)) / ctrl.rate_hz,
                                       np.radians(cmd0.theta_deg)), x0, record_t)
@@ -1002,16 +995,21 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
 RECORD_STEP_S = 0.002
 
 
-def _rk4_step(model: FishModel) -> ca.Function:
-    """One RK4 step x(t) -> x(t + dt) of the model under θ, θ̈ at t, t + dt/2, t + dt."""
-    x = ca.SX.sym("x", NX)
-    th, thdd, dt = ca.SX.sym("th", 3), ca.SX.sym("thdd", 3), ca.SX.sym("dt")
-    f = model.f
+def _rk4(f, x, th, thdd, dt):
+    """One RK4 step of ẋ = f(x, θ, θ̈) from ``x`` over ``dt``, θ and θ̈ given at t, t + dt/2
+    and t + dt (symbolic)."""
     k1 = f(x, th[0], thdd[0])
     k2 = f(x + 0.5 * dt * k1, th[1], thdd[1])
     k3 = f(x + 0.5 * dt * k2, th[1], thdd[1])
     k4 = f(x + dt * k3, th[2], thdd[2])
-    return ca.Function("rk4", [x, th, thdd, dt], [x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)])
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _rk4_step(model: FishModel) -> ca.Function:
+    """One RK4 step x(t) -> x(t + dt) of the model under θ, θ̈ at t, t + dt/2, t + dt."""
+    x = ca.SX.sym("x", NX)
+    th, thdd, dt = ca.SX.sym("th", 3), ca.SX.sym("thdd", 3), ca.SX.sym("dt")
+    return ca.Function("rk4", [x, th, thdd, dt], [_rk4(model.f, x, th, thdd, dt)])
 
 
 def _integrate(step, law, x, t0: float, t1: float) -> np.ndarray:

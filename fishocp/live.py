@@ -200,6 +200,7 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
     LiveResult
     """
     from . import interrupt
+    from ._version import __version__
     from .control import Camera, Controller
     from .interrupt import Interrupted
 
@@ -277,7 +278,7 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
                 "servo": servo, "replan_hz": ctrl.replan_hz, "latency_s": cam.latency_s,
                 "plan_s": plan_s, "end_s": end_s, "started": state["T0"] is not None,
                 "plan_start_tank_s": state["T0"], "counts": dict(counts), **st,
-                "end_reason": reason, "fishocp_version": _version()}
+                "end_reason": reason, "fishocp_version": __version__}
 
     reason, code = None, 0
     rx.setblocking(False)
@@ -429,11 +430,6 @@ def _figure(folder: Path, ctrl) -> None:
     pl.save(fig, folder / "live.png")
 
 
-def _version() -> str:
-    from ._version import __version__
-    return __version__
-
-
 # ============================================================================ the tank
 class TankSim:
     """A simulated tank that speaks the live protocol in real time: the true fish (the
@@ -458,50 +454,38 @@ class TankSim:
         self.step = _rk4_step(FishModel(self.fish))
         self.x = np.asarray(result.initial_state, float).copy()
         self.duration_s = float(duration_s)
-        self.rate = None
-        self.frames = None                   # the frames on the tank's grid: t0, rate, θ
-        self.law = None
+        self.buffer = None                   # the frames the servo holds, from grid0 on
+        self.grid0 = None                    # the tank's time of its first frame [s]
         self.truth = []
         self.received = []                   # (arrival, t0, n)
         self.stopped = False
 
     def _apply(self, d: dict, now: float) -> None:
-        from .servo import servo_law
+        """A datagram from fishocp: the stop, or frames into the servo's buffer (the
+        controller's :class:`~fishocp.control.FrameBuffer`, on a grid from the first t0)."""
+        from .control import Command, FrameBuffer
 
         if d.get("stop"):
             self.stopped = True
             return
-        t0, rate, th = float(d["t0"]), float(d["rate_hz"]), np.radians(d["theta_deg"])
+        t0, rate, th = float(d["t0"]), float(d["rate_hz"]), np.asarray(d["theta_deg"], float)
         self.received.append((now, t0, len(th)))
-        if self.frames is None:
-            # before the first frames the fish is at rest: the grid starts at the first t0
-            self.frames = [t0, rate, np.asarray(th, float)]
-        else:
-            g0, r, old = self.frames
-            k0 = int(round((t0 - g0) * r))
-            if k0 < 0:
-                return
-            end = k0 + len(th)
-            if end > len(old):
-                old = np.concatenate([old, np.full(end - len(old), old[-1])])
-            old[k0:end] = th
-            self.frames = [g0, r, old]
-        g0, r, th_all = self.frames
-        law = servo_law(np.arange(len(th_all)) / r, th_all)
-        self.law = (g0, law, len(th_all) / r)
+        if self.buffer is None:           # before the first frames the fish is at rest
+            self.grid0, self.buffer = t0, FrameBuffer(np.radians(th), rate)
+        elif t0 >= self.grid0 - 1e-9:
+            self.buffer.apply(Command(int(d.get("seq", 0)), t0 - self.grid0, rate, th))
 
     def _theta(self, t):
         """θ, θ̈ of the servo at tank times ``t`` (at rest before the first frame, the last
         frame held after the end)."""
         t = np.asarray(t, float)
-        if self.law is None:
+        if self.buffer is None:
             return np.zeros_like(t), np.zeros_like(t)
-        g0, law, span = self.law
-        tau = t - g0
-        inside = (tau >= 0) & (tau <= span)
+        law, span = self.buffer.law, self.buffer.t[-1]
+        tau = t - self.grid0
         tc = np.clip(tau, 0.0, span)
         th = np.where(tau < 0, 0.0, law.theta(tc))
-        thdd = np.where(inside, law.theta_ddot(tc), 0.0)
+        thdd = np.where((tau >= 0) & (tau <= span), law.theta_ddot(tc), 0.0)
         return th, thdd
 
     def run(self) -> dict:
