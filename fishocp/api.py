@@ -162,7 +162,7 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
     stall bounds or the pulse range raises ProblemError unless ``clip``; one that needs more
     than the servo speed limit always does."""
     from .export import DEFAULT_EXPORT, check_frames
-    from .servo import MAX_RATE_HZ, MIN_RATE_HZ, frames
+    from .servo import MAX_RATE_HZ, MIN_RATE_HZ, frames, received
 
     _check_result(result, "servo_frames", SolveResult)
     if result.tail is None:
@@ -178,6 +178,7 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
                            f"{MAX_RATE_HZ:g}] Hz, got {rate:g}")
     cal = calibration if calibration is not None else e["calibration"]
     t, th = frames(result.tail, result.plan_s, rate)
+    th = received(cal, th)                   # as the servo receives them (quantised)
     tail = result.problem.tail
     th, pulses, clipped, _ = check_frames(
         t, np.degrees(th), stall_deg=[math.degrees(tail.stall_min), math.degrees(tail.stall_max)],

@@ -4,7 +4,9 @@ A plan is only as good as what the fish does with it.  :func:`certify` takes the
 solve found and decides on what the servo will execute:
 
 1. the servo frames at the export rate (:func:`fishocp.servo.frames`), exactly those that
-   ``servo.csv`` holds;
+   ``servo.csv`` holds; with a servo calibration, as the servo receives them: pulse widths
+   rounded to the firmware's resolution and mapped back through the calibration
+   (:func:`fishocp.servo.received`);
 2. the profile the servo executes through them (:data:`fishocp.servo.SERVO_MODEL`), whose
    θ, |θ̇| and |θ̈| extremes are found exactly and compared with the stall, rate and
    acceleration limits at every instant;
@@ -27,7 +29,7 @@ import numpy as np
 from .spec import LIMIT_SLACK
 from .model import FishModel
 from .params import FishParams
-from .servo import Extremes, extremes, frames, servo_law
+from .servo import Extremes, extremes, frames, received, servo_law
 from .simulate import Trajectory, simulate
 
 
@@ -51,6 +53,8 @@ class Certificate:
     violations: list = field(default_factory=list)
     walls: list = field(default_factory=list)      # the tank's walls crossed (TankSpec.outside)
     end_gap_m: float | None = None                 # closest approach to the end to reach [m]
+    calibration: dict | None = None                # the frames quantised through it (None: not)
+    quantisation_deg: float = 0.0                  # largest |received - planned| frame [deg]
 
     @property
     def within_tolerance(self) -> bool:
@@ -76,6 +80,10 @@ class Certificate:
             "limit_margins": self.margins,
             "violations": self.violations,
             **({} if self.end_gap_m is None else {"closest_to_path_end_m": self.end_gap_m}),
+            **({} if self.calibration is None else {
+                "frames_as_received": "pulse widths rounded to "
+                f"{self.calibration.get('resolution_us', 1.0):g} us and mapped back through "
+                "the calibration", "max_quantisation_deg": self.quantisation_deg}),
             "executed_profile": None if ex is None else {
                 "theta_range_deg": [math.degrees(ex.theta_min), math.degrees(ex.theta_max)],
                 "max_abs_rate_deg_s": math.degrees(ex.max_abs_rate),
@@ -85,7 +93,7 @@ class Certificate:
 
 def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
             stall: tuple[float, float], max_rate: float | None, max_accel: float | None,
-            rate_hz: float, tank=None, end=None) -> Certificate:
+            rate_hz: float, tank=None, end=None, calibration: dict | None = None) -> Certificate:
     """Certify the tail law ``law`` from the state ``x0`` at t = 0 (where the servo frames
     start: the fish at rest before a run-up) against the desired path sampled at ``t`` (a
     :class:`~fishocp.paths.PathSample` whose X, Y are NaN where nothing is scored: a run-up,
@@ -93,9 +101,13 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
     limit); ``rate_hz`` the servo frame rate; ``tolerance`` [m]; ``tank`` a
     :class:`~fishocp.spec.TankSpec` whose allowed region the re-simulated centre of mass must
     not leave at any sample; ``end`` (X, Y) [m] a point the re-simulated fish must come
-    within the tolerance of by the last sample (the end of a free timing's curve)."""
+    within the tolerance of by the last sample (the end of a free timing's curve);
+    ``calibration`` (``export.calibration``) the servo's pulse map: the frames are certified
+    as the servo receives them (quantised to its resolution, :func:`fishocp.servo.received`)."""
     t = np.asarray(t, float)
-    tf, thf = frames(law, float(t[-1]), rate_hz)
+    tf, planned = frames(law, float(t[-1]), rate_hz)
+    thf = received(calibration, planned)
+    quant = float(np.degrees(np.max(np.abs(thf - planned)))) if calibration else 0.0
     executed = servo_law(tf, thf)
     ex = extremes(executed, 0.0, float(tf[-1]))
     lo, hi = stall
@@ -118,7 +130,7 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         dev = np.full(len(t), np.inf)
         return Certificate(False, f"not certified: the re-simulation failed ({sim.message})",
                            rate_hz, tf, thf, sim, dev, math.inf, math.nan, tolerance, ex, margins,
-                           violations)
+                           violations, calibration=calibration, quantisation_deg=quant)
     dev = np.hypot(sim.x[:, 0] - np.asarray(desired.X, float),
                    sim.x[:, 1] - np.asarray(desired.Y, float))
     dev = np.where(np.isnan(dev), 0.0, dev)          # unscored samples
@@ -134,7 +146,10 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
     i = int(np.argmax(dev))
     mx, when = float(dev[i]), float(t[i])
     ok = mx <= tolerance and not violations
-    frames_txt = f"the {rate_hz:g} Hz servo frames, re-simulated,"
+    frames_txt = (f"the {rate_hz:g} Hz servo frames, re-simulated," if calibration is None else
+                  f"the {rate_hz:g} Hz servo frames as the servo receives them (pulses of "
+                  f"{calibration.get('resolution_us', 1.0):g} us, up to {quant:.2g} deg from the "
+                  "plan), re-simulated,")
     if ok:
         limit = {name: abs(math.degrees(lim)) for name, _, lim, _, _ in checks}
         unit = {name: u for name, _, _, _, u in checks}
@@ -151,4 +166,4 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         why += violations
         msg = "not certified: " + "; ".join(why)
     return Certificate(ok, msg, rate_hz, tf, thf, sim, dev, mx, when, tolerance, ex, margins,
-                       violations, walls, end_gap)
+                       violations, walls, end_gap, calibration, quant)

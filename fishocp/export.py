@@ -35,7 +35,7 @@ from .errors import ProblemError
 from .params import FishParams
 from .folders import read_summary, staged_dir, write_json
 from .servo import (DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  # noqa: F401
-                    pulse_map)
+                    pulse_map, DEFAULT_RESOLUTION_US)
 from .tail import Joined, ModulatedSinusoid, PiecewiseCubic, Sinusoid
 
 
@@ -164,7 +164,10 @@ def check_frames(t, theta_deg, *, stall_deg, max_rate_deg_s, calibration, clip: 
     if f is not None:
         pulses = bounded(f(theta), calibration["min_us"], calibration["max_us"], name="pulse_us",
                          unit="us", limit="pulse range", key="export.calibration")
-        pulses = np.rint(pulses).astype(int)
+        res = float(calibration.get("resolution_us", DEFAULT_RESOLUTION_US))
+        pulses = np.rint(pulses / res) * res          # what the firmware can send
+        if float(res).is_integer():
+            pulses = pulses.astype(int)
     return theta, pulses, clipped, warnings
 
 
@@ -184,7 +187,8 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
         raise ProblemError(result_dir, "--rate", f"{rate_hz:g} Hz over {horizon:g} s is "
                            f"{horizon * rate_hz:.3g} frames, more than {MAX_FRAMES:,}")
     lim = summary["limits"]
-    if certificate is None or certificate.rate_hz != rate_hz:
+    if certificate is None or certificate.rate_hz != rate_hz or \
+            certificate.calibration != calibration:
         law = law_from_summary(summary, cols)
         desired = SimpleNamespace(X=cols["X_desired"], Y=cols["Y_desired"]) \
             if "X_desired" in cols else SimpleNamespace(X=cols["X"], Y=cols["Y"])
@@ -195,7 +199,8 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
                               stall=tuple(math.radians(v) for v in lim["stall_deg"]),
                               max_rate=rad(lim.get("max_rate_deg_s")),
                               max_accel=rad(lim.get("max_accel_deg_s2")), rate_hz=rate_hz,
-                              tank=TankSpec.from_summary(summary.get("tank")))
+                              tank=TankSpec.from_summary(summary.get("tank")),
+                              calibration=calibration)
     t = certificate.t_frames
     theta, pulses, clipped, warnings = check_frames(
         t, np.degrees(certificate.theta_frames), stall_deg=lim["stall_deg"],

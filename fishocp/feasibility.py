@@ -214,14 +214,15 @@ class Search:
     """Runs the study of one problem (module docstring)."""
 
     def __init__(self, ocp: OcpProblem, t, desired=None, *, method: dict, options: dict,
-                 grid_for, fits, rate_hz: float, progress=True, verbose=False,
-                 should_stop=None, deadline: float | None = None, seed=None, executor=None,
-                 workers: int = 1):
+                 grid_for, fits, rate_hz: float, calibration: dict | None = None,
+                 progress=True, verbose=False, should_stop=None, deadline: float | None = None,
+                 seed=None, executor=None, workers: int = 1):
         """``t`` [s] is the output grid the deviations are reported on (the desired path there
         is each transcription's, :meth:`~fishocp.ocp.Transcription.desired`: NaN where
         nothing is scored; ``desired`` is accepted for compatibility and ignored); ``method``
         the problem's ``method:`` keys, ``options`` Ipopt's; ``rate_hz`` the servo frame rate
-        the certificate executes; ``deadline`` (time.monotonic() seconds) ends the search
+        the certificate executes, ``calibration`` the servo's pulse map (the certificate is
+        on the frames as the servo receives them, quantised); ``deadline`` (time.monotonic() seconds) ends the search
         before ``method.time_budget_s`` does, when a caller shares that budget; ``seed`` a
         function of a transcription giving the first start's guess in place of the tool's (a
         neighbouring variant's solution, e.g. another run-up's): a pair (what it is, the
@@ -237,7 +238,7 @@ class Search:
             self.t_cert = output_grid(ocp.horizon, CERTIFY_RATE_HZ)
         self.method, self.options = method, options
         self.grid_for, self.fits = grid_for, fits
-        self.rate_hz = rate_hz
+        self.rate_hz, self.calibration = rate_hz, calibration
         self.progress, self.verbose = progress, verbose
         self.should_stop = should_stop
         self.budget = float(self.method["time_budget_s"])
@@ -350,7 +351,7 @@ class Search:
                            tr.desired(sol.w, self.t_cert), self.t_cert,
                            tolerance=ocp.tolerance, stall=ocp.stall, max_rate=ocp.max_rate,
                            max_accel=ocp.max_accel, rate_hz=self.rate_hz, tank=ocp.tank,
-                           end=end)
+                           end=end, calibration=self.calibration)
             if cert.resim.success:
                 plan = sample if self.t_cert is self.t else tr.sample(sol.w, self.t_cert)
                 err = float(np.max(np.hypot(cert.resim.x[:, 0] - plan["x"][:, 0],
@@ -725,7 +726,7 @@ class Search:
                                                                eps_w=m.eps_w))
             kwargs = {"ocp": ocp, "t": self.t, "method": self.method,
                       "options": self.options, "grid_for": self.grid_for, "fits": self.fits,
-                      "rate_hz": self.rate_hz}
+                      "rate_hz": self.rate_hz, "calibration": self.calibration}
             key = hashlib.sha256(pickle.dumps(kwargs)).hexdigest()
             self._remote = (key, kwargs)
         return self._remote
@@ -863,10 +864,14 @@ def decide(s: Search) -> Study:
     else:
         study.chosen = best
         futile = any("refinement_skipped" in g for g in s.grids)
+        quantised = best.cert is not None and best.cert.quantisation_deg > 0
         study.message = (f"the best plan stays within {best.max_deviation * 1e3:.3g} mm of the "
                          f"path, but it is {best.cert.message if best.cert else 'not finite'}; "
                          f"searched {searched}: " +
-                         ("a finer grid did not bring the re-simulation closer (lower "
+                         ("the frames reach the servo quantised: a finer "
+                          "export.calibration.resolution_us or a lower "
+                          "export.rate_hz" if quantised else
+                          "a finer grid did not bring the re-simulation closer (lower "
                           "method.eps_v / method.eps_w, or raise export.rate_hz)" if futile else
                           "refine the grid (method.intervals_per_s) or raise export.rate_hz"))
     return study

@@ -221,8 +221,7 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
     plan_s = ctrl.plan_s
     end_s = plan_s if duration_s is None else min(plan_s, duration_s)
     cal = (ctrl.problem.export or {}).get("calibration")
-    from .servo import pulse_map
-    pulses = pulse_map(cal)
+    from .servo import pulses_sent
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         rx.bind(cam_addr)
@@ -260,8 +259,9 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
             chunk = th[k:k + MAX_FRAMES_PER_DATAGRAM]
             d = {"seq": cmd.seq, "t0": round(t0_tank + k / cmd.rate_hz, 9),
                  "rate_hz": cmd.rate_hz, "theta_deg": [round(float(v), 6) for v in chunk]}
-            if pulses is not None:
-                d["pulse_us"] = [int(v) for v in np.rint(pulses(chunk))]
+            if cal is not None:
+                d["pulse_us"] = [int(v) if float(v).is_integer() else float(v)
+                                 for v in pulses_sent(cal, chunk)]
             tx.sendto(json.dumps(d).encode(), servo_addr)
             counts["datagrams"] += 1
         now = tank_now()

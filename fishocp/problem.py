@@ -28,7 +28,7 @@ from .spec import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_STALL_DEG, FREE,  # noqa
                    LIMIT_SLACK, MAX_BODY_SPEED_M_S, MAX_YAW_RATE_RAD_S, NOSE_AHEAD_M,
                    TANK_MIN_ROOM_M, TANK_POINTS, TIME_EPS_S, VARYING, LawSpec, TailSpec,
                    TankSpec)
-from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
+from .servo import DEFAULT_RATE_HZ, DEFAULT_RESOLUTION_US, MAX_RATE_HZ, MIN_RATE_HZ, pulse_map
 
 
 #: a key without a default: the problem must give it
@@ -274,8 +274,10 @@ SCHEMA: dict[str, Key] = {
     'export.clip': Key(kind='bool', default=False,
                        meaning='clip samples to the limits (and report each) instead of failing'),
     'export.calibration': Key(allowed='map or [[theta_deg, pulse_us], ...]', default_text='none',
-                              meaning='center_us, us_per_deg, min_us, max_us, trim_deg; or a '
-                                      'monotone table'),
+                              meaning='center_us, us_per_deg, min_us, max_us, trim_deg, '
+                                      'resolution_us (the firmware\'s pulse step, default 1 us: '
+                                      'the verdict is certified on the frames so quantised); or '
+                                      'a monotone table (1 us steps)'),
 }
 
 #: the Ipopt options a problem may set, with what is allowed: a type and a range, or the
@@ -1077,7 +1079,9 @@ def parse_calibration(cal, file, key="export.calibration") -> dict:
          "us_per_deg": sec.number("us_per_deg", 10.0),
          "min_us": sec.number("min_us", 1000.0, lo=0),
          "max_us": sec.number("max_us", 2000.0, lo=0),
-         "trim_deg": sec.number("trim_deg", 0.0, lo=-90, hi=90)}
+         "trim_deg": sec.number("trim_deg", 0.0, lo=-90, hi=90),
+         "resolution_us": sec.number("resolution_us", DEFAULT_RESOLUTION_US, lo=0,
+                                     lo_open=True, hi=100)}
     if c["us_per_deg"] == 0:
         raise sec.error("us_per_deg", "must be non-zero")
     if c["min_us"] >= c["max_us"]:

@@ -94,3 +94,40 @@ def pulse_map(cal: dict | None):
 
     f = PchipInterpolator(cal["theta_deg"], cal["pulse_us"], extrapolate=True)
     return lambda th: f(np.asarray(th, float))
+
+
+#: the firmware's pulse resolution when the calibration names none [µs]
+DEFAULT_RESOLUTION_US = 1.0
+
+
+def pulses_sent(cal: dict, theta_deg) -> np.ndarray:
+    """The pulse widths [µs] the servo receives for θ [deg]: the calibration's map, rounded
+    to the firmware's resolution (``resolution_us``, default :data:`DEFAULT_RESOLUTION_US`);
+    not clipped to the pulse range (the export checks that)."""
+    res = float(cal.get("resolution_us", DEFAULT_RESOLUTION_US))
+    return np.rint(np.asarray(pulse_map(cal)(theta_deg), float) / res) * res
+
+
+def theta_of_pulses(cal: dict, pulses_us) -> np.ndarray:
+    """θ [deg] a pulse width [µs] commands: the calibration's map inverted (exactly for a
+    linear map; a monotone table by inverse interpolation on a dense sampling of its PCHIP,
+    within 1e-6 deg)."""
+    p = np.asarray(pulses_us, float)
+    if cal["type"] == "linear":
+        return (p - cal["center_us"]) / cal["us_per_deg"] - cal["trim_deg"]
+    th = np.asarray(cal["theta_deg"], float)
+    grid = np.linspace(th[0], th[-1], 200_001)
+    us = pulse_map(cal)(grid)
+    if us[0] > us[-1]:
+        grid, us = grid[::-1], us[::-1]
+    return np.interp(p, us, grid)
+
+
+def received(cal: dict | None, theta_rad) -> np.ndarray:
+    """θ [rad] the servo executes when it is sent the frames θ [rad] through the calibration
+    ``cal`` (quantised to its pulse resolution, :func:`pulses_sent`); θ unchanged without a
+    calibration."""
+    theta_rad = np.asarray(theta_rad, float)
+    if cal is None:
+        return theta_rad
+    return np.radians(theta_of_pulses(cal, pulses_sent(cal, np.degrees(theta_rad))))

@@ -289,7 +289,8 @@ def run_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None
                     "method.intervals_per_s", "Not_Run_Too_Large")
     t = output_grid(ocp.horizon, problem.rate_hz)
     search = Search(ocp, t, method=m, options=problem.solver, grid_for=grid_for,
-                    fits=fits_in_memory, rate_hz=export_rate(problem), progress=progress,
+                    fits=fits_in_memory, rate_hz=export_rate(problem),
+                    calibration=(problem.export or DEFAULT_EXPORT)["calibration"], progress=progress,
                     verbose=verbose, should_stop=should_stop, deadline=deadline, seed=seed,
                     executor=executor, workers=workers)
     try:

@@ -137,3 +137,62 @@ def test_report_when_the_closed_form_cross_check_failed(tmp_path, run_cli):
     code, _, err = run_cli("report", d)
     assert code == 0, err
     assert "the method failed" in (d / "report.md").read_text()
+
+
+def test_a_table_calibration_is_inverted_within_a_micro_degree():
+    from fishocp.servo import theta_of_pulses
+
+    cal = {"type": "table", "theta_deg": [-30, -10, 0, 12, 30],
+           "pulse_us": [2010, 1710, 1480, 1300, 1000], "min_us": 1000, "max_us": 2010}
+    th = np.linspace(-30, 30, 1201)
+    assert np.max(np.abs(theta_of_pulses(cal, pulse_map(cal)(th)) - th)) < 1e-6
+
+
+def _calibrated(tmp_path, us_per_deg, resolution_us):
+    """A 6 s paper circle exported through a linear calibration of ``us_per_deg`` whose
+    firmware sends pulses in steps of ``resolution_us``: (exit code, result folder)."""
+    from fishocp.cli import main
+
+    extra = (f"export: {{calibration: {{center_us: 1500, us_per_deg: {us_per_deg}, "
+             f"min_us: 500, max_us: 2500, resolution_us: {resolution_us}}}}}\n"
+             "method: {starts: 1}")
+    f = write_problem(tmp_path, paper_circle(6, extra))
+    out = tmp_path / "res"
+    return main(["solve", str(f), "--out", str(out), "--no-plots"]), out
+
+
+def test_a_calibrated_export_is_certified_on_the_pulses_the_servo_receives(tmp_path):
+    """The frames are quantised to whole pulse steps before they are certified: at 1 us per
+    0.1 deg the plan is still feasible, and the angles the pulses command (mapped back by hand),
+    re-simulated independently from the plan's start, stay within the tolerance and the rate
+    limit.  The tolerance of the comparison: the independent integrator agrees with CVODES to
+    ~1e-6 m (tests/test_verdicts.py), far below the 10 mm tolerance's margin."""
+    from conftest import independent_run
+
+    code, out = _calibrated(tmp_path, 10, 1)
+    s = json.loads((out / "summary.json").read_text())
+    assert code == 0 and s["status"] == "feasible", s["message"]
+    assert s["certificate"]["max_quantisation_deg"] > 0.01       # the frames were quantised
+    head, data = read_servo_csv(out / "servo.csv")
+    assert head == ["t", "theta_deg", "pulse_us"]
+    sent = (data[:, 2] - 1500) / 10                                 # what the pulses command
+    assert np.max(np.abs(sent - data[:, 1])) < 1e-9                 # servo.csv says the same
+    t = np.linspace(0, 6, 601)
+    x = independent_run(out, s["initial_state"], t)
+    head_sol = (out / "solution.csv").read_text().splitlines()[0].split(",")
+    cols = np.loadtxt(out / "solution.csv", delimiter=",", skiprows=1, comments="#")
+    xd, yd = (np.interp(t, cols[:, 0], cols[:, head_sol.index(k)])
+              for k in ("X_desired", "Y_desired"))
+    dev = np.hypot(x[0] - xd, x[1] - yd)
+    assert dev.max() <= s["tolerance_m"]
+    assert abs(dev.max() - s["certificate"]["max_deviation_resimulated_m"]) < 2e-4
+    assert np.max(np.abs(np.diff(sent))) * 50 <= 200 * (1 + 1e-9)    # the rate limit
+
+
+def test_pulses_too_coarse_for_the_plan_are_never_certified(tmp_path):
+    """At 20 us steps of 2 deg the frames the servo receives jump; the plan cannot be
+    certified on them: the verdict is not feasible and says the pulses are quantised."""
+    code, out = _calibrated(tmp_path, 10, 20)
+    s = json.loads((out / "summary.json").read_text())
+    assert code != 0 and s["status"] != "feasible"
+    assert "quantised" in s["message"] or "as the servo receives them" in s["message"]
