@@ -33,7 +33,8 @@ from .certificate import certify
 from .csvio import read_table, write_csv
 from .errors import ProblemError
 from .params import FishParams
-from .folders import read_summary, staged_dir, write_json
+from .folders import (EXPORT_OUTPUTS, MARKER, own_files, read_summary, result_command,
+                      staged_dir, write_json)
 from .servo import (DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  # noqa: F401
                     pulse_map, DEFAULT_RESOLUTION_US)
 from .tail import Joined, ModulatedSinusoid, PiecewiseCubic, Sinusoid
@@ -80,9 +81,27 @@ def export_servo(result_dir: Path, *, rate_hz: float = DEFAULT_RATE_HZ, formats=
     result_dir = Path(result_dir)
     load_solution(result_dir)          # bad input is reported before anything is staged
     target = Path(out) if out is not None else result_dir
+    if out is not None:
+        check_export_target(target, result_dir)
     with staged_dir(target, update=True) as tmp:
         return write_export(tmp, result_dir, record=out is None, rate_hz=rate_hz,
                             formats=formats, calibration=calibration, clip=clip)
+
+
+def check_export_target(target: Path, result_dir: Path) -> None:
+    """``--out`` of an export: the solve's own folder, a new or empty one, or an earlier
+    export's (servo files only); another result — whose servo files are certified for its own
+    plan — is refused, before anything is written."""
+    if not target.is_dir() or target.resolve() == result_dir.resolve() or \
+            not any(target.iterdir()):
+        return
+    if (target / MARKER).is_file() and own_files(target) <= EXPORT_OUTPUTS | {MARKER}:
+        return
+    what = result_command(target)
+    raise ProblemError(target, "--out", (f"holds a `fishocp {what}` result" if what else
+                                         "is not an export's folder") +
+                       f": its servo files are its own; export {result_dir} into that result "
+                       "folder itself (no --out) or into a new or empty one")
 
 
 def law_from_summary(summary: dict, cols: dict):

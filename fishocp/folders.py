@@ -39,6 +39,16 @@ MARKER = ".fishocp-result.json"
 KNOWN_OUTPUTS = {"summary.json", "report.md", "solution.csv", "trajectory.csv", "path.csv",
                  "inverse.csv", "servo.csv", "servo.json", "servo.h", "servo_meta.json",
                  "path.png", "tail.png", "states.png", "inverse.png"}
+#: the servo files of an export (``fishocp export RESULT --out DIR``)
+EXPORT_OUTPUTS = {"servo.csv", "servo.json", "servo.h", "servo_meta.json"}
+_FIGURES = ("path", "tail", "states", "inverse", "closed_loop", "live", "identify")
+#: every name a fishocp command writes into a result folder: a file of one of these names
+#: that the folder's marker does not list is the user's, and the folder is refused
+OUTPUT_NAMES = (KNOWN_OUTPUTS | EXPORT_OUTPUTS |
+                {f"{n}.{x}" for n in _FIGURES for x in ("png", "pdf", "svg")} |
+                {"camera.csv", "closed_loop.csv", "closed_loop.json", "closed_loop_study.json",
+                 "commands.csv", "events.txt", "identified.yaml", "identify.json", "live.json",
+                 "replans.csv", "servo_executed.csv", "truth.csv", "problem.yaml"})
 
 
 class WriteError(Exception):
@@ -96,15 +106,32 @@ def read_summary(result_dir: Path, *, need: tuple = ()) -> dict:
 
 
 def is_result_dir(path: Path) -> bool:
-    """A folder written by fishocp (its marker, or an older folder's summary.json)."""
+    """A folder written by fishocp: its marker, or — a folder older than the marker — a
+    summary.json naming a ``fishocp_version`` beside nothing but files fishocp writes (a copied
+    summary.json among a user's files does not make their folder a result)."""
     path = Path(path)
     if (path / MARKER).is_file():
         return True
     try:
         s = json.loads((path / "summary.json").read_text(encoding="utf-8"))
+        names = {p.name for p in path.iterdir()}
     except (OSError, ValueError):
         return False
-    return isinstance(s, dict) and "fishocp_version" in s
+    return isinstance(s, dict) and "fishocp_version" in s and names <= KNOWN_OUTPUTS
+
+
+def users_outputs(path: Path) -> list[str]:
+    """Entries of result folder ``path`` that bear an output's name (:data:`OUTPUT_NAMES`) but
+    that its marker does not list: the user's files, which a new result would replace."""
+    path = Path(path)
+    if not (path / MARKER).is_file():
+        return []
+    mine = own_files(path)
+    try:
+        return sorted(p.name for p in path.iterdir()
+                      if p.name in OUTPUT_NAMES and p.name not in mine)
+    except OSError:
+        return []
 
 
 def own_files(path: Path) -> set[str]:
@@ -114,6 +141,23 @@ def own_files(path: Path) -> set[str]:
         return set(m["files"]) | {MARKER}
     except (OSError, ValueError, KeyError, TypeError):
         return KNOWN_OUTPUTS | {MARKER}
+
+
+def claim(folder: Path, name: str) -> None:
+    """Add ``name``, just written into result folder ``folder`` in place (report.md), to its
+    marker's list of fishocp's files."""
+    m = Path(folder) / MARKER
+    try:
+        d = json.loads(m.read_text(encoding="utf-8"))
+        files = set(d["files"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return                                    # an older result: KNOWN_OUTPUTS apply
+    if name in files:
+        return
+    d["files"] = sorted(files | {name})
+    tmp = m.with_name(f"{MARKER}.fishocp-tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(d, indent=1) + "\n", encoding="utf-8")
+    os.replace(tmp, m)
 
 
 #: the JSON file that names the command of each kind of result folder
@@ -150,6 +194,12 @@ def check_target(target: Path, key: str = "--out", command: str | None = None) -
                                               if len(entries) > 4 else "")
             raise ProblemError(target, key, f"holds files that are not a fishocp result "
                                f"({shown}); give a new folder, an empty one or an earlier result")
+        theirs = users_outputs(target) if entries else []
+        if theirs:
+            raise ProblemError(target, key, f"holds {', '.join(theirs)}, which fishocp did not "
+                               f"write (its marker {MARKER} does not list "
+                               f"{'it' if len(theirs) == 1 else 'them'}); a new result would "
+                               "replace it: move it or give another folder")
         earlier = result_command(target) if entries and command is not None else None
         if earlier is not None and earlier != command:
             raise ProblemError(target, key, f"holds a `fishocp {earlier}` result; `fishocp "
@@ -236,10 +286,12 @@ def staged_dir(target: Path, *, update: bool = False, command: str | None = None
             shutil.copytree(target, tmp, dirs_exist_ok=True)
         yield tmp
         (tmp / STAGING_MARKER).unlink(missing_ok=True)    # the result is complete
-        written = sorted(p.name for p in tmp.iterdir())
+        mine = own_files(target) if target.exists() else set()
+        theirs = ({p.name for p in target.iterdir()} - mine) if update and target.exists() \
+            else set()                            # copied in with the update: still the user's
+        written = sorted(p.name for p in tmp.iterdir() if p.name not in theirs | {MARKER})
         old = None
         if target.exists():
-            mine = own_files(target)
             for p in target.iterdir():           # the user's entries travel with the result
                 if p.name not in mine and not (tmp / p.name).exists():
                     if p.is_dir():

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .errors import ProblemError
-from .folders import read_summary
+from .folders import MARKER, claim, read_summary, users_outputs
 
 
 def _row(name, value, unit=""):
@@ -33,7 +33,11 @@ def write_report(result_dir: Path) -> Path:
                            "malformed: this summary.json was not written by fishocp (or was "
                            "edited)") from None
     out = result_dir / "report.md"
+    if "report.md" in users_outputs(result_dir):
+        raise ProblemError(out, "", f"fishocp did not write it (the marker {MARKER} does not "
+                           "list it): it is never replaced; move it and run again")
     out.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    claim(result_dir, "report.md")
     return out
 
 

@@ -438,3 +438,75 @@ def test_a_users_hidden_folders_beside_out_are_never_cleaned(tmp_path, earlier):
     for name in mine:
         assert (tmp_path / name / "data.txt").read_text() == name
     assert not (tmp_path / "cache").exists() and not (tmp_path / "y").exists()
+
+
+# ------------------------------------------------- a result folder is fishocp's only so far
+def _copy(res, d):
+    import shutil
+    shutil.copytree(res, d)
+    return d
+
+
+def test_export_never_replaces_another_solves_servo_files(tmp_path, earlier, run_cli):
+    """`export A --out B` where B is another solve's result: refused, B untouched (its
+    servo files are certified for its own plan); into a new folder, and again into that
+    export's folder, it is written."""
+    _, res = earlier
+    a, b = _copy(res, tmp_path / "A"), _copy(res, tmp_path / "B")
+    (b / "servo.csv").write_text((b / "servo.csv").read_text())   # B as it was
+    before = snapshot(b)
+    code, _, err = run_cli("export", a, "--out", b)
+    assert code == 2 and "--out" in err and "fishocp solve" in err and "Traceback" not in err
+    assert snapshot(b) == before
+    assert run_cli("export", a, "--out", tmp_path / "C")[0] == 0
+    assert run_cli("export", a, "--out", tmp_path / "C", "--rate", "100")[0] == 0
+    assert run_cli("export", a, "--out", tmp_path / "C", "--format", "json")[0] == 0
+    assert (tmp_path / "C" / "servo.json").is_file()
+
+
+@pytest.mark.parametrize("name, command", [("path.png", "solve"), ("servo.json", "export"),
+                                           ("report.md", "report")])
+def test_a_file_the_marker_does_not_list_is_the_users_and_never_replaced(
+        tmp_path, earlier, run_cli, name, command):
+    """A file in a result folder with an output's name that the marker does not list (the
+    result was written without figures, JSON or a report, and the user put their own there)
+    is refused by name, before any work, and left as it was."""
+    f, res = earlier
+    d = _copy(res, tmp_path / "res")
+    m = json.loads((d / ".fishocp-result.json").read_text())
+    m["files"] = [n for n in m["files"] if n != name]      # written without it
+    (d / ".fishocp-result.json").write_text(json.dumps(m))
+    (d / name).write_bytes(b"the user's own")
+    before = snapshot(d)
+    args = {"solve": ("solve", f, "--out", d), "export": ("export", d, "--format", "json"),
+            "report": ("report", d)}[command]
+    code, _, err = run_cli(*args)
+    assert code == 2 and name in err and "did not" in err and "Traceback" not in err
+    assert snapshot(d) == before
+
+
+def test_a_copied_summary_does_not_make_a_users_folder_a_result(tmp_path, earlier, run_cli):
+    """A folder holding a copy of a summary.json (naming fishocp_version, no marker) beside
+    the user's own files is not an older result: --out there is refused, nothing deleted."""
+    f, res = earlier
+    d = tmp_path / "mine"
+    d.mkdir()
+    (d / "summary.json").write_bytes((res / "summary.json").read_bytes())
+    (d / "analysis.ipynb").write_text("{}")
+    before = snapshot(d)
+    code, _, err = run_cli("solve", f, "--out", d, "--no-plots")
+    assert code == 2 and "analysis.ipynb" in err
+    assert snapshot(d) == before
+
+
+def test_a_report_written_in_place_joins_the_marker(tmp_path, earlier, run_cli):
+    """`fishocp report` adds report.md to the folder's own files, so a re-run replaces it."""
+    f, res = earlier
+    d = _copy(res, tmp_path / "res")
+    (d / "report.md").unlink(missing_ok=True)
+    m = json.loads((d / ".fishocp-result.json").read_text())
+    m["files"] = [n for n in m["files"] if n != "report.md"]
+    (d / ".fishocp-result.json").write_text(json.dumps(m))
+    assert run_cli("report", d)[0] == 0
+    assert "report.md" in json.loads((d / ".fishocp-result.json").read_text())["files"]
+    assert run_cli("solve", f, "--out", d, "--no-plots")[0] == 0
