@@ -128,7 +128,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="servo frames (CSV/JSON/C header) from a solve result",
                        description="Sample the tail profile of a `fishocp solve` result at the "
                                    "servo rate, check it against the limits, re-simulate it "
-                                   "open loop and write servo.csv/servo.json/servo.h.")
+                                   "open loop and write servo.csv/servo.json/servo.h. "
+                                   "Exit 0 when the frames are certified, 3 when they are "
+                                   "written but not certified (servo_meta.json says why).")
     p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
                    help=f"servo frame rate [Hz] (default {DEFAULT_RATE_HZ:g})")
@@ -324,7 +326,7 @@ def _dispatch(args, supervise: bool = False) -> int:
                 raise
             raise ProblemError(exc.file, "--rate", exc.message) from None
         _print_export(meta, args.out or args.result_dir)
-        return EXIT_OK
+        return EXIT_OK if meta.get("certified") else EXIT_UNDECIDED   # written, not certified
 
     if args.command in ("sweep", "robust"):
         return _study(args)

@@ -227,7 +227,9 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
         strict=strict, where=result_dir)
     tol = summary["tolerance_m"]
     sim = certificate.resim
-    err = (float(np.max(np.hypot(sim.x[:, 0] - cols["X"], sim.x[:, 1] - cols["Y"])))
+    # the plan (solution.csv, at output.rate_hz) where the re-simulation was sampled
+    err = (float(np.max(np.hypot(sim.x[:, 0] - np.interp(sim.t, cols["t"], cols["X"]),
+                                 sim.x[:, 1] - np.interp(sim.t, cols["t"], cols["Y"]))))
            if sim.success else math.inf)
     x0 = np.asarray(summary["initial_state"], float)
     meta = {"rate_hz": rate_hz, "frames": len(t), "t_end_s": float(t[-1]),

@@ -182,8 +182,23 @@ def check_target(target: Path, key: str = "--out", command: str | None = None) -
     """Refuse, before any work, a target that may not receive a result (module docstring),
     one whose parent cannot be written, and — given the ``command`` about to write — an
     earlier result of another command (its files, perhaps this command's inputs, would be
-    replaced by files of another kind)."""
+    replaced by files of another kind).  The current folder and its parents are refused (a
+    result replaces its folder; the shell would be left in a deleted one), and so is a path
+    the file system cannot hold (a name over 255 bytes)."""
     target = Path(target)
+    try:
+        _check_target(target, key, command)
+    except OSError as exc:
+        raise ProblemError(target if len(str(target)) < 120 else Path(str(target)[:60] + "..."),
+                           key, f"cannot be used: {exc.strerror or exc}") from None
+
+
+def _check_target(target: Path, key: str, command: str | None) -> None:
+    here = Path.cwd().resolve()
+    whole = target.resolve()
+    if whole == here or whole in here.parents:
+        raise ProblemError(target, key, "is the current folder (or holds it); a result "
+                           "replaces its whole folder: give a folder name, such as results/run1")
     if target.is_symlink() or (target.exists() and not target.is_dir()):
         raise ProblemError(target, key, "is not a folder (an existing file is never "
                            "replaced); give a new folder, an empty one or an earlier result")
@@ -221,6 +236,11 @@ def check_target(target: Path, key: str = "--out", command: str | None = None) -
 _STAGING = re.compile(r"^\.(?P<name>.+)\.fishocp-(?P<kind>tmp|old)-(?P<pid>\d+)-"
                       r"(?P<token>[A-Za-z0-9_]+)$")
 STAGING_MARKER = ".fishocp-staging"
+
+
+#: the process that supervises this one (:mod:`fishocp.supervise`), or None: a result is moved
+#: into place only while it lives
+PARENT: int | None = None
 
 
 def _alive(pid: int) -> bool:
@@ -303,6 +323,8 @@ def staged_dir(target: Path, *, update: bool = False, command: str | None = None
                                               "files": written}, indent=1) + "\n",
                                   encoding="utf-8")
         with interrupt.deferred():           # the two renames are never cut apart
+            if PARENT is not None and os.getppid() != PARENT:
+                raise interrupt.Interrupted(9)   # the supervisor is gone: nothing replaced
             if target.exists():
                 old = target.parent / (f".{target.name}.fishocp-old-{os.getpid()}-"
                                        f"{os.urandom(4).hex()}")

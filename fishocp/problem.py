@@ -97,6 +97,9 @@ class Key:
         return str(v)
 
 
+#: the shortest horizon [s]: a tenth of a second holds five 50 Hz servo frames and several
+#: collocation intervals; shorter horizons (1e-9 s) say nothing about a path and broke the grid
+MIN_HORIZON_S = 0.1
 #: The single reference of the problem format: key path -> :class:`Key` (what is allowed, the
 #: default, the meaning with units).  The loader reads the typed keys' defaults and ranges from
 #: here (:meth:`_Section.get`); the README's table and `fishocp keys` are generated from it.
@@ -104,8 +107,9 @@ SCHEMA: dict[str, Key] = {
     'name': Key(allowed='string', default_text='file stem',
                 meaning='names the results folder results/<name>/'),
     'description': Key(allowed='string', default_text='-', meaning='free text'),
-    'horizon_s': Key(kind='number', default=REQUIRED, lo=0, hi=3600, lo_open=True,
-                     meaning='time horizon [s]'),
+    'horizon_s': Key(kind='number', default=REQUIRED, lo=MIN_HORIZON_S, hi=3600,
+                     meaning='time horizon [s]; at least five frames of the fastest servo '
+                             'rate that makes sense (0.1 s)'),
     'tolerance_m': Key(kind='number', default=0.01, lo=0, hi=10, lo_open=True,
                        meaning='largest deviation from the desired path still counted as followed'
                                " [m]; ~3 camera pixels of the paper's 720p view of a 5 m tank"),
@@ -141,7 +145,8 @@ SCHEMA: dict[str, Key] = {
                                      'guess [Hz]'),
     'tail.phase_deg': Key(kind='number', default=None,
                           meaning="tail phase for the inverse's sign rule [deg]"),
-    'tail.law.type': Key(allowed='sinusoid | table | free', default_text='required',
+    'tail.law.type': Key(allowed='sinusoid | table | free',
+                         default_text='required (simulate, solve, check)',
                          meaning='sinusoid: eq. (6); table: CSV t,theta_deg; free: any C2 profile'
                                  ' within the limits (solve only)'),
     'tail.law.offset_deg': Key(allowed='number, free or varying', default_text='0',
@@ -297,6 +302,7 @@ class _Loader(yaml.SafeLoader):
     * ``1e-6`` is a number (YAML 1.1 wants ``1.0e-6``; a user writing ``tol: 1e-6`` means it);
     * YAML 1.1's other number forms — sexagesimal ``1:30`` (= 90), ``0x10``, ``0o17``, ``1_0`` —
       are not numbers here but strings, which every numeric key then rejects by name;
+    * booleans are ``true``/``false`` only (YAML 1.2): ``yes``, ``on`` are strings, refused;
     * a key that appears twice in one mapping is an error (YAML keeps the last one silently).
     """
 
@@ -319,10 +325,15 @@ class DuplicateKey(Exception):
         self.key, self.first, self.again = key, first, again
 
 
-_NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float")
+_NUMBER_TAGS = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float", "tag:yaml.org,2002:bool")
 _Loader.yaml_implicit_resolvers = {
     c: [r for r in rs if r[0] not in _NUMBER_TAGS]
     for c, rs in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+# booleans are YAML 1.2's true/false only: YAML 1.1's yes/no/on/off are strings here, which
+# a boolean key refuses by name like the other 1.1 forms
+_Loader.add_implicit_resolver("tag:yaml.org,2002:bool",
+                              re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$"),
+                              list("tTfF"))
 _Loader.add_implicit_resolver("tag:yaml.org,2002:int", re.compile(r"^[-+]?(?:0|[1-9][0-9]*)$"),
                               list("-+0123456789"))
 _Loader.add_implicit_resolver(

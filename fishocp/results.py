@@ -56,8 +56,23 @@ class Result:
         from .folders import to_jsonable
         return to_jsonable(copy.deepcopy(self.summary))
 
-    def sample(self, t) -> dict:
+    def sample(self, t, *, extrapolate: bool = False) -> dict:
         raise NotImplementedError
+
+    def _times(self, t, end_s: float, extrapolate: bool) -> np.ndarray:
+        """``t`` [s] as a 1-d array (a scalar is one sample), refused outside [0, ``end_s``]
+        unless ``extrapolate``."""
+        from .errors import ProblemError
+        from .spec import TIME_EPS_S
+
+        t = np.atleast_1d(np.asarray(t, float))
+        if t.ndim != 1 or not np.all(np.isfinite(t)):
+            raise ProblemError(None, "t", "must be finite times [s] (a number or a 1-d array)")
+        if not extrapolate and t.size and (t.min() < -TIME_EPS_S or t.max() > end_s + TIME_EPS_S):
+            raise ProblemError(None, "t", f"{t.min():g}...{t.max():g} s leaves the result's "
+                               f"span [0, {end_s:g}] s; pass extrapolate=True to hold the "
+                               "plan's ends (a simulation integrates on)")
+        return t
 
     def distance_to(self, track) -> dict:
         """How far a measured track (t, X, Y; a :class:`fishocp.identify.Track`) is from this
@@ -115,11 +130,12 @@ class SolveResult(Result):
         X[early], Y[early] = np.nan, np.nan
         return X, Y
 
-    def sample(self, t) -> dict:
-        """The plan at times ``t`` [s] (from the first servo frame): X, Y (the closest path),
-        X_desired, Y_desired (NaN where unscored), psi, v_cx, v_cy, omega_z, theta, theta_dot,
-        theta_ddot, residual_26 (SI, rad); for a free timing s_m, the progress along the curve
-        [m], and speed_m_s."""
+    def sample(self, t, *, extrapolate: bool = False) -> dict:
+        """The plan at times ``t`` [s] (from the first servo frame, within ``plan_s``; beyond
+        it only with ``extrapolate``, the states then held at the ends): X, Y (the closest
+        path), X_desired, Y_desired (NaN where unscored), psi, v_cx, v_cy, omega_z, theta,
+        theta_dot, theta_ddot, residual_26 (SI, rad); for a free timing s_m, the progress
+        along the curve [m], and speed_m_s."""
         if self.states is None:
             raise ValueError(f"an {self.status} solve without a plan has nothing to sample "
                              f"({self.message})")
@@ -127,7 +143,7 @@ class SolveResult(Result):
         from .ocp import sample_plan
 
         m = self.problem.method
-        t = np.atleast_1d(np.asarray(t, float))          # a scalar time is one sample
+        t = self._times(t, self.plan_s, extrapolate)
         s = sample_plan(self.states, self.tail, FishModel(self.problem.fish, eps_v=m["eps_v"],
                                                           eps_w=m["eps_w"]), t)
         Xd, Yd = self.desired(s["t"])
@@ -155,13 +171,14 @@ class SimulationResult(Result):
     theta_ddot: np.ndarray = None
     tail: object = None
 
-    def sample(self, t) -> dict:
-        """The motion at times ``t`` [s] within the horizon: on the output grid as computed,
-        elsewhere integrated again from the initial state (exact, not interpolated)."""
+    def sample(self, t, *, extrapolate: bool = False) -> dict:
+        """The motion at times ``t`` [s] within the horizon (beyond it with ``extrapolate``):
+        on the output grid as computed, elsewhere integrated again from the initial state
+        (exact, not interpolated)."""
         from .model import STATE_NAMES, FishModel
         from .simulate import simulate as integrate
 
-        t = np.atleast_1d(np.asarray(t, float))
+        t = self._times(t, float(self.t[-1]), extrapolate)
         i = np.clip(np.searchsorted(self.t, t), 0, len(self.t) - 1)
         if np.array_equal(self.t[i], t):             # all on the output grid: as computed
             x, th, thdd = self.x[i], self.theta[i], self.theta_ddot[i]
@@ -182,19 +199,21 @@ class InverseResult(Result):
 
     solution: object = None
 
-    def sample(self, t) -> dict:
-        """θ (23), θ̈ (24), ψ and ω_z of (27) and the path at times ``t`` [s], interpolated
-        linearly between the output-grid samples."""
+    def sample(self, t, *, extrapolate: bool = False) -> dict:
+        """θ (23), θ̈ (24), ψ and ω_z of (27) and the path at times ``t`` [s] within the
+        horizon (``extrapolate``: held at the ends), interpolated linearly between the
+        output-grid samples."""
         s = self.solution
-        t = np.asarray(t, float)
+        t = self._times(t, float(s.t[-1]), extrapolate)
         names = ("X", "Y", "psi", "omega_z", "theta", "theta_ddot", "consistency")
         return {"t": t, **{n: np.interp(t, s.t, getattr(s, n)) for n in names}}
 
 
 class ServoFrames:
     """Servo frames: ``t`` [s], ``theta_deg`` [deg] and, with a calibration, ``pulse_us``
-    [µs]; ``rate_hz``; ``clipped`` (the frames clipped: time, value, limit).  Unpacks as
-    ``t, theta_deg`` (and ``pulse_us`` when calibrated) and reads as a mapping."""
+    [µs] (None without a calibration); ``rate_hz``; ``clipped`` (the frames clipped: time,
+    value, limit).  Unpacks as ``t, theta_deg`` always (two values, calibrated or not; the
+    pulses are the attribute) and reads as a mapping."""
 
     def __init__(self, t, theta_deg, pulse_us, rate_hz, clipped):
         self.t, self.theta_deg, self.pulse_us = t, theta_deg, pulse_us
@@ -203,8 +222,6 @@ class ServoFrames:
     def __iter__(self):
         yield self.t
         yield self.theta_deg
-        if self.pulse_us is not None:
-            yield self.pulse_us
 
     def __getitem__(self, key):
         return getattr(self, key)

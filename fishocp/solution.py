@@ -27,7 +27,7 @@ from .ocp import (WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
                   variable_sizes)
 from .paths import Delayed, SplinePath, TimedGeometry
 from .problem import RUNUP_MAX_AUTO_S, RUNUP_STEP_S, Problem
-from .spec import FREE, ROUND_EPS, LawSpec
+from .spec import FREE, ROUND_EPS
 from .simulate import Trajectory, output_grid
 from .errors import ProblemError
 from .export import DEFAULT_EXPORT
@@ -136,7 +136,10 @@ def build_ocp(problem: Problem, runup: float | None = None,
     (t = 0 at the first frame): a run-up of ``runup`` seconds (default the problem's
     ``runup_s``; 'auto' is resolved by :func:`solve_problem`) from rest at the pose, then the
     path, scored, over ``horizon_s`` (or its first ``path_horizon`` seconds)."""
-    law = problem.tail.law or LawSpec("free")
+    law = problem.tail.law
+    if law is None:                # required to solve (the inverse needs none)
+        raise ProblemError(problem.file, "tail.law", "missing (required by solve and check: "
+                           "type free, sinusoid, or a table for simulate)")
     if law.type == "table":
         raise ProblemError(problem.file, "tail.law.type", "a table law is for `fishocp simulate`; "
                            "to solve, use free or sinusoid")
@@ -152,7 +155,7 @@ def build_ocp(problem: Problem, runup: float | None = None,
         free_knot_spacing(export_rate(problem))
     if problem.tank is not None and not free_init:
         X0, Y0 = problem.x0()[:2]
-        if problem.tank.outside([0.0], [X0], [Y0], slack=TANK_EDGE_SLACK_M):
+        if problem.tank.outside([0.0], [X0], [Y0]):
             a0, a1, b0, b1 = problem.tank.allowed
             raise ProblemError(problem.file, "initial_state", f"the fish starts at ({X0:g}, "
                                f"{Y0:g}) m, outside the tank's allowed region X in [{a0:g}, "
@@ -180,10 +183,6 @@ def build_ocp(problem: Problem, runup: float | None = None,
                                                           runup))
     return ocp
 
-
-#: a start this close outside the tank's allowed region counts as on its edge [m] (rounding of
-#: the margin's arithmetic: 0.1 + 0.02 is not 0.12)
-TANK_EDGE_SLACK_M = 1e-9
 
 
 def first_runup(problem: Problem) -> float:

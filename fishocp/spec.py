@@ -96,6 +96,11 @@ REPLAN_HZ = 2.0
 REPLAN_HORIZON_S = 3.0
 
 
+#: a point this close outside the tank's allowed region counts as on its edge [m] (rounding of
+#: the margin's arithmetic: 0.1 + 0.02 is not 0.12); every wall check uses it
+TANK_EDGE_SLACK_M = 1e-9
+
+
 @dataclass(frozen=True)
 class TankSpec:
     """``tank:``: the walls x = x[0], x[1] and y = y[0], y[1] [m] of the tank, and the margin
@@ -121,9 +126,9 @@ class TankSpec:
         m = self.inset
         return self.x[0] + m, self.x[1] - m, self.y[0] + m, self.y[1] - m
 
-    def outside(self, t, X, Y, slack: float = 0.0) -> list[dict]:
+    def outside(self, t, X, Y, slack: float = TANK_EDGE_SLACK_M) -> list[dict]:
         """For each wall the points (X, Y) [m] at times ``t`` [s] cross by more than
-        ``slack`` [m]: the wall's key, how far beyond the allowed region and when (the first
+        ``slack`` [m] (by default only what rounding cannot explain): the wall's key, how far beyond the allowed region and when (the first
         and the farthest crossing)."""
         import numpy as np
 

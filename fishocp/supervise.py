@@ -10,6 +10,8 @@ exactly as before, the parent only waits.  The parent
 * forwards SIGINT and SIGTERM to the child, and if the child has not ended
   :data:`GRACE_S` seconds later, kills it, removes its staging folder and reports the
   interrupt (exit 130 / 143): earlier results are untouched, as after any interrupt;
+* ends with the child: the child dies with its parent, however the parent ends (a parent-death
+  signal; a result is never moved into place once the parent is gone, :func:`_die_with`);
 * kills a child still running :data:`BUDGET_GRACE_S` seconds after ``method.time_budget_s``
   (the search itself stops at the budget; only a solve stuck in C code runs past it), removes
   its staging folder and reports the solve undecided (exit 3).
@@ -47,8 +49,10 @@ def run(job, *, budget_s: float, target=None, name: str = "solve") -> int:
     signals = {signal.SIGINT, signal.SIGTERM}
     # blocked across the fork, so that each side has its own handler before one can arrive
     signal.pthread_sigmask(signal.SIG_BLOCK, signals)
+    parent = os.getpid()
     pid = os.fork()
     if pid == 0:                                   # the child: the work, as without a fork
+        _die_with(parent)
         for s in signals:
             signal.signal(s, interrupt.handler)
         signal.pthread_sigmask(signal.SIG_UNBLOCK, signals)
@@ -101,6 +105,30 @@ def run(job, *, budget_s: float, target=None, name: str = "solve") -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+
+
+#: prctl(2)'s option that sends a signal to a process when its parent dies (Linux)
+PR_SET_PDEATHSIG = 1
+
+
+def _die_with(parent: int) -> None:
+    """The child ends when its parent does, however the parent ends (SIGKILL, SIGHUP,
+    SIGQUIT: no forwarding): Linux's parent-death signal, SIGKILL (its staging folder is then
+    removed by the next run into the same folder).  Where there is no prctl, and in the
+    instant before it was set, :func:`fishocp.folders.staged_dir` still never moves a result
+    into place once the parent is gone (:data:`fishocp.folders.PARENT`)."""
+    from . import folders
+
+    folders.PARENT = parent
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:                     # the parent died before prctl took
+        os._exit(128 + int(signal.SIGKILL))
 
 
 def _kill(pid: int, target) -> None:

@@ -115,7 +115,8 @@ def test_servo_frames_with_a_calibration(solved):
     cal = {"type": "linear", "center_us": 1500.0, "us_per_deg": 10.0, "min_us": 1000.0,
            "max_us": 2000.0, "trim_deg": 0.0}
     fr = fishocp.servo_frames(solved, rate_hz=20, calibration=cal)
-    t, th, us = fr
+    t, th = fr                            # two values, calibrated or not
+    us = fr.pulse_us
     assert fr.rate_hz == 20 and len(t) == 81 and t[-1] == pytest.approx(4.0)
     assert np.array_equal(us, np.rint(1500 + 10 * th).astype(int))
 
@@ -207,6 +208,13 @@ def test_the_api_checks_its_arguments():
     assert one["X"].shape == (1,) and one["X"][0] == arr["X"][0]
     with pytest.raises(fishocp.ProblemError, match="rate_hz"):
         fishocp.servo_frames(r, rate_hz=True)
+    # outside the plan: refused, unless asked to hold its ends
+    end = r.plan_s
+    for t in (-0.5, end + 0.5, [0.0, end + 1.0], float("nan")):
+        with pytest.raises(fishocp.ProblemError, match="t:"):
+            r.sample(t)
+    held = r.sample(end + 0.5, extrapolate=True)
+    assert held["X"][0] == pytest.approx(r.sample(end)["X"][0], abs=1e-12)
     for call in (lambda: fishocp.write_results(None, "nowhere"), lambda: fishocp.plot(None),
                  lambda: fishocp.servo_frames(None)):
         with pytest.raises(fishocp.ProblemError, match="takes a"):

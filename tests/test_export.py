@@ -196,3 +196,14 @@ def test_pulses_too_coarse_for_the_plan_are_never_certified(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert code != 0 and s["status"] != "feasible"
     assert "quantised" in s["message"] or "as the servo receives them" in s["message"]
+
+
+def test_an_export_that_is_not_certified_exits_3(solved, tmp_path, run_cli):
+    """The files are written (the user asked for them) but the exit code says they are not
+    certified; a certified export exits 0."""
+    res = fresh(solved, tmp_path)
+    code, out, err = run_cli("export", res, "--rate", "5")
+    meta = json.loads((res / "servo_meta.json").read_text())
+    assert code == 3 and not meta["certified"] and "not certified" in out
+    code, out, _ = run_cli("export", res, "--rate", "50")
+    assert code == 0 and json.loads((res / "servo_meta.json").read_text())["certified"]

@@ -223,6 +223,12 @@ HOSTILE = {
     "output too large": ("horizon_s: 3600\noutput: {rate_hz: 10000}\n", "output.rate_hz"),
     "calibration out of range": ("horizon_s: 5\nexport: {calibration: {us_per_deg: 30}}\n",
                                  "export.calibration"),
+    "horizon 1e-9": ("horizon_s: 1e-9\n", "horizon_s"),
+    "horizon 1e-300": ("horizon_s: 1e-300\n", "horizon_s"),
+    "no tail law": ("horizon_s: 5\ntail: {stall_deg: 30}\n", "tail.law"),
+    "no tail at all": ("horizon_s: 5\n", "tail.law"),
+    "YAML 1.1 boolean": ("horizon_s: 5\nforward_only: yes\n", "forward_only"),
+    "YAML 1.1 boolean off": ("horizon_s: 5\nexport: {clip: off}\n", "export.clip"),
     "alias bomb": ("a: &a [x, x, x, x, x, x, x, x, x]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
                    "c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b]\nd: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c]\n"
                    "e: &e [*d, *d, *d, *d, *d, *d, *d, *d, *d]\nf: &f [*e, *e, *e, *e, *e, *e, *e, *e, *e]\n"
@@ -510,3 +516,83 @@ def test_a_report_written_in_place_joins_the_marker(tmp_path, earlier, run_cli):
     assert run_cli("report", d)[0] == 0
     assert "report.md" in json.loads((d / ".fishocp-result.json").read_text())["files"]
     assert run_cli("solve", f, "--out", d, "--no-plots")[0] == 0
+
+
+def test_an_output_rate_below_the_servo_rate_is_solved_and_written(tmp_path, run_cli):
+    """output.rate_hz 20 (solution.csv at 20 Hz, servo frames at 50 Hz): the export compares
+    its re-simulation with the plan where it was sampled (it crashed on the two grids)."""
+    f = write_problem(tmp_path, SHORT + "output: {rate_hz: 20}\n")
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "res", "--no-plots")
+    assert code == 0 and "Traceback" not in err, err
+    meta = json.loads((tmp_path / "res" / "servo_meta.json").read_text())
+    assert meta["certified"] and meta["export_resimulation_error_m"] < 1e-3
+
+
+@pytest.mark.parametrize("where", ["long name", "current folder", "a parent"])
+def test_an_out_the_file_system_or_the_shell_cannot_take_is_refused_first(
+        tmp_path, run_cli, where, monkeypatch):
+    """A name over 255 bytes, the current folder (`--out .`) and a folder holding it: one
+    line, exit 2, before any work; nothing written."""
+    f = write_problem(tmp_path, SHORT)
+    here = tmp_path / "work" / "here"
+    here.mkdir(parents=True)
+    monkeypatch.chdir(here)
+    out = {"long name": tmp_path / ("x" * 300), "current folder": ".", "a parent": ".."}[where]
+    before = snapshot(tmp_path)
+    code, _, err = run_cli("solve", f, "--out", out)
+    assert code == 2 and "--out" in one_clean_line(err)
+    assert snapshot(tmp_path) == before
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_signal_while_the_program_starts_is_one_line(sig, code):
+    """The program's entry point handles SIGINT/SIGTERM before the heavy imports: it loads
+    nothing heavy itself, and a signal then ends it with one line and 130/143 (it printed a
+    KeyboardInterrupt traceback from inside numpy's import)."""
+    probe = ("import sys, fishocp._entry as e; "
+             "assert not {'numpy', 'casadi', 'scipy'} & set(sys.modules), sorted(sys.modules)")
+    assert subprocess.run([sys.executable, "-c", probe], cwd=ROOT).returncode == 0
+    run = ("import os, signal, time, fishocp._entry as e\n"
+           "for s in (signal.SIGINT, signal.SIGTERM): signal.signal(s, e._starting)\n"
+           f"os.kill(os.getpid(), signal.{sig})\ntime.sleep(30)\n")
+    r = subprocess.run([sys.executable, "-c", run], cwd=ROOT, capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == code and "Traceback" not in r.stderr
+    assert r.stderr.strip() == f"fishocp: interrupted ({sig} while starting); nothing was written"
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGHUP, signal.SIGQUIT])
+def test_the_supervised_child_dies_with_its_parent(tmp_path, sig):
+    """`kill -9` (or SIGHUP, SIGQUIT) of the fishocp process: its supervised child ends with
+    it (it ran on and replaced the result about 15 s later) and nothing is written."""
+    import time
+
+    f = write_problem(tmp_path, SHORT.replace("horizon_s: 2", "horizon_s: 120"))
+    out = tmp_path / "res"
+    p = subprocess.Popen([sys.executable, "-m", "fishocp", "solve", str(f), "--out", str(out),
+                          "--no-plots"], cwd=ROOT, stdout=subprocess.DEVNULL,
+                         stderr=subprocess.DEVNULL)
+    children = f"/proc/{p.pid}/task/{p.pid}/children"
+    child = None
+    for _ in range(600):                           # the fork happens after the imports
+        time.sleep(0.05)
+        try:
+            kids = open(children).read().split()
+        except OSError:
+            kids = []
+        if kids:
+            child = int(kids[0])
+            break
+    assert child is not None, "no supervised child appeared"
+    time.sleep(0.5)
+    os.kill(p.pid, sig)
+    p.wait(timeout=30)
+    for _ in range(100):                           # gone within 5 s
+        if not os.path.exists(f"/proc/{child}") or \
+                open(f"/proc/{child}/stat").read().split()[2] == "Z":
+            break
+        time.sleep(0.05)
+    else:
+        os.kill(child, signal.SIGKILL)
+        pytest.fail("the child outlived its parent")
+    assert not out.exists()
