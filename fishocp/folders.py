@@ -160,6 +160,51 @@ def claim(folder: Path, name: str) -> None:
     os.replace(tmp, m)
 
 
+class FolderLock:
+    """An exclusive lock on the result folder ``target`` while a study writes into it: an
+    flock on ``.NAME.fishocp-lock`` beside it, taken without waiting (a second study into the
+    same folder is refused, :class:`~fishocp.errors.ProblemError`), released — and the lock
+    file removed — by :meth:`release` or when the process ends."""
+
+    def __init__(self, target: Path, key: str = "--out"):
+        import fcntl
+
+        target = Path(target)
+        self.path = target.parent / f".{target.name}.fishocp-lock"
+        while True:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                try:
+                    holder = os.read(fd, 32).decode(errors="replace").strip() or "?"
+                finally:
+                    os.close(fd)
+                raise ProblemError(target, key, f"another fishocp study is writing into it "
+                                   f"now (process {holder}, lock {self.path.name}); wait for it "
+                                   "or give another folder") from None
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:                         # not a lock file its last holder just removed
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        self.fd = fd
+
+    def release(self) -> None:
+        if self.fd is None:
+            return
+        try:
+            os.unlink(self.path)
+        except OSError:
+            pass
+        os.close(self.fd)
+        self.fd = None
+
+
 #: the JSON file that names the command of each kind of result folder
 COMMAND_FILES = ("summary.json", "identify.json", "sweep.json", "robust.json",
                  "closed_loop.json", "closed_loop_study.json")

@@ -593,6 +593,25 @@ class Problem:
             raise ProblemError(self.file, "path", "missing (required for this command)")
         return self.path
 
+    def referenced_files(self) -> dict:
+        """The files this problem reads besides itself (``path.file``, ``tail.law.file``): key
+        -> the SHA-256 of the file's bytes (None when it cannot be read), so that a study's
+        fingerprint changes when one of them is edited."""
+        import hashlib
+
+        out = {}
+        for key, where in (("path.file", ("path", "file")),
+                           ("tail.law.file", ("tail", "law", "file"))):
+            v = self.raw
+            for k in where:
+                v = v.get(k) if isinstance(v, dict) else None
+            if isinstance(v, str):
+                try:
+                    out[key] = hashlib.sha256((self.file.parent / v).read_bytes()).hexdigest()
+                except OSError:
+                    out[key] = None
+        return out
+
     def header(self) -> dict:
         """What was run: the problem, its fish parameters and the derived coefficients."""
         from ._version import __version__

@@ -510,7 +510,7 @@ class StudyFolder:
     (a user's files are never replaced)."""
 
     def __init__(self, target, kind: str, fingerprint: str, columns: tuple, identity=None):
-        from .folders import check_target, is_result_dir
+        from .folders import check_target
 
         self.dir, self.kind, self.fingerprint = Path(target), kind, fingerprint
         # what a study is of (a robustness study: the result folder and the variations),
@@ -520,6 +520,30 @@ class StudyFolder:
         self.columns = columns
         self.final = None           # a complete earlier study this one replaces when done
         check_target(self.dir)
+        self.lock = None
+        self._check_earlier(kind, fingerprint)
+
+    def take(self) -> None:
+        """Lock the folder for this study (a second one into it is refused) and check again,
+        under the lock, what it holds: another study may have written it since."""
+        from .folders import FolderLock
+
+        self.lock = FolderLock(self.dir)
+        try:
+            self.final = None
+            self._check_earlier(self.kind, self.fingerprint)
+        except BaseException:
+            self.release()
+            raise
+
+    def release(self) -> None:
+        if self.lock is not None:
+            self.lock.release()
+            self.lock = None
+
+    def _check_earlier(self, kind: str, fingerprint: str) -> None:
+        from .folders import is_result_dir
+
         meta = self.dir / f"{kind}.json"
         entries = list(self.dir.iterdir()) if self.dir.is_dir() else []
         if entries:
@@ -716,8 +740,10 @@ def sweep(problem, varies, *, out, scheduler: str | None = None, workers: int | 
         raise ProblemError(None, "--vary", "give at least one KEY=VALUES")
     base, values, problems = sweep_cases(problem, varies)
     keys = [v.key for v in varies]
+    refs = base.referenced_files()          # only when there are some: earlier sweeps resume
     folder = StudyFolder(out, "sweep", fingerprint(base.raw, str(base.file),
-                                                   [[v.key, list(v.values)] for v in varies]),
+                                                   [[v.key, list(v.values)] for v in varies],
+                                                   *([refs] if refs else [])),
                          SWEEP_COLUMNS)
     desc = {"command": "sweep", "problem": base.name, "problem_file": str(base.file),
             "tolerance_m": base.tolerance_m, "varied": {v.key: list(v.values) for v in varies},
@@ -852,6 +878,7 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
     # progress: True (a bar on stderr), a callable (done, total, failed, elapsed_s) or None
     show = progress_bar(folder.kind) if progress is True else progress
     t0 = time.monotonic()
+    folder.take()                                      # one study at a time into a folder
     try:
         with client(scheduler, workers) as c:          # the folder is written once it is up
             where = describe(c)
@@ -882,6 +909,7 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
                 folder.write_meta(summary)
     except BaseException:
         folder.swap(False)             # a replacing study cut short: the earlier one stays
+        folder.release()
         raise
     try:
         if plots and rows and (status == "complete" or folder.final is None):
@@ -892,7 +920,10 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
                                          closed_loop=folder.kind == "closed_loop_study"))
             pl.save(fig, folder.dir / f"{folder.kind}.png")
     finally:
-        folder.swap(status == "complete")
+        try:
+            folder.swap(status == "complete")
+        finally:
+            folder.release()
     msg = _message(folder.kind, summary)
     return StudyResult(status, msg, rows, summary, folder.dir)
 

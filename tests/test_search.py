@@ -84,7 +84,7 @@ def test_far_outside_the_tolerance_the_search_stops_only_on_evidence(tmp_path):
     """11 x the tolerance with a tail that barely moves (the audit's 6 cm circle: 107 mm): the
     search goes on; with a full stroke that the last starts did not improve: it stops."""
     f = write_problem(tmp_path, "horizon_s: 2\ninitial_state: free\npath: {type: line, "
-                      "speed: 0.02}\nmethod: {starts: 8}\n")
+                      "speed: 0.02}\nmethod: {starts: 8}\ntail: {law: {type: free}}\n")
     s, _ = search_of(f)
     s.starts = FAR_STARTS
     s.candidates = [_stub(0.107, math.radians(4), k) for k in range(1, FAR_STARTS + 1)]

@@ -257,3 +257,43 @@ def test_a_robust_study_of_a_plan_solved_again_replaces_the_earlier_one(tmp_path
     assert not [p for p in tmp_path.iterdir() if ".fishocp-" in p.name]
     with pytest.raises(fishocp.ProblemError, match="different robust"):
         fishocp.robust(plan, vary=["fish.C_D=2.2"], out=out, workers=1, plots=False)
+
+
+def test_a_second_study_into_a_folder_being_written_is_refused(tmp_path):
+    """Two studies into one folder at once mixed their rows; the second is now refused by the
+    folder's lock before anything runs, and nothing of it is written."""
+    from fishocp.folders import FolderLock
+
+    f = write_problem(tmp_path, BASE)
+    out = tmp_path / "s"
+    held = FolderLock(out)                       # as a first sweep running into it holds it
+    try:
+        with pytest.raises(fishocp.ProblemError, match="another fishocp study is writing"):
+            fishocp.sweep(f, [SPEEDS], out=out, workers=1, plots=False)
+        assert not out.exists()
+    finally:
+        held.release()
+    assert not (tmp_path / ".s.fishocp-lock").exists()
+
+
+@pytest.mark.slow
+def test_a_sweep_of_a_problem_whose_csv_was_edited_is_not_resumed(tmp_path):
+    """The fingerprint covers the files the problem reads (path.file): after the track is
+    edited, the finished sweep is "a different sweep" and is not mixed with the new one."""
+    t = np.linspace(0, 2, 41)
+    track = lambda r: "t,X,Y\n" + "".join(                             # noqa: E731
+        f"{a:.4f},{r * np.sin(0.06 * a / r):.6f},{r * (1 - np.cos(0.06 * a / r)):.6f}\n"
+        for a in t)
+    (tmp_path / "track.csv").write_text(track(0.34))
+    f = write_problem(tmp_path, "name: tr\nhorizon_s: 2\ninitial_state: free\n"
+                      "path: {type: csv, file: track.csv}\n"
+                      "tail: {stall_deg: 30, law: {type: sinusoid, offset_deg: free, "
+                      "amplitude_deg: free, frequency_hz: 1.0, phase_deg: free}}\n"
+                      "method: {starts: 1}\n")
+    out = tmp_path / "s"
+    fishocp.sweep(f, ["tolerance_m=0.01"], out=out, workers=1, plots=False)
+    kept = (out / "sweep.csv").read_bytes()
+    (tmp_path / "track.csv").write_text(track(0.30))
+    with pytest.raises(fishocp.ProblemError, match="holds a different sweep"):
+        fishocp.sweep(f, ["tolerance_m=0.01"], out=out, workers=1, plots=False)
+    assert (out / "sweep.csv").read_bytes() == kept

@@ -295,7 +295,7 @@ def _candidate(success, certified, dev, executed, objective="mean-square"):
     from fishocp.feasibility import Candidate
     sol = types.SimpleNamespace(success=success, status="Solve_Succeeded" if success
                                 else "Maximum_Iterations_Exceeded", iterations=5, time_s=0.1)
-    cert = types.SimpleNamespace(ok=certified, max_deviation_m=executed,
+    cert = types.SimpleNamespace(ok=certified, max_deviation_m=executed, quantisation_deg=0.0,
                                  message="certified" if certified else "not certified")
     return Candidate("x", objective, None, sol, {}, np.full(11, dev), cert, 0.0)
 
