@@ -52,8 +52,10 @@ ADDED_MASS_RANGE = (0.0, 5.0)
 CORRELATION_LIMIT = 0.95
 #: condition number of the Fisher matrix in correlation form beyond which the fit is flat
 CONDITION_LIMIT = 1e8
-#: Ipopt for the fit
-IPOPT = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 500, "print_level": 0, "sb": "yes"}
+#: Ipopt for the fit (its CPU time bounded: a fit that has not converged in 10 CPU minutes
+#: fails, as "not identified", instead of running on)
+IPOPT = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 500, "print_level": 0, "sb": "yes",
+         "max_cpu_time": 600.0}
 #: barrier strategies tried in turn (monotone, Ipopt's default, converged on every track tried;
 #: adaptive is the second attempt when it does not)
 MU_STRATEGIES = ("monotone", "adaptive")
@@ -75,6 +77,24 @@ STATE_BOUNDS = np.array([math.inf, math.inf, math.inf, MAX_BODY_SPEED_M_S, MAX_B
 #: 1 cm/s
 EPS_V = 1e-5
 EPS_W = 1e-4
+
+
+#: a tracked sample is a glitch (named, and left out of the fit) when it lies this many times
+#: the track's own noise (robust: from the median) and at least OUTLIER_FLOOR_M away from the
+#: line through its neighbours; at most MAX_OUTLIER_FRACTION of a track may be glitches
+OUTLIER_SIGMAS = 10.0
+OUTLIER_FLOOR_M = 0.005
+MAX_OUTLIER_FRACTION = 0.05
+#: a fit whose residual RMS exceeds NOISE_FACTOR x the track's own noise (a 2-d distance:
+#: sqrt(2) sigma) plus NOISE_SLACK_M does not explain the track: never "identified"
+NOISE_FACTOR = 3.0
+NOISE_SLACK_M = 0.002
+#: the most track samples a fit is built for (55 minutes of 30 Hz video); a longer track is
+#: refused before anything is built (a 1e6-row track reached 4.4 GB)
+MAX_TRACK_SAMPLES = 100_000
+#: the most estimated parameters and track samples together (samples x (parameters + 7)
+#: re-simulated residuals for the sensitivities)
+MAX_SENSITIVITY_WORK = 2_000_000
 
 
 #: the name of the clock offset between the track and the tail [s] as an estimate: a sample at
@@ -145,8 +165,10 @@ class Track:
 @dataclass
 class Identification:
     """What :func:`identify` found.  ``status``: "identified", "not_identifiable" (the
-    estimates are reported with the reason), or "failed" (Ipopt did not converge, or the fit
-    is not a motion of the model: no estimate is a result).  Estimates, their standard
+    estimates are reported with the reason), "poor_fit" (the fit leaves residuals far above
+    the track's own noise: the model with these estimates does not explain the track), or
+    "failed" (Ipopt did not converge, or the fit is not a motion of the model: no estimate is
+    a result).  ``outliers``: the track's glitches, left out of the fit.  Estimates, their standard
     deviations and 95 % intervals by name (SI units); ``correlation`` the estimates'
     correlation matrix (order ``names``); ``x0`` the estimated state at the first sample
     [X, Y, ψ, v_cx, v_cy, ω_z]; ``fish`` the whole parameter set with the estimates in."""
@@ -155,6 +177,8 @@ class Identification:
     message: str
     names: list
     values: dict = field(default_factory=dict)
+    outliers: list = field(default_factory=list)   # glitches left out: t, X, Y, how far [m]
+    track_noise_m: float | None = None         # the track's own noise, per coordinate [m]
     std: dict = field(default_factory=dict)
     ci95: dict = field(default_factory=dict)
     correlation: np.ndarray | None = None
@@ -199,6 +223,7 @@ class Identification:
             "clock_offset": self.clock,
             "solver": {"status": self.solver_status, "iterations": self.iterations},
             "samples": None if self.t is None else len(self.t),
+            "track_noise_m": self.track_noise_m, "outliers": self.outliers,
         }
 
 
@@ -228,6 +253,50 @@ def check_names(names, where=None) -> list[str]:
     return names
 
 
+def screen(track: Track) -> tuple[Track, list, float]:
+    """The track without its glitches: (the clean track, the glitches as {t_s, X_m, Y_m,
+    off_m}, the track's noise per coordinate [m]).  Each sample's distance from the line
+    through its two neighbours (at its time) measures the noise and the motion's curvature;
+    the noise is robust (1.4826 x the median distance / sqrt(1.5), exact for white Gaussian
+    noise), and a sample farther than :data:`OUTLIER_SIGMAS` noises and
+    :data:`OUTLIER_FLOOR_M` is a glitch: the farthest is removed and the rest looked at again.
+    More than :data:`MAX_OUTLIER_FRACTION` of glitches is a ProblemError."""
+    t, X, Y = (np.asarray(v, float) for v in (track.t, track.X, track.Y))
+    keep = np.ones(len(t), bool)
+    out = []
+
+    def offsets(idx):
+        ti, xi, yi = t[idx], X[idx], Y[idx]
+        w = (ti[1:-1] - ti[:-2]) / (ti[2:] - ti[:-2])
+        ex = xi[1:-1] - (xi[:-2] + w * (xi[2:] - xi[:-2]))
+        ey = yi[1:-1] - (yi[:-2] + w * (yi[2:] - yi[:-2]))
+        return np.hypot(ex, ey)
+
+    noise = 0.0
+    while True:
+        idx = np.flatnonzero(keep)
+        if idx.size < MIN_SAMPLES:
+            break
+        e = offsets(idx)
+        # the 2-d distance of white noise sigma per coordinate: sqrt(1.5) sigma per axis,
+        # its median sqrt(2 ln 2) sqrt(1.5) sigma (a Rayleigh distribution)
+        noise = float(np.median(e)) / (math.sqrt(2 * math.log(2)) * math.sqrt(1.5))
+        j = int(np.argmax(e))
+        if e[j] <= max(OUTLIER_SIGMAS * math.sqrt(1.5) * noise, OUTLIER_FLOOR_M):
+            break
+        i = idx[j + 1]
+        out.append({"t_s": float(t[i]), "X_m": float(X[i]), "Y_m": float(Y[i]),
+                    "off_m": float(e[j])})
+        keep[i] = False
+        if len(out) > MAX_OUTLIER_FRACTION * len(t):
+            raise ProblemError(track.source, "", f"more than {MAX_OUTLIER_FRACTION:.0%} of "
+                               f"the track's {len(t)} samples are glitches (the first at t = "
+                               f"{out[0]['t_s']:g} s, {out[0]['off_m']:.3g} m off its "
+                               "neighbours); clean the track")
+    clean = dataclasses.replace(track, t=t[keep], X=X[keep], Y=Y[keep]) if out else track
+    return clean, sorted(out, key=lambda o: o["t_s"]), noise
+
+
 def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> Identification:
     """Estimate the fish parameters ``names`` (and the state at the first sample; with
     :data:`CLOCK_OFFSET` among the names, the offset of the track's clock from the tail's too)
@@ -245,6 +314,17 @@ def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> 
     names = check_names(names, track.source)
     want_clock = CLOCK_OFFSET in names
     fnames = [n for n in names if n != CLOCK_OFFSET]
+    if len(track.t) > MAX_TRACK_SAMPLES:
+        raise ProblemError(track.source, "", f"{len(track.t):,} samples, more than the "
+                           f"{MAX_TRACK_SAMPLES:,} a fit is built for; resample the track (30 Hz "
+                           "is enough) or cut it")
+    if len(track.t) * (len(names) + NX + 1) > MAX_SENSITIVITY_WORK:
+        raise ProblemError(track.source, "--estimate", f"{len(names)} parameters on "
+                           f"{len(track.t):,} samples: the sensitivities need "
+                           f"{len(track.t) * (len(names) + NX + 1):,} re-simulated samples, more "
+                           f"than {MAX_SENSITIVITY_WORK:,}; estimate fewer parameters or "
+                           "resample the track")
+    track, outliers, noise = screen(track)
     t = np.asarray(track.t, float)
     t0_law, t1_law = law_span(law)
     if t[0] < t0_law - 1e-9 or t[-1] > t1_law + 1e-9:
@@ -359,7 +439,14 @@ def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> 
     if wide:
         problems.append(f"the 95 % interval of {', '.join(wide)} is wider than the estimate")
     shown = ", ".join(f"{n} = {_shown(values[n], 1.96 * stds[n])}" for n in labels)
-    if problems:
+    far = rms > NOISE_FACTOR * math.sqrt(2) * noise + NOISE_SLACK_M
+    if far:
+        status = "poor_fit"
+        msg = (f"not identified: the fit leaves a residual RMS of {rms * 1e3:.3g} mm, far above "
+               f"the track's own noise (~{noise * 1e3:.2g} mm per coordinate): the model with "
+               f"these estimates does not explain the track ({shown}, 95 %); check the tail "
+               "file, the clock, glitches")
+    elif problems:
         status = "not_identifiable"
         msg = f"not identifiable from this track: {'; '.join(problems)} ({shown}, 95 %)"
     else:
@@ -376,10 +463,16 @@ def identify(track: Track, law, fish: FishParams, names, *, degree: int = 3) -> 
                 f"lowers the residual RMS from {clock['residual_rms_m_at_zero'] * 1e3:.3g} to "
                 f"{clock['residual_rms_m_at_offset'] * 1e3:.3g} mm; estimate it with "
                 f"--estimate {CLOCK_OFFSET}")
+    if outliers:
+        when = ", ".join(f"{o['t_s']:g}" for o in outliers[:3]) + (" ..." if len(outliers) > 3
+                                                                  else "")
+        msg += (f"; {len(outliers)} glitch{'es' if len(outliers) > 1 else ''} of the track "
+                f"left out of the fit (t = {when} s)")
     fitted = np.column_stack([track.X, track.Y]) + r.reshape(-1, 2)
-    return Identification(status, msg, labels, values, stds, ci, corr_all[:m, :m], x0,
-                          std[m:], rms, coll_rms, fit["iterations"], fit["status"], est_fish,
-                          t, fitted, r.reshape(-1, 2), at_bounds, flat, nuisance, clock)
+    return Identification(status, msg, labels, values, outliers, noise, stds, ci,
+                          corr_all[:m, :m], x0, std[m:], rms, coll_rms, fit["iterations"],
+                          fit["status"], est_fish, t, fitted, r.reshape(-1, 2), at_bounds, flat,
+                          nuisance, clock)
 
 
 def _rms(r) -> float:

@@ -161,3 +161,57 @@ def test_a_fish_file_with_a_key_twice_and_a_negative_seed(tmp_path, run_cli):
     code, _, err = run_cli("identify", track, "--problem", FIG3, "--estimate", "C_D", "--fish",
                            fish, "--out", tmp_path / "x")
     assert code == 2 and "appears twice" in err and "Traceback" not in err
+
+
+def test_the_screen_finds_a_glitch_and_the_noise_of_a_track():
+    """The track's own noise from the median distance to its neighbours' line (within 10 %
+    of the 1 mm that was added, over 600 samples: the median's spread is ~5 %), and a
+    (100, 100) glitch and a 2 cm one named by time and left out; a clean track loses
+    nothing."""
+    from fishocp.identify import Track, screen
+
+    rng = np.random.default_rng(3)
+    t = np.arange(600) / 30.0
+    X = 0.3 * np.sin(0.06 * t / 0.3) + rng.normal(0, NOISE_M, t.size)
+    Y = 0.3 * (1 - np.cos(0.06 * t / 0.3)) + rng.normal(0, NOISE_M, t.size)
+    clean, out, noise = screen(Track(t, X, Y))
+    assert out == [] and clean.t.size == 600 and noise == pytest.approx(NOISE_M, rel=0.1)
+    X2, Y2 = X.copy(), Y.copy()
+    X2[300], Y2[300] = 100.0, 100.0
+    Y2[450] += 0.02
+    clean, out, _ = screen(Track(t, X2, Y2))
+    assert [o["t_s"] for o in out] == [pytest.approx(t[300]), pytest.approx(t[450])]
+    assert clean.t.size == 598 and not np.isin(clean.t, t[[300, 450]]).any()
+    X3 = X.copy()
+    X3[::10] += 0.5                                       # 10 %: not a track
+    with pytest.raises(fishocp.ProblemError, match="glitches"):
+        screen(Track(t, X3, Y))
+
+
+@pytest.mark.slow
+def test_a_glitched_track_is_identified_without_its_glitch_or_not_at_all(tmp_path):
+    """One (100, 100) sample in a 20 s track: it was "identified" at C_D = 2.002 +- 8 with a
+    residual of 5.7 m.  Now it is named and left out, and the estimate is the clean track's
+    (within its interval); a track that the model cannot explain (a sway it has no term
+    for) is never "identified": its residual is far above the track's noise."""
+    track = make_track(tmp_path, FishParams(C_D=2.15), seed=4)
+    rows = track.read_text().splitlines()
+    k = len(rows) // 2
+    rows[k] = rows[k].split(",")[0] + ",100,100"
+    bad = tmp_path / "glitch.csv"
+    bad.write_text("\n".join(rows) + "\n")
+    clean = fishocp.identify(track, problem=FIG3, estimate=["C_D"])
+    r = fishocp.identify(bad, problem=FIG3, estimate=["C_D"])
+    assert r.status == "identified" and len(r.outliers) == 1 and "glitch" in r.message
+    assert abs(r.values["C_D"] - clean.values["C_D"]) < clean.std["C_D"]
+    assert r.residual_rms_m < 3 * NOISE_M
+    # a disturbance the model has no term for (a 2 cm, 0.3 Hz sway, as a tank's ripple):
+    # the fit is far above the track's 1 mm noise, so it is never "identified"
+    swayed = tmp_path / "sway.csv"
+    swayed.write_text("t,X,Y\n" + "".join(
+        f"{t:.4f},{x + 0.02 * math.sin(2 * math.pi * 0.3 * t):.5f},{y:.5f}\n"
+        for t, x, y in (map(float, row.split(",")) for row in
+                        track.read_text().splitlines()[1:])))
+    w = fishocp.identify(swayed, problem=FIG3, estimate=["C_D"])
+    assert w.status == "poor_fit" and "far above the track's own noise" in w.message
+    assert w.track_noise_m == pytest.approx(NOISE_M, rel=0.2)
