@@ -18,12 +18,13 @@ from ._version import __version__
 ARCHITECTURE = (
     ("base", "errors, parameters, the problem's numerical parts, paths, tail laws, collocation "
      "bases, tables, folders", ("_version", "errors", "params", "spec", "paths", "tail",
-                                "collocation", "interrupt", "csvio", "folders")),
+                                "collocation", "interrupt", "budget", "csvio", "folders")),
     ("model", "the symbolic model (1)-(16) in CasADi", ("model",)),
     ("numerics", "direct dynamics, steady-state analysis, the servo", ("simulate", "analysis",
                                                                        "servo")),
     ("methods", "the closed-form inverse (23)-(29), the certificate, the collocation NLP and "
-     "its guesses, identification", ("inverse", "certificate", "ocp", "guess", "identify")),
+     "its guesses, identification", ("constraints", "inverse", "certificate", "ocp", "guess",
+                                         "identify")),
     ("study", "the feasibility search: grids, refinement, starts, verdict", ("feasibility",)),
     ("input", "problem files: YAML, validation", ("problem",)),
     ("output", "result objects, servo export, reports", ("results", "export", "report")),

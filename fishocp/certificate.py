@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .constraints import violations as constraint_violations
 from .spec import LIMIT_SLACK
 from .model import FishModel
 from .params import FishParams
@@ -134,9 +135,10 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
     dev = np.hypot(sim.x[:, 0] - np.asarray(desired.X, float),
                    sim.x[:, 1] - np.asarray(desired.Y, float))
     dev = np.where(np.isnan(dev), 0.0, dev)          # unscored samples
-    walls = [] if tank is None else tank.outside(t, sim.x[:, 0], sim.x[:, 1])
-    violations += [f"{w['wall']}: the re-simulated fish crosses it by {w['by_m'] * 1e3:.3g} mm "
-                   f"at t = {w['at_s']:.2f} s" for w in walls]
+    walls = constraint_violations(tank, t, sim.x[:, 0], sim.x[:, 1])   # walls, obstacles
+    violations += [f"{w['wall']}: the re-simulated fish "
+                   f"{'comes inside its margin' if 'obstacles' in w['wall'] else 'crosses it'} "
+                   f"by {w['by_m'] * 1e3:.3g} mm at t = {w['at_s']:.2f} s" for w in walls]
     end_gap = None
     if end is not None:
         end_gap = float(np.min(np.hypot(sim.x[:, 0] - end[0], sim.x[:, 1] - end[1])))
@@ -157,7 +159,8 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         msg = (f"certified: {frames_txt} stay within {mx * 1e3:.3g} mm of the path (tolerance "
                f"{tolerance * 1e3:g} mm) and inside every tail limit (closest: {key}, "
                f"{margins[key]:.3g} {unit[key]} inside)" +
-               (" and the tank's walls" if tank is not None else ""))
+               ((" and the tank's walls" + (" and obstacles" if tank.obstacles else ""))
+                if tank is not None else ""))
     else:
         why = []
         if mx > tolerance:

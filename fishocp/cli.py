@@ -347,8 +347,8 @@ def _dispatch(args, supervise: bool = False) -> int:
         api.write_identification(ident, out, track=track, plots=not args.no_plots,
                                  figures=figures)
         print(f"{args.track.name}: {ident.message} -> {out}")
-        return {"identified": EXIT_OK, "not_identifiable": EXIT_INFEASIBLE}.get(
-            ident.status, EXIT_UNDECIDED)
+        return {"identified": EXIT_OK, "not_identifiable": EXIT_INFEASIBLE,
+                "poor_fit": EXIT_INFEASIBLE}.get(ident.status, EXIT_UNDECIDED)
 
     problem = api.load_problem(args.problem)
     out = getattr(args, "out", None) or problem.results_dir(
@@ -405,6 +405,7 @@ def _dispatch(args, supervise: bool = False) -> int:
             return sv.run(lambda: _guarded(lambda: _solve_or_check(args, problem, out, plots,
                                                                    write)),
                           budget_s=problem.method["time_budget_s"],
+                          wall_budget_s=problem.method["wall_budget_s"],
                           target=out if args.command == "solve" else None, name=problem.name)
         return _solve_or_check(args, problem, out, plots, write)
     raise SystemExit(f"unknown command {args.command}")

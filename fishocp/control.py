@@ -249,6 +249,8 @@ class Controller:
         self.adapt = tuple(adapt)
         self.tolerance = self.problem.tolerance_m
         self.tank = self.problem.tank
+        from .constraints import of_tank
+        self._constraints = of_tank(self.tank)
         # the reference: the plan's own motion (within the tolerance of the path where it is
         # scored, and the model's own motion before): on the model fish the plan's tail
         # tracks it exactly, so the re-plan corrects only what the model gets wrong
@@ -416,6 +418,11 @@ class Controller:
                 g += [x[0], x[1]]
                 lbg += [a0, b0]
                 ubg += [a1, b1]
+                for c in self._constraints:       # the obstacles (fishocp.constraints)
+                    row, lo, hi = c.nlp_rows(x[0], x[1], 0.0)
+                    g.append(row)
+                    lbg.append(lo)
+                    ubg.append(hi)
         # the limits at every frame of the horizon and between them
         fth, fthd, fthdd = tail(self._limit_tau, PF, zb, za)
         nfr = len(self._limit_tau)

@@ -18,9 +18,11 @@ A verdict is decided on what the fish will execute, not on what the optimiser sa
    on the final grid: a coarse-grid solution (half the intervals) carried over, then guesses
    with other sinusoid phases, offsets and amplitudes (those the law leaves free), each solved
    with both objectives.  The search stops at the first certified tail.
-4. **Budget.**  Every Ipopt call stops at the wall-clock deadline ``method.time_budget_s``
-   after the study started, and no new solve starts after it; the verdict is then made from
-   the solves that finished.  A certified tail is never replaced by an uncertified one.
+4. **Budget.**  Every Ipopt call stops at the deadline ``method.time_budget_s`` after the
+   study started — counted in work, CPU seconds (:mod:`fishocp.budget`), so that the same
+   problem makes the same search on a busy machine and a quiet one; ``method.wall_budget_s``
+   caps it in wall-clock seconds too — and no new solve starts after it; the verdict is then
+   made from the solves that finished.  A certified tail is never replaced by an uncertified one.
 
 Verdict (:func:`decide`): ``feasible`` — the tail of some converged solve is certified (the
 best is reported; the iterate of a failed or stopped solve never makes a verdict);
@@ -40,6 +42,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import budget as B
 from . import guess as G
 from .certificate import Certificate, certify
 from .ocp import (EXPAND_MAX_VARIABLES, FREQ_BOUNDS_HZ, Grid, NlpSolution, OcpProblem,
@@ -180,11 +183,12 @@ class Study:
     grids: list = field(default_factory=list)
     starts: int = 0
     budget_s: float = math.inf
-    elapsed_s: float = 0.0
+    elapsed_s: float = 0.0                     # wall-clock [s]
     budget_exhausted: bool = False
     best_max_deviation_m: float | None = None   # infeasible: the smallest largest deviation
     start_log: list = field(default_factory=list)   # the further starts (Search.start_log)
     workers: int = 1
+    cpu_s: float | None = None                 # the budget's clock: CPU seconds of work
 
     def best_converged(self) -> Candidate | None:
         """The converged candidate whose executed frames come closest to the path."""
@@ -199,7 +203,8 @@ class Study:
                 "smallest_max_deviation_resimulated_m": self.best_max_deviation_m,
                 "best_max_deviation_m": min(devs) if devs else None,
                 "spread_max_deviation_m": [min(devs), max(devs)] if devs else None,
-                "time_budget_s": self.budget_s, "elapsed_s": self.elapsed_s,
+                "time_budget_s": self.budget_s, "budget_clock": "CPU seconds (work)",
+                "cpu_s": self.cpu_s, "elapsed_s": self.elapsed_s,
                 "budget_exhausted": self.budget_exhausted,
                 "ipopt_iterations": sum(c.sol.iterations for c in self.candidates),
                 "ipopt_time_s": sum(c.sol.time_s for c in self.candidates),
@@ -222,7 +227,8 @@ class Search:
         nothing is scored; ``desired`` is accepted for compatibility and ignored); ``method``
         the problem's ``method:`` keys, ``options`` Ipopt's; ``rate_hz`` the servo frame rate
         the certificate executes, ``calibration`` the servo's pulse map (the certificate is
-        on the frames as the servo receives them, quantised); ``deadline`` (time.monotonic() seconds) ends the search
+        on the frames as the servo receives them, quantised); ``deadline`` (on the work clock,
+        :func:`fishocp.budget.now`) ends the search
         before ``method.time_budget_s`` does, when a caller shares that budget; ``seed`` a
         function of a transcription giving the first start's guess in place of the tool's (a
         neighbouring variant's solution, e.g. another run-up's): a pair (what it is, the
@@ -243,7 +249,7 @@ class Search:
         self.should_stop = should_stop
         self.budget = float(self.method["time_budget_s"])
         self.t_start = time.monotonic()
-        self.deadline = self.t_start + self.budget
+        self.deadline = B.now() + self.budget            # CPU seconds: work, not wall time
         if deadline is not None:
             self.deadline = min(self.deadline, deadline)
         self.candidates: list[Candidate] = []
@@ -269,7 +275,7 @@ class Search:
             print(f"fishocp: {msg}", file=sys.stderr, flush=True)
 
     def out_of_time(self) -> bool:
-        return time.monotonic() >= self.deadline
+        return B.now() >= self.deadline
 
     def transcription(self, ocp: OcpProblem, grid: Grid) -> Transcription:
         """The transcription of a problem variant on a grid, built once."""
@@ -643,11 +649,13 @@ class Search:
             batch = plan[b:b + width]
             first = self.starts + 1
             futures = [self.executor.submit(run_start_remote, self.remote_state(), start, grid,
-                                            first + k, max(0.0, self.deadline - time.monotonic()))
+                                            first + k, max(0.0, self.deadline - B.now()))
                        for k, start in enumerate(batch)]
             results = []
             for f in futures:          # in the starts' order, whichever finishes first
-                results.append(f.result())
+                got, cpu_s = f.result()
+                B.charge(cpu_s)        # the workers' work counts against this search's budget
+                results.append(got)
             for start, got in zip(batch, results):
                 if self._stop():
                     return
@@ -777,10 +785,12 @@ def run_start_remote(state, start: Start, grid: Grid, index: int, remaining_s: f
             search.repeated = True
             _REMOTE_SEARCHES.clear()          # one problem at a time per worker
             _REMOTE_SEARCHES[key] = search
-        search.deadline = time.monotonic() + remaining_s
+        c0 = time.process_time()
+        search.deadline = B.now() + remaining_s
         search.candidates = []
         got = search.run_start(start, grid, index)
-    return [dataclasses.replace(c, tr=_TrRef(c.tr.ocp.minimax, c.tr.grid)) for c in got]
+        cpu_s = time.process_time() - c0
+    return [dataclasses.replace(c, tr=_TrRef(c.tr.ocp.minimax, c.tr.grid)) for c in got], cpu_s
 
 
 def families(log: list) -> dict:
@@ -816,12 +826,14 @@ def decide(s: Search) -> Study:
     tol = s.ocp.tolerance
     elapsed = time.monotonic() - s.t_start
     study = Study("undecided", "", None, s.candidates, s.grids, s.starts, s.budget, elapsed,
-                  time.monotonic() >= getattr(s, "deadline", math.inf),
+                  B.now() >= getattr(s, "deadline", math.inf),
                   start_log=list(getattr(s, "start_log", [])),
                   workers=getattr(s, "workers", 1) if getattr(s, "executor", None) else 1)
     searched = (f"{s.starts} start{'s' if s.starts > 1 else ''}"
-                + (", stopped by the time budget method.time_budget_s = "
-                   f"{s.budget:g} s" if study.budget_exhausted else "")
+                + (", stopped by the budget method.time_budget_s = "
+                   f"{s.budget:g} CPU s" + (" (or the wall-clock cap method.wall_budget_s)"
+                                            if B.now() == math.inf else "")
+                   if study.budget_exhausted else "")
                 + (("; a probe: no more starts" if getattr(s, "probe", False) else
                     f"; no more starts: the best is {s.far:.0f} x the tolerance with a full "
                     f"stroke, and the last {FAR_STARTS - 1} starts did not bring it "

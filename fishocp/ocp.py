@@ -73,6 +73,7 @@ from functools import cached_property
 import casadi as ca
 import numpy as np
 
+from . import budget as B
 from . import interrupt
 from .collocation import Collocation
 from .model import NX, FishModel
@@ -133,6 +134,7 @@ class OcpProblem:
     knot_spacing: float = 0.1          # s between the free tail's B-spline breakpoints
     minimax: bool = False              # objective: the largest deviation (epigraph)
     tank: TankSpec | None = None       # the walls the centre of mass stays inside
+    constraints: tuple = ()            # path constraints (fishocp.constraints): obstacles
     score_from: float = 0.0            # s: the deviation is scored from here (after a run-up)
     rest_start: bool = False           # the tail at rest (θ = θ̇ = θ̈ = 0) at the grid start
     geometry: Geometry | None = None   # free timing: the curve, by arc length
@@ -723,6 +725,15 @@ class Transcription:
                 self.limit_blocks.append((name, slice(at, at + len(tb_)),
                                           scale.get(name, z[0])))
                 at += len(tb_)
+        self.constraint_blocks = []       # (constraint, slice of g)
+        for c in ocp.constraints:          # at every node and collocation point, backed off
+            rows, lo, hi = c.nlp_rows(XS[0, :] * ocp.scales["x"][0],
+                                      XS[1, :] * ocp.scales["x"][1], WALL_BACKOFF_M)
+            g.append(rows.T)
+            lbg.append(np.full(self.npts, lo))
+            ubg.append(np.full(self.npts, hi))
+            self.constraint_blocks.append((c, slice(at, at + self.npts)))
+            at += self.npts
         if ocp.free_timing:            # progression speed within path.speed_range
             D = _to_dm(bspline_derivative_matrix(self.progress_knots))
             g.append(D @ S)
@@ -947,7 +958,7 @@ class NlpSolution:
 
 class Monitor(ca.Callback):
     """Ipopt's iteration callback: stops the solve (``User_Requested_Stop``) when the wall-clock
-    ``deadline`` (time.monotonic() seconds) has passed or ``should_stop()`` says so (an
+    ``deadline`` (on the work clock, :func:`fishocp.budget.now`) has passed or ``should_stop()`` says so (an
     interrupt), and reports each iteration to ``progress(iteration, objective)``.  The
     attributes may change between solves of one built solver."""
 
@@ -992,7 +1003,7 @@ class Monitor(ca.Callback):
                 self.progress(self.iterations, float(arg[ca.nlpsol_out().index("f")]))
             if self.should_stop():
                 self.stopped = "interrupt"
-            elif time.monotonic() > self.deadline:
+            elif B.now() > self.deadline:
                 self.stopped = "time_budget"
         except KeyboardInterrupt:           # CasADi would swallow it: stop, raise it later
             interrupt.record()
@@ -1041,7 +1052,7 @@ def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=Fal
               deadline: float = math.inf, should_stop=None, progress=None) -> NlpSolution:
     """Solve the transcription's NLP with Ipopt from ``w0`` (scaled); ``solver`` from
     :func:`build_solver` (built here if not given).  The solve stops at ``deadline``
-    (time.monotonic() seconds; status ``Time_Budget_Exceeded``) or when ``should_stop()``
+    (on the work clock, :func:`fishocp.budget.now`; status ``Time_Budget_Exceeded``) or when ``should_stop()``
     (status ``Interrupted``), returning the last iterate."""
     if solver is None:
         solver = build_solver(tr, options, verbose=verbose)

@@ -131,6 +131,10 @@ def draw_tank(ax, tank):
     a0, a1, b0, b1 = tank.allowed
     ax.plot([a0, a1, a1, a0, a0], [b0, b0, b1, b1, b0], ":", color="0.45", lw=1.0,
             label=f"walls less the margin ({tank.margin:g} m)")
+    from .constraints import of_tank
+
+    for c in of_tank(tank):                 # each constraint draws itself
+        c.draw(ax)
 
 
 def states_figure(t, x, theta, theta_ddot, *, title, stall=None):

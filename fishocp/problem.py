@@ -176,6 +176,10 @@ SCHEMA: dict[str, Key] = {
     'tank.margin_m': Key(allowed='number >= 0', default_text='fish l1 + l2',
                          meaning='distance the points keep from the walls [m]; the default is the'
                                  " tail's reach behind the centre of mass (0.12 m)"),
+    'tank.obstacles': Key(allowed='[{center: [x, y], radius: r}, ...]', default_text='none',
+                          meaning='circular obstacles in the tank [m]: the centre of mass keeps '
+                                  'margin_m (and the reach, for points: outline) from each, at '
+                                  'every collocation point and in the certificate'),
     'tank.points': Key(kind='choice', default='center', choices=TANK_POINTS,
                        meaning='which points keep the margin: the centre of mass, or the whole '
                                "outline (the centre of mass then keeps margin_m plus the fish's "
@@ -259,10 +263,15 @@ SCHEMA: dict[str, Key] = {
                                  'amplitudes) before a path is called infeasible; the search '
                                  'stops at the first certified tail'),
     'method.time_budget_s': Key(kind='number', default=600.0, lo=0, hi=604800, lo_open=True,
-                                meaning='solve/check: wall-clock budget of the whole search [s]; '
-                                        'when it runs out the best answer so far is returned (a '
-                                        'certified tail is kept; nothing certified and nothing '
-                                        'converged is undecided)'),
+                                meaning='solve/check: budget of the whole search in work, CPU '
+                                        'seconds (the same search on a busy machine and a quiet '
+                                        'one); when it runs out the best answer so far is '
+                                        'returned (a certified tail is kept; nothing certified '
+                                        'and nothing converged is undecided)'),
+    'method.wall_budget_s': Key(kind='number', default=None, lo=0, hi=604800, lo_open=True,
+                                meaning='solve/check: a wall-clock cap on the search [s] as well '
+                                        '(none by default: the verdict then does not depend on '
+                                        "the machine's load)"),
     'method.eps_v': Key(kind='number', default=0.001, lo=0, hi=1, lo_open=True,
                         meaning='smoothing of |v_c| in the NLP [m/s]'),
     'method.eps_w': Key(kind='number', default=0.01, lo=0, hi=1, lo_open=True,
@@ -769,8 +778,10 @@ def _tank(sec: _Section, fish: FishParams) -> TankSpec:
     x, y = span("x"), span("y")
     margin = sec.number("margin_m", fish.l1 + fish.l2, lo=0)
     points = sec.get("points")
+    obstacles = _obstacles(sec, x, y)
     sec.finish()
-    tank = TankSpec(x, y, margin, points, reach=max(NOSE_AHEAD_M, fish.l1 + fish.l2))
+    tank = TankSpec(x, y, margin, points, reach=max(NOSE_AHEAD_M, fish.l1 + fish.l2),
+                    obstacles=obstacles)
     x0, x1, y0, y1 = tank.allowed
     if x1 - x0 < TANK_MIN_ROOM_M or y1 - y0 < TANK_MIN_ROOM_M:
         what = " plus the fish's reach" if points == "outline" else ""
@@ -778,6 +789,33 @@ def _tank(sec: _Section, fish: FishParams) -> TankSpec:
                         f"than {TANK_MIN_ROOM_M * 100:g} cm) in a tank of {x[1] - x[0]:g} m x "
                         f"{y[1] - y[0]:g} m")
     return tank
+
+
+def _obstacles(sec: _Section, x, y) -> tuple:
+    """``tank.obstacles``: a list of discs ``{center: [x, y], radius: r}`` [m] inside the tank."""
+    v = sec.raw("obstacles", [])
+    if not isinstance(v, list):
+        raise sec.error("obstacles", f"must be a list of {{center: [x, y], radius: r}}, got "
+                        f"{_show(v)}")
+    out = []
+    for i, o in enumerate(v):
+        key = f"obstacles[{i}]"
+        if not isinstance(o, dict):
+            raise sec.error(key, f"must be {{center: [x, y], radius: r}} [m], got {_show(o)}")
+        o_sec = _Section(o, sec.path(key), sec.file)
+        c = o_sec.raw("center")
+        if c is None:
+            raise o_sec.missing("center", ": [x, y] in m")
+        if not (isinstance(c, (list, tuple)) and len(c) == 2 and
+                all(_is_finite_number(q) for q in c)):
+            raise o_sec.error("center", f"must be [x, y] in m, got {_show(c)}")
+        r = o_sec.number("radius", required=True, lo=0, lo_open=True, hi=10)
+        o_sec.finish()
+        if not (x[0] < c[0] < x[1] and y[0] < c[1] < y[1]):
+            raise o_sec.error("center", f"({c[0]:g}, {c[1]:g}) m is outside the tank "
+                              f"x {list(x)}, y {list(y)}")
+        out.append(((float(c[0]), float(c[1])), float(r)))
+    return tuple(out)
 
 
 def _initial_state(top: _Section, file):

@@ -189,9 +189,12 @@ def _inverse_lines(s: dict) -> list[str]:
 def _search_text(search: dict | None) -> str:
     if not search:
         return "-"
-    return (f"{search['starts']} start(s), {search['solves']} solve(s), "
-            f"{search['ipopt_iterations']} Ipopt iterations, {search['ipopt_time_s']:.1f} s; "
-            f"{search['elapsed_s']:.1f} s of the {search['time_budget_s']:g} s budget")
+    head = (f"{search['starts']} start(s), {search['solves']} solve(s), "
+            f"{search['ipopt_iterations']} Ipopt iterations, {search['ipopt_time_s']:.1f} s; ")
+    if search.get("cpu_s") is None:               # a result from before the work budget
+        return head + f"{search['elapsed_s']:.1f} s of the {search['time_budget_s']:g} s budget"
+    return head + (f"{search['cpu_s']:.1f} CPU s of the {search['time_budget_s']:g} CPU s "
+                   f"budget ({search['elapsed_s']:.1f} s wall-clock)")
 
 
 def law_text(law: dict) -> str:

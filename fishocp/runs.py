@@ -103,7 +103,8 @@ def simulate_problem(problem: Problem):
                                              "horizon (radial residual or arc too small)")
         summary["max_abs_theta_deg"] = float(np.degrees(np.abs(sim.theta).max()))
         if problem.tank is not None:
-            hits = problem.tank.outside(t, sim.x[:, 0], sim.x[:, 1])
+            from .constraints import violations
+            hits = violations(problem.tank, t, sim.x[:, 0], sim.x[:, 1])   # walls, obstacles
             summary["tank"] = {**problem.tank.summary(), "outside": hits}
             summary["warnings"] = [
                 f"the fish's centre of mass comes closer to {h['wall']} than the margin "

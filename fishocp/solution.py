@@ -18,8 +18,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import budget as B
 from . import guess as G
 from .certificate import Certificate
+from .constraints import of_tank
+from .constraints import violations as constraint_violations
 from .feasibility import REFINE_FRACTION, Search, Study
 from .inverse import closed_form_inverse
 from .model import FishModel
@@ -161,6 +164,12 @@ def build_ocp(problem: Problem, runup: float | None = None,
                                f"{Y0:g}) m, outside the tank's allowed region X in [{a0:g}, "
                                f"{a1:g}], Y in [{b0:g}, {b1:g}] m (tank, less tank.margin_m); "
                                "give a start inside it")
+        for c in of_tank(problem.tank):
+            if c.violations([0.0], [X0], [Y0]):
+                raise ProblemError(problem.file, "initial_state", f"the fish starts at "
+                                   f"({X0:g}, {Y0:g}) m, inside {c.key}'s margin (within "
+                                   f"{c.clearance:g} m of its centre {list(c.center)}); give a "
+                                   "start outside it")
     if runup is None:
         runup = problem.runup if problem.runup != "auto" else first_runup(problem)
     runup = float(runup)
@@ -176,6 +185,7 @@ def build_ocp(problem: Problem, runup: float | None = None,
                      problem.initial_state, (problem.tail.stall_min, problem.tail.stall_max),
                      problem.tail.max_rate, problem.tail.max_accel, law, problem.forward_only,
                      f, lead_in=lead, knot_spacing=spacing, tank=problem.tank,
+                     constraints=tuple(of_tank(problem.tank)),
                      score_from=runup, rest_start=rest_start, geometry=problem.geometry,
                      speed_range=problem.speed_range, reach_end=reach_end)
     if ocp.free_timing:
@@ -216,7 +226,9 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     (:func:`suggest`), unless ``with_suggestion`` is False.  ``executor`` (a dask Client, or
     anything with ``submit``) runs the whole path's further starts on ``workers`` workers."""
     budget = float(problem.method["time_budget_s"])
-    deadline = time.monotonic() + budget
+    B.set_wall_cap(problem.method["wall_budget_s"])
+    t_wall, cpu0 = time.monotonic(), B.now()
+    deadline = cpu0 + budget                     # work (CPU s), not wall time: load-independent
     say = _sayer(progress)
     kw = dict(verbose=verbose, progress=progress, should_stop=should_stop)
     par = dict(executor=executor, workers=workers)
@@ -227,28 +239,34 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
         study, runup_search = staged_study(problem, ocp, deadline, **par, **kw), None
     suggestion = None
     if (with_suggestion and study.status == "infeasible" and not problem.free_timing
-            and time.monotonic() < deadline):
+            and B.now() < deadline):
         say("infeasible: searching the fastest speed at which the path is swimmable")
         suggestion = suggest(problem, ocp.score_from, deadline, say, **kw)
         certified = suggestion.pop("_certified", None)
-        if certified is not None and time.monotonic() < deadline:
+        if certified is not None and B.now() < deadline:
             study, cont = continuation(problem, ocp, study, certified, deadline, say, **kw)
             suggestion["continuation"] = cont
             _raise_suggestion(suggestion, cont)
         if study.status == "infeasible":
             study.message += "; " + suggestion["message"]
-    study.elapsed_s = budget - max(0.0, deadline - time.monotonic())
+    study.elapsed_s = time.monotonic() - t_wall
+    study.cpu_s = min(B.now(), deadline) - cpu0
     c = study.chosen
     t = output_grid(ocp.horizon, problem.rate_hz)
     desired = c.desired
     if ocp.tank is not None and desired is not None:
-        leaves = ocp.tank.outside(t, desired.X, desired.Y)
-        if leaves:
-            w = max(leaves, key=lambda v: v["by_m"])
+        leaves = constraint_violations(ocp.tank, t, desired.X, desired.Y)
+        walls = [v for v in leaves if "obstacles" not in v["wall"]]
+        if walls:
+            w = max(walls, key=lambda v: v["by_m"])
             study.message += (f"; the desired path leaves the tank's allowed region "
                               f"({w['wall']}, by {w['by_m'] * 1e3:.3g} mm at t = "
                               f"{w['at_s']:.2f} s, first at t = {w['first_s']:.2f} s): the "
                               "closest path inside the walls is planned")
+        for w in (v for v in leaves if "obstacles" in v["wall"]):
+            study.message += (f"; the desired path passes {w['by_m'] * 1e3:.3g} mm inside "
+                              f"{w['wall']}'s margin (at t = {w['at_s']:.2f} s, first at t = "
+                              f"{w['first_s']:.2f} s): the closest path around it is planned")
     resim = c.cert.resim if c.cert is not None and c.cert.resim.success else None
     rep = SolveReport(study.status, study.message, c.tr, c.sol, t, c.sample, desired,
                       c.deviation, resim, c.resimulation_error, study.grids,
@@ -280,7 +298,8 @@ def run_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None
               verbose=False, progress=True, should_stop=None, seed=None, executor=None,
               workers: int = 1) -> Study:
     """The feasibility study of one problem variant ``ocp`` (its run-up fixed), stopping at
-    ``deadline`` (time.monotonic() seconds); ``method`` overrides the problem's keys."""
+    ``deadline`` (on the work clock, :func:`fishocp.budget.now`); ``method`` overrides the
+    problem's keys."""
     m = {**problem.method, **(method or {})}
     ok, why = fits_in_memory(ocp, grid_for(ocp, m))
     if not ok:
@@ -393,7 +412,7 @@ def auto_runup(problem: Problem, deadline: float, say, parallel=None, **kw):
         return ok
 
     def out_of_time():
-        return time.monotonic() >= deadline
+        return B.now() >= deadline
 
     good, bad = None, lo_T - step        # shortest certified; longest known not certified
     devs = []
@@ -520,7 +539,7 @@ def suggest(problem: Problem, runup: float, deadline: float, say, **kw) -> dict:
 
     hi = 1.0
     for fraction in SUGGEST_FRACTIONS:
-        if time.monotonic() >= deadline:
+        if B.now() >= deadline:
             break
         ok, keys, study = probe(fraction)
         if ok:
@@ -529,7 +548,7 @@ def suggest(problem: Problem, runup: float, deadline: float, say, **kw) -> dict:
         bad, hi = (fraction, keys, study), fraction
     if good is not None:
         lo = good[0]
-        while hi / lo > 1 + SUGGEST_RESOLUTION and time.monotonic() < deadline:
+        while hi / lo > 1 + SUGGEST_RESOLUTION and B.now() < deadline:
             mid = math.sqrt(lo * hi)
             ok, keys, study = probe(mid)
             if keys == good[1] or (bad is not None and keys == bad[1]):
@@ -545,7 +564,7 @@ def suggest(problem: Problem, runup: float, deadline: float, say, **kw) -> dict:
             "no slower speed is swimmable" + (f" down to {', '.join(f'{k} {v:g}' for k, v in slowest.items() if k not in ('status', 'max_deviation_resimulated_m'))}"
                                              if slowest else "") + " (local search)"))
         return out
-    if problem.runup == "auto" and time.monotonic() < deadline:
+    if problem.runup == "auto" and B.now() < deadline:
         # the probes kept the problem's run-up; `check` with the suggested value searches its
         # own: confirm it so, else the suggestion names the run-up too
         variant, keys = slower_problem(problem, good[0], "auto")
@@ -599,7 +618,7 @@ def continuation(problem: Problem, ocp: OcpProblem, study, certified, deadline: 
     steps = [fraction ** (1 - k / CONTINUATION_STEPS) for k in range(1, CONTINUATION_STEPS)]
     record = []
     for f in steps + [1.0]:
-        if time.monotonic() >= deadline or prev.best_converged() is None:
+        if B.now() >= deadline or prev.best_converged() is None:
             break
         c = prev.best_converged()
         seed = (f"the plan at {fraction:.3g} of the speed, continued",
@@ -696,6 +715,9 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
                           ("tank.y (max wall)", XS[1] >= y1 - tol)):
             if hit.any():
                 out.append(name)
+    for c in ocp.constraints:                          # the obstacles
+        if c.active(XS[0], XS[1], WALL_BACKOFF_M + WALL_ACTIVE_M):
+            out.append(c.key)
     box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
     if np.any(np.abs(XS[3:6, 1:]) >= BOX_ACTIVE * box[:, 1:]):
         out.append("velocity box (2 x the full-stroke swimming speeds)")
@@ -838,7 +860,8 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "warnings": _warnings(rep, problem),
         "tank": None if ocp.tank is None else {
             **ocp.tank.summary(),
-            "desired_path_outside": ocp.tank.outside(rep.t, rep.desired.X, rep.desired.Y),
+            "desired_path_outside": constraint_violations(ocp.tank, rep.t, rep.desired.X,
+                                                          rep.desired.Y),
             "closest_path_outside": (rep.certificate.walls if rep.certificate is not None
                                      else None)},
     })

@@ -105,13 +105,16 @@ TANK_EDGE_SLACK_M = 1e-9
 class TankSpec:
     """``tank:``: the walls x = x[0], x[1] and y = y[0], y[1] [m] of the tank, and the margin
     [m] the chosen points of the fish keep from them (``points``: "center" — the centre of
-    mass — or "outline" — the nose and the tail tip as well)."""
+    mass — or "outline" — the nose and the tail tip as well); ``obstacles``: discs
+    ((x, y), r) [m] in the tank, which the same points keep the margin from
+    (:class:`fishocp.constraints.CircularObstacle`)."""
 
     x: tuple[float, float]
     y: tuple[float, float]
     margin: float
     points: str = "center"
     reach: float = 0.0         # m: the farthest point of the outline from the centre of mass
+    obstacles: tuple = ()      # ((x, y), radius) [m]
 
     @property
     def inset(self) -> float:
@@ -148,11 +151,15 @@ class TankSpec:
     def summary(self) -> dict:
         """What summary.json's ``tank`` holds (and :meth:`from_summary` reads back)."""
         return {"x_m": list(self.x), "y_m": list(self.y), "margin_m": self.margin,
-                "points": self.points, "reach_m": self.reach, "allowed_m": list(self.allowed)}
+                "points": self.points, "reach_m": self.reach, "allowed_m": list(self.allowed),
+                "obstacles": [{"center_m": list(c), "radius_m": r, "key": f"tank.obstacles[{i}]"}
+                              for i, (c, r) in enumerate(self.obstacles)]}
 
     @classmethod
     def from_summary(cls, s: dict | None) -> "TankSpec | None":
         if not s:
             return None
         return cls(tuple(s["x_m"]), tuple(s["y_m"]), float(s["margin_m"]), s["points"],
-                   float(s.get("reach_m", 0.0)))
+                   float(s.get("reach_m", 0.0)),
+                   tuple((tuple(o["center_m"]), float(o["radius_m"]))
+                         for o in s.get("obstacles") or ()))

@@ -12,9 +12,12 @@ exactly as before, the parent only waits.  The parent
   interrupt (exit 130 / 143): earlier results are untouched, as after any interrupt;
 * ends with the child: the child dies with its parent, however the parent ends (a parent-death
   signal; a result is never moved into place once the parent is gone, :func:`_die_with`);
-* kills a child still running :data:`BUDGET_GRACE_S` seconds after ``method.time_budget_s``
-  (the search itself stops at the budget; only a solve stuck in C code runs past it), removes
-  its staging folder and reports the solve undecided (exit 3).
+* kills a child that has spent :data:`BUDGET_GRACE_S` CPU seconds more than
+  ``method.time_budget_s`` (the budget is counted in CPU seconds, :mod:`fishocp.budget`; the
+  search itself stops at it, and only a solve stuck in C code runs past it — spinning, as the
+  allocator does), or that is still running :data:`BUDGET_GRACE_S` wall-clock seconds past
+  ``method.wall_budget_s``, or :data:`WALL_FACTOR` times its budget (a child stuck without
+  spending CPU), removes its staging folder and reports the solve undecided (exit 3).
 
 The library (``fishocp.solve``) and in-process calls of :func:`fishocp.cli.main` with an
 argument list do not fork.
@@ -34,15 +37,25 @@ from .folders import clean_stale
 GRACE_S = 10.0
 #: seconds past method.time_budget_s after which a child still running is killed
 BUDGET_GRACE_S = 120.0
+#: a child still running after this many times its CPU budget in wall-clock seconds is killed
+#: (a busy machine gives it at least a tenth of a core)
+WALL_FACTOR = 10.0
 #: how often the parent looks at its child [s] (an ended child is seen this late at most)
 POLL_S = 0.01
 
 
-def run(job, *, budget_s: float, target=None, name: str = "solve") -> int:
+def run(job, *, budget_s: float, wall_budget_s: float | None = None, target=None,
+        name: str = "solve") -> int:
     """Run ``job()`` (it returns an exit code) in a forked child and return its exit code;
+    ``budget_s`` its CPU budget [s], ``wall_budget_s`` its wall-clock cap (None: none);
     ``target`` is the result folder, whose staging folders are removed if the child is
     killed (module docstring)."""
     from . import interrupt
+    from .budget import cpu_of
+
+    wall_limit = WALL_FACTOR * (budget_s + BUDGET_GRACE_S)
+    if wall_budget_s is not None:
+        wall_limit = min(wall_limit, wall_budget_s + BUDGET_GRACE_S)
 
     sys.stdout.flush()
     sys.stderr.flush()
@@ -93,10 +106,15 @@ def run(job, *, budget_s: float, target=None, name: str = "solve") -> int:
                 print(f"fishocp: interrupted ({sig}); previous results left unchanged",
                       file=sys.stderr, flush=True)
                 return EXIT_CODES.get(got["signum"], 128 + got["signum"])
-            if now - start > budget_s + BUDGET_GRACE_S:
+            cpu = cpu_of(pid)
+            if (cpu is not None and cpu > budget_s + BUDGET_GRACE_S) or \
+                    now - start > wall_limit:
                 _kill(pid, target)
-                print(f"{name}: undecided: the solve did not return within "
-                      f"method.time_budget_s = {budget_s:g} s + {BUDGET_GRACE_S:g} s (stuck "
+                what = (f"{cpu:.0f} CPU s, past method.time_budget_s = {budget_s:g} s + "
+                        f"{BUDGET_GRACE_S:g} s" if cpu is not None and
+                        cpu > budget_s + BUDGET_GRACE_S else
+                        f"{now - start:.0f} s of wall-clock time")
+                print(f"{name}: undecided: the solve did not return after {what} (stuck "
                       "inside the linear solver, as under a tight address-space limit); it was "
                       "ended, previous results left unchanged", flush=True)
                 from .cli import EXIT_UNDECIDED

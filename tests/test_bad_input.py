@@ -359,6 +359,7 @@ VALID = {
     "method.eps_v": CIRCLE + "method: {eps_v: 0.002}\n",
     "method.starts": CIRCLE + "method: {starts: 3}\n",
     "method.time_budget_s": CIRCLE + "method: {time_budget_s: 120}\n",
+    "method.wall_budget_s": CIRCLE + "method: {wall_budget_s: 900}\n",
     "method.eps_w": CIRCLE + "method: {eps_w: 0.02}\n",
     "solver.<ipopt option>": CIRCLE + "solver: {max_iter: 50, tol: 1e-6, acceptable_tol: 1e-4, "
                              "acceptable_iter: 5, constr_viol_tol: 1e-6, max_cpu_time: 60, "
@@ -373,6 +374,8 @@ VALID = {
     "tank.y": "tank: {x: [0, 5], y: [-0.5, 0.5]}\n",
     "tank.margin_m": "tank: {x: [0, 5], y: [0, 1], margin_m: 0}\n",
     "tank.points": "tank: {x: [0, 5], y: [0, 1], points: outline}\n",
+    "tank.obstacles": "tank: {x: [0, 5], y: [0, 1], obstacles: [{center: [1, 0.5], "
+                      "radius: 0.05}, {center: [2, 0.3], radius: 0.1}]}\n",
     "runup_s": "runup_s: 2.5\n",
     "path.timing": "path: {type: circle, radius: 0.05, timing: free}\n",
     "path.speed_range": "path: {type: line, length_m: 0.2, timing: free, "

@@ -350,10 +350,14 @@ HANG = textwrap.dedent("""
     S.GRACE_S, S.BUDGET_GRACE_S = float(sys.argv[1]), float(sys.argv[2])
     real_eval = O.Monitor.eval
     def ev(self, arg):
-        if self.iterations == 3:            # a solve stuck in C code: no signal ends the sleep
-            print("fishocp: HANG", file=sys.stderr, flush=True)
-            while True:
-                time.sleep(3600)
+        if self.iterations == 3:            # a solve stuck in C code, spinning as the
+            print("fishocp: HANG", file=sys.stderr, flush=True)   # allocator does: no
+            while True:                                           # signal ends it
+                try:
+                    while True:
+                        pass
+                except BaseException:
+                    pass
         return real_eval(self, arg)
     O.Monitor.eval = ev
     from fishocp.cli import main
@@ -377,8 +381,9 @@ def _hang(tmp_path, earlier, grace, budget_grace, extra=""):
 
 
 def test_a_solve_stuck_in_c_code_ends_undecided_after_its_budget(tmp_path, earlier):
-    """The child runs past method.time_budget_s (1 s) + the grace (patched to 1 s): killed,
-    its staging folder removed, undecided (exit 3), the earlier result untouched."""
+    """The child spends more CPU than method.time_budget_s (1 s) + the grace (patched to
+    1 s): killed, its staging folder removed, undecided (exit 3), the earlier result
+    untouched."""
     p, before = _hang(tmp_path, earlier, 60, 1, "method: {time_budget_s: 1}\n")
     out, err = p.communicate(timeout=300)
     assert p.returncode == 3, (out, err)
@@ -596,3 +601,55 @@ def test_the_supervised_child_dies_with_its_parent(tmp_path, sig):
         os.kill(child, signal.SIGKILL)
         pytest.fail("the child outlived its parent")
     assert not out.exists()
+
+
+# ------------------------------------------------------ a verdict that does not depend on load
+LOADED = """
+name: loaded
+horizon_s: 4
+initial_state: free
+path: {type: circle, radius: 0.3413, speed: 0.05}
+tail: {stall_deg: 30, max_rate_deg_s: 200, law: {type: sinusoid, offset_deg: free,
+                                                  amplitude_deg: free, frequency_hz: 1.0,
+                                                  phase_deg: free}}
+method: {starts: 4, time_budget_s: BUDGET}
+"""
+
+
+def _search_record(tmp_path, name, budget, burners=0):
+    """Solve LOADED with ``burners`` CPU-bound processes beside it: the search record."""
+    f = write_problem(tmp_path, LOADED.replace("BUDGET", f"{budget:.6g}"), f"{name}.yaml")
+    burn = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            for _ in range(burners)]
+    try:
+        code, _, err = fishocp("solve", f, "--out", tmp_path / name, "--no-plots",
+                               "--no-suggest")
+    finally:
+        for b in burn:
+            b.kill()
+            b.wait()
+    assert code in (0, 1, 3) and "Traceback" not in err, err
+    s = json.loads((tmp_path / name / "summary.json").read_text())
+    return s["status"], s["search"]
+
+
+@pytest.mark.slow
+def test_the_search_is_the_same_on_a_busy_machine(tmp_path):
+    """The budget is counted in CPU seconds: with a budget of 1.6 x the work the search needs
+    (measured first), the search on a quiet machine and beside three CPU-bound processes (on
+    two cores: half a core left, the wall-clock time doubled, past a wall-clock budget of that
+    size) makes the same starts, the same solves with the same iterations, and the same
+    verdict and deviation.  Asserted on the search record, not on time."""
+    _, first = _search_record(tmp_path, "calibrate", 3600)
+    assert not first["budget_exhausted"] and first["cpu_s"] > 0
+    budget = 1.6 * first["cpu_s"]
+    quiet = _search_record(tmp_path, "quiet", budget)
+    busy = _search_record(tmp_path, "busy", budget, burners=3)
+    for status, rec in (quiet, busy):
+        assert not rec["budget_exhausted"], rec["cpu_s"]
+    key = lambda rec: (rec["starts"], rec["solves"], rec["ipopt_iterations"],   # noqa: E731
+                       [(c["start"], c["objective"], c["iterations"], c["certified"])
+                        for c in rec["candidates"]])
+    assert quiet[0] == busy[0] and key(quiet[1]) == key(busy[1])
+    assert busy[1]["smallest_max_deviation_resimulated_m"] == pytest.approx(
+        quiet[1]["smallest_max_deviation_resimulated_m"], rel=1e-9)
