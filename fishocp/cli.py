@@ -273,7 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None, *, supervise: bool | None = None) -> int:
     """The command line.  ``supervise`` (default: when run as a program, ``argv`` None) runs
-    `solve` and `check` in a child process that always ends (:mod:`fishocp.supervise`)."""
+    `solve`, `check` and `identify` in a child process that always ends
+    (:mod:`fishocp.supervise`)."""
     args = build_parser().parse_args(argv)
     return _guarded(lambda: _dispatch(args, argv is None if supervise is None else supervise))
 
@@ -340,15 +341,24 @@ def _dispatch(args, supervise: bool = False) -> int:
         out = args.out or Path("results") / f"{args.track.stem}-identify"
         check_target(out, command="identify")
         figures = api.check_figures(args.figures)
-        from .identify import Track
+        from .identify import FIT_BUDGET_S, Track
         track = Track.read(args.track)
-        ident = api.identify(track, estimate=args.estimate.split(","), tail=args.tail,
-                             problem=args.problem, fish=args.fish)
-        api.write_identification(ident, out, track=track, plots=not args.no_plots,
-                                 figures=figures)
-        print(f"{args.track.name}: {ident.message} -> {out}")
-        return {"identified": EXIT_OK, "not_identifiable": EXIT_INFEASIBLE,
-                "poor_fit": EXIT_INFEASIBLE}.get(ident.status, EXIT_UNDECIDED)
+
+        def fit_and_write() -> int:
+            ident = api.identify(track, estimate=args.estimate.split(","), tail=args.tail,
+                                 problem=args.problem, fish=args.fish)
+            api.write_identification(ident, out, track=track, plots=not args.no_plots,
+                                     figures=figures)
+            print(f"{args.track.name}: {ident.message} -> {out}")
+            return {"identified": EXIT_OK, "not_identifiable": EXIT_INFEASIBLE,
+                    "poor_fit": EXIT_INFEASIBLE}.get(ident.status, EXIT_UNDECIDED)
+
+        if supervise:              # as solve: a child that always ends (fishocp.supervise)
+            from . import supervise as sv
+
+            return sv.run(lambda: _guarded(fit_and_write), budget_s=FIT_BUDGET_S, target=out,
+                          name=args.track.name)
+        return fit_and_write()
 
     problem = api.load_problem(args.problem)
     out = getattr(args, "out", None) or problem.results_dir(

@@ -52,10 +52,12 @@ ADDED_MASS_RANGE = (0.0, 5.0)
 CORRELATION_LIMIT = 0.95
 #: condition number of the Fisher matrix in correlation form beyond which the fit is flat
 CONDITION_LIMIT = 1e8
-#: Ipopt for the fit (its CPU time bounded: a fit that has not converged in 10 CPU minutes
-#: fails, as "not identified", instead of running on)
+#: the fit's budget [CPU s]: Ipopt stops there (the fit fails, "not identified", instead of
+#: running on), and `fishocp identify`'s supervisor ends a child stuck past it
+FIT_BUDGET_S = 600.0
+#: Ipopt for the fit
 IPOPT = {"tol": 1e-10, "acceptable_tol": 1e-8, "max_iter": 500, "print_level": 0, "sb": "yes",
-         "max_cpu_time": 600.0}
+         "max_cpu_time": FIT_BUDGET_S}
 #: barrier strategies tried in turn (monotone, Ipopt's default, converged on every track tried;
 #: adaptive is the second attempt when it does not)
 MU_STRATEGIES = ("monotone", "adaptive")
@@ -639,11 +641,18 @@ def _collocation_fit(model: FishModel, names, law, grid, at_sample, track, p0, l
     lbw = np.concatenate([-bound, lo / p0])
     ubw = np.concatenate([bound, hi / p0])
     iterations = 0
+    from . import interrupt
+    from .ocp import Monitor
+
+    mon = Monitor(w.numel(), g.numel())       # a signal stops Ipopt at its next iteration
+    mon.should_stop = interrupt.pending
     for mu in MU_STRATEGIES:
         solver = ca.nlpsol("identify", "ipopt", {"x": w, "f": J, "g": g},
                            {"ipopt": {**IPOPT, "mu_strategy": mu}, "print_time": False,
-                            "error_on_fail": False})
-        sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0, ubg=0)
+                            "error_on_fail": False, "iteration_callback": mon})
+        mon.reset()
+        with interrupt.deferred():            # ... then raises Interrupted (130 / 143)
+            sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=0, ubg=0)
         st = solver.stats()
         iterations += int(st.get("iter_count", 0))
         if st.get("success"):

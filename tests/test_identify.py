@@ -215,3 +215,43 @@ def test_a_glitched_track_is_identified_without_its_glitch_or_not_at_all(tmp_pat
     w = fishocp.identify(swayed, problem=FIG3, estimate=["C_D"])
     assert w.status == "poor_fit" and "far above the track's own noise" in w.message
     assert w.track_noise_m == pytest.approx(NOISE_M, rel=0.2)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+def test_a_signal_during_the_fit_is_honoured(tmp_path, sig, code):
+    """identify runs supervised, as solve: a signal 4 s in (inside Ipopt's fit, or still in
+    the imports on a slow machine) ends it with one line and 130/143, and nothing is written
+    (5 of 6 such signals used to be ignored, the run going on to exit 0)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from conftest import ROOT
+
+    track = make_track(tmp_path, FishParams(C_D=2.15), t1=60.0, seed=5)
+    out = tmp_path / "id"
+    p = subprocess.Popen([sys.executable, "-m", "fishocp", "identify", str(track), "--problem",
+                          str(FIG3), "--estimate", "C_D,K_D", "--out", str(out), "--no-plots"],
+                         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(4)
+    p.send_signal(getattr(signal, sig))
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert len(lines) == 1 and lines[0].startswith("fishocp: interrupted") and \
+        "Traceback" not in err, err
+    assert not out.exists()
+
+
+def test_a_track_too_long_to_fit_is_refused_before_anything_is_built():
+    """A 10^6-row track reached 4.4 GB; now it is refused by its size, before the NLP."""
+    from fishocp.identify import MAX_TRACK_SAMPLES, Track
+
+    n = MAX_TRACK_SAMPLES + 1
+    t = np.arange(n) / 30.0
+    law = fishocp.load_problem(FIG3).fixed_law()
+    with pytest.raises(fishocp.ProblemError, match="resample the track"):
+        fishocp.identify(Track(t, np.zeros(n), np.zeros(n), "long.csv"), tail=law,
+                         estimate=["C_D"])

@@ -153,6 +153,23 @@ RUNNER = textwrap.dedent("""
         def wcsv(*a, **k):
             real_csv(*a, **k); fire()
         R.write_csv = wcsv
+    elif stage == "minimax":               # inside Ipopt, 3 iterations into the minimax solve
+        real_mm, real_eval = F.Search.minimax_from, O.Monitor.eval
+        armed = {"on": False}
+        def mm(self, c):
+            armed["on"] = True
+            return real_mm(self, c)
+        def ev(self, arg):
+            if armed["on"] and self.iterations == 3:
+                fire()
+            return real_eval(self, arg)
+        F.Search.minimax_from, O.Monitor.eval = mm, ev
+    elif stage == "export":                # inside the servo export (its re-simulation)
+        import fishocp.export as E
+        real_cert = E.certify
+        def ecert(*a, **k):
+            fire(); return real_cert(*a, **k)
+        E.certify = ecert
     from fishocp.cli import main
     sys.exit(main(sys.argv[3:]))
 """)
@@ -178,6 +195,32 @@ def test_a_signal_at_any_stage_keeps_earlier_results(tmp_path, earlier, stage, s
     assert one_clean_line(r.stderr) == (f"fishocp: interrupted ({sig}); previous results left "
                                         "unchanged")
     assert snapshot(tmp_path) == before          # no staging folder left either
+
+
+@pytest.mark.parametrize("sig, code", [("SIGINT", 130), ("SIGTERM", 143)])
+@pytest.mark.parametrize("stage, command", [("minimax", "solve"), ("export", "export")])
+def test_a_signal_in_the_minimax_stage_or_an_export_keeps_earlier_results(
+        tmp_path, earlier, stage, command, sig, code):
+    """Inside the minimax solve (a tolerance of 1 mm: the first solve is not certified, the
+    search goes on to minimise the largest deviation) and inside `fishocp export`'s
+    re-simulation at another rate: exit 130/143, one line, every file as it was."""
+    import shutil
+    f, res = earlier
+    d = tmp_path / "res"
+    shutil.copytree(res, d)
+    tight = write_problem(tmp_path, SHORT + "tolerance_m: 0.001\nmethod: {starts: 1}\n",
+                          "tight.yaml")
+    before = snapshot(tmp_path)
+    runner = tmp_path.parent / f"runner-{stage}-{sig}.py"
+    runner.write_text(RUNNER)
+    args = (["solve", str(tight), "--out", str(d), "--no-plots", "--no-suggest"]
+            if command == "solve" else ["export", str(d), "--rate", "100"])
+    r = subprocess.run([sys.executable, str(runner), stage, sig, *args], capture_output=True,
+                       text=True, cwd=ROOT, timeout=600)
+    assert r.returncode == code, (r.returncode, r.stderr[-2000:])
+    assert one_clean_line(r.stderr) == (f"fishocp: interrupted ({sig}); previous results left "
+                                        "unchanged")
+    assert snapshot(tmp_path) == before
 
 
 def test_the_staging_folder_of_a_killed_run_is_removed_next_time(tmp_path, earlier):

@@ -133,3 +133,16 @@ def test_a_start_outside_the_tank_is_refused_before_any_work(tmp_path, run_cli):
                       "free, amplitude_deg: free, frequency_hz: 1.0}}\n")
     code, _, err = run_cli("check", f)
     assert code == 2 and "initial_state: the fish starts at (0, 0) m, outside the tank" in err
+
+
+def test_a_start_exactly_on_the_margin_is_not_refused_over_rounding():
+    """0.1 + 0.02 is not 0.12 in floating point: a start exactly on the allowed region's edge
+    (X = x_min + margin written as the user would) is inside, in every wall check (one slack,
+    spec.TANK_EDGE_SLACK_M), while a start a micrometre outside is not."""
+    from fishocp.spec import TANK_EDGE_SLACK_M, TankSpec
+
+    tank = TankSpec((0.1, 2.0), (0.1, 1.0), 0.02)
+    assert tank.allowed[0] != 0.12                        # the rounding this is about
+    assert tank.outside([0.0], [0.12], [0.5]) == []
+    assert tank.outside([0.0], [0.12 - 1e-6], [0.5])[0]["wall"] == "tank.x (min wall)"
+    assert TANK_EDGE_SLACK_M < 1e-6
