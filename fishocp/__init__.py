@@ -12,7 +12,7 @@ The public API (:mod:`fishocp.api`): :func:`load_problem`, :func:`solve`, :func:
 The architecture is :data:`ARCHITECTURE`: layers from the bottom up, a module importing only
 from its own layer or those below (a test checks every import, lazy ones included).
 """
-from ._version import __version__
+from ._version import __version__ as __version__
 
 #: the layers of the package, bottom up: (name, what it does, its modules)
 ARCHITECTURE = (

@@ -176,7 +176,7 @@ class FrameBuffer:
         self._law = None
 
     @property
-    def law(self) -> PiecewiseCubic:
+    def law(self) -> "fishocp.tail.PiecewiseCubic":  # noqa: F821 - the servo model's spline
         if self._law is None:
             self._law = servo_law(self.t, self.theta)
         return self._law

@@ -637,7 +637,7 @@ class Search:
         self.repeated = True
         plan = self.start_plan(tr, n - self.starts)
         if self.executor is None:
-            for k, start in enumerate(plan):
+            for start in plan:
                 if self._stop():
                     return
                 self._take(start, self.run_start(start, grid, self.starts + 1))

@@ -182,7 +182,6 @@ def overlay_tracks(ax, result, tracks):
     shows its experiment: each with the RMS distance from the result's centre of mass at the
     track's times within the horizon."""
     for k, tr in enumerate(tracks):
-        inside = (tr.t >= 0) & (tr.t <= result.problem.horizon_s)
         src = Path(tr.source)
         label = f"{src.parent.name}/{src.stem}" if src.stem in ("path", "trajectory") else src.stem
         d = result.distance_to(tr)

@@ -1,11 +1,14 @@
 """The package's layering (fishocp.ARCHITECTURE): no module imports one above it, lazy imports
-included, and every module has a layer."""
+included, and every module has a layer; the code meets its lint rules."""
 import ast
 from pathlib import Path
+
+import pytest
 
 import fishocp
 
 PKG = Path(fishocp.__file__).parent
+ROOT = PKG.parent
 LAYER = {m: i for i, (_, _, mods) in enumerate(fishocp.ARCHITECTURE) for m in mods}
 
 
@@ -60,3 +63,16 @@ def test_the_check_finds_an_upward_import(tmp_path, monkeypatch):
         assert "errors.py:1 (base) imports api (api)" in str(exc)
     else:
         raise AssertionError("an upward import was not found")
+
+
+def test_the_code_meets_its_lint_rules():
+    """ruff with the rules pyproject.toml selects (pyflakes, syntax errors, bugbear): an unused
+    import, an undefined name or a loop variable left unused fails the suite, as in CI."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("ruff")
+    r = subprocess.run([sys.executable, "-m", "ruff", "check", "--output-format", "concise",
+                        "fishocp", "tests", "benchmarks", "examples", "scripts"],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr

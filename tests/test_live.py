@@ -6,7 +6,6 @@ commands, datagrams logged, exit codes), with margins; timings are reported, not
 from __future__ import annotations
 
 import json
-import os
 import signal
 import socket
 import subprocess

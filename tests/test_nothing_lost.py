@@ -688,7 +688,7 @@ def test_the_search_is_the_same_on_a_busy_machine(tmp_path):
     budget = 1.6 * first["cpu_s"]
     quiet = _search_record(tmp_path, "quiet", budget)
     busy = _search_record(tmp_path, "busy", budget, burners=3)
-    for status, rec in (quiet, busy):
+    for _, rec in (quiet, busy):
         assert not rec["budget_exhausted"], rec["cpu_s"]
     key = lambda rec: (rec["starts"], rec["solves"], rec["ipopt_iterations"],   # noqa: E731
                        [(c["start"], c["objective"], c["iterations"], c["certified"])

@@ -9,7 +9,7 @@ import pytest
 
 import fishocp
 from conftest import PROBLEMS, write_problem
-from fishocp.feasibility import FAR_STARTS, Search, Start, strokes
+from fishocp.feasibility import FAR_STARTS, Search, strokes
 from fishocp.model import FishModel
 from fishocp.params import FishParams
 from fishocp.problem import load_problem
