@@ -59,6 +59,13 @@ BYTES_PER_VARIABLE = 15e3
 #: resolves tail motion up to ~5 Hz, above the fish's ~1 Hz stroke and near a hobby servo's
 #: small-signal bandwidth; independent of the collocation grid (see :func:`free_knot_spacing`).
 FREE_KNOT_SPACING_S = 0.1
+#: a free tail found infeasible at the default breakpoints is searched again with breakpoints
+#: this fraction as far apart (the nearest multiple, at least two, of the frame period: 0.06 s
+#: at 50 Hz): strokes near the stall bound at ~2 Hz need them (an 8 cm circle at 0.04 m/s from
+#: rest: 10.4 mm at 0.1 s, certified at 9.99 mm at 0.06 s)
+FINER_KNOT_FRACTION = 0.6
+#: the starts of that second search
+FINER_KNOT_STARTS = 3
 MEMORY_FRACTION = 0.85     # address-space cap, as a fraction of physical memory
 
 
@@ -127,6 +134,7 @@ class SolveReport:
     study: Study | None = None
     runup_search: dict | None = None
     suggestion: dict | None = None
+    finer_tail: dict | None = None      # the search again with finer breakpoints (finer_tail)
 
     @property
     def feasible(self) -> bool:
@@ -203,6 +211,51 @@ def first_runup(problem: Problem) -> float:
     return 0.0 if law is None or law.type == "free" else RUNUP_STEP_S
 
 
+def finer_tail(problem: Problem, ocp: OcpProblem, study, deadline: float, say, par, **kw):
+    """An infeasible free tail at the default breakpoints (``tail.law.knot_spacing_s`` not
+    given) searched again with breakpoints :data:`FINER_KNOT_FRACTION` as far apart
+    (:data:`FINER_KNOT_STARTS` starts, the same run-up): a B-spline with 0.1 s breakpoints
+    cannot follow the fullest strokes at ~2 Hz that a tight, fast path from rest needs.
+    Returns (the study the verdict comes from: the finer one when it is certified or comes
+    closer, else ``study``; its record for summary.json, or None when not tried)."""
+    import copy
+
+    from .problem import problem_from_document
+
+    law = problem.tail.law
+    if law is None or law.type != "free" or law.knot_spacing:
+        return study, None
+    rate = export_rate(problem)
+    default = free_knot_spacing(rate)
+    frames = max(2, round(FINER_KNOT_FRACTION * default * rate))
+    spacing = frames / rate
+    if spacing >= default - 1e-12:
+        return study, None
+    doc = copy.deepcopy(problem.raw)
+    doc.setdefault("tail", {}).setdefault("law", {})["knot_spacing_s"] = spacing
+    doc["runup_s"] = ocp.score_from if problem.starts_at_rest else doc.get("runup_s", 0)
+    variant = problem_from_document(doc, problem.file)
+    say(f"infeasible with breakpoints every {default:g} s: searching again with breakpoints "
+        f"every {spacing:g} s (tail.law.knot_spacing_s)")
+    finer = staged_study(variant, build_ocp(variant, ocp.score_from), deadline,
+                         method={"starts": min(FINER_KNOT_STARTS,
+                                               int(problem.method["starts"]))}, **par, **kw)
+    own, new = study.best_converged(), finer.best_converged()
+    own_dev = own.executed_deviation if own is not None else math.inf
+    new_dev = new.executed_deviation if new is not None else math.inf
+    record = {"knot_spacing_s": spacing, "status": finer.status,
+              "max_deviation_resimulated_m": new_dev if math.isfinite(new_dev) else None}
+    say(f"breakpoints every {spacing:g} s: {finer.status}" +
+        (f" ({new_dev * 1e3:.3g} mm)" if math.isfinite(new_dev) else ""))
+    if finer.status == "feasible" or (finer.status == "infeasible" and new_dev < own_dev):
+        record["used"] = True
+        finer.message += (f" (with breakpoints every {spacing:g} s, finer than the default "
+                          f"{default:g} s: tail.law.knot_spacing_s {spacing:g})")
+        return finer, record
+    record["used"] = False
+    return study, record
+
+
 def free_knot_spacing(rate_hz: float) -> float:
     """Default breakpoint spacing [s] of the free tail: the multiple (at least two) of the servo
     frame period 1/``rate_hz`` nearest :data:`FREE_KNOT_SPACING_S`, so that the frames
@@ -237,6 +290,9 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     else:
         ocp = build_ocp(problem)
         study, runup_search = staged_study(problem, ocp, deadline, **par, **kw), None
+    finer = None
+    if study.status == "infeasible" and B.now() < deadline:
+        study, finer = finer_tail(problem, ocp, study, deadline, say, par, **kw)
     suggestion = None
     if (with_suggestion and study.status == "infeasible" and not problem.free_timing
             and B.now() < deadline):
@@ -273,6 +329,7 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
                       certificate=c.cert, study=study)
     rep.runup_search = runup_search
     rep.suggestion = suggestion
+    rep.finer_tail = finer
     if c.sol.success and with_crosscheck:
         rep.crosscheck = crosscheck(rep, problem)
     rep.summary = _summary(rep, problem)
@@ -837,6 +894,7 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "tail_starts_at_rest": bool(ocp.rest_start),
         "runup_search": rep.runup_search,
         "suggestion": rep.suggestion,
+        "finer_tail": rep.finer_tail,
         "timing": timing_summary(rep) if ocp.free_timing else None,
         "path": {**ocp.path.describe(), "timing": "free" if ocp.free_timing else "fixed",
                  **({"time_scale": problem.time_scale} if problem.time_scale != 1 else {})},

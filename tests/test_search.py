@@ -166,3 +166,42 @@ def test_no_clock_offset_is_not_flagged(tmp_path):
                          problem=PROBLEMS / "paper_fig3.yaml", estimate=["K_D"])
     assert r.status == "identified" and not r.clock["flagged"]
     assert abs(r.clock["offset_s"]) < 3 * r.clock["std_s"] + 1e-3
+
+
+AUDIT_C08 = """
+name: c08
+horizon_s: 10
+initial_state: rest
+runup_s: 0
+tolerance_m: 0.01
+path: {type: circle, center: [0.0, 0.08], radius: 0.08, speed: 0.04, direction: ccw,
+       start_angle_deg: -90}
+tail: {stall_deg: 30, max_rate_deg_s: 200, law: {type: free}}
+"""
+
+
+@pytest.mark.slow
+def test_a_tight_fast_circle_from_rest_is_found_swimmable(tmp_path, run_cli):
+    """The audit's first counterexample (an 8 cm circle at 0.04 m/s from rest, free tail,
+    stall 30 deg, 200 deg/s; an independent search swam it at 9.69 mm): called infeasible at
+    10.4 mm with the default 0.1 s breakpoints, it is certified by the search again with
+    finer ones.  servo.csv, re-simulated by DOP853 from rest (conftest.independent_run),
+    stays within the tolerance, and its frames within the rate limit; the tolerance of the
+    comparison: DOP853 and CVODES agree to ~1e-6 m on these runs (tests/test_verdicts.py)."""
+    import json
+
+    from conftest import independent_run, read_servo
+
+    f = write_problem(tmp_path, AUDIT_C08)
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "r", "--no-plots")
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert code == 0 and s["status"] == "feasible", s["message"]
+    assert s["finer_tail"]["used"] and s["finer_tail"]["knot_spacing_s"] < 0.1
+    t = np.linspace(0, 10, 1001)
+    x = independent_run(tmp_path / "r", np.zeros(6), t)
+    a = 2 * np.pi * 0.04 * t / (2 * np.pi * 0.08) - np.pi / 2      # the circle's angle
+    dev = np.hypot(x[0] - 0.08 * np.cos(a), x[1] - (0.08 + 0.08 * np.sin(a)))
+    assert dev.max() <= 0.01 + 1e-5
+    assert abs(dev.max() - s["certificate"]["max_deviation_resimulated_m"]) < 1e-4
+    tf, th = read_servo(tmp_path / "r")
+    assert np.abs(th).max() <= 30 + 1e-9 and np.max(np.abs(np.diff(th))) * 50 <= 200 + 1e-6
