@@ -240,20 +240,31 @@ def finer_tail(problem: Problem, ocp: OcpProblem, study, deadline: float, say, p
     finer = staged_study(variant, build_ocp(variant, ocp.score_from), deadline,
                          method={"starts": min(FINER_KNOT_STARTS,
                                                int(problem.method["starts"]))}, **par, **kw)
-    own, new = study.best_converged(), finer.best_converged()
-    own_dev = own.executed_deviation if own is not None else math.inf
-    new_dev = new.executed_deviation if new is not None else math.inf
+    new_dev = _executed(finer)
     record = {"knot_spacing_s": spacing, "status": finer.status,
               "max_deviation_resimulated_m": new_dev if math.isfinite(new_dev) else None}
     say(f"breakpoints every {spacing:g} s: {finer.status}" +
         (f" ({new_dev * 1e3:.3g} mm)" if math.isfinite(new_dev) else ""))
-    if finer.status == "feasible" or (finer.status == "infeasible" and new_dev < own_dev):
+    if _better(finer, study):
         record["used"] = True
         finer.message += (f" (with breakpoints every {spacing:g} s, finer than the default "
                           f"{default:g} s: tail.law.knot_spacing_s {spacing:g})")
         return finer, record
     record["used"] = False
     return study, record
+
+
+def _executed(study) -> float:
+    """The re-simulated largest deviation [m] of a study's best converged plan (inf: none)."""
+    best = study.best_converged()
+    return best.executed_deviation if best is not None else math.inf
+
+
+def _better(new, old) -> bool:
+    """Whether study ``new`` makes the verdict in place of ``old`` (an infeasible one): it is
+    certified, or it is infeasible too with a closer best plan."""
+    return new.status == "feasible" or (new.status == "infeasible" and
+                                        _executed(new) < _executed(old))
 
 
 def free_knot_spacing(rate_hz: float) -> float:
@@ -699,11 +710,7 @@ def continuation(problem: Problem, ocp: OcpProblem, study, certified, deadline: 
     out = {"tried": True, "from_fraction": certified[0], "steps": record}
     if fraction != 1.0 or not record:
         return study, out
-    own = study.best_converged()
-    own_dev = own.executed_deviation if own is not None else math.inf
-    new = prev.best_converged()
-    if prev.status == "feasible" or (new is not None and prev.status == "infeasible" and
-                                     new.executed_deviation < own_dev):
+    if _better(prev, study):
         out["used"] = True
         prev.message += (f" (from the continuation of the plan certified at "
                          f"{certified[0]:.3g} of the speed)")
