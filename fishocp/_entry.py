@@ -9,10 +9,17 @@ import os
 import signal
 
 
+_state = {"started": False}
+
+
 def _starting(signum, frame):
+    """Before the command's own handlers (and in the instants after them): end at once; while
+    starting nothing has been read or written, and after the command its result is complete."""
+    name = signal.Signals(signum).name
+    what = (f"{name} while starting); nothing was written" if not _state["started"] else
+            f"{name})")
     try:
-        os.write(2, f"fishocp: interrupted ({signal.Signals(signum).name} while starting); "
-                    "nothing was written\n".encode())
+        os.write(2, f"fishocp: interrupted ({what}\n".encode())
     finally:
         os._exit(128 + signum)
 
@@ -22,4 +29,5 @@ def main() -> int:
         signal.signal(s, _starting)
     from .cli import main as command_line
 
+    _state["started"] = True
     return command_line()
