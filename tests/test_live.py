@@ -199,9 +199,11 @@ def test_the_circle_live_on_the_papers_fish(tmp_path):
     # every datagram the camera sent while fishocp ran is in camera.csv (the tank sends on
     # until the stop datagram reaches it, 50 ms later: those few are not)
     cam = np.genfromtxt(tmp_path / "run" / "camera.csv", delimiter=",", names=True)
-    assert len(cam) == s["counts"]["measurements"]
-    before_end = [t for t in tank.sent_t if t <= cam["t_tank"][-1]]
-    assert np.array_equal(np.round(cam["t_tank"], 6), np.round(before_end, 6))
+    assert len(cam) == s["counts"]["measurements"], (len(cam), s["counts"])
+    # camera.csv writes the camera's t to 1e-6 s: matched within 1e-6 s, not bit for bit
+    before_end = np.array([t for t in tank.sent_t if t <= cam["t_tank"][-1] + 1e-6])
+    assert len(before_end) == len(cam), (cam["t_tank"][-3:], before_end[-3:])
+    assert np.max(np.abs(cam["t_tank"] - before_end)) <= 1e-6
     assert len(tank.sent_t) - len(before_end) <= 5
     # at most 5 % of the commands arrive after their t0
     late = sum(a > t0 for a, t0 in tank.arrivals)
