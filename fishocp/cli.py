@@ -648,7 +648,8 @@ def _verdict_line(problem, s) -> str:
         if more:
             before += f" (and {len(more)} slower speed{'s' * (len(more) != 1)} tried)"
     parts.append(f"{search['ipopt_iterations']} Ipopt iterations in {n} solve{'s' * (n != 1)}"
-                 f"{before}, {search['elapsed_s']:.1f} s in all" if search else
+                 f" ({search['ipopt_time_s']:.1f} s){before}; {search['elapsed_s']:.1f} s in "
+                 "all, wall-clock" if search else
                  f"Ipopt {s['solver']['status']} ({s['solver']['iterations']} iterations)")
     return "; ".join(parts)
 

@@ -34,7 +34,7 @@ from .csvio import read_table, write_csv
 from .errors import ProblemError
 from .params import FishParams
 from .folders import (EXPORT_OUTPUTS, MARKER, own_files, read_summary, result_command,
-                      staged_dir, write_json)
+                      staged_dir, write_json, write_summary)
 from .servo import (DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  # noqa: F401
                     pulse_map, DEFAULT_RESOLUTION_US)
 from .tail import Joined, ModulatedSinusoid, PiecewiseCubic, Sinusoid
@@ -271,12 +271,12 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
         write_format(folder, fmt, t, theta, pulses, meta)
     write_json(folder / "servo_meta.json", meta)
     if record:
-        s = json.loads((folder / "summary.json").read_text())
+        s = read_summary(folder)
         s["export"] = {k: meta[k] for k in ("rate_hz", "frames", "export_resimulation_error_m",
                                            "max_deviation_from_path_m", "within_tolerance",
                                            "certified", "servo_model", "clipped")}
         s["export_resimulation_error_m"] = err
-        write_json(folder / "summary.json", s)
+        write_summary(folder, s)
     return meta
 
 

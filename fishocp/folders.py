@@ -36,7 +36,7 @@ from .errors import ProblemError
 #: the marker file of a result folder: what wrote it and which files are its own
 MARKER = ".fishocp-result.json"
 #: files fishocp writes (for result folders older than the marker)
-KNOWN_OUTPUTS = {"summary.json", "report.md", "solution.csv", "trajectory.csv", "path.csv",
+KNOWN_OUTPUTS = {"summary.json", "run.json", "report.md", "solution.csv", "trajectory.csv", "path.csv",
                  "inverse.csv", "servo.csv", "servo.json", "servo.h", "servo_meta.json",
                  "path.png", "tail.png", "states.png", "inverse.png"}
 #: the servo files of an export (``fishocp export RESULT --out DIR``)
@@ -86,6 +86,58 @@ def write_json(path: Path, data: dict) -> None:
                     encoding="utf-8")
 
 
+#: the file beside summary.json that holds how long the run took and where: the timings vary
+#: from run to run and machine to machine, so they are kept out of the result itself (a
+#: re-run of the same problem writes the same summary.json; git ignores run.json)
+RUN_FILE = "run.json"
+#: summary keys that are timings (seconds of the run, not of the fish) and go to run.json
+RUN_KEYS = frozenset({"time_s", "elapsed_s", "cpu_s", "ipopt_time_s"})
+
+
+def _split_run(obj, prefix: str, run: dict):
+    if isinstance(obj, dict):
+        kept = {}
+        for k, v in obj.items():
+            if k in RUN_KEYS and not isinstance(v, (dict, list)):
+                run[f"{prefix}{k}"] = v
+            else:
+                kept[k] = _split_run(v, f"{prefix}{k}.", run)
+        return kept
+    if isinstance(obj, list):
+        return [_split_run(v, f"{prefix[:-1]}[{i}].", run) for i, v in enumerate(obj)]
+    return obj
+
+
+def split_run(summary: dict) -> tuple[dict, dict]:
+    """``summary`` without its timings (:data:`RUN_KEYS`), and the timings by their dotted
+    path (``"search.candidates[0].time_s"``), as :data:`RUN_FILE` holds them."""
+    run: dict = {}
+    return _split_run(summary, "", run), run
+
+
+def merge_run(summary: dict, run: dict) -> dict:
+    """``summary`` with the timings of :func:`split_run` put back where they were (a path
+    that no longer leads anywhere is skipped)."""
+    for path, value in run.items():
+        node, parts = summary, path.replace("]", "").replace("[", ".").split(".")
+        try:
+            for part in parts[:-1]:
+                node = node[int(part)] if isinstance(node, list) else node[part]
+            if isinstance(node, dict):
+                node[parts[-1]] = value
+        except (KeyError, IndexError, ValueError, TypeError):
+            continue
+    return summary
+
+
+def write_summary(folder: Path, summary: dict) -> None:
+    """``folder``/summary.json without the timings, and the timings in ``folder``/run.json."""
+    kept, run = split_run(to_jsonable(summary))
+    write_json(Path(folder) / "summary.json", kept)
+    write_json(Path(folder) / RUN_FILE, {"note": "timings of the run that wrote summary.json "
+                                         "[s]; they vary from run to run", "timings": run})
+
+
 def read_summary(result_dir: Path, *, need: tuple = ()) -> dict:
     """summary.json of a result folder as a dict holding the keys ``need``; anything else
     (missing, not JSON, not a mapping, keys missing) is a ProblemError naming the file."""
@@ -102,6 +154,12 @@ def read_summary(result_dir: Path, *, need: tuple = ()) -> dict:
     if missing:
         raise ProblemError(f, missing[0], "missing: this summary.json was not written by "
                            "`fishocp solve` (or was edited)")
+    try:                                     # the timings, where the run left them
+        run = json.loads((Path(result_dir) / RUN_FILE).read_text(encoding="utf-8"))
+        if isinstance(run, dict) and isinstance(run.get("timings"), dict):
+            merge_run(s, run["timings"])
+    except (OSError, UnicodeDecodeError, ValueError):
+        pass
     return s
 
 

@@ -63,8 +63,8 @@ def _lines(result_dir: Path, s: dict) -> list[str]:
                        "mm"),
                   _row("certificate", (s.get("certificate") or {}).get("message", "-")),
                   _row("search", _search_text(s.get("search"))),
-                  _row("Ipopt", f"{s['solver']['status']}, {s['solver']['iterations']} iterations, "
-                       f"{s['solver']['time_s']:.2f} s"),
+                  _row("Ipopt (the verdict's solve)", f"{s['solver']['status']}, "
+                       f"{s['solver']['iterations']} iterations"),
                   _row("stall bounds", f"{lim['stall_deg'][0]:g} ... {lim['stall_deg'][1]:g}", "deg"),
                   _row("servo speed limit", _limit(lim["max_rate_deg_s"]),
                        "deg/s" if lim["max_rate_deg_s"] else ""),
@@ -187,14 +187,14 @@ def _inverse_lines(s: dict) -> list[str]:
 
 
 def _search_text(search: dict | None) -> str:
+    """The search in words: what it did and its budget, without its timings (they vary from
+    run to run; run.json holds them), so that a re-run writes the same report.md."""
     if not search:
         return "-"
-    head = (f"{search['starts']} start(s), {search['solves']} solve(s), "
-            f"{search['ipopt_iterations']} Ipopt iterations, {search['ipopt_time_s']:.1f} s; ")
-    if search.get("cpu_s") is None:               # a result from before the work budget
-        return head + f"{search['elapsed_s']:.1f} s of the {search['time_budget_s']:g} s budget"
-    return head + (f"{search['cpu_s']:.1f} CPU s of the {search['time_budget_s']:g} CPU s "
-                   f"budget ({search['elapsed_s']:.1f} s wall-clock)")
+    exhausted = "; the budget ran out" if search.get("budget_exhausted") else ""
+    return (f"{search['starts']} start(s), {search['solves']} solve(s), "
+            f"{search['ipopt_iterations']} Ipopt iterations, within a budget of "
+            f"{search['time_budget_s']:g} CPU s{exhausted} (timings: run.json)")
 
 
 def law_text(law: dict) -> str:

@@ -16,7 +16,7 @@ from .csvio import write_csv
 from .export import SERVO_HEADER
 from .model import FishModel
 from .problem import Problem
-from .folders import staged_dir, write_json
+from .folders import staged_dir, write_json, write_summary
 from .simulate import DEFAULT_ATOL, DEFAULT_RTOL, output_grid, simulate
 from .tail import Sinusoid
 
@@ -130,7 +130,7 @@ def write_simulation(result, out: Path, *, plots: bool = True, figures=("png",),
             pd = np.array(model.path_derivs.map(len(t))(result.x.T, result.theta,
                                                          result.theta_ddot))
             write_csv(tmp / "path.csv", PATH_HEADER, [t, result.x[:, 0], result.x[:, 1], *pd])
-        write_json(tmp / "summary.json", _with_tracks(summary, result, tracks if ok else ()))
+        write_summary(tmp, _with_tracks(summary, result, tracks if ok else ()))
         if plots and ok:
             from . import plots as pl
 
@@ -206,7 +206,7 @@ def write_inverse(result, out: Path, *, plots: bool = True, figures=("png",),
         write_csv(tmp / "inverse.csv", INVERSE_HEADER,
                   [t, inv.X, inv.Y, inv.psi, inv.omega_z, inv.theta, inv.theta_ddot,
                    inv.consistency])
-        write_json(tmp / "summary.json", result.summary)
+        write_summary(tmp, result.summary)
         if plots and inv.success:
             from . import plots as pl
 
@@ -229,7 +229,7 @@ def write_solution(result, out: Path, *, plots: bool = True, figures=("png",),
             s = result.sample(t)
             header = SOLUTION_HEADER + (TIMING_COLUMNS if result.progress is not None else [])
             write_csv(tmp / "solution.csv", header, [s[k] for k in header])
-        write_json(tmp / "summary.json", _with_tracks(
+        write_summary(tmp, _with_tracks(
             result.summary, result, tracks if result.states is not None else ()))
         if result.states is not None:
             if plots and result.status != "undecided":

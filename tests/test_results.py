@@ -27,3 +27,27 @@ def test_two_runs_give_identical_csv(tmp_path, run_cli):
                        "--no-plots")[0] == 0
     assert (tmp_path / "a" / "trajectory.csv").read_bytes() == \
         (tmp_path / "b" / "trajectory.csv").read_bytes()
+
+
+def test_a_solve_run_again_writes_the_same_summary_and_report(tmp_path, run_cli):
+    """Timings live in run.json (ignored by git), so re-running a problem leaves the tracked
+    summary.json and report.md byte for byte as they were; the result read back has them."""
+    from conftest import paper_circle, write_problem
+    from fishocp.api import load_result
+    from fishocp.folders import read_summary
+
+    f = write_problem(tmp_path, paper_circle(2.0, "name: again\nmethod: {starts: 1}"))
+    for d in ("a", "b"):
+        assert run_cli("solve", f, "--out", tmp_path / d, "--no-plots")[0] == 0
+        assert run_cli("report", tmp_path / d)[0] == 0
+    for name in ("summary.json", "report.md", "solution.csv", "servo.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    kept = json.loads((tmp_path / "a" / "summary.json").read_text())
+    assert "elapsed_s" not in kept["search"] and "time_s" not in kept["solver"]
+    run = json.loads((tmp_path / "a" / "run.json").read_text())["timings"]
+    assert run["search.elapsed_s"] > 0 and run["solver.time_s"] > 0
+    full = read_summary(tmp_path / "a")
+    assert full["search"]["elapsed_s"] == run["search.elapsed_s"]
+    assert full["search"]["candidates"][0]["time_s"] == run["search.candidates[0].time_s"]
+    assert load_result(tmp_path / "a").summary["solver"]["time_s"] == run["solver.time_s"]
+    assert "CPU s" in (tmp_path / "a" / "report.md").read_text()
