@@ -13,7 +13,7 @@ A verdict is decided on what the fish will execute, not on what the optimiser sa
    does not change with the grid, so refinement only buys accuracy.
 2. **Minimax.**  If no tail is certified, the NLP whose objective is the largest deviation
    (epigraph form, ``OcpProblem.minimax``) is solved from the best plan so far: so that
-   ``infeasible`` means "the smallest largest deviation found exceeds the tolerance".
+   ``infeasible`` means "the smallest worst-case deviation found exceeds the tolerance".
 3. **More starts.**  If still none is certified, up to ``method.starts`` − 1 further starts
    on the final grid: a coarse-grid solution (half the intervals) carried over, then guesses
    with other sinusoid phases, offsets and amplitudes (those the law leaves free), each solved
@@ -26,7 +26,7 @@ A verdict is decided on what the fish will execute, not on what the optimiser sa
 
 Verdict (:func:`decide`): ``feasible`` — the tail of some converged solve is certified (the
 best is reported; the iterate of a failed or stopped solve never makes a verdict);
-``infeasible`` — none is, and the best converged plan (smallest largest deviation) and its
+``infeasible`` — none is, and the best converged plan (smallest worst-case deviation) and its
 re-simulation both leave the tolerance: evidence from a *local* search, whose starts are
 listed; ``undecided`` — anything else (no converged plan; a plan within the tolerance whose
 executed frames are not).
@@ -185,7 +185,7 @@ class Study:
     budget_s: float = math.inf
     elapsed_s: float = 0.0                     # wall-clock [s]
     budget_exhausted: bool = False
-    best_max_deviation_m: float | None = None   # infeasible: the smallest largest deviation
+    best_max_deviation_m: float | None = None   # infeasible: the smallest worst-case deviation
     start_log: list = field(default_factory=list)   # the further starts (Search.start_log)
     workers: int = 1
     cpu_s: float | None = None                 # the budget's clock: CPU seconds of work
@@ -795,7 +795,7 @@ def run_start_remote(state, start: Start, grid: Grid, index: int, remaining_s: f
 
 def families(log: list) -> dict:
     """The further starts by family: how many, the strokes they started from (frequencies and
-    amplitudes), and the smallest largest deviation re-simulated among each family's plans."""
+    amplitudes), and the smallest worst-case deviation re-simulated among each family's plans."""
     out = {}
     for r in log:
         f = out.setdefault(r["family"], {"starts": 0, "frequencies_hz": [], "amplitudes_deg": [],
@@ -854,7 +854,7 @@ def decide(s: Search) -> Study:
         return study
     executed = best.executed_deviation
     if best.max_deviation > tol and executed > tol:
-        # evidence: the smallest largest deviation found (often a minimax solve, which spreads
+        # evidence: the smallest worst-case deviation found (often a minimax solve, which spreads
         # its deviation up to that level everywhere); what is reported as the closest path is
         # the best mean-square solve, whose deviation stays low where the path is swimmable
         ms = [c for c in s.candidates if c.sol.success and c.objective == "mean-square"]
@@ -865,7 +865,7 @@ def decide(s: Search) -> Study:
         study.status, study.chosen = "infeasible", shown
         worst_t = float(s.t[np.argmax(shown.deviation)])
         study.message = (f"no tail within {tol * 1e3:g} mm in {searched} (local search); the "
-                         f"smallest largest deviation found is {executed * 1e3:.3g} mm "
+                         f"smallest worst-case deviation found is {executed * 1e3:.3g} mm "
                          f"re-simulated ({best.objective}, plan {best.max_deviation * 1e3:.3g} mm)")
         if shown is not best:
             study.message += (f"; the closest path in the mean leaves the desired one by "

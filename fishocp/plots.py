@@ -114,13 +114,20 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
 def legend_outside(ax):
     """The legend to the right of the axes, off the data."""
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0)
-    ax.figure.tight_layout()
+    # above the caption, whose text the layout does not see
+    ax.figure.tight_layout(rect=(0, getattr(ax.figure, "caption_bottom", 0.0), 1, 1))
+
+
+#: characters of an 8 pt caption line per inch of figure width (for the room it needs)
+CAPTION_CHARS_PER_INCH = 17
 
 
 def caption(fig, text):
     """A caption line under the axes (the verdict and how to read the figure)."""
     fig.text(0.01, 0.005, text, fontsize=8, ha="left", va="bottom", wrap=True)
-    fig.subplots_adjust(bottom=0.14)
+    lines = math.ceil(len(text) / CAPTION_CHARS_PER_INCH / fig.get_figwidth())
+    fig.caption_bottom = 0.03 * lines / (fig.get_figheight() / 6)   # the wrapped lines' room
+    fig.subplots_adjust(bottom=0.11 + fig.caption_bottom)
 
 
 def draw_tank(ax, tank):
@@ -278,6 +285,31 @@ def simulation_figures(result) -> dict:
     return {"path": fig, "states": states}
 
 
+#: path.png's title for each verdict: what the drawn plan is
+SOLUTION_TITLES = {
+    "feasible": "Desired path and the plan (feasible: certified)",
+    "infeasible": "Desired path and the closest path found (infeasible)",
+    "undecided": "Desired path and the best plan found (undecided: not certified)",
+}
+
+
+def verdict_caption(result) -> str:
+    """The verdict and its deviations as summary.json and the verdict line give them, each
+    named: the plan's (collocation) and the servo frames' re-simulated."""
+    s, tol = result.summary, result.problem.tolerance_m
+    text = (f"{result.problem.name}: {result.status}; the plan's largest deviation "
+            f"{s['max_deviation_m'] * 1000:.2f} mm")
+    resim = (s.get("certificate") or {}).get("max_deviation_resimulated_m")
+    if resim is not None:
+        text += f", the servo frames' re-simulated {resim * 1000:.2f} mm"
+    best = (s.get("search") or {}).get("best_max_deviation_m")
+    if result.status == "infeasible" and best is not None and \
+            abs(best - s["max_deviation_m"]) > 5e-5:      # the evidence is another solve's
+        text += (f" (the closest path in the mean); the smallest worst-case deviation found "
+                 f"{best * 1000:.2f} mm, re-simulated")
+    return text + f"; tolerance {tol * 1000:g} mm"
+
+
 def solution_figures(result) -> dict:
     """`solve` figures: desired vs closest path with fish outlines (and the servo frames
     re-simulated), the tail against its limits, and the deviation over time."""
@@ -297,12 +329,10 @@ def solution_figures(result) -> dict:
     if cert is not None and cert.resim.success:
         extra.append((cert.resim.x[:, 0], cert.resim.x[:, 1], "servo frames, re-simulated",
                       "C2:"))
-    verdict = (f"{problem.name}: {result.status}; largest deviation "
-               f"{deviation.max() * 1000:.1f} mm, tolerance {tol * 1000:.0f} mm")
     fig = path_figure(t, x, s["theta"], desired=(s["X_desired"], s["Y_desired"]),
                       extra=extra, params=problem.fish, tank=problem.tank,
-                      label="plan (collocation)", caption_text=verdict,
-                      title="Desired path and the closest feasible path")
+                      label="plan (collocation)", caption_text=verdict_caption(result),
+                      title=SOLUTION_TITLES.get(result.status, SOLUTION_TITLES["undecided"]))
     ax = fig.axes[0]
     spans = _spans(deviation > tol)
     for k, (a, b) in enumerate(spans):           # outside the tolerance: thick red
@@ -350,7 +380,7 @@ def solution_figures(result) -> dict:
         ax.grid(alpha=0.3)
     fig.suptitle("Tail profile against its limits, and the deviation", fontsize=10)
     fig.tight_layout()
-    caption(fig, f"{verdict}; {law_text(result.summary['tail']['law'])}")
+    caption(fig, f"{verdict_caption(result)}; {law_text(result.summary['tail']['law'])}")
     return {"path": path_fig, "tail": fig}
 
 

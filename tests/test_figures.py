@@ -50,3 +50,34 @@ def test_a_track_s_distance_is_in_the_summary_too(tmp_path, run_cli):
     (entry,) = json.loads((tmp_path / "b" / "summary.json").read_text())["tracks"]
     # a track 3 mm off the fish itself (12-digit CSV values): 3 mm everywhere
     assert abs(entry["rms_m"] - 0.003) < 1e-9 and abs(entry["max_m"] - 0.003) < 1e-9
+
+
+def test_path_png_says_the_verdicts_numbers_and_its_title_follows_the_verdict():
+    """On shipped results (feasible, infeasible with the evidence from another solve), the
+    caption's deviations are summary.json's (which the verdict line and report.md print), each
+    named, and the title says what the drawn plan is."""
+    import re
+
+    import matplotlib.pyplot as plt
+
+    from conftest import ROOT
+    from fishocp.api import load_result
+    from fishocp.plots import SOLUTION_TITLES, solution_figures
+
+    for name in ("circle", "tight_circle", "corner"):
+        r = load_result(ROOT / "results" / name)
+        fig = solution_figures(r)["path"]
+        assert fig.axes[0].get_title() == SOLUTION_TITLES[r.status]
+        text = " ".join(t.get_text() for t in fig.texts)
+        s = r.summary
+        got = [float(v) for v in re.findall(r"([0-9.]+) mm", text)]
+        want = [s["max_deviation_m"] * 1e3]
+        if s.get("certificate"):
+            want.append(s["certificate"]["max_deviation_resimulated_m"] * 1e3)
+        if r.status == "infeasible":
+            want.append(s["search"]["best_max_deviation_m"] * 1e3)
+            assert "the closest path in the mean" in text and "worst-case" in text
+        want.append(s["tolerance_m"] * 1e3)
+        assert np.allclose(got, want, atol=0.005), (name, got, want)   # printed to 0.01 mm
+        plt.close("all")
+    assert "closest" not in SOLUTION_TITLES["feasible"]
