@@ -608,9 +608,10 @@ class Transcription:
                 out += [(row, lo_k, hi_k, name) for row in lim[key]]
         return out
 
-    def active_limits(self, w, rel: float = 1e-6) -> list[str]:
+    def active_limits(self, w, rel: float) -> list[str]:
         """Names of the tail limits whose constraints (at some instant) are within ``rel`` of
-        the stated bound, relative to the bound's scale."""
+        the NLP's bound, relative to the limit's scale (the half stall range, the rate or
+        acceleration limit)."""
         g = np.array(self.g_fun(w)).ravel()
         out = []
         for name, sl, scale in self.limit_blocks:
@@ -704,7 +705,10 @@ class Transcription:
         self.n_eq = sum(gi.shape[0] for gi in g)
         lbg, ubg = [np.zeros(self.n_eq)], [np.zeros(self.n_eq)]
         self.limit_blocks = []            # (limit name, slice of g, scale)
-        scale = {"tail.max_rate_deg_s": z[1], "tail.max_accel_deg_s2": z[2]}
+        # each limit's own scale, for when it counts as active (solution.ACTIVE_FRACTION)
+        scale = {"tail.stall_deg": 0.5 * (ocp.stall[1] - ocp.stall[0]),
+                 "tail.max_rate_deg_s": ocp.max_rate or z[1],
+                 "tail.max_accel_deg_s2": ocp.max_accel or z[2]}
         at = self.n_eq
         # tail limits at every instant: exact once for a constant sinusoid, else on the
         # Bernstein coefficients of every piece (the run-up's spline too)

@@ -26,7 +26,7 @@ from .constraints import violations as constraint_violations
 from .feasibility import REFINE_FRACTION, Search, Study
 from .inverse import closed_form_inverse
 from .model import FishModel
-from .ocp import (WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
+from .ocp import (LIMIT_BACKOFF, WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
                   variable_sizes)
 from .paths import Delayed, SplinePath, TimedGeometry
 from .problem import RUNUP_MAX_AUTO_S, RUNUP_STEP_S, Problem
@@ -35,19 +35,13 @@ from .simulate import Trajectory, output_grid
 from .errors import ProblemError
 from .export import DEFAULT_EXPORT
 
-#: when a limit counts as active (``active_constraints``): a tail limit or a spline
-#: coefficient bound within ACTIVE_TOL of its scale; the surge v_cx within FORWARD_TOL of its
-#: scale of 0; a body velocity within BOX_ACTIVE of the velocity box; the lead-in's start
-#: within ENVELOPE_ACTIVE of the swimming envelope; a sinusoid parameter within PARAM_TOL of
-#: its range (in its own unit: rad or Hz)
-ACTIVE_TOL = 1e-6
-FORWARD_TOL = 1e-4
-BOX_ACTIVE = 0.999
-ENVELOPE_ACTIVE = 1 - 1e-3
-PARAM_TOL = 1e-6
-#: a wall of the tank is active when the plan's centre of mass comes within this of the NLP's
-#: bound for it [m] (Ipopt's bound push leaves ~1e-8 m)
-WALL_ACTIVE_M = 1e-5
+#: when a limit counts as active (``active_constraints``), for every kind of limit: the plan
+#: (the NLP's solution) or the servo frames it exports (the certificate's executed profile)
+#: come within this fraction of the limit's scale of the bound the NLP keeps (the stated
+#: limit tightened by its back-off, ocp.LIMIT_BACKOFF / WALL_BACKOFF_M).  Scales: the half
+#: stall range, the rate and acceleration limits, the width of a sinusoid parameter's range,
+#: the tolerance for a wall or an obstacle, the velocity box and the surge speed's scale.
+ACTIVE_FRACTION = 1e-3
 #: memory per NLP variable [bytes] while Ipopt runs, for the refusal before building: measured
 #: 11.6 kB (964 MB resident, 83,336 variables, the figure-eight at 20 intervals/s; 6.6 kB on a
 #: 320 s line), with a margin.
@@ -763,45 +757,75 @@ def _not_solved(problem: Problem, message: str, status: str):
 
 
 def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
-    """Limits the optimal solution touches (within ACTIVE_TOL of their scale)."""
+    """The limits that bind, by their problem keys: the plan or its servo frames come within
+    :data:`ACTIVE_FRACTION` of the limit's scale of the bound the NLP keeps (a lead-in of an
+    ``initial_state: free`` is not a limit: :func:`lead_in_at_envelope`)."""
     tr, s = rep.tr, rep.sample
     ocp = tr.ocp
-    out = tr.active_limits(rep.nlp.w, ACTIVE_TOL)
-    if ocp.forward_only and s["x"][:, 3].min() <= FORWARD_TOL * ocp.scales["x"][3]:
+    out = tr.active_limits(rep.nlp.w, ACTIVE_FRACTION)
+    cert = rep.certificate
+    if cert is not None and cert.margins:          # the frames the servo executes
+        half = 0.5 * math.degrees(ocp.stall[1] - ocp.stall[0])
+        scale = {"tail.stall_deg (max)": (half, LIMIT_BACKOFF["stall"] * half),
+                 "tail.stall_deg (min)": (half, LIMIT_BACKOFF["stall"] * half)}
+        if ocp.max_rate is not None:
+            r = math.degrees(ocp.max_rate)
+            scale["tail.max_rate_deg_s"] = (r, LIMIT_BACKOFF["rate"] * r)
+        if ocp.max_accel is not None:
+            a = math.degrees(ocp.max_accel)
+            scale["tail.max_accel_deg_s2"] = (a, LIMIT_BACKOFF["accel"] * a)
+        for name, margin in cert.margins.items():
+            if name in scale and margin - scale[name][1] <= ACTIVE_FRACTION * scale[name][0]:
+                out.append(name)
+    if ocp.forward_only and s["x"][:, 3].min() <= ACTIVE_FRACTION * ocp.scales["x"][3]:
         out.append("forward_only (v_cx >= 0)")
     XS = tr.split(rep.nlp.w)[0]
+    near = WALL_BACKOFF_M + ACTIVE_FRACTION * problem.tolerance_m   # the NLP's wall bound
     if ocp.tank is not None:
         x0, x1, y0, y1 = ocp.tank.allowed
-        tol = WALL_BACKOFF_M + WALL_ACTIVE_M          # the NLP's bound, backed off
-        for name, hit in (("tank.x (min wall)", XS[0] <= x0 + tol),
-                          ("tank.x (max wall)", XS[0] >= x1 - tol),
-                          ("tank.y (min wall)", XS[1] <= y0 + tol),
-                          ("tank.y (max wall)", XS[1] >= y1 - tol)):
+        for name, hit in (("tank.x (min wall)", XS[0] <= x0 + near),
+                          ("tank.x (max wall)", XS[0] >= x1 - near),
+                          ("tank.y (min wall)", XS[1] <= y0 + near),
+                          ("tank.y (max wall)", XS[1] >= y1 - near)):
             if hit.any():
                 out.append(name)
     for c in ocp.constraints:                          # the obstacles
-        if c.active(XS[0], XS[1], WALL_BACKOFF_M + WALL_ACTIVE_M):
+        if c.active(XS[0], XS[1], near):
             out.append(c.key)
     box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
-    if np.any(np.abs(XS[3:6, 1:]) >= BOX_ACTIVE * box[:, 1:]):
+    if np.any(np.abs(XS[3:6, 1:]) >= (1 - ACTIVE_FRACTION) * box[:, 1:]):
         out.append("velocity box (2 x the full-stroke swimming speeds)")
-    if isinstance(ocp.initial, str) and ocp.initial == "free" and np.any(
-            np.abs(XS[3:6, 0]) >= ENVELOPE_ACTIVE * ocp.swim_envelope):
-        out.append("initial_state free: lead-in start at the swimming envelope")
     if not ocp.free_tail:
         p = tr.split(rep.nlp.w)[1]
         plo, phi = tr.sinusoid_bounds()
         names = ("offset_deg", "amplitude_deg", "frequency_hz", "phase_deg")
         for i, name in enumerate(names):
-            if plo[i] < phi[i] and (p[i] <= plo[i] + PARAM_TOL or p[i] >= phi[i] - PARAM_TOL):
-                out.append(f"tail.law.{name} bound")
+            if plo[i] < phi[i]:
+                w = ACTIVE_FRACTION * ((phi[i] - plo[i]) if np.isfinite(phi[i] - plo[i])
+                                       else max(abs(plo[i]), 1.0))
+                if p[i] <= plo[i] + w or p[i] >= phi[i] - w:
+                    out.append(f"tail.law.{name} bound")
         rng = tr.parameter_ranges
         half = 0.5 * (ocp.stall[1] - ocp.stall[0])
         for name, q in tr.spline_coefs(rep.nlp.w).items():
             lo_q, hi_q = rng[name]
-            if np.any(q <= lo_q + ACTIVE_TOL * half) or np.any(q >= hi_q - ACTIVE_TOL * half):
+            if np.any(q <= lo_q + ACTIVE_FRACTION * half) or \
+                    np.any(q >= hi_q - ACTIVE_FRACTION * half):
                 out.append(f"tail.law.{name}_deg spline bound")
-    return out
+    order = ("tail.stall_deg (max)", "tail.stall_deg (min)", "tail.max_rate_deg_s",
+             "tail.max_accel_deg_s2")                  # the tail's limits first, in one order
+    out = list(dict.fromkeys(out))
+    return sorted(out, key=lambda k: order.index(k) if k in order else len(order))
+
+
+def lead_in_at_envelope(rep: SolveReport) -> bool | None:
+    """For ``initial_state: free``: whether the lead-in's start (the free swimming state the
+    plan begins in) reached the swimming envelope it is kept inside (None otherwise)."""
+    ocp = rep.tr.ocp
+    if not (isinstance(ocp.initial, str) and ocp.initial == "free"):
+        return None
+    XS = rep.tr.split(rep.nlp.w)[0]
+    return bool(np.any(np.abs(XS[3:6, 0]) >= (1 - ACTIVE_FRACTION) * ocp.swim_envelope))
 
 
 def crosscheck(rep: SolveReport, problem: Problem) -> dict:
@@ -921,6 +945,7 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "min_v_cx_m_s": float(s["x"][:, 3].min()),
         "max_abs_residual_26_rad_s2": float(np.abs(s["residual_26"]).max()),
         "active_constraints": active_constraints(rep, problem) if sol.success else [],
+        "lead_in_at_envelope": lead_in_at_envelope(rep) if sol.success else None,
         "crosscheck": rep.crosscheck,
         "warnings": _warnings(rep, problem),
         "tank": None if ocp.tank is None else {

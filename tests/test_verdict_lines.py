@@ -138,3 +138,33 @@ def test_report_md_is_tables_not_json_for_every_command(tmp_path, run_cli):
         text = (out / "report.md").read_text()
         assert "```" not in text and "{" not in text and "| quantity | value |" in text
         assert any(w in text for w in words.split("|")) if command != "solve" else words in text
+
+
+def test_active_lists_every_limit_the_frames_come_within_the_threshold_of(tmp_path, run_cli):
+    """"active:" is decided against one threshold (solution.ACTIVE_FRACTION of the limit's
+    scale, from the bound the NLP keeps): every tail limit whose certified frames come that
+    close is listed, whatever the plan's nodes did; a lead-in is not a limit."""
+    import json
+
+    from fishocp.ocp import LIMIT_BACKOFF
+    from fishocp.solution import ACTIVE_FRACTION
+
+    # a faster circle than the paper's with a 25 deg stall: the stroke rides the lower bound
+    f = write_problem(tmp_path, paper_circle(4.0, "name: act\nmethod: {starts: 1}").replace(
+        "speed: 0.0206", "speed: 0.028").replace("stall_deg: 30", "stall_deg: 25"))
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "r", "--no-plots")
+    assert code == 0, err
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    listed = s["active_constraints"]
+    assert not any("lead-in" in a or "initial_state" in a for a in listed)
+    assert isinstance(s["lead_in_at_envelope"], bool)
+    scale = {"tail.stall_deg (max)": (25.0, LIMIT_BACKOFF["stall"] * 25.0),
+             "tail.stall_deg (min)": (25.0, LIMIT_BACKOFF["stall"] * 25.0),
+             "tail.max_rate_deg_s": (200.0, LIMIT_BACKOFF["rate"] * 200.0)}
+    margins = s["certificate"]["limit_margins"]
+    near = [k for k, m in margins.items() if m - scale[k][1] <= ACTIVE_FRACTION * scale[k][0]]
+    assert near, margins                    # this stroke rides a limit: the check can fail
+    for k in near:
+        assert k in listed, (k, margins[k], listed)
+    assert "tail.stall_deg (max)" not in listed and margins["tail.stall_deg (max)"] > 1.0
+    assert "active: " + ", ".join(listed) in out
