@@ -122,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "Exit 0 feasible, 1 infeasible, 3 undecided, 2 bad input.")
     _add_problem(p, out=False)
     p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (the "
+                   "verdict and warnings only)")
     p.add_argument("--no-suggest", action="store_true", help="an infeasible path: do not "
                    "search the fastest speed at which it is swimmable")
     _add_workers(p)
@@ -672,16 +674,17 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
     limit_memory()
     codes = {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE, "undecided": EXIT_UNDECIDED}
     check = args.command == "check"
-    progress = args.verbose if check else not args.quiet
+    progress = not args.quiet
     if args.workers is not None or args.scheduler is not None:
         from . import studies
 
         if args.workers is not None and not 1 <= args.workers <= studies.MAX_WORKERS:
             raise ProblemError(None, "--workers", f"must be 1 ... {studies.MAX_WORKERS}, got "
                                f"{args.workers}")
-        with studies.client(args.scheduler, args.workers) as c:
+        with studies.client(args.scheduler, args.workers) as c:     # one worker: in process
             result = api.solve(problem, progress=progress, verbose=args.verbose,
-                               crosscheck=not check, suggest=not args.no_suggest, executor=c)
+                               crosscheck=not check, suggest=not args.no_suggest,
+                               executor=None if isinstance(c, studies.InProcess) else c)
     else:
         result = api.solve(problem, progress=progress, verbose=args.verbose,
                            crosscheck=not check, suggest=not args.no_suggest)

@@ -69,6 +69,10 @@ REFINE_FRACTION = 0.1
 CERTIFY_RATE_HZ = 100.0
 #: when stderr is not a terminal, Ipopt's progress is a line this often [s]
 PROGRESS_EVERY_S = 10.0
+#: progress shows the objective once the iterate's constraint violation (scaled) is below this
+#: (Ipopt's own default constr_viol_tol); before, the objective of an iterate that does not
+#: keep the model's equations means nothing
+PROGRESS_FEASIBLE = 1e-4
 #: when the best tail's executed frames leave the path by more than FAR_FACTOR × tolerance,
 #: at most FAR_STARTS starts are made (another local optimum that many times closer is not
 #: what the extra starts look for; on a line at 0.15 m/s, 105 x the tolerance, six more starts
@@ -322,15 +326,19 @@ class Search:
         tty = sys.stderr.isatty()
         last = {"t": time.monotonic(), "shown": False}
 
-        def show(iteration, objective):
+        def show(iteration, objective, violation=0.0):
             now = time.monotonic()
             if iteration is None:                    # the solve returned
                 if tty and last["shown"]:
                     sys.stderr.write("\r\033[K")
                     sys.stderr.flush()
                 return
-            line = (f"fishocp:   {stage}: Ipopt iteration {iteration}, objective "
-                    f"{objective:.4g}, {now - self.t_start:.0f} s elapsed")
+            # the objective means something only once the iterate keeps the model's equations
+            state = (f"the model's equations not yet met (violation {violation:.1e})"
+                     if violation > PROGRESS_FEASIBLE else
+                     f"objective {objective:.4g}")
+            line = (f"fishocp:   {stage}: Ipopt iteration {iteration}, {state}, "
+                    f"{now - self.t_start:.0f} s elapsed")
             if tty:
                 sys.stderr.write("\r\033[K" + line)
                 sys.stderr.flush()

@@ -963,7 +963,8 @@ class NlpSolution:
 class Monitor(ca.Callback):
     """Ipopt's iteration callback: stops the solve (``User_Requested_Stop``) when the wall-clock
     ``deadline`` (on the work clock, :func:`fishocp.budget.now`) has passed or ``should_stop()`` says so (an
-    interrupt), and reports each iteration to ``progress(iteration, objective)``.  The
+    interrupt), and reports each iteration to ``progress(iteration, objective, violation)``
+    (the largest constraint violation, scaled, when ``bounds`` are set).  The
     attributes may change between solves of one built solver."""
 
     def __init__(self, nx: int, ng: int):
@@ -972,6 +973,7 @@ class Monitor(ca.Callback):
         self.deadline = math.inf
         self.should_stop = lambda: False
         self.progress = None
+        self.bounds = None                 # (lbg, ubg): the constraint violation for progress
         self.iterations, self.stopped = 0, None
         self.construct("fishocp_monitor", {"enable_fd": False})
 
@@ -1004,7 +1006,13 @@ class Monitor(ca.Callback):
         self.iterations += 1
         try:
             if self.progress is not None:
-                self.progress(self.iterations, float(arg[ca.nlpsol_out().index("f")]))
+                names = ca.nlpsol_out()
+                g = np.asarray(arg[names.index("g")]).ravel()
+                viol = 0.0
+                if self.bounds is not None and g.size:
+                    lo, hi = self.bounds
+                    viol = float(max(0.0, np.max(lo - g), np.max(g - hi)))
+                self.progress(self.iterations, float(arg[names.index("f")]), viol)
             if self.should_stop():
                 self.stopped = "interrupt"
             elif B.now() > self.deadline:
@@ -1065,6 +1073,7 @@ def solve_nlp(tr: Transcription, w0, options: dict | None = None, *, verbose=Fal
     mon.deadline = deadline
     mon.should_stop = lambda: interrupt.pending() or bool(should_stop and should_stop())
     mon.progress = progress
+    mon.bounds = (tr.lbg, tr.ubg)
     args = {"x0": w0, "lbx": tr.lbx, "ubx": tr.ubx, "lbg": tr.lbg, "ubg": tr.ubg}
     if lam_x0 is not None:
         args.update(lam_x0=lam_x0, lam_g0=lam_g0)

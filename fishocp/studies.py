@@ -347,17 +347,35 @@ ROBUST_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "time_of_max_d
 
 
 # ============================================================================ the cluster
+class InProcess:
+    """In place of a dask Client: the cases run in this process, one after another.  A study
+    with no more cases than workers (or ``--workers 1``) runs so: starting a LocalCluster
+    takes longer (~10 s) than such a study's cases often do."""
+
+    dashboard_link = None
+
+    def scheduler_info(self) -> dict:
+        return {"address": "in-process",
+                "workers": {"in-process": {"name": "in-process", "nthreads": 1}}}
+
+
 @contextlib.contextmanager
-def client(scheduler: str | None = None, workers: int | None = None):
+def client(scheduler: str | None = None, workers: int | None = None,
+           cases: int | None = None):
     """A ``dask.distributed`` Client: of the scheduler at ``scheduler`` (an address, e.g.
     tcp://10.0.0.5:8786), or of a LocalCluster of ``workers`` processes (default
     :data:`DEFAULT_WORKERS`), one thread each, its dashboard on a free port (the link is in
     the study's JSON); closed on leaving.  A scheduler that cannot be reached, or does not
-    answer as one within :data:`CONNECT_TIMEOUT_S`, is a ProblemError naming ``--scheduler``."""
+    answer as one within :data:`CONNECT_TIMEOUT_S`, is a ProblemError naming ``--scheduler``.
+    With no scheduler, one worker, or no more ``cases`` than workers: :class:`InProcess`."""
     import logging
 
     from distributed import Client, LocalCluster
 
+    n = DEFAULT_WORKERS if workers is None else workers
+    if scheduler is None and (n == 1 or (cases is not None and cases <= n)):
+        yield InProcess()
+        return
     logging.getLogger("distributed").setLevel(logging.ERROR)
     if scheduler is not None:
         c = _connect(Client, scheduler)
@@ -366,7 +384,6 @@ def client(scheduler: str | None = None, workers: int | None = None):
         finally:
             c.close()
         return
-    n = DEFAULT_WORKERS if workers is None else workers
     cluster = c = None
     try:
         with _sigint_blocked():
@@ -440,10 +457,23 @@ def stream(c, fn, items: dict, *, on_row, progress=None, extra=()):
     ``on_row(index, row)`` as each finishes.  ``extra`` arguments are scattered once.  A case
     whose task fails (its worker lost more than the scheduler allows) is a row with an
     error."""
-    from distributed import as_completed
-
     if not items:
         return
+    if isinstance(c, InProcess):
+        t0, done, failed = time.monotonic(), 0, 0
+        for i, item in items.items():
+            try:
+                row = fn(item, *extra)
+            except Exception as exc:              # noqa: BLE001 -- a row, the others go on
+                row = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
+            on_row(i, row)
+            done += 1
+            failed += row.get("status") in ("error", "failed")
+            if progress:
+                progress(done, len(items), failed, time.monotonic() - t0)
+        return
+    from distributed import as_completed
+
     shared = [c.scatter(e, broadcast=True) for e in extra]
     futures = {}
     for i, item in items.items():
@@ -880,7 +910,7 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
     t0 = time.monotonic()
     folder.take()                                      # one study at a time into a folder
     try:
-        with client(scheduler, workers) as c:          # the folder is written once it is up
+        with client(scheduler, workers, cases=len(values)) as c:   # folder written once up
             where = describe(c)
             before = folder.previous_wall_time() if folder.final is None else 0.0
             folder.stage()

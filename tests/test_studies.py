@@ -297,3 +297,29 @@ def test_a_sweep_of_a_problem_whose_csv_was_edited_is_not_resumed(tmp_path):
     with pytest.raises(fishocp.ProblemError, match="holds a different sweep"):
         fishocp.sweep(f, ["tolerance_m=0.01"], out=out, workers=1, plots=False)
     assert (out / "sweep.csv").read_bytes() == kept
+
+
+def test_a_study_with_no_more_cases_than_workers_runs_in_process(tmp_path, monkeypatch):
+    """Two cases on two workers, or any number on one: no cluster is started (starting one
+    costs more than such cases); the rows are those a cluster's worker gives (the same
+    function, deterministic), and the JSON says where they ran."""
+    import distributed
+
+    plan = tmp_path / "circle"
+    shutil.copytree(ROOT / "results" / "circle", plan)
+
+    def no_cluster(*a, **k):
+        raise AssertionError("a LocalCluster was started")
+
+    monkeypatch.setattr(distributed, "LocalCluster", no_cluster)
+    r = fishocp.robust(plan, vary=["fish.C_D=2.074,2.44"], out=tmp_path / "a", workers=2,
+                       plots=False)
+    s = json.loads((tmp_path / "a" / "robust.json").read_text())
+    assert r.status == "complete" and s["scheduler"] == "in-process"
+    got = {float(g["fish.C_D"]): float(g["max_deviation_m"]) for g in rows(r.folder, "robust")}
+    assert set(got) == {2.074, 2.44} and all(g["worker"] == "local"
+                                            for g in rows(r.folder, "robust"))
+    # the plan's own fish reproduces the plan's certified re-simulation (4.70 mm)
+    cert = json.loads((plan / "summary.json").read_text())["certificate"]
+    assert abs(got[2.44] - cert["max_deviation_resimulated_m"]) < 1e-4
+    monkeypatch.undo()

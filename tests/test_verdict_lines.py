@@ -95,10 +95,22 @@ def test_progress_lines_while_ipopt_runs_and_none_with_quiet(tmp_path, run_cli, 
     code, out, err = run_cli("solve", f, "--out", tmp_path / "a", "--no-plots")
     assert code == 0
     lines = [ln for ln in err.splitlines() if "Ipopt iteration" in ln]
-    assert len(lines) >= 5 and "intervals, mean-square: Ipopt iteration 1, objective" in lines[0]
+    assert len(lines) >= 5 and "intervals, mean-square: Ipopt iteration 1, " in lines[0]
+    # an objective only once the iterate keeps the model's equations (PROGRESS_FEASIBLE)
+    for ln in lines:
+        if "not yet met" in ln:
+            assert float(ln.split("(violation ")[1].split(")")[0]) > feas.PROGRESS_FEASIBLE
+        else:
+            assert ", objective " in ln, ln
+    assert ", objective " in lines[-1]             # Ipopt ends on a feasible iterate
     code, out, err = run_cli("solve", f, "--out", tmp_path / "b", "--no-plots", "--quiet")
     assert code == 0
     assert all(ln.startswith("fishocp: warning:") for ln in err.strip().splitlines())
+    # check too shows its progress on stderr (its verdict alone on stdout), none with --quiet
+    code, out, err = run_cli("check", f)
+    assert code == 0 and len(out.strip().splitlines()) == 1 and "Ipopt iteration" in err
+    code, out, err = run_cli("check", f, "--quiet")
+    assert code == 0 and all(ln.startswith("fishocp: warning:") for ln in err.strip().splitlines())
 
 
 def test_casadi_nan_lines_are_counted_not_printed(capfd):
