@@ -453,24 +453,33 @@ def describe(c) -> dict:
 
 
 def stream(c, fn, items: dict, *, on_row, progress=None, extra=()):
-    """Run ``fn(item, *extra)`` for each ``items`` value (index -> item) on client ``c``; call
-    ``on_row(index, row)`` as each finishes.  ``extra`` arguments are scattered once.  A case
-    whose task fails (its worker lost more than the scheduler allows) is a row with an
-    error."""
+    """Run ``fn(item, *extra)`` for each ``items`` value (index -> item) on client ``c`` (or
+    :class:`InProcess`, one after another); call ``on_row(index, row)`` as each finishes.
+    ``extra`` arguments are scattered once.  A case whose task fails (its worker lost more
+    than the scheduler allows, or it raised) is a row with an error."""
     if not items:
         return
+    t0 = time.monotonic()
+    done = failed = 0
+    for i, row in _finished(c, fn, items, extra):
+        on_row(i, row)
+        done += 1
+        failed += row.get("status") in ("error", "failed")
+        if progress:
+            progress(done, len(items), failed, time.monotonic() - t0)
+
+
+def _finished(c, fn, items: dict, extra):
+    """(index, row) of each case as it finishes."""
+    def outcome(call):
+        try:
+            return call()
+        except Exception as exc:                  # noqa: BLE001 -- KilledWorker and the like
+            return {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
+
     if isinstance(c, InProcess):
-        t0, done, failed = time.monotonic(), 0, 0
         for i, item in items.items():
-            try:
-                row = fn(item, *extra)
-            except Exception as exc:              # noqa: BLE001 -- a row, the others go on
-                row = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
-            on_row(i, row)
-            done += 1
-            failed += row.get("status") in ("error", "failed")
-            if progress:
-                progress(done, len(items), failed, time.monotonic() - t0)
+            yield i, outcome(lambda item=item: fn(item, *extra))
         return
     from distributed import as_completed
 
@@ -480,19 +489,8 @@ def stream(c, fn, items: dict, *, on_row, progress=None, extra=()):
         f = c.submit(fn, item, *shared, key=f"fishocp-case-{i}-{_digest(item)[:12]}",
                      pure=False)
         futures[f] = i
-    t0 = time.monotonic()
-    done = failed = 0
     for f in as_completed(futures):
-        i = futures[f]
-        try:
-            row = f.result()
-        except Exception as exc:                  # noqa: BLE001 -- KilledWorker and the like
-            row = {"status": "error", "error": f"{type(exc).__name__}: {exc}"}
-        on_row(i, row)
-        done += 1
-        failed += row.get("status") in ("error", "failed")
-        if progress:
-            progress(done, len(items), failed, time.monotonic() - t0)
+        yield futures[f], outcome(f.result)
 
 
 def _digest(obj) -> str:
