@@ -401,10 +401,12 @@ def _dispatch(args, supervise: bool = False) -> int:
         verdict = "feasible" if s["feasible_by_paper_method"] else "not feasible"
         why = "" if s["feasible_by_paper_method"] else f" ({'; '.join(s['failed_conditions'])})"
         fit = d.get("theta_fit") or {}
-        fitted = (f"; theta fits (6) with theta0 = {fit['offset_deg']:.2f} deg, A = "
+        fitted = ("" if fit.get("offset_deg") is None else
+                  f"; theta is not a sinusoid: the best fit of (6) is off by "
+                  f"{fit['rms_residual_deg']:.2g} deg RMS" if not fit.get("is_sinusoid", True)
+                  else f"; theta fits (6) with theta0 = {fit['offset_deg']:.2f} deg, A = "
                   f"{fit['amplitude_deg']:.2f} deg, f = {fit['frequency_hz']:.3f} Hz (RMS "
-                  f"{fit['rms_residual_deg']:.2g} deg)" if fit.get("offset_deg") is not None
-                  else "")
+                  f"{fit['rms_residual_deg']:.2g} deg)")
         print(f"{problem.name}: {verdict} by the paper's method{why}{fitted}; max |theta| "
               f"{d['stall']['max_abs_theta_deg']:.2f} deg, consistency RMS "
               f"{d['consistency']['rms_rad_s2']:.3g} rad/s^2, {d['reversals']['count']} reversals "

@@ -513,13 +513,15 @@ class Search:
             for ph in ((None, math.pi) if free["phase"] else (None,)):
                 for sgn in (-1, 1):
                     off = mid + 0.5 * sgn * half
-                    name = (f"offset {math.degrees(off):+.3g} deg (half of half the stall range "
-                            f"{'below' if sgn < 0 else 'above'} its middle)" +
+                    name = (f"offset {math.degrees(off):+.3g} deg (halfway from the middle, "
+                            f"{math.degrees(mid):.3g} deg, to the "
+                            f"{'lower' if sgn < 0 else 'upper'} stall bound)" +
                             (", phase 180 deg" if ph else ""))
                     fam["offset"].append(Start("offset", name, sin(offset=off) if ph is None
                                                else sin(offset=off, phase=ph)))
         if free["amplitude"]:
-            fam["amplitude"] += [Start("amplitude", "amplitude 3/4 of half the stall range",
+            fam["amplitude"] += [Start("amplitude", f"amplitude {math.degrees(0.75 * half):.3g} "
+                                       "deg (3/4 of the way from the middle to a stall bound)",
                                        sin(amplitude=0.75 * half))]
         # interleave: one of each family in turn, the first families first
         order = ["coarse", "turning", "frequency", "full", "phase", "inverse", "offset",

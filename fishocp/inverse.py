@@ -61,6 +61,12 @@ class ClosedFormSolution:
         return self.status == 0
 
 
+#: theta counts as the sinusoid (6) it is fitted with when the fit's RMS residual is at most
+#: this fraction of the fitted amplitude (or SINUSOID_FIT_FLOOR_DEG, for a nearly still
+#: tail); beyond it the fitted parameters describe nothing the fish does
+SINUSOID_FIT_FRACTION = 0.2
+SINUSOID_FIT_FLOOR_DEG = 0.5
+
 def _integrate_yaw(model, path: Path, grid, x0, sign, frequency, phase, rtol, atol, restarts):
     """Integrate (27) on ``grid``; the integrator is restarted at each time in ``restarts``
     (the frequency rule's sign switches, where the right-hand side jumps)."""
@@ -157,7 +163,9 @@ def closed_form_inverse(model: FishModel, path: Path, t_out, psi0: float, omega0
     g1, g2, base, root = terms[0], terms[1], terms[2], terms[3]
     vx, vy, vx_dot, vy_dot = terms[4], terms[5], terms[6], terms[7]
     if sign == "state":
-        s = np.sign(g2)
+        # g2 = 0 with g1 != 0 (a straight line at constant speed: no lateral force) is cos θ = 0,
+        # θ = ±90°, not the 0/0 of a reversal: sgn θ̈ = +1 there puts θ = atan2(g1, 0)
+        s = np.where(g2 == 0.0, 1.0, np.sign(g2))
     else:
         s = frequency_sign(t_out, frequency, phase)
     theta_ddot = s * root                                               # (24)
@@ -253,6 +261,8 @@ def closed_form_inverse(model: FishModel, path: Path, t_out, psi0: float, omega0
                              "frequency_hz": fit["frequency_hz"],
                              "phase_deg": math.degrees(fit["phase"]),
                              "rms_residual_deg": math.degrees(fit["rms_residual"])}
+        diag["theta_fit"]["is_sinusoid"] = bool(fit["rms_residual"] <= max(
+            SINUSOID_FIT_FRACTION * fit["amplitude"], math.radians(SINUSOID_FIT_FLOOR_DEG)))
     failed = []
     if diag["stall"]["time_outside_s"] > 0:
         failed.append("stall: theta leaves the stall bounds")

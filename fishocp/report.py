@@ -170,11 +170,16 @@ def _inverse_lines(s: dict) -> list[str]:
         lines += [_row("consistency RMS (d2theta/dt2 - theta_ddot)",
                        f"{co['rms_rad_s2']:.3g}", "rad/s^2"),
                   _row("relative to RMS theta_ddot",
-                       f"{co['relative_rms']:.3g} (allowed {co['tolerance_relative_rms']:g})")]
+                       ("- (theta_ddot is zero throughout)" if co["relative_rms"] is None else
+                        f"{co['relative_rms']:.3g}") +
+                       f" (allowed {co['tolerance_relative_rms']:g})")]
     if rv:
         lines.append(_row("sign reversals of theta_ddot", rv["count"]))
     fit = d.get("theta_fit") or {}
-    if fit.get("offset_deg") is not None:
+    if fit.get("offset_deg") is not None and not fit.get("is_sinusoid", True):
+        lines.append(_row("theta fitted by (6)", f"not a sinusoid: the best fit is off by "
+                          f"{fit['rms_residual_deg']:.2g} deg RMS"))
+    elif fit.get("offset_deg") is not None:
         lines.append(_row("theta fitted by (6)", f"theta0 = {fit['offset_deg']:.3f} deg, A = "
                           f"{fit['amplitude_deg']:.3f} deg, f = {fit['frequency_hz']:.4f} Hz, "
                           f"phase = {fit['phase_deg']:.2f} deg (RMS {fit['rms_residual_deg']:.2g}"

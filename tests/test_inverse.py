@@ -119,6 +119,24 @@ def test_geometric_circle_is_reported_not_swimmable():
     assert any(c.startswith("consistency") for c in d["failed_conditions"])
 
 
+def test_a_straight_line_at_constant_speed_puts_the_tail_at_90_degrees():
+    """No lateral force (g2 = 0) and the drag to overcome (g1 < 0): (17)-(18) give cos θ = 0,
+    θ = -90° and θ̈ = the drag 0.5 rho S_A C_D v^2 (by hand) over the coefficient c3,
+    not the 0 of a 0/0; the stall check then says the line is not swimmable this way."""
+    from fishocp.paths import Line
+
+    params = FishParams()
+    model = FishModel(params)
+    v = 0.02
+    t = output_grid(4, 100)
+    inv = closed_form_inverse(model, Line((0.0, 0.0), 0.0, v), t, 0.0, 0.0, sign="state")
+    drag = 0.5 * params.rho * params.S_A * params.C_D * v ** 2                 # N
+    assert np.allclose(np.degrees(inv.theta), -90.0, atol=1e-9)
+    assert np.allclose(inv.theta_ddot, drag / model.coef.c3, rtol=1e-9)
+    assert inv.diagnostics["feasible_by_paper_method"] is False
+    assert any(c.startswith("stall") for c in inv.diagnostics["failed_conditions"])
+
+
 def test_inverse_cli_writes_files(tmp_path, run_cli):
     f = write_problem(tmp_path, """
         horizon_s: 3
@@ -134,6 +152,25 @@ def test_inverse_cli_writes_files(tmp_path, run_cli):
     s = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert "psi_sensitivity" in s["diagnostics"] and "sign_rules_compared" in s
     assert (tmp_path / "o" / "inverse.png").exists()
+
+
+def test_a_tail_that_is_no_sinusoid_is_said_to_be_none(tmp_path, run_cli):
+    """The figure-eight's closed-form theta wraps round (|theta| in the thousands of degrees):
+    its best sinusoid fit is off by tens of degrees RMS, and the line says the fit means
+    nothing instead of printing its parameters (the Fig. 3 circle's fits: test_verdict_lines)."""
+    f = write_problem(tmp_path, """
+        horizon_s: 20
+        initial_state: free
+        path: {type: figure_eight, center: [0.0, 0.0], radius: 0.3, speed: 0.022}
+        tail: {frequency_hz: 1.0}
+    """)
+    code, out, err = run_cli("inverse", f, "--out", tmp_path / "o", "--no-plots")
+    assert code == 0, err
+    fit = json.loads((tmp_path / "o" / "summary.json").read_text())["diagnostics"]["theta_fit"]
+    assert fit["is_sinusoid"] is False and fit["rms_residual_deg"] > 0.2 * fit["amplitude_deg"]
+    assert f"theta is not a sinusoid: the best fit of (6) is off by " \
+           f"{fit['rms_residual_deg']:.2g} deg RMS" in out and "theta fits" not in out
+    assert "not a sinusoid" in (tmp_path / "o" / "report.md").read_text()
 
 
 BAD_PATHS = [
