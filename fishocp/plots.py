@@ -429,7 +429,8 @@ def sweep_figure(keys, values, rows, tolerance):
             pts = [(r["values"][k1], r["values"][k2]) for r in rows if r["status"] == status]
             if pts:
                 a = np.array(pts)
-                ax.scatter(a[:, 0], a[:, 1], marker=m, color=c, label=lab, s=40, zorder=3)
+                ax.scatter(a[:, 0], a[:, 1], marker=m, color=c, label=lab, s=48, zorder=3,
+                           linewidths=2.0 if m == "x" else None, clip_on=False)
         xs = sorted({v[k1] for v in values})
         ys = sorted({v[k2] for v in values})
         z = np.full((len(ys), len(xs)), np.nan)
@@ -441,6 +442,9 @@ def sweep_figure(keys, values, rows, tolerance):
             ax.contour(xs, ys, np.ma.masked_invalid(z), levels=[0.5], colors="0.3",
                        linestyles="--", linewidths=1.2)
             ax.plot([], [], "--", color="0.3", label="boundary of the feasible region")
+        for lim, vs in ((ax.set_xlim, xs), (ax.set_ylim, ys)):   # the edge markers whole
+            pad = 0.06 * ((vs[-1] - vs[0]) or 1.0)
+            lim(vs[0] - pad, vs[-1] + pad)
         ax.set_xlabel(_label(k1))
         ax.set_ylabel(_label(k2))
         ax.set_title("Verdict of each case (feasibility envelope)")
@@ -459,7 +463,8 @@ def sweep_figure(keys, values, rows, tolerance):
                    math.isfinite(r["max_deviation_m"] or math.nan)]
             if sel:
                 ax.scatter([x(r) for r in sel], [1e3 * r["max_deviation_m"] for r in sel],
-                           marker=m, color=c, label=lab, s=40, zorder=3)
+                           marker=m, color=c, label=lab, s=48, zorder=3,
+                           linewidths=2.0 if m == "x" else None, clip_on=False)
         ax.axhline(1e3 * tolerance, color="tab:blue", ls=":", label="tolerance_m")
         ax.set_yscale("log")
         ax.set_ylabel("largest deviation from the path [mm]")

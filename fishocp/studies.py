@@ -983,25 +983,54 @@ def _findings(kind, keys, values, rows, tolerance) -> dict:
     return out
 
 
-def _boundary(keys, rows) -> list | None:
-    """For one key: the values where the verdict changes (feasible <-> not); for two keys:
-    for each value of the second, the smallest value of the first that is feasible (the
-    envelope, e.g. the smallest swimmable radius at each speed)."""
+def _boundary(keys, rows) -> list | dict | None:
+    """Where the verdict changes.  One key: the pairs of neighbouring values between which it
+    changes (feasible <-> infeasible).  Two keys: the feasible region's outline in both, a
+    table for each key: at each value of the other key, this key's feasible runs (of grid
+    values) and the neighbouring values between which the verdict changes."""
+    decided = [r for r in rows if r["status"] in ("feasible", "infeasible")]
     if len(keys) == 1:
-        vals = sorted(((r["values"][keys[0]], r["status"] == "feasible") for r in rows
-                       if r["status"] in ("feasible", "infeasible")),
-                      key=lambda p: p[0])
-        return [{"between": [a[0], b[0]], "feasible_at": a[0] if a[1] else b[0]}
-                for a, b in zip(vals, vals[1:]) if a[1] != b[1]]
+        return _changes(decided, keys[0])
     if len(keys) == 2:
-        k1, k2 = keys
-        out = []
-        for v2 in sorted({r["values"][k2] for r in rows}, key=str):
-            feas = sorted(r["values"][k1] for r in rows
-                          if r["values"][k2] == v2 and r["status"] == "feasible")
-            out.append({k2: v2, f"smallest_feasible_{k1}": feas[0] if feas else None})
+        out = {"keys": list(keys)}
+        for k, other in (keys, keys[::-1]):
+            table = []
+            for v in sorted({r["values"][other] for r in decided}, key=_order):
+                line = [r for r in decided if r["values"][other] == v]
+                table.append({other: v, "feasible": _runs(line, k),
+                              "changes": _changes(line, k)})
+            out[k] = table
         return out
     return None
+
+
+def _order(v):
+    return (0, v, "") if isinstance(v, (int, float)) else (1, 0, str(v))
+
+
+def _line(rows, key) -> list:
+    return sorted(((r["values"][key], r["status"] == "feasible") for r in rows),
+                  key=lambda p: _order(p[0]))
+
+
+def _changes(rows, key) -> list[dict]:
+    """Neighbouring values of ``key`` (the others fixed) between which the verdict changes."""
+    line = _line(rows, key)
+    return [{"between": [a[0], b[0]], "feasible_at": a[0] if a[1] else b[0]}
+            for a, b in zip(line, line[1:]) if a[1] != b[1]]
+
+
+def _runs(rows, key) -> list[list]:
+    """The runs of neighbouring feasible values of ``key``: [[first, last], ...]."""
+    out = []
+    prev = False
+    for v, ok in _line(rows, key):
+        if ok and prev:
+            out[-1][1] = v
+        elif ok:
+            out.append([v, v])
+        prev = ok
+    return out
 
 
 #: a sampled parameter's values are grouped in this many quantile bins for its main effect
@@ -1052,7 +1081,11 @@ def _message(kind, s) -> str:
                      "mm)")
     if kind == "sweep" and s.get("boundary"):
         b = s["boundary"]
-        if b and "between" in b[0]:
+        if isinstance(b, list) and b and "between" in b[0]:
             head += "; the verdict changes between " + ", ".join(
                 f"{x['between'][0]:g} and {x['between'][1]:g}" for x in b)
+        elif isinstance(b, dict):                     # two keys: the outline in both
+            head += "; the feasible region's outline (sweep.json: boundary): " + "; ".join(
+                f"{sum(len(e['changes']) for e in b[k])} changes of verdict along {k}"
+                for k in b["keys"])
     return head

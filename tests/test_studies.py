@@ -323,3 +323,36 @@ def test_a_study_with_no_more_cases_than_workers_runs_in_process(tmp_path, monke
     cert = json.loads((plan / "summary.json").read_text())["certificate"]
     assert abs(got[2.44] - cert["max_deviation_resimulated_m"]) < 1e-4
     monkeypatch.undo()
+
+
+def test_a_two_key_boundary_is_the_outline_in_both_keys():
+    """A region known in closed form — feasible where radius >= 10 x speed, with a hole at
+    one case — gives, in either order of the keys, each key's feasible runs and the
+    neighbouring values the verdict changes between, at every value of the other key."""
+    from fishocp.studies import _boundary
+
+    radii = [0.05, 0.1, 0.15, 0.2, 0.25]
+    speeds = [0.01, 0.015, 0.02]
+    rows = [{"values": {"path.radius": r, "path.speed": v},
+             "status": "feasible" if r >= 10 * v - 1e-12 and (r, v) != (0.25, 0.01)
+             else "infeasible"} for r in radii for v in speeds]
+    rows.append({"values": {"path.radius": 0.3, "path.speed": 0.01}, "status": "undecided"})
+    for keys in (["path.radius", "path.speed"], ["path.speed", "path.radius"]):
+        b = _boundary(keys, rows)
+        assert b["keys"] == keys
+        by_speed = {e["path.speed"]: e for e in b["path.radius"]}
+        for v in speeds:
+            first = min(r for r in radii if r >= 10 * v - 1e-12)
+            want = [[first, 0.25]] if v != 0.01 else [[first, 0.2]]
+            assert by_speed[v]["feasible"] == want
+            changes = [c["between"] for c in by_speed[v]["changes"]]
+            below = [r for r in radii if r < first]
+            assert ([below[-1], first] in changes) == bool(below)
+        assert [c["between"] for c in by_speed[0.01]["changes"]] == [[0.05, 0.1],
+                                                                     [0.2, 0.25]]   # the hole
+        by_radius = {e["path.radius"]: e for e in b["path.speed"]}
+        for r in radii:
+            ok = [v for v in speeds if r >= 10 * v - 1e-12 and (r, v) != (0.25, 0.01)]
+            assert [x for run in by_radius[r]["feasible"] for x in run][:1] == ok[:1]
+        assert by_radius[0.1]["changes"] == [{"between": [0.01, 0.015], "feasible_at": 0.01}]
+        assert 0.3 not in by_radius                   # an undecided case decides nothing
