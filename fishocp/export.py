@@ -21,7 +21,6 @@ Sign convention: :data:`fishocp.servo.SIGN_CONVENTION`.
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from types import SimpleNamespace

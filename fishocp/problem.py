@@ -8,6 +8,7 @@ key is :data:`SCHEMA`, from which the README's table is generated (``fishocp key
 """
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import os
@@ -24,7 +25,8 @@ from . import paths as P
 from .csvio import read_table
 from .errors import ProblemError
 from .params import FishParams
-from .spec import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_STALL_DEG, FREE,  # noqa: F401
+from .spec import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_ENVELOPE_KNOT_S,  # noqa: F401
+                   DEFAULT_STALL_DEG, FREE,
                    LIMIT_SLACK, MAX_BODY_SPEED_M_S, MAX_YAW_RATE_RAD_S, NOSE_AHEAD_M,
                    TANK_MIN_ROOM_M, TANK_POINTS, TIME_EPS_S, VARYING, LawSpec, TailSpec,
                    TankSpec)
@@ -44,11 +46,17 @@ DEFAULT_SPEED_RANGE = (0.0, 0.1)
 
 @dataclass(frozen=True)
 class Key:
-    """One key of the problem format: its ``kind`` ("number", "integer", "bool", "choice",
-    "point"; "text" for the keys with a reader of their own), its ``default`` (the value the
-    loader uses; REQUIRED, or None for none), its range (``lo``/``hi``, open or closed) or
-    ``choices``, and its ``meaning`` with units.  ``allowed`` and ``default_text`` are written
-    by hand only for "text" keys; for the others they are derived."""
+    """One key of the problem format, which the loader reads as it says (:meth:`_Section.get`).
+
+    ``kind``: "number", "integer", "bool", "choice" (one of ``choices``), "choices" (one of
+    them or a list of them), "point" ([x, y]), "interval" ([min, max], min < max), "string"
+    (non-empty), or "text" for a structured key whose parts are keys of their own (a list of
+    obstacles, a table) or that has a reader of its own.  ``default``: the value the loader
+    uses (REQUIRED, or None for none).  A number's range is ``lo``/``hi`` (open or closed);
+    ``words`` are accepted in place of a number ("free", "varying", "auto"); ``pair`` (lo, hi)
+    also accepts a [min, max] with lo < min < max < hi; ``nonzero`` refuses 0.  ``meaning``
+    says what it is, with units.  ``allowed`` and ``default_text`` are written by hand only
+    where the derived text would not say it (a "text" key, a default computed from others)."""
 
     meaning: str
     kind: str = "text"
@@ -58,8 +66,24 @@ class Key:
     lo_open: bool = False
     hi_open: bool = False
     choices: tuple = ()
+    words: tuple = ()
+    pair: tuple | None = None
+    nonzero: bool = False
     allowed: str | None = None
     default_text: str | None = None
+
+    def range_text(self) -> str:
+        """The range of a number or an interval's ends: "in [0, 5]", ">= 0", ... or ""."""
+        if self.lo is not None and self.hi is not None:
+            if self.kind == "integer":
+                return f"{int(self.lo)}..{int(self.hi)}"
+            return (f"in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}"
+                    f"{')' if self.hi_open else ']'}")
+        if self.lo is not None:
+            return f"{'>' if self.lo_open else '>='} {self.lo:g}"
+        if self.hi is not None:
+            return f"{'<' if self.hi_open else '<='} {self.hi:g}"
+        return ""
 
     def allowed_text(self) -> str:
         if self.allowed is not None:
@@ -68,19 +92,24 @@ class Key:
             return "bool"
         if self.kind == "choice":
             return " | ".join(self.choices)
+        if self.kind == "choices":
+            return " | ".join(self.choices) + ", or a list of them"
         if self.kind == "point":
             return "[x, y]"
+        if self.kind == "string":
+            return "string"
+        if self.kind == "interval":
+            rng = self.range_text()
+            return "[min, max], min < max" + (f", both {rng}" if rng else "")
         what = "integer" if self.kind == "integer" else "number"
-        if self.lo is not None and self.hi is not None:
-            if self.kind == "integer":
-                return f"integer {self.lo:g}..{self.hi:g}"
-            return (f"{what} in {'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}"
-                    f"{')' if self.hi_open else ']'}")
-        if self.lo is not None:
-            return f"{what} {'>' if self.lo_open else '>='} {self.lo:g}"
-        if self.hi is not None:
-            return f"{what} {'<' if self.hi_open else '<='} {self.hi:g}"
-        return what
+        rng = self.range_text()
+        text = f"{what} {rng}".strip() + (" != 0" if self.nonzero else "")
+        if self.pair is not None:
+            text += f", or [min, max] with {self.pair[0]:g} < min < max < {self.pair[1]:g}"
+        if self.words:
+            text += (", " if len(self.words) > 1 else " or ") + ", ".join(
+                self.words[:-1]) + (" or " if len(self.words) > 1 else "") + self.words[-1]
+        return text
 
     def default_shown(self) -> str:
         if self.default_text is not None:
@@ -93,9 +122,38 @@ class Key:
         if isinstance(v, (int, float)):
             return f"{v:g}"
         if isinstance(v, tuple):
-            return "[" + ", ".join(f"{c:g}" for c in v) + "]"
+            return "[" + ", ".join(f"{c:g}" if isinstance(c, (int, float)) else str(c)
+                                   for c in v) + "]"
         return str(v)
 
+
+#: the Ipopt options a problem may set, with what is allowed: a type and a range, or the
+#: values (checked before anything is built; the linear solvers are those the casadi wheel
+#: ships)
+IPOPT_OPTIONS = {"max_iter": (int, 0, 2 ** 31 - 1), "tol": (float, 0, 1e10),
+                 "acceptable_tol": (float, 0, 1e10), "acceptable_iter": (int, 0, 2 ** 31 - 1),
+                 "constr_viol_tol": (float, 0, 1e10), "max_cpu_time": (float, 0, 1e10),
+                 "linear_solver": ("mumps",), "mu_strategy": ("monotone", "adaptive"),
+                 "print_level": (int, 0, 12),
+                 "hessian_approximation": ("exact", "limited-memory")}
+#: what each Ipopt option does (for the reference)
+IPOPT_MEANINGS = {"max_iter": "iterations at most", "tol": "convergence tolerance",
+                  "acceptable_tol": "the 'acceptable' level it may stop at",
+                  "acceptable_iter": "iterations at the acceptable level before it stops there",
+                  "constr_viol_tol": "constraint violation allowed [scaled]",
+                  "max_cpu_time": "CPU seconds of one solve at most [s]",
+                  "linear_solver": "the sparse linear solver", "mu_strategy": "barrier update",
+                  "print_level": "its log's detail (with --verbose)",
+                  "hessian_approximation": "exact second derivatives or L-BFGS"}
+
+#: the longest problem name (it names a folder; most file systems allow 255 bytes, and the
+#: staging folder adds a prefix and a suffix)
+MAX_NAME_BYTES = 200
+#: the kinds of path.type
+PATH_TYPES = ("circle", "line", "lemniscate", "figure_eight", "waypoints", "csv")
+#: the servo file formats of export.format
+EXPORT_FORMATS = ("csv", "json", "c")
+_FISH_FIELDS = tuple(dataclasses.fields(FishParams))
 
 #: the shortest horizon [s]: a tenth of a second holds five 50 Hz servo frames and several
 #: collocation intervals; shorter horizons (1e-9 s) say nothing about a path and broke the grid
@@ -104,9 +162,11 @@ MIN_HORIZON_S = 0.1
 #: default, the meaning with units).  The loader reads the typed keys' defaults and ranges from
 #: here (:meth:`_Section.get`); the README's table and `fishocp keys` are generated from it.
 SCHEMA: dict[str, Key] = {
-    'name': Key(allowed='string', default_text='file stem',
+    'name': Key(kind='string', default=None, default_text='file stem',
+                allowed=f'a plain folder name: printable, no / or \\, not starting with ., at '
+                        f'most {MAX_NAME_BYTES} bytes',
                 meaning='names the results folder results/<name>/'),
-    'description': Key(allowed='string', default_text='-', meaning='free text'),
+    'description': Key(kind='string', default='', default_text='-', meaning='free text'),
     'horizon_s': Key(kind='number', default=REQUIRED, lo=MIN_HORIZON_S, hi=3600,
                      meaning='time horizon [s]; at least five frames of the fastest servo '
                              'rate that makes sense (0.1 s)'),
@@ -115,17 +175,35 @@ SCHEMA: dict[str, Key] = {
                                " [m]; ~3 camera pixels of the paper's 720p view of a 5 m tank"),
     'forward_only': Key(kind='bool', default=True,
                         meaning='collocation: constrain surge v_cx >= 0 (no backwards swimming)'),
-    'fish.<field>': Key(allowed='number', default_text='Table I',
-                        meaning='any of m_b, m_star, l1, l2, J, S_A, C_D, C_L, K_D, rho (> 0, '
-                                'SI), added_mass_ratio, added_mass_ratio_x, added_mass_ratio_y '
-                                '([0, 10))'),
+    **{f'fish.{f.name}': Key(kind='number', default=f.default, lo=0,
+                             lo_open=f.metadata['positive'],
+                             hi=None if f.metadata['positive'] else 10,
+                             hi_open=not f.metadata['positive'],
+                             default_text=(None if f.default is None else f'{f.default:g} (Table I)')
+                             if f.name != 'added_mass_ratio_x' and f.name != 'added_mass_ratio_y'
+                             else 'fish.added_mass_ratio',
+                             meaning=f"{f.metadata['text']} [{f.metadata['unit']}]")
+       for f in _FISH_FIELDS},
     'initial_state': Key(allowed='rest | free | map', default_text='rest',
                          meaning='where the fish is put: rest: at rest at the origin, heading '
                                  '+X; a map: X, Y [m], psi_deg (a pose, at rest), or with '
                                  'v_cx, v_cy [m/s], omega_z [rad/s] a moving fish (missing '
                                  'entries are 0); free: chosen by the solver (the fish is '
                                  'already swimming)'),
-    'runup_s': Key(allowed='auto or number in [0, 600]',
+    'initial_state.X': Key(kind='number', default=0.0, meaning='where the fish is put [m]'),
+    'initial_state.Y': Key(kind='number', default=0.0, meaning='where the fish is put [m]'),
+    'initial_state.psi_deg': Key(kind='number', default=0.0,
+                                 meaning='its heading, from +X counter-clockwise [deg]'),
+    'initial_state.v_cx': Key(kind='number', default=0.0, lo=-MAX_BODY_SPEED_M_S,
+                              hi=MAX_BODY_SPEED_M_S, meaning='a moving fish: its surge speed '
+                                                             '[m/s]'),
+    'initial_state.v_cy': Key(kind='number', default=0.0, lo=-MAX_BODY_SPEED_M_S,
+                              hi=MAX_BODY_SPEED_M_S, meaning='a moving fish: its sway speed '
+                                                             '[m/s]'),
+    'initial_state.omega_z': Key(kind='number', default=0.0, lo=-MAX_YAW_RATE_RAD_S,
+                                 hi=MAX_YAW_RATE_RAD_S, meaning='a moving fish: its yaw rate '
+                                                                '[rad/s]'),
+    'runup_s': Key(kind='number', lo=0, hi=RUNUP_MAX_S, words=('auto',),
                    default_text='auto (a start at rest), 0 (free or moving)',
                    meaning='the run-up [s]: from rest at initial_state onto the path, not '
                            'scored; the path (its own t = 0) starts at t = runup_s, the servo '
@@ -133,9 +211,9 @@ SCHEMA: dict[str, Key] = {
                            f'{RUNUP_STEP_S:g} s, whose plan is certified (up to '
                            f'{RUNUP_MAX_AUTO_S:g} s); 0: no run-up, the tail law as it is '
                            'from t = 0'),
-    'tail.stall_deg': Key(allowed='number in (0, 90) or [min, max]',
-                          default_text=f"{DEFAULT_STALL_DEG:g}",
-                          meaning='stall bounds on theta [deg]'),
+    'tail.stall_deg': Key(kind='number', default=DEFAULT_STALL_DEG, lo=0, hi=90, lo_open=True,
+                          hi_open=True, pair=(-90, 90),
+                          meaning='stall bounds on theta [deg]: a number s is [-s, s]'),
     'tail.max_rate_deg_s': Key(kind='number', default=None, lo=0, lo_open=True,
                                meaning='servo speed limit |theta_dot| [deg/s]'),
     'tail.max_accel_deg_s2': Key(kind='number', default=None, lo=0, lo_open=True,
@@ -145,49 +223,58 @@ SCHEMA: dict[str, Key] = {
                                      'guess [Hz]'),
     'tail.phase_deg': Key(kind='number', default=None,
                           meaning="tail phase for the inverse's sign rule [deg]"),
-    'tail.law.type': Key(allowed='sinusoid | table | free',
+    'tail.law.type': Key(kind='choice', choices=('sinusoid', 'table', 'free'), default=REQUIRED,
                          default_text='required (simulate, solve, check)',
                          meaning='sinusoid: eq. (6); table: CSV t,theta_deg; free: any C2 profile'
                                  ' within the limits (solve only)'),
-    'tail.law.offset_deg': Key(allowed='number, free or varying', default_text='0',
+    'tail.law.offset_deg': Key(kind='number', default=0.0, lo=-90, hi=90,
+                               words=(FREE, VARYING),
                                meaning='sinusoid offset theta0 [deg]; varying (solve only): a C2 '
                                        'cubic B-spline theta0(t) with free coefficients'),
-    'tail.law.amplitude_deg': Key(allowed='number >= 0, free or varying', default_text='required',
+    'tail.law.amplitude_deg': Key(kind='number', default=REQUIRED, lo=0, hi=90,
+                                  words=(FREE, VARYING),
                                   meaning='sinusoid amplitude A [deg]; varying as for the offset'),
-    'tail.law.frequency_hz': Key(allowed='number > 0 or free', default_text='required',
+    'tail.law.frequency_hz': Key(kind='number', default=REQUIRED, lo=0, lo_open=True, hi=50,
+                                 words=(FREE,),
                                  meaning='sinusoid frequency f [Hz]'),
-    'tail.law.phase_deg': Key(allowed='number or free', default_text='0',
+    'tail.law.phase_deg': Key(kind='number', default=0.0, lo=-360, hi=360, words=(FREE,),
                               meaning='sinusoid phase [deg]'),
-    'tail.law.knot_spacing_s': Key(allowed='number > 0 (free: 0.01..10)',
-                                   default_text='2 (free: 0.1)',
-                                   meaning='time between the breakpoints of the B-spline of a '
-                                           'varying offset or amplitude, or of the free tail θ(t)'
-                                           ' [s] (sinusoid: only with one of them varying); the '
-                                           "free tail's default is the multiple of the servo "
-                                           'frame period nearest 0.1 s, independent of the '
-                                           'collocation grid'),
-    'tail.law.file': Key(allowed='path', default_text='required for table',
+    'tail.law.knot_spacing_s': Key(kind='number', default=None, lo=0, lo_open=True, hi=1e4,
+                                   default_text=f'{DEFAULT_ENVELOPE_KNOT_S:g}',
+                                   meaning='sinusoid with offset_deg or amplitude_deg varying '
+                                           '(only then): time between the breakpoints of the '
+                                           'B-spline of the varying offset or amplitude [s]'),
+    'tail.law.knot_spacing_s (free)': Key(kind='number', default=None, lo=0.01, hi=10,
+                                          default_text='the multiple of the servo frame period '
+                                                       'nearest 0.1 s',
+                                          meaning='a free tail: time between the breakpoints '
+                                                  'of its B-spline theta(t) [s], independent of '
+                                                  'the collocation grid'),
+    'tail.law.file': Key(kind='string', default=REQUIRED, default_text='required for table',
                          meaning='CSV t,theta_deg, relative to the YAML file; interpolated by a '
                                  'not-a-knot cubic spline (theta_ddot piecewise linear)'),
-    'tank.x': Key(allowed='[xmin, xmax]', default_text='required in tank',
+    'tank.x': Key(kind='interval', default=REQUIRED, default_text='required in tank',
                   meaning="the tank's walls along X [m] (the paper's tank: 5 m)"),
-    'tank.y': Key(allowed='[ymin, ymax]', default_text='required in tank',
+    'tank.y': Key(kind='interval', default=REQUIRED, default_text='required in tank',
                   meaning="the tank's walls along Y [m] (the paper's: 1 m)"),
-    'tank.margin_m': Key(allowed='number >= 0', default_text='fish l1 + l2',
+    'tank.margin_m': Key(kind='number', default=None, lo=0, default_text='fish l1 + l2',
                          meaning='distance the points keep from the walls [m]; the default is the'
                                  " tail's reach behind the centre of mass (0.12 m)"),
     'tank.obstacles': Key(allowed='[{center: [x, y], radius: r}, ...]', default_text='none',
                           meaning='circular obstacles in the tank [m]: the centre of mass keeps '
                                   'margin_m (and the reach, for points: outline) from each, at '
                                   'every collocation point and in the certificate'),
+    'tank.obstacles[].center': Key(kind='point', default=REQUIRED, default_text='required',
+                                   meaning="an obstacle's centre, inside the tank [m]"),
+    'tank.obstacles[].radius': Key(kind='number', default=REQUIRED, lo=0, lo_open=True, hi=10,
+                                   meaning="an obstacle's radius [m]"),
     'tank.points': Key(kind='choice', default='center', choices=TANK_POINTS,
                        meaning='which points keep the margin: the centre of mass, or the whole '
                                "outline (the centre of mass then keeps margin_m plus the fish's "
                                'reach, max(0.13 m nose, l1 + l2), from each wall)'),
     'output.rate_hz': Key(kind='number', default=100.0, lo=0, hi=10000, lo_open=True,
                           meaning='sample rate of trajectory.csv and inverse.csv [Hz]'),
-    'path.type': Key(allowed='circle | line | lemniscate | figure_eight | waypoints | csv',
-                     default_text='required',
+    'path.type': Key(kind='choice', choices=PATH_TYPES, default=REQUIRED,
                      meaning='desired path; figure_eight: two circles of path.radius touching at '
                              'path.center, swum at path.speed'),
     'path.center': Key(kind='point', default=(0.0, 0.0),
@@ -203,7 +290,7 @@ SCHEMA: dict[str, Key] = {
                                'line: length_m; waypoints [[x, y], ...]; csv X,Y) and the tool '
                                'chooses how fast the fish goes along it, within '
                                'path.speed_range, reaching its end by horizon_s'),
-    'path.speed_range': Key(allowed='[min, max]', default_text='[0, 0.1]',
+    'path.speed_range': Key(kind='interval', default=DEFAULT_SPEED_RANGE, lo=0, hi=5,
                             meaning='timing free: bounds of the progression speed along the '
                                     'curve [m/s]'),
     'path.time_scale': Key(kind='number', default=1.0, lo=0, hi=1000, lo_open=True,
@@ -229,14 +316,19 @@ SCHEMA: dict[str, Key] = {
                        default_text='required',
                        meaning='waypoints, t increasing [s, m, m]; >= 4 for fit cubic, >= 2 for '
                                'linear'),
-    'path.file': Key(allowed='path', default_text='required for csv',
+    'path.file': Key(kind='string', default=REQUIRED, default_text='required for csv',
                      meaning='CSV t,X,Y[,X_dot,Y_dot,X_ddot,Y_ddot] (timing free: X,Y), '
                              'relative to the YAML file'),
-    'path.fit': Key(allowed='smooth | interpolate; cubic | linear', default_text='smooth; cubic',
-                    meaning='csv without derivative columns: GCV cubic smoothing spline (measured'
-                            ' data) or interpolating quintic spline (noise-free); waypoints: '
-                            'interpolating cubic spline, or straight segments at constant speed '
-                            '(a polyline with corners)'),
+    'path.fit (csv)': Key(kind='choice', choices=('smooth', 'interpolate'), default='smooth',
+                          meaning='csv without derivative columns: GCV cubic smoothing spline '
+                                  '(measured data) or interpolating quintic spline (noise-free)'),
+    'path.fit (csv, timing free)': Key(kind='choice', choices=('smooth', 'interpolate'),
+                                       default='interpolate',
+                                       meaning='csv of a free timing (X, Y): the curve through '
+                                               'the points, or smoothed'),
+    'path.fit (waypoints)': Key(kind='choice', choices=('cubic', 'linear'), default='cubic',
+                                meaning='waypoints: interpolating cubic spline, or straight '
+                                        'segments at constant speed (a polyline with corners)'),
     'method.sign': Key(kind='choice', default='state', choices=('frequency', 'state'),
                        meaning='inverse: sgn(theta_ddot) from the tail frequency (the paper) or '
                                'from sgn g2 (18)'),
@@ -276,14 +368,17 @@ SCHEMA: dict[str, Key] = {
                         meaning='smoothing of |v_c| in the NLP [m/s]'),
     'method.eps_w': Key(kind='number', default=0.01, lo=0, hi=1, lo_open=True,
                         meaning='smoothing of |omega_z| in the NLP [rad/s]'),
-    'solver.<ipopt option>': Key(allowed='number or string', default_text='see README',
-                                 meaning='passed to Ipopt: max_iter, tol, acceptable_tol, '
-                                         'constr_viol_tol, max_cpu_time, linear_solver, '
-                                         'mu_strategy, print_level, hessian_approximation'),
+    **{f'solver.{k}': Key(kind='integer' if a[0] is int else 'number' if a[0] is float
+                          else 'choice', default=None, default_text="Ipopt's",
+                          lo=a[1] if a[0] in (int, float) else None,
+                          hi=a[2] if a[0] in (int, float) else None, lo_open=a[0] is float,
+                          choices=a if a[0] not in (int, float) else (),
+                          meaning=f'passed to Ipopt ({IPOPT_MEANINGS[k]})')
+       for k, a in IPOPT_OPTIONS.items()},
     'export.rate_hz': Key(kind='number', default=DEFAULT_RATE_HZ, lo=MIN_RATE_HZ, hi=MAX_RATE_HZ,
                           meaning='servo frame rate [Hz]; the verdict is certified on the frames '
                                   'at this rate'),
-    'export.format': Key(allowed='csv | json | c, or a list', default_text='csv',
+    'export.format': Key(kind='choices', choices=EXPORT_FORMATS, default=('csv',),
                          meaning='servo file formats'),
     'export.clip': Key(kind='bool', default=False,
                        meaning='clip samples to the limits (and report each) instead of failing'),
@@ -292,18 +387,22 @@ SCHEMA: dict[str, Key] = {
                                       'resolution_us (the firmware\'s pulse step, default 1 us: '
                                       'the verdict is certified on the frames so quantised); or '
                                       'a monotone table (1 us steps)'),
+    'export.calibration.center_us': Key(kind='number', default=1500.0, lo=0, lo_open=True,
+                                        meaning='the pulse at theta = 0 [us]'),
+    'export.calibration.us_per_deg': Key(kind='number', default=10.0, nonzero=True,
+                                         meaning='pulse per degree of theta [us/deg] (negative: '
+                                                 'the servo turns the other way)'),
+    'export.calibration.min_us': Key(kind='number', default=1000.0, lo=0,
+                                     meaning="the servo's shortest pulse [us], < max_us"),
+    'export.calibration.max_us': Key(kind='number', default=2000.0, lo=0,
+                                     meaning="the servo's longest pulse [us]"),
+    'export.calibration.trim_deg': Key(kind='number', default=0.0, lo=-90, hi=90,
+                                       meaning="the servo horn's trim, added to theta [deg]"),
+    'export.calibration.resolution_us': Key(kind='number', default=DEFAULT_RESOLUTION_US, lo=0,
+                                            lo_open=True, hi=100,
+                                            meaning="the firmware's pulse step [us]: the verdict "
+                                                    'is certified on the frames so quantised'),
 }
-
-#: the Ipopt options a problem may set, with what is allowed: a type and a range, or the
-#: values (checked before anything is built; the linear solvers are those the casadi wheel
-#: ships)
-IPOPT_OPTIONS = {"max_iter": (int, 0, 2 ** 31 - 1), "tol": (float, 0, 1e10),
-                 "acceptable_tol": (float, 0, 1e10), "acceptable_iter": (int, 0, 2 ** 31 - 1),
-                 "constr_viol_tol": (float, 0, 1e10), "max_cpu_time": (float, 0, 1e10),
-                 "linear_solver": ("mumps",), "mu_strategy": ("monotone", "adaptive"),
-                 "print_level": (int, 0, 12),
-                 "hessian_approximation": ("exact", "limited-memory")}
-
 
 class _Loader(yaml.SafeLoader):
     """YAML's safe loader with plain numbers only, and no key twice in a mapping.
@@ -356,9 +455,6 @@ _Loader.add_implicit_resolver(
 #: the largest magnitude a number in a problem file may have (beyond it float() overflows or
 #: the value means nothing physical); integers of hundreds of digits are refused by name
 MAX_MAGNITUDE = 1e15
-#: the longest problem name (it names a folder; most file systems allow 255 bytes, and the
-#: staging folder adds a prefix and a suffix)
-MAX_NAME_BYTES = 200
 #: the most rows an output table may have (output.rate_hz × horizon_s): 2e6 rows of
 #: trajectory.csv are ~300 MB
 MAX_OUTPUT_ROWS = 2_000_000
@@ -409,18 +505,29 @@ class _Section:
         return _Section(self.raw(k), self.path(k), self.file)
 
     def number(self, k, default=None, *, required=False, lo=None, hi=None, lo_open=False,
-               hi_open=False, allow_free=False, integer=False):
+               hi_open=False, allow_free=False, integer=False, pair=None, nonzero=False):
         """A number in [lo, hi]; ``allow_free`` = True (the word 'free') or a tuple of words
-        accepted instead of a number."""
+        accepted instead of a number; ``pair`` (plo, phi): a [min, max] with plo < min < max
+        < phi accepted too (returned as a tuple); ``nonzero``: 0 refused."""
         if not self.has(k):
             if required:
                 raise self.missing(k)
             return default
         v = self.raw(k)
         words = (FREE,) if allow_free is True else tuple(allow_free or ())
-        if v in words:
+        if isinstance(v, str) and v in words:
             return v
         kind = "an integer" if integer else "a number"
+        if pair is not None:
+            if isinstance(v, (list, tuple)):
+                if len(v) != 2 or not all(_is_finite_number(c) for c in v):
+                    raise self.error(k, f"must be {kind}{_range(lo, hi, lo_open, hi_open)} or "
+                                     f"[min, max], got {_show(v)}")
+                if not pair[0] < v[0] < v[1] < pair[1]:
+                    raise self.error(k, f"[min, max] must satisfy {pair[0]:g} < min < max < "
+                                     f"{pair[1]:g}, got {_show(v)}")
+                return (float(v[0]), float(v[1]))
+            kind += " or [min, max]"
         if words:
             kind += "".join(f" or '{w}'" for w in words)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or (integer and not isinstance(v, int)):
@@ -435,25 +542,71 @@ class _Section:
             raise self.error(k, f"must be {'>' if lo_open else '>='} {lo:g}{_range(lo, hi, lo_open, hi_open)}, got {v:g}")
         if hi is not None and (v > hi or (hi_open and v == hi)):
             raise self.error(k, f"must be {'<' if hi_open else '<='} {hi:g}{_range(lo, hi, lo_open, hi_open)}, got {v:g}")
+        if nonzero and v == 0:
+            raise self.error(k, "must be non-zero")
         return v
 
-    def get(self, k):
-        """The typed key ``k`` of this mapping, read as :data:`SCHEMA` says (its kind, default
-        and range)."""
-        spec = SCHEMA[self.path(k)]
+    def get(self, k, variant: str | None = None):
+        """The key ``k`` of this mapping, read as :data:`SCHEMA` says (its kind, default and
+        range): the value, or the default when ``k`` is absent.  ``variant`` picks the entry
+        of a key whose range depends on its context (``path.fit (waypoints)``); an element of
+        a list is looked up without its index (``tank.obstacles[].radius``)."""
+        name = re.sub(r"\[\d+\]", "[]", self.path(k)) + (f" ({variant})" if variant else "")
+        spec = SCHEMA[name]
         required = spec.default == REQUIRED
         default = None if required else spec.default
         if spec.kind in ("number", "integer"):
             return self.number(k, default, required=required, lo=spec.lo, hi=spec.hi,
                                lo_open=spec.lo_open, hi_open=spec.hi_open,
-                               integer=spec.kind == "integer")
+                               allow_free=spec.words, integer=spec.kind == "integer",
+                               pair=spec.pair, nonzero=spec.nonzero)
         if spec.kind == "bool":
             return self.boolean(k, default)
         if spec.kind == "choice":
             return self.choice(k, spec.choices, default, required=required)
+        if spec.kind == "choices":
+            return self.choices(k, spec.choices, default)
         if spec.kind == "point":
+            if required and not self.has(k):
+                raise self.missing(k, ": [x, y] in m")
             return self.point(k, default)
-        raise KeyError(f"{self.path(k)} has a reader of its own")
+        if spec.kind == "interval":
+            return self.interval(k, spec, default, required=required)
+        if spec.kind == "string":
+            return self.string(k, default, required=required)
+        raise KeyError(f"{name} has a reader of its own")
+
+    def interval(self, k, spec: "Key", default=None, *, required=False):
+        """[min, max] with min < max, both within ``spec``'s range."""
+        if not self.has(k):
+            if required:
+                raise self.missing(k, ": [min, max]")
+            return default
+        v = self.raw(k)
+        rng = spec.range_text()
+
+        def inside(c):
+            return ((spec.lo is None or c > spec.lo or (not spec.lo_open and c == spec.lo)) and
+                    (spec.hi is None or c < spec.hi or (not spec.hi_open and c == spec.hi)))
+
+        if (not isinstance(v, (list, tuple)) or len(v) != 2 or
+                not all(_is_finite_number(c) for c in v) or not v[0] < v[1] or
+                not all(inside(c) for c in v)):
+            unit = re.search(r"\[([^\]]+)\]", spec.meaning)
+            raise self.error(k, f"must be [min, max]{f' in {unit.group(1)}' if unit else ''} "
+                             f"with min < max{f', both {rng}' if rng else ''}, got {_show(v)}")
+        return (float(v[0]), float(v[1]))
+
+    def choices(self, k, options, default):
+        """One of ``options`` or a list of them (as a list, each once)."""
+        if not self.has(k):
+            return list(default)
+        v = self.raw(k)
+        for c in (v if isinstance(v, list) else [v]):
+            if c not in options:
+                raise self.error(k, f"must be {', '.join(options[:-1])} or {options[-1]} (or a "
+                                 f"list of them), got {_show(c)}")
+        return list(dict.fromkeys(v if isinstance(v, list) else [v]))
 
     def choice(self, k, options, default=None, *, required=False):
         if not self.has(k):
@@ -692,13 +845,13 @@ def problem_from_document(doc, file) -> Problem:
     """Validate a parsed problem document (``file`` names it and anchors relative paths)."""
     file = FsPath(file)
     top = _Section(doc, "", file)
-    name = top.string("name", file.stem)
+    name = top.get("name") or file.stem
     if (any(c in name for c in "/\\") or name.startswith(".") or
             not all(c.isprintable() for c in name) or len(name.encode("utf-8")) > MAX_NAME_BYTES):
         raise top.error("name", f"must be a plain folder name: printable characters, no '/' or "
                         f"'\\', not starting with '.', at most {MAX_NAME_BYTES} bytes; got "
                         f"{_show(name)}")
-    description = top.string("description", "")
+    description = top.get("description")
     fish = _fish(top.sub("fish"), file)
     horizon = top.get("horizon_s")
     init = _initial_state(top, file)
@@ -737,7 +890,7 @@ def _runup(top: _Section, init):
     at_rest = (init == "rest") if isinstance(init, str) else bool(np.all(init[3:] == 0.0))
     if not top.has("runup_s"):
         return "auto" if at_rest else 0.0
-    v = top.number("runup_s", lo=0, hi=RUNUP_MAX_S, allow_free=("auto",))
+    v = top.get("runup_s")
     if v == "auto" or v > 0:
         if not at_rest:
             what = "free (already swimming)" if isinstance(init, str) else "a moving state"
@@ -748,35 +901,18 @@ def _runup(top: _Section, init):
 
 
 def _fish(sec: _Section | None, file) -> FishParams:
-    import dataclasses
-
     if sec is None:
         return FishParams()
-    kwargs = {}
-    for f in dataclasses.fields(FishParams):
-        if f.metadata["positive"]:
-            v = sec.number(f.name, lo=0, lo_open=True)
-        else:
-            v = sec.number(f.name, lo=0, hi=10, hi_open=True)
-        if v is not None:
-            kwargs[f.name] = v
+    kwargs = {f.name: sec.get(f.name) for f in _FISH_FIELDS}      # the schema's ranges
     sec.finish()
     return FishParams(**kwargs)
 
 
 def _tank(sec: _Section, fish: FishParams) -> TankSpec:
-    def span(k):
-        if not sec.has(k):
-            raise sec.missing(k, f": [{k}min, {k}max] in m")
-        v = sec.raw(k)
-        if (not isinstance(v, (list, tuple)) or len(v) != 2 or
-                not all(_is_finite_number(c) for c in v) or not v[0] < v[1]):
-            raise sec.error(k, f"must be [{k}min, {k}max] in m with {k}min < {k}max, got "
-                            f"{_show(v)}")
-        return (float(v[0]), float(v[1]))
-
-    x, y = span("x"), span("y")
-    margin = sec.number("margin_m", fish.l1 + fish.l2, lo=0)
+    x, y = sec.get("x"), sec.get("y")
+    margin = sec.get("margin_m")
+    if margin is None:                          # the tail's reach behind the centre of mass
+        margin = fish.l1 + fish.l2
     points = sec.get("points")
     obstacles = _obstacles(sec, x, y)
     sec.finish()
@@ -803,13 +939,7 @@ def _obstacles(sec: _Section, x, y) -> tuple:
         if not isinstance(o, dict):
             raise sec.error(key, f"must be {{center: [x, y], radius: r}} [m], got {_show(o)}")
         o_sec = _Section(o, sec.path(key), sec.file)
-        c = o_sec.raw("center")
-        if c is None:
-            raise o_sec.missing("center", ": [x, y] in m")
-        if not (isinstance(c, (list, tuple)) and len(c) == 2 and
-                all(_is_finite_number(q) for q in c)):
-            raise o_sec.error("center", f"must be [x, y] in m, got {_show(c)}")
-        r = o_sec.number("radius", required=True, lo=0, lo_open=True, hi=10)
+        c, r = o_sec.get("center"), o_sec.get("radius")
         o_sec.finish()
         if not (x[0] < c[0] < x[1] and y[0] < c[1] < y[1]):
             raise o_sec.error("center", f"({c[0]:g}, {c[1]:g}) m is outside the tank "
@@ -828,10 +958,8 @@ def _initial_state(top: _Section, file):
                             f"v_cx, v_cy, omega_z, got {v!r}{_did_you_mean(v, ['rest', 'free'])}")
         return v
     sec = _Section(v, "initial_state", file)
-    x = [sec.number("X", 0.0), sec.number("Y", 0.0), math.radians(sec.number("psi_deg", 0.0)),
-         sec.number("v_cx", 0.0, lo=-MAX_BODY_SPEED_M_S, hi=MAX_BODY_SPEED_M_S),
-         sec.number("v_cy", 0.0, lo=-MAX_BODY_SPEED_M_S, hi=MAX_BODY_SPEED_M_S),
-         sec.number("omega_z", 0.0, lo=-MAX_YAW_RATE_RAD_S, hi=MAX_YAW_RATE_RAD_S)]
+    x = [sec.get("X"), sec.get("Y"), math.radians(sec.get("psi_deg")), sec.get("v_cx"),
+         sec.get("v_cy"), sec.get("omega_z")]
     sec.finish()
     return np.array(x)
 
@@ -840,18 +968,8 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
     if sec is None:
         s = math.radians(DEFAULT_STALL_DEG)
         return TailSpec(-s, s, None, None, None, None, 0.0)
-    lo, hi = -DEFAULT_STALL_DEG, DEFAULT_STALL_DEG
-    if sec.has("stall_deg"):
-        v = sec.raw("stall_deg")
-        if isinstance(v, (list, tuple)):
-            if len(v) != 2 or not all(_is_finite_number(c) for c in v):
-                raise sec.error("stall_deg", f"must be a number in (0, 90) or [min, max], got {_show(v)}")
-            lo, hi = float(v[0]), float(v[1])
-            if not (-90 < lo < hi < 90):
-                raise sec.error("stall_deg", f"[min, max] must satisfy -90 < min < max < 90, got {_show(v)}")
-        else:
-            s = sec.number("stall_deg", lo=0, hi=90, lo_open=True, hi_open=True)
-            lo, hi = -s, s
+    v = sec.get("stall_deg")                   # a number s: [-s, s]; or [min, max]
+    lo, hi = v if isinstance(v, tuple) else (-v, v)
     rate, acc = sec.get("max_rate_deg_s"), sec.get("max_accel_deg_s2")
     freq, phase = sec.get("frequency_hz"), sec.get("phase_deg")
     law_sec = sec.sub("law")
@@ -890,35 +1008,30 @@ def _check_sinusoid_in_stall(law: LawSpec, lo, hi, file):
 
 
 def _law(sec: _Section, file) -> LawSpec:
-    kind = sec.choice("type", ("sinusoid", "table", "free"), required=True)
+    kind = sec.get("type")
     if kind == "free":
-        spacing = sec.number("knot_spacing_s", None, lo=0.01, hi=10)
+        spacing = sec.get("knot_spacing_s", "free")
         sec.finish(["type", "knot_spacing_s"])
         return LawSpec("free", knot_spacing=spacing)
     if kind == "table":
-        rel = sec.string("file", required=True)
+        rel = sec.get("file")
         path = (file.parent / rel)
         sec.finish(["type", "file"])
         table = read_table(path, key="tail.law.file", problem_file=file, required=("t", "theta_deg"),
                            min_rows=4)
         return LawSpec("table", file=path, table=table)
 
-    def ang(k, default=None, required=False, lo=-90, hi=90, words=(FREE,)):
-        v = sec.number(k, default, required=required, lo=lo, hi=hi, allow_free=words)
-        return v if v in words else math.radians(v)
+    def ang(k):
+        v = sec.get(k)
+        return v if isinstance(v, str) else math.radians(v)     # a word, or degrees
 
-    law = LawSpec("sinusoid",
-                  offset=ang("offset_deg", 0.0, words=(FREE, VARYING)),
-                  amplitude=ang("amplitude_deg", required=True, lo=0, hi=90,
-                                words=(FREE, VARYING)),
-                  frequency=sec.number("frequency_hz", required=True, lo=0, lo_open=True, hi=50,
-                                       allow_free=True),
-                  phase=ang("phase_deg", 0.0, lo=-360, hi=360))
+    law = LawSpec("sinusoid", offset=ang("offset_deg"), amplitude=ang("amplitude_deg"),
+                  frequency=sec.get("frequency_hz"), phase=ang("phase_deg"))
     if sec.has("knot_spacing_s"):
         if not law.varying:
             raise sec.error("knot_spacing_s", "is only allowed with offset_deg or amplitude_deg "
                             "set to 'varying'")
-        law.knot_spacing = sec.number("knot_spacing_s", lo=0, lo_open=True, hi=1e4)
+        law.knot_spacing = sec.get("knot_spacing_s")
     sec.finish(["type", "offset_deg", "amplitude_deg", "frequency_hz", "phase_deg",
                 "knot_spacing_s"])
     return law
@@ -926,8 +1039,7 @@ def _law(sec: _Section, file) -> LawSpec:
 
 def _path(sec: _Section, file, horizon):
     """The desired path: (timed path or None, curve or None, speed range, time scale)."""
-    kind = sec.choice("type", ("circle", "line", "lemniscate", "figure_eight", "waypoints", "csv"),
-                      required=True)
+    kind = sec.get("type")
     timing = sec.get("timing")
     if timing == "free":
         geom, rng = _free_path(sec, file, kind, horizon)
@@ -960,7 +1072,7 @@ def _path(sec: _Section, file, horizon):
                             "not increase; t must be strictly increasing")
         p = P.SplinePath(arr[:, 0], arr[:, 1], arr[:, 2], fit=fit, kind="waypoints")
     else:
-        rel = sec.string("file", required=True)
+        rel = sec.get("file")
         path = file.parent / rel
         cols = read_table(path, key="path.file", problem_file=file, required=("t", "X", "Y"),
                           optional=("X_dot", "Y_dot", "X_ddot", "Y_ddot"), min_rows=6)
@@ -971,7 +1083,7 @@ def _path(sec: _Section, file, horizon):
                                "or none")
         derivs = ([cols[d] / k ** (1 + i // 2) for i, d in enumerate(dnames)]
                   if all(present) else None)
-        fit = sec.choice("fit", ("smooth", "interpolate"), "smooth")
+        fit = sec.get("fit", "csv")
         if fit == "smooth" and derivs is None and len(cols["t"]) > MAX_SMOOTH_ROWS:
             raise ProblemError(file, "path.fit", f"{rel} has {len(cols['t']):,} rows, more than "
                                f"the {MAX_SMOOTH_ROWS:,} the smoothing fit takes; resample the "
@@ -1011,7 +1123,7 @@ def _points(sec: _Section, width: int, what: str):
         if not all(_is_finite_number(c) for c in r):
             raise sec.error(f"points[{i}]", f"must be {width} finite numbers, got {_show(r)}")
     arr = np.array(pts, float)
-    fit = sec.choice("fit", ("cubic", "linear"), "cubic")
+    fit = sec.get("fit", "waypoints")
     need = 4 if fit == "cubic" else 2
     if len(arr) < need:
         raise sec.error("points", f"{len(arr)} point(s); a {fit} fit needs at least {need}")
@@ -1027,14 +1139,7 @@ def _free_path(sec: _Section, file, kind, horizon):
         if sec.has(k):
             raise sec.error(k, "is for path.timing: fixed; with timing free the tool chooses "
                             "the speed (bound it with path.speed_range: [min, max] m/s)")
-    rng = DEFAULT_SPEED_RANGE
-    if sec.has("speed_range"):
-        v = sec.raw("speed_range")
-        if (not isinstance(v, (list, tuple)) or len(v) != 2 or
-                not all(_is_finite_number(c) for c in v) or not 0 <= v[0] < v[1] <= 5):
-            raise sec.error("speed_range", f"must be [min, max] in m/s with 0 <= min < max "
-                            f"<= 5, got {_show(v)}")
-        rng = (float(v[0]), float(v[1]))
+    rng = sec.get("speed_range")
     try:
         if kind == "circle":
             g = P.CircleGeometry(center=sec.get("center"), radius=sec.get("radius"),
@@ -1049,12 +1154,14 @@ def _free_path(sec: _Section, file, kind, horizon):
             arr, fit = _points(sec, 2, "[x, y]")
             g = P.DrawnGeometry(arr[:, 0], arr[:, 1], fit=fit, kind="waypoints")
         else:
-            rel = sec.string("file", required=True)
+            rel = sec.get("file")
             cols = read_table(file.parent / rel, key="path.file", problem_file=file,
                               required=("X", "Y"), min_rows=2)
-            fit = sec.choice("fit", ("smooth", "interpolate"), "interpolate")
+            fit = sec.get("fit", "csv, timing free")
             g = P.DrawnGeometry(cols["X"], cols["Y"], fit="cubic", kind="csv", source=rel,
                                 smooth=fit == "smooth")
+    except ProblemError:                      # a key of its own: named as it is
+        raise
     except ValueError as exc:
         key = "points" if kind == "waypoints" else "file"
         raise sec.error(key, f"cannot make a curve of it: {exc}") from None
@@ -1081,16 +1188,7 @@ def _method(sec: _Section | None) -> dict:
 def _solver(sec: _Section | None) -> dict:
     if sec is None:
         return {}
-    out = {}
-    for k, allowed in IPOPT_OPTIONS.items():
-        if not sec.has(k):
-            continue
-        if allowed[0] is int:
-            out[k] = sec.number(k, lo=allowed[1], hi=allowed[2], integer=True)
-        elif allowed[0] is float:
-            out[k] = sec.number(k, lo=allowed[1], lo_open=True, hi=allowed[2])
-        else:
-            out[k] = sec.choice(k, allowed)
+    out = {k: sec.get(k) for k in IPOPT_OPTIONS if sec.has(k)}     # the schema's solver.*
     sec.finish(list(IPOPT_OPTIONS))
     return out
 
@@ -1099,12 +1197,7 @@ def _export(sec: _Section | None) -> dict | None:
     if sec is None:
         return None
     e = {"rate_hz": sec.get("rate_hz")}
-    fmt = sec.raw("format", "csv")
-    fmts = fmt if isinstance(fmt, list) else [fmt]
-    for f in fmts:
-        if f not in ("csv", "json", "c"):
-            raise sec.error("format", f"must be csv, json or c (or a list of them), got {_show(f)}")
-    e["format"] = list(dict.fromkeys(fmts))
+    e["format"] = sec.get("format")
     e["clip"] = sec.get("clip")
     cal = sec.raw("calibration")
     e["calibration"] = None if cal is None else parse_calibration(cal, sec.file,
@@ -1125,6 +1218,10 @@ def _check_calibration_covers_stall(cal: dict, tail: TailSpec, file):
                            "narrow tail.stall_deg or widen min_us/max_us")
 
 
+#: the keys of a linear ``export.calibration`` (each typed in SCHEMA)
+CALIBRATION_KEYS = ("center_us", "us_per_deg", "min_us", "max_us", "trim_deg", "resolution_us")
+
+
 def parse_calibration(cal, file, key="export.calibration") -> dict:
     """A linear servo map (center_us, us_per_deg, min_us, max_us, trim_deg) or a monotone
     table [[theta_deg, pulse_us], ...]."""
@@ -1142,16 +1239,7 @@ def parse_calibration(cal, file, key="export.calibration") -> dict:
         return {"type": "table", "theta_deg": arr[:, 0].tolist(), "pulse_us": arr[:, 1].tolist(),
                 "min_us": float(arr[:, 1].min()), "max_us": float(arr[:, 1].max())}
     sec = _Section(cal, key, file)
-    c = {"type": "linear",
-         "center_us": sec.number("center_us", 1500.0, lo=0, lo_open=True),
-         "us_per_deg": sec.number("us_per_deg", 10.0),
-         "min_us": sec.number("min_us", 1000.0, lo=0),
-         "max_us": sec.number("max_us", 2000.0, lo=0),
-         "trim_deg": sec.number("trim_deg", 0.0, lo=-90, hi=90),
-         "resolution_us": sec.number("resolution_us", DEFAULT_RESOLUTION_US, lo=0,
-                                     lo_open=True, hi=100)}
-    if c["us_per_deg"] == 0:
-        raise sec.error("us_per_deg", "must be non-zero")
+    c = {"type": "linear", **{k: sec.get(k) for k in CALIBRATION_KEYS}}
     if c["min_us"] >= c["max_us"]:
         raise sec.error("min_us", f"must be < max_us ({c['max_us']:g}), got {c['min_us']:g}")
     sec.finish()

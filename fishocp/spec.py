@@ -31,6 +31,10 @@ FREE = "free"
 VARYING = "varying"
 
 
+#: the default time between the breakpoints of a varying offset's or amplitude's B-spline [s]
+DEFAULT_ENVELOPE_KNOT_S = 2.0
+
+
 @dataclass
 class LawSpec:
     """``tail.law``: type sinusoid (each parameter a number in SI/rad or FREE; offset and
@@ -44,7 +48,7 @@ class LawSpec:
     phase: float | str = 0.0       # rad
     file: FsPath | None = None
     table: dict | None = None
-    knot_spacing: float | None = 2.0   # s; free law: None = from the servo frame rate
+    knot_spacing: float | None = DEFAULT_ENVELOPE_KNOT_S   # s; free law: None = from the servo rate
 
     @property
     def varying(self) -> tuple[str, ...]:

@@ -252,6 +252,8 @@ TAIL_DEFECTS = [
 def _write(tmp_path, text):
     (tmp_path / "path.csv").write_text(GOOD_PATH_CSV)
     (tmp_path / "tail.csv").write_text(GOOD_TAIL_CSV)
+    (tmp_path / "curve.csv").write_text("X,Y\n" + "".join(f"{0.01 * i},{0.001 * (i % 2)}\n"
+                                                          for i in range(6)))
     return write_problem(tmp_path, text)
 
 
@@ -314,7 +316,26 @@ def test_bad_tail_table_names_the_row(tmp_path, run_cli, content, what):
 VALID = {
     "name": "name: demo\n", "description": "description: a demo\n", "horizon_s": "",
     "tolerance_m": "tolerance_m: 0.02\n", "forward_only": "forward_only: false\n",
-    "fish.<field>": "fish: {m_b: 0.3, C_D: 2.0, added_mass_ratio_x: 0.2}\n",
+    **{f"fish.{k}": f"fish: {{{k}: 0.2}}\n" for k in (
+        "m_b", "m_star", "l1", "l2", "J", "S_A", "C_D", "C_L", "K_D", "rho",
+        "added_mass_ratio", "added_mass_ratio_x", "added_mass_ratio_y")},
+    **{f"initial_state.{k}": f"initial_state: {{{k}: 0.01}}\n"
+       for k in ("X", "Y", "psi_deg", "v_cx", "v_cy", "omega_z")},
+    "tail.law.knot_spacing_s (free)": "tail: {law: {type: free, knot_spacing_s: 0.2}}\n",
+    "tank.obstacles[].center": "tank: {x: [0, 5], y: [0, 1], obstacles: [{center: [1, 0.5], "
+                               "radius: 0.05}]}\n",
+    "tank.obstacles[].radius": "tank: {x: [0, 5], y: [0, 1], obstacles: [{center: [1, 0.5], "
+                               "radius: 0.2}]}\n",
+    "path.fit (csv)": "path: {type: csv, file: path.csv, fit: interpolate}\n",
+    "path.fit (csv, timing free)": "path: {type: csv, file: curve.csv, timing: free, "
+                                   "fit: smooth}\n",
+    **{f"export.calibration.{k}": CIRCLE + f"export: {{calibration: {{{k}: {v}}}}}\n"
+       for k, v in (("center_us", 1490), ("us_per_deg", -10), ("min_us", 900),
+                    ("max_us", 2100), ("trim_deg", 1), ("resolution_us", 2))},
+    **{f"solver.{k}": CIRCLE + f"solver: {{{k}: {v}}}\n" for k, v in (
+        ("max_iter", 50), ("tol", 1e-6), ("acceptable_tol", 1e-4), ("acceptable_iter", 5),
+        ("constr_viol_tol", 1e-6), ("max_cpu_time", 60), ("linear_solver", "mumps"),
+        ("mu_strategy", "monotone"), ("print_level", 0), ("hessian_approximation", "exact"))},
     "initial_state": "initial_state: {X: 0.1, psi_deg: 10, v_cx: 0.01}\n",
     "tail.stall_deg": "tail: {stall_deg: [-25, 28]}\n",
     "tail.max_rate_deg_s": "tail: {max_rate_deg_s: 150}\n",
@@ -348,7 +369,8 @@ VALID = {
     "path.points": "path: {type: waypoints, points: [[0, 0, 0], [2, 0.04, 0], [3, 0.06, 0.01], "
                    "[4, 0.08, 0.02]]}\n",
     "path.file": "path: {type: csv, file: path.csv}\n",
-    "path.fit": "path: {type: waypoints, fit: linear, points: [[0, 0, 0], [4, 0.08, 0]]}\n",
+    "path.fit (waypoints)": "path: {type: waypoints, fit: linear, points: [[0, 0, 0], "
+                            "[4, 0.08, 0]]}\n",
     "method.sign": CIRCLE + "method: {sign: frequency}\n",
     "method.consistency_rel_tol": CIRCLE + "method: {consistency_rel_tol: 0.1}\n",
     "method.scheme": CIRCLE + "method: {scheme: radau}\n",
@@ -361,10 +383,6 @@ VALID = {
     "method.time_budget_s": CIRCLE + "method: {time_budget_s: 120}\n",
     "method.wall_budget_s": CIRCLE + "method: {wall_budget_s: 900}\n",
     "method.eps_w": CIRCLE + "method: {eps_w: 0.02}\n",
-    "solver.<ipopt option>": CIRCLE + "solver: {max_iter: 50, tol: 1e-6, acceptable_tol: 1e-4, "
-                             "acceptable_iter: 5, constr_viol_tol: 1e-6, max_cpu_time: 60, "
-                             "linear_solver: mumps, mu_strategy: monotone, print_level: 0, "
-                             "hessian_approximation: exact}\n",
     "export.rate_hz": CIRCLE + "export: {rate_hz: 100}\n",
     "export.format": CIRCLE + "export: {format: [csv, c]}\n",
     "export.clip": CIRCLE + "export: {clip: true}\n",

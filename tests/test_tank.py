@@ -99,7 +99,7 @@ tail: {law: {type: sinusoid, offset_deg: -9.5, amplitude_deg: 15.5, frequency_hz
 
 @pytest.mark.parametrize("tank, key, words", [
     ("{x: [0, 5]}", "tank.y", "missing"),
-    ("{x: [5, 0], y: [0, 1]}", "tank.x", "xmin < xmax"),
+    ("{x: [5, 0], y: [0, 1]}", "tank.x", "[min, max] in m with min < max"),
     ("{x: [0, 5], y: [0, 1], margin_m: 0.5}", "tank.margin_m", "leaves no room"),
     ("{x: [0, 5], y: [0, 1], margin_m: 0.4995}", "tank.margin_m", "leaves no room"),
     ("{x: [0, 5], y: [0, 0.5], points: outline}", "tank.margin_m", "fish's reach"),
