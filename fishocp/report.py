@@ -75,6 +75,13 @@ def _lines(result_dir: Path, s: dict) -> list[str]:
                   _row("largest tail rate", f"{s['tail']['max_rate_deg_s']:.1f}", "deg/s"),
                   _row("active limits", ", ".join(s["active_constraints"]) or "none")]
         lines.append(_row("tail law", law_text(law)))
+        if s.get("export"):                  # in the table, each distance named
+            e = s["export"]
+            path_m = e.get("max_deviation_from_path_m")
+            lines.append(_row("servo export", f"{e['frames']} frames at {e['rate_hz']:g} Hz; "
+                              "re-simulated: " + (f"{path_m * 1000:.2f} mm from the desired "
+                                                  "path, " if path_m is not None else "") +
+                              f"{e['export_resimulation_error_m'] * 1000:.3f} mm from the plan"))
         spans = s.get("outside_tolerance") or []
         if spans:
             lines += ["", "### Outside the tolerance", "", "| from [s] | to [s] | largest "
@@ -83,10 +90,6 @@ def _lines(result_dir: Path, s: dict) -> list[str]:
                       f"{a['max_deviation_m'] * 1000:.2f} |" for a in spans]
         if s.get("warnings"):
             lines += ["", "### Warnings", ""] + [f"* {w}" for w in s["warnings"]]
-        if s.get("export"):
-            e = s["export"]
-            lines.append(_row("servo export", f"{e['frames']} frames at {e['rate_hz']:g} Hz, "
-                              f"re-simulated within {e['export_resimulation_error_m'] * 1000:.3f} mm"))
         cc = s.get("crosscheck", {}).get("desired_path")
         if cc:
             lines += ["", "## The paper's closed-form method on the same path", ""]

@@ -207,3 +207,24 @@ def test_an_export_that_is_not_certified_exits_3(solved, tmp_path, run_cli):
     assert code == 3 and not meta["certified"] and "not certified" in out
     code, out, _ = run_cli("export", res, "--rate", "50")
     assert code == 0 and json.loads((res / "servo_meta.json").read_text())["certified"]
+
+
+def test_report_md_puts_the_servo_export_in_its_table_with_each_distance_named(tmp_path):
+    """The export's row is a row of the verdict's table (not stranded after the warnings),
+    giving the re-simulated frames' distance from the desired path (summary.json's export)
+    and, named as such, from the plan."""
+    import json
+    import shutil
+
+    from conftest import ROOT
+    from fishocp.report import write_report
+
+    d = tmp_path / "circle"
+    shutil.copytree(ROOT / "results" / "circle", d)
+    text = write_report(d).read_text()
+    e = json.loads((d / "summary.json").read_text())["export"]
+    table = text.split("## Verdict")[1].split("\n\n")[2]        # the table after the verdict
+    row = [ln for ln in table.splitlines() if ln.startswith("| servo export |")]
+    assert len(row) == 1, table
+    assert f"{e['max_deviation_from_path_m'] * 1000:.2f} mm from the desired path" in row[0]
+    assert f"{e['export_resimulation_error_m'] * 1000:.3f} mm from the plan" in row[0]
