@@ -18,7 +18,8 @@ from ._version import __version__ as __version__
 ARCHITECTURE = (
     ("base", "errors, parameters, the problem's numerical parts, paths, tail laws, collocation "
      "bases, tables, folders", ("_version", "errors", "params", "spec", "paths", "tail",
-                                "collocation", "interrupt", "budget", "csvio", "folders")),
+                                "collocation", "interrupt", "budget", "csvio", "formats",
+                                "folders")),
     ("model", "the symbolic model (1)-(16) in CasADi", ("model",)),
     ("numerics", "direct dynamics, steady-state analysis, the servo", ("simulate", "analysis",
                                                                        "servo")),

@@ -267,10 +267,12 @@ def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), 
         raise ProblemError(result_dir, "rate_hz", f"must be a number in [{MIN_RATE_HZ:g}, "
                            f"{MAX_RATE_HZ:g}] Hz, got {rate!r}")
     formats = [formats] if isinstance(formats, str) else list(formats)
-    bad = [f for f in formats if f not in ("csv", "json", "c")]
+    from .formats import SERVO_FORMATS
+
+    bad = [f for f in formats if f not in SERVO_FORMATS]
     if bad or not formats:
-        raise ProblemError(result_dir, "formats", f"must be csv, json or c (or several), got "
-                           f"{bad[0] if bad else 'none'!r}")
+        raise ProblemError(result_dir, "formats", f"must be {', '.join(SERVO_FORMATS)} (or "
+                           f"several), got {bad[0] if bad else 'none'!r}")
     if out is not None:
         check_target(Path(out))
     return export(Path(result_dir), rate_hz=float(rate), formats=list(dict.fromkeys(formats)),

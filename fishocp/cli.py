@@ -23,6 +23,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from .errors import ProblemError
 from .report import law_text
 from .folders import check_target
+from .formats import SERVO_FORMATS
 from .servo import DEFAULT_RATE_HZ
 from . import spec as sp
 
@@ -130,13 +131,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("export", help="servo frames (CSV/JSON/C header) from a solve result",
                        description="Sample the tail profile of a `fishocp solve` result at the "
                                    "servo rate, check it against the limits, re-simulate it "
-                                   "open loop and write servo.csv/servo.json/servo.h. "
-                                   "Exit 0 when the frames are certified, 3 when they are "
+                                   "open loop and write " +
+                                   "/".join(f.filename for f in SERVO_FORMATS.values()) +
+                                   ". Exit 0 when the frames are certified, 3 when they are "
                                    "written but not certified (servo_meta.json says why).")
     p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
                    help=f"servo frame rate [Hz] (default {DEFAULT_RATE_HZ:g})")
-    p.add_argument("--format", action="append", choices=("csv", "json", "c"),
+    p.add_argument("--format", action="append", choices=tuple(SERVO_FORMATS),
                    help="file format; repeat for several (default csv)")
     p.add_argument("--out", type=Path, default=None, help="folder to write to (default: the "
                    "result folder, whose summary.json then records the export)")

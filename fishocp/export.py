@@ -29,9 +29,10 @@ import numpy as np
 
 from .spec import LIMIT_SLACK, TankSpec
 from .certificate import certify
-from .csvio import read_table, write_csv
+from .csvio import read_table
 from .errors import ProblemError
 from .params import FishParams
+from .formats import META_FILE, SERVO_FORMATS, SERVO_HEADER  # noqa: F401 - SERVO_HEADER: API
 from .folders import (EXPORT_OUTPUTS, MARKER, own_files, read_summary, result_command,
                       staged_dir, write_json, write_summary)
 from .servo import (DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  # noqa: F401
@@ -39,8 +40,6 @@ from .servo import (DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  
 from .tail import Joined, ModulatedSinusoid, PiecewiseCubic, Sinusoid
 
 
-#: servo.csv's columns (pulse_us only with a calibration)
-SERVO_HEADER = ["t", "theta_deg", "pulse_us"]
 
 
 def read_servo(path: Path, *, key: str, where=None) -> tuple[np.ndarray, np.ndarray]:
@@ -266,9 +265,10 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
             meta["recommended_rate_hz"] = recommend_rate(summary, cols, rate_hz, tol)
     if warnings:
         meta["warning"] = "; ".join(warnings)
-    for fmt in formats:
-        write_format(folder, fmt, t, theta, pulses, meta)
-    write_json(folder / "servo_meta.json", meta)
+    for fmt in formats:                          # the registry's writers (fishocp.formats)
+        f = SERVO_FORMATS[fmt]
+        f.write(folder / f.filename, t, theta, pulses, meta)
+    write_json(folder / META_FILE, meta)
     if record:
         s = read_summary(folder)
         s["export"] = {k: meta[k] for k in ("rate_hz", "frames", "export_resimulation_error_m",
@@ -296,40 +296,3 @@ def recommend_rate(summary, cols, rate_hz, tol) -> float | None:
         if sim.success and np.max(np.hypot(sim.x[:, 0] - cols["X"], sim.x[:, 1] - cols["Y"])) <= tol:
             return r
     return None
-
-
-def write_format(folder: Path, fmt: str, t, theta, pulses, meta):
-    if fmt == "csv":
-        header = SERVO_HEADER if pulses is not None else SERVO_HEADER[:2]
-        columns = [t, theta] + ([pulses] if pulses is not None else [])
-        write_csv(folder / "servo.csv", header, columns)
-    elif fmt == "json":
-        d = dict(meta)
-        d["t"] = [float(v) for v in t]
-        d["theta_deg"] = [float(f"{v:.12g}") for v in theta]
-        if pulses is not None:
-            d["pulse_us"] = [int(v) for v in pulses]
-        write_json(folder / "servo.json", d)
-    elif fmt == "c":
-        (folder / "servo.h").write_text(c_header(theta, pulses, meta), encoding="utf-8")
-
-
-def c_header(theta, pulses, meta) -> str:
-    """A C header with the frames as a const array: integer pulse widths [µs] when calibrated,
-    centi-degrees otherwise."""
-    if pulses is not None:
-        name, ctype, vals, unit = "FISH_SERVO_PULSE_US", "uint16_t", [int(v) for v in pulses], "us"
-    else:
-        name, ctype, unit = "FISH_SERVO_CENTIDEG", "int16_t", "centi-degrees"
-        vals = [int(v) for v in np.rint(np.asarray(theta) * 100)]
-    body = ",\n".join("  " + ", ".join(str(v) for v in vals[i:i + 12])
-                      for i in range(0, len(vals), 12))
-    return (f"/* Tail servo frames from fishocp, problem {meta['source_problem']!s}.\n"
-            f" * {meta['frames']} frames at {meta['rate_hz']:g} Hz, values in {unit}.\n"
-            f" * Sign: {meta['sign_convention']}.\n"
-            f" * Servo model used to verify: {meta['servo_model']}.\n */\n"
-            "#ifndef FISH_SERVO_H\n#define FISH_SERVO_H\n#include <stdint.h>\n"
-            f"#define FISH_SERVO_RATE_HZ {meta['rate_hz']:g}\n"
-            f"#define FISH_SERVO_FRAMES {meta['frames']}\n"
-            f"static const {ctype} {name}[FISH_SERVO_FRAMES] = {{\n{body}\n}};\n"
-            "#endif\n")

@@ -32,15 +32,17 @@ import numpy as np
 
 from . import interrupt
 from .errors import ProblemError
+from .formats import export_files
 
 #: the marker file of a result folder: what wrote it and which files are its own
 MARKER = ".fishocp-result.json"
 #: files fishocp writes (for result folders older than the marker)
-KNOWN_OUTPUTS = {"summary.json", "run.json", "report.md", "solution.csv", "trajectory.csv", "path.csv",
-                 "inverse.csv", "servo.csv", "servo.json", "servo.h", "servo_meta.json",
-                 "path.png", "tail.png", "states.png", "inverse.png"}
-#: the servo files of an export (``fishocp export RESULT --out DIR``)
-EXPORT_OUTPUTS = {"servo.csv", "servo.json", "servo.h", "servo_meta.json"}
+#: the servo files of an export (``fishocp export RESULT --out DIR``): every registered
+#: format's (fishocp.formats) and servo_meta.json
+EXPORT_OUTPUTS = export_files()
+KNOWN_OUTPUTS = {"summary.json", "run.json", "report.md", "solution.csv", "trajectory.csv",
+                 "path.csv", "inverse.csv", "path.png", "tail.png", "states.png",
+                 "inverse.png"} | EXPORT_OUTPUTS
 _FIGURES = ("path", "tail", "states", "inverse", "closed_loop", "live", "identify")
 #: every name a fishocp command writes into a result folder: a file of one of these names
 #: that the folder's marker does not list is the user's, and the folder is refused

@@ -24,6 +24,7 @@ import yaml
 from . import paths as P
 from .csvio import read_table
 from .errors import ProblemError
+from .formats import SERVO_FORMATS
 from .params import FishParams
 from .spec import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_ENVELOPE_KNOT_S,  # noqa: F401
                    DEFAULT_STALL_DEG, FREE,
@@ -152,7 +153,7 @@ MAX_NAME_BYTES = 200
 #: the kinds of path.type
 PATH_TYPES = ("circle", "line", "lemniscate", "figure_eight", "waypoints", "csv")
 #: the servo file formats of export.format
-EXPORT_FORMATS = ("csv", "json", "c")
+EXPORT_FORMATS = tuple(SERVO_FORMATS)
 _FISH_FIELDS = tuple(dataclasses.fields(FishParams))
 
 #: the shortest horizon [s]: a tenth of a second holds five 50 Hz servo frames and several

@@ -13,7 +13,7 @@ import numpy as np
 
 from .analysis import steady_circle
 from .csvio import write_csv
-from .export import SERVO_HEADER
+from .formats import SERVO_HEADER
 from .model import FishModel
 from .problem import Problem
 from .folders import staged_dir, write_json, write_summary

@@ -228,3 +228,35 @@ def test_report_md_puts_the_servo_export_in_its_table_with_each_distance_named(t
     assert len(row) == 1, table
     assert f"{e['max_deviation_from_path_m'] * 1000:.2f} mm from the desired path" in row[0]
     assert f"{e['export_resimulation_error_m'] * 1000:.3f} mm from the plan" in row[0]
+
+
+def test_every_registered_servo_format_is_the_schemas_the_clis_and_the_folders(tmp_path):
+    """The output-format registry (fishocp.formats) is the one list: export.format's choices,
+    --format's, the files a result folder may hold; an export in every format writes each
+    format's file, and the C header's frames are servo.csv's."""
+    import argparse
+    import shutil
+
+    import numpy as np
+
+    from conftest import ROOT
+    import fishocp
+    from fishocp.cli import build_parser
+    from fishocp.folders import EXPORT_OUTPUTS
+    from fishocp.formats import META_FILE, SERVO_FORMATS
+    from fishocp.problem import SCHEMA
+
+    assert SCHEMA["export.format"].choices == tuple(SERVO_FORMATS)
+    assert EXPORT_OUTPUTS == {f.filename for f in SERVO_FORMATS.values()} | {META_FILE}
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    fmt = next(a for a in sub.choices["export"]._actions if a.dest == "format")
+    assert tuple(fmt.choices) == tuple(SERVO_FORMATS)
+    d = tmp_path / "circle"
+    shutil.copytree(ROOT / "results" / "circle", d)
+    fishocp.export_servo(d, out=tmp_path / "x", formats=list(SERVO_FORMATS))
+    for f in SERVO_FORMATS.values():
+        assert (tmp_path / "x" / f.filename).stat().st_size > 100, f.name
+    th = np.loadtxt(tmp_path / "x" / "servo.csv", delimiter=",", skiprows=1)[:, 1]
+    body = (tmp_path / "x" / "servo.h").read_text().split("{\n")[1].split("\n}")[0]
+    centi = np.array([int(v) for v in body.replace("\n", "").split(",")])
+    assert np.array_equal(centi, np.rint(th * 100).astype(int))
