@@ -31,6 +31,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -757,6 +758,69 @@ class StudyResult:
         return self.status == "complete"
 
 
+# ============================================================================ kinds of study
+@dataclass(frozen=True)
+class StudyKind:
+    """A kind of study: the extension point for a new one (CONTRIBUTING.md).
+
+    ``name`` names its files (NAME.csv, NAME.json, NAME.png); ``columns`` are its table's
+    after the varied keys; ``case(item, *extra)`` computes one case's row on a worker (a dict
+    of JSON values, ``status`` first); ``findings(keys, values, rows, tolerance)`` is what its
+    JSON adds to the description; ``figure(keys, values, rows, tolerance, plan)`` its figure;
+    ``message(summary)`` its one line."""
+
+    name: str
+    columns: tuple
+    case: Callable
+    findings: Callable
+    figure: Callable
+    message: Callable
+
+
+#: the kinds of study, by name
+STUDIES: dict[str, StudyKind] = {}
+
+
+def register_study(kind: StudyKind) -> StudyKind:
+    """Add ``kind`` to :data:`STUDIES` (a name used twice is refused)."""
+    if kind.name in STUDIES:
+        raise ValueError(f"a study kind {kind.name!r} is registered already")
+    STUDIES[kind.name] = kind
+    return kind
+
+
+def _sweep_figure(keys, values, rows, tolerance, plan):
+    from . import plots as pl
+    return pl.sweep_figure(keys, values, rows, tolerance)
+
+
+def _robust_figure(keys, values, rows, tolerance, plan):
+    from . import plots as pl
+    return pl.robust_figure(keys, rows, plan)
+
+
+def _closed_loop_figure(keys, values, rows, tolerance, plan):
+    from . import plots as pl
+    return pl.robust_figure(keys, rows, plan, closed_loop=True)
+
+
+@dataclass
+class StudyCases:
+    """What one run of a study is of: its folder, its description (the JSON's head), the
+    varied keys and each case's values, the items the case function takes (index -> item),
+    arguments every case shares (scattered once), the tolerance [m] and the plan (a
+    robustness study's)."""
+
+    folder: "StudyFolder"
+    description: dict
+    keys: list
+    values: list
+    items: dict
+    extra: tuple = ()
+    tolerance: float = 0.01
+    plan: "Plan | None" = None
+
+
 def sweep(problem, varies, *, out, scheduler: str | None = None, workers: int | None = None,
           progress=None, plots: bool = True) -> StudyResult:
     """`fishocp sweep`: solve every combination of the varied keys (``varies``: :class:`Vary`
@@ -776,8 +840,9 @@ def sweep(problem, varies, *, out, scheduler: str | None = None, workers: int | 
     desc = {"command": "sweep", "problem": base.name, "problem_file": str(base.file),
             "tolerance_m": base.tolerance_m, "varied": {v.key: list(v.values) for v in varies},
             "cases": len(values)}
-    return _run(folder, desc, keys, values, solve_case, dict(enumerate(problems)), (),
-                scheduler, workers, progress, plots, tolerance=base.tolerance_m)
+    return run_study("sweep", StudyCases(folder, desc, keys, values, dict(enumerate(problems)),
+                                         tolerance=base.tolerance_m),
+                     scheduler=scheduler, workers=workers, progress=progress, plots=plots)
 
 
 def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, out=None,
@@ -807,8 +872,9 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
                          identity=(os.path.normpath(plan.source), how))
     desc = {"command": "robust", "result": plan.source, "tolerance_m": plan.tolerance_m,
             "fish": plan.fish, **how, "cases": len(values)}
-    return _run(folder, desc, keys, values, resimulate_case, dict(enumerate(fishes)), (plan,),
-                scheduler, workers, progress, plots, tolerance=plan.tolerance_m, plan=plan)
+    return run_study("robust", StudyCases(folder, desc, keys, values, dict(enumerate(fishes)),
+                                          (plan,), plan.tolerance_m, plan),
+                     scheduler=scheduler, workers=workers, progress=progress, plots=plots)
 
 
 #: a closed-loop study's table (closed_loop_study.csv)
@@ -888,8 +954,9 @@ def closed_loop_study(result_dir, *, sample=(), samples: int = 16, seed: int = 0
     items = {i: (f, str(result_dir), dataclasses.asdict(
         dataclasses.replace(camera, seed=camera.seed + i)), options)
         for i, f in enumerate(fishes)}
-    return _run(folder, desc, keys, values, _closed_loop_item, items, (), scheduler, workers,
-                progress, plots, tolerance=plan.tolerance_m, plan=plan)
+    return run_study("closed_loop_study", StudyCases(folder, desc, keys, values, items, (),
+                                                     plan.tolerance_m, plan),
+                     scheduler=scheduler, workers=workers, progress=progress, plots=plots)
 
 
 def _closed_loop_item(item) -> dict:
@@ -901,9 +968,18 @@ def robust_folder(result_dir) -> Path:
     return Path(f"{Path(result_dir)}-robust")
 
 
-def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, workers,
-         progress, plots, *, tolerance, plan=None) -> StudyResult:
-    # progress: True (a bar on stderr), a callable (done, total, failed, elapsed_s) or None
+def run_study(kind, cases: StudyCases, *, scheduler: str | None = None,
+              workers: int | None = None, progress=None, plots: bool = True) -> StudyResult:
+    """Run the study of kind ``kind`` (a :class:`StudyKind` or its name in :data:`STUDIES`)
+    on ``cases``: stream the cases on the cluster (or in process, :func:`client`), resume an
+    interrupted run, write the table as the cases finish, then the JSON (the description and
+    the kind's findings) and the figure; a replacing study is swapped in once complete.
+    ``progress``: True (a bar on stderr), a callable (done, total, failed, elapsed_s) or
+    None."""
+    kind = STUDIES[kind] if isinstance(kind, str) else kind
+    folder, desc, keys, values = cases.folder, cases.description, cases.keys, cases.values
+    items, extra, tolerance, plan = cases.items, cases.extra, cases.tolerance, cases.plan
+    fn = kind.case
     show = progress_bar(folder.kind) if progress is True else progress
     t0 = time.monotonic()
     folder.take()                                      # one study at a time into a folder
@@ -933,7 +1009,7 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
                            "wall_time_s": time.monotonic() - t0,
                            "wall_time_total_s": before + time.monotonic() - t0,
                            "versions": versions(),
-                           **_findings(folder.kind, keys, values, rows, tolerance)}
+                           **kind.findings(keys, values, rows, tolerance)}
                 folder.write_meta(summary)
     except BaseException:
         folder.swap(False)             # a replacing study cut short: the earlier one stays
@@ -943,43 +1019,55 @@ def _run(folder: StudyFolder, desc, keys, values, fn, items, extra, scheduler, w
         if plots and rows and (status == "complete" or folder.final is None):
             from . import plots as pl
 
-            fig = (pl.sweep_figure(keys, values, rows, tolerance) if folder.kind == "sweep"
-                   else pl.robust_figure(keys, rows, plan,
-                                         closed_loop=folder.kind == "closed_loop_study"))
-            pl.save(fig, folder.dir / f"{folder.kind}.png")
+            pl.save(kind.figure(keys, values, rows, tolerance, plan),
+                    folder.dir / f"{folder.kind}.png")
     finally:
         try:
             folder.swap(status == "complete")
         finally:
             folder.release()
-    msg = _message(folder.kind, summary)
+    msg = kind.message(summary)
     return StudyResult(status, msg, rows, summary, folder.dir)
 
 
-def _findings(kind, keys, values, rows, tolerance) -> dict:
-    """What a study found: counts by status; a sweep's boundary, a robustness study's worst
-    case, fraction within tolerance and the parameter that matters most."""
+def _counts(rows) -> dict:
     counts = {}
     for r in rows:
         counts[r["status"]] = counts.get(r["status"], 0) + 1
-    out = {"counts": counts, "finished": len(rows)}
-    if kind == "sweep":
-        out["boundary"] = _boundary(keys, rows)
-        return out
+    return {"counts": counts, "finished": len(rows)}
+
+
+def _sweep_findings(keys, values, rows, tolerance) -> dict:
+    """A sweep's: counts by verdict and the boundary."""
+    return {**_counts(rows), "boundary": _boundary(keys, rows)}
+
+
+def _robust_findings(keys, values, rows, tolerance) -> dict:
+    """A robustness study's: the worst case, the fraction within tolerance, the parameter
+    that matters most."""
+    out = _counts(rows)
     ok = [r for r in rows if r["status"] == "done"]
     if ok:
         worst = max(ok, key=lambda r: r["max_deviation_m"])
         out["worst_case"] = {"values": worst["values"],
                              "max_deviation_m": worst["max_deviation_m"]}
         out["fraction_within_tolerance"] = sum(r["within_tolerance"] for r in ok) / len(ok)
-        if kind == "closed_loop_study":
-            out["open_loop_fraction_within_tolerance"] = sum(
-                r["open_loop_within_tolerance"] for r in ok) / len(ok)
-            out["open_loop_worst_max_deviation_m"] = max(r["open_loop_max_deviation_m"]
-                                                         for r in ok)
-            out["deadline_misses"] = int(sum(r["deadline_misses"] for r in ok))
-            out["replan_time_p95_s"] = max(r["replan_time_p95_s"] for r in ok)
         out["matters_most"] = _matters_most(keys, ok)
+    return out
+
+
+def _closed_loop_findings(keys, values, rows, tolerance) -> dict:
+    """A closed-loop study's: the robustness study's, with the open loop beside it and the
+    re-plans' deadline misses and times."""
+    out = _robust_findings(keys, values, rows, tolerance)
+    ok = [r for r in rows if r["status"] == "done"]
+    if ok:
+        out["open_loop_fraction_within_tolerance"] = sum(
+            r["open_loop_within_tolerance"] for r in ok) / len(ok)
+        out["open_loop_worst_max_deviation_m"] = max(r["open_loop_max_deviation_m"]
+                                                     for r in ok)
+        out["deadline_misses"] = int(sum(r["deadline_misses"] for r in ok))
+        out["replan_time_p95_s"] = max(r["replan_time_p95_s"] for r in ok)
     return out
 
 
@@ -1062,30 +1150,58 @@ def _matters_most(keys, rows) -> dict | None:
     return {"key": key, "main_effect_m": effects[key], "main_effects_m": effects}
 
 
-def _message(kind, s) -> str:
+def _head(kind: str, s: dict) -> str:
     counts = ", ".join(f"{n} {k}" for k, n in sorted(s["counts"].items()))
-    head = f"{kind} {s['status']}: {s['finished']}/{s['cases']} cases ({counts or 'none'})"
-    if kind in ("robust", "closed_loop_study") and "worst_case" in s:
-        w = s["worst_case"]
-        shown = ", ".join(f"{k}={v:g}" for k, v in w["values"].items())
-        head += (f"; worst max deviation {w['max_deviation_m'] * 1e3:.3g} mm at {shown}; "
-                 f"{s['fraction_within_tolerance']:.0%} within tolerance "
-                 f"{s['tolerance_m'] * 1e3:.3g} mm")
-        if kind == "closed_loop_study":
-            head += (f" closed loop; open loop {s['open_loop_fraction_within_tolerance']:.0%} "
-                     f"(worst {s['open_loop_worst_max_deviation_m'] * 1e3:.3g} mm); "
-                     f"{s['deadline_misses']} deadline misses")
-        if s.get("matters_most"):
-            m = s["matters_most"]
-            head += (f"; {m['key']} matters most (moves it by {m['main_effect_m'] * 1e3:.3g} "
-                     "mm)")
-    if kind == "sweep" and s.get("boundary"):
-        b = s["boundary"]
-        if isinstance(b, list) and b and "between" in b[0]:
-            head += "; the verdict changes between " + ", ".join(
-                f"{x['between'][0]:g} and {x['between'][1]:g}" for x in b)
-        elif isinstance(b, dict):                     # two keys: the outline in both
-            head += "; the feasible region's outline (sweep.json: boundary): " + "; ".join(
-                f"{sum(len(e['changes']) for e in b[k])} changes of verdict along {k}"
-                for k in b["keys"])
+    return f"{kind} {s['status']}: {s['finished']}/{s['cases']} cases ({counts or 'none'})"
+
+
+def _sweep_message(s: dict) -> str:
+    head = _head("sweep", s)
+    b = s.get("boundary")
+    if isinstance(b, list) and b and "between" in b[0]:
+        head += "; the verdict changes between " + ", ".join(
+            f"{x['between'][0]:g} and {x['between'][1]:g}" for x in b)
+    elif isinstance(b, dict):                     # two keys: the outline in both
+        head += "; the feasible region's outline (sweep.json: boundary): " + "; ".join(
+            f"{sum(len(e['changes']) for e in b[k])} changes of verdict along {k}"
+            for k in b["keys"])
     return head
+
+
+def _worst_text(s: dict) -> str:
+    w = s["worst_case"]
+    shown = ", ".join(f"{k}={v:g}" for k, v in w["values"].items())
+    return (f"; worst max deviation {w['max_deviation_m'] * 1e3:.3g} mm at {shown}; "
+            f"{s['fraction_within_tolerance']:.0%} within tolerance "
+            f"{s['tolerance_m'] * 1e3:.3g} mm")
+
+
+def _matters_text(s: dict) -> str:
+    m = s.get("matters_most")
+    return (f"; {m['key']} matters most (moves it by {m['main_effect_m'] * 1e3:.3g} mm)"
+            if m else "")
+
+
+def _robust_message(s: dict) -> str:
+    head = _head("robust", s)
+    if "worst_case" in s:
+        head += _worst_text(s) + _matters_text(s)
+    return head
+
+
+def _closed_loop_message(s: dict) -> str:
+    head = _head("closed_loop_study", s)
+    if "worst_case" in s:
+        head += (_worst_text(s) + f" closed loop; open loop "
+                 f"{s['open_loop_fraction_within_tolerance']:.0%} (worst "
+                 f"{s['open_loop_worst_max_deviation_m'] * 1e3:.3g} mm); "
+                 f"{s['deadline_misses']} deadline misses" + _matters_text(s))
+    return head
+
+
+register_study(StudyKind("sweep", SWEEP_COLUMNS, solve_case, _sweep_findings, _sweep_figure,
+                         _sweep_message))
+register_study(StudyKind("robust", ROBUST_COLUMNS, resimulate_case, _robust_findings,
+                         _robust_figure, _robust_message))
+register_study(StudyKind("closed_loop_study", CLOSED_LOOP_COLUMNS, _closed_loop_item,
+                         _closed_loop_findings, _closed_loop_figure, _closed_loop_message))

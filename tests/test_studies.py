@@ -356,3 +356,44 @@ def test_a_two_key_boundary_is_the_outline_in_both_keys():
             assert [x for run in by_radius[r]["feasible"] for x in run][:1] == ok[:1]
         assert by_radius[0.1]["changes"] == [{"between": [0.01, 0.015], "feasible_at": 0.01}]
         assert 0.3 not in by_radius                   # an undecided case decides nothing
+
+
+def _square_case(item, offset):
+    return {"status": "done", "value": item * item + offset}
+
+
+def test_a_new_kind_of_study_is_one_registered_studykind(tmp_path):
+    """The study extension point: a StudyKind (its columns, case function, findings, figure
+    and line), registered, runs through run_study like the shipped ones — its table in case
+    order, its JSON with its findings, its figure, resumable by the same call."""
+    import matplotlib.pyplot as plt
+
+    from fishocp.studies import (STUDIES, StudyCases, StudyFolder, StudyKind, fingerprint,
+                                 register_study, run_study)
+
+    def figure(keys, values, rows, tolerance, plan):
+        fig, ax = plt.subplots()
+        ax.plot([r["values"]["x"] for r in rows], [r["value"] for r in rows], "o")
+        return fig
+
+    kind = StudyKind("squares", ("status", "value"), _square_case,
+                     lambda keys, values, rows, tol: {"total": sum(r["value"] for r in rows)},
+                     figure, lambda s: f"squares {s['status']}: total {s['total']:g}")
+    register_study(kind)
+    try:
+        with pytest.raises(ValueError, match="registered already"):
+            register_study(kind)
+        values = [{"x": x} for x in (1, 2, 3)]
+        items = {i: v["x"] for i, v in enumerate(values)}
+        folder = StudyFolder(tmp_path / "sq", "squares", fingerprint("squares", items),
+                             kind.columns)
+        r = run_study("squares", StudyCases(folder, {"command": "squares"}, ["x"], values,
+                                            items, (10,)), workers=1)
+        assert r.status == "complete" and r.message == "squares complete: total 44"
+        got = rows(tmp_path / "sq", "squares")
+        assert [int(g["value"]) for g in got] == [11, 14, 19]            # x² + 10, in order
+        assert json.loads((tmp_path / "sq" / "squares.json").read_text())["total"] == 44
+        assert (tmp_path / "sq" / "squares.png").stat().st_size > 1000
+    finally:
+        STUDIES.pop("squares", None)
+        plt.close("all")
