@@ -394,6 +394,11 @@ def test_a_new_kind_of_study_is_one_registered_studykind(tmp_path):
         assert [int(g["value"]) for g in got] == [11, 14, 19]            # x² + 10, in order
         assert json.loads((tmp_path / "sq" / "squares.json").read_text())["total"] == 44
         assert (tmp_path / "sq" / "squares.png").stat().st_size > 1000
+        again = StudyFolder(tmp_path / "sq", "squares", fingerprint("squares", items),
+                            kind.columns)
+        r = run_study("squares", StudyCases(again, {"command": "squares"}, ["x"], values,
+                                            items, (10,)), workers=1)
+        assert r.status == "complete" and r.summary["resumed"] == 3    # nothing recomputed
     finally:
         STUDIES.pop("squares", None)
         plt.close("all")
