@@ -672,7 +672,9 @@ def _search_record(tmp_path, name, budget, burners=0):
             b.kill()
             b.wait()
     assert code in (0, 1, 3) and "Traceback" not in err, err
-    s = json.loads((tmp_path / name / "summary.json").read_text())
+    from fishocp.folders import read_summary
+
+    s = read_summary(tmp_path / name)          # with its timings (run.json)
     return s["status"], s["search"]
 
 

@@ -57,25 +57,28 @@ def test_every_case_is_validated_before_anything_runs(tmp_path, run_cli, vary, k
 
 @pytest.mark.slow
 def test_a_sweep_gives_the_verdicts_of_one_case_at_a_time(tmp_path):
-    """Two local workers; each row's verdict and deviation are those of fishocp.solve run
-    in this process on the same case as the sweep runs it (without the suggestion and its
-    continuation: the sweep is the search over speeds); the figure is drawn."""
+    """Two local workers (three cases: more than the workers, so a cluster); each row's
+    verdict and deviation are those of fishocp.solve run in this process on the same case as
+    the sweep runs it (without the suggestion and its continuation: the sweep is the search
+    over speeds); the figure is drawn."""
     f = write_problem(tmp_path, BASE)
-    r = fishocp.sweep(f, [SPEEDS], out=tmp_path / "two", workers=2)
-    assert r.success and r.summary["cases"] == 2 and len(r.summary["workers"]) == 2
+    three = SPEEDS.replace("0.02,", "0.02,0.03,")
+    r = fishocp.sweep(f, [three], out=tmp_path / "two", workers=2)
+    assert r.success and r.summary["cases"] == 3 and len(r.summary["workers"]) == 2
     got = rows(tmp_path / "two")
-    assert [g["path.speed"] for g in got] == ["0.02", "0.08"]
-    for g, speed in zip(got, (0.02, 0.08)):
+    assert [g["path.speed"] for g in got] == ["0.02", "0.03", "0.08"]
+    for g, speed in zip(got, (0.02, 0.03, 0.08)):
         one = fishocp.solve(fishocp.load_problem({**_doc(f), "path": {
             "type": "circle", "radius": 0.3413, "speed": speed}}), crosscheck=False,
             suggest=False)
         assert g["status"] == one.status
         assert float(g["max_deviation_m"]) == pytest.approx(one.max_deviation_m, rel=1e-9)
         assert g["worker"] in {w["name"] for w in r.summary["workers"].values()}
-    assert [g["status"] for g in got] == ["feasible", "infeasible"]
+    assert [g["status"] for g in got][::2] == ["feasible", "infeasible"]
     assert (tmp_path / "two" / "sweep.png").stat().st_size > 10_000
-    # the rows do not depend on the number of workers
-    one_worker = fishocp.sweep(f, [SPEEDS], out=tmp_path / "one", workers=1, plots=False)
+    # the rows do not depend on the number of workers (one: in process)
+    one_worker = fishocp.sweep(f, [three], out=tmp_path / "one", workers=1, plots=False)
+    assert one_worker.summary["scheduler"] == "in-process"
     assert stable(rows(tmp_path / "one")) == stable(got) and one_worker.success
 
 
