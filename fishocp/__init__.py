@@ -24,7 +24,7 @@ ARCHITECTURE = (
     ("numerics", "direct dynamics, steady-state analysis, the servo", ("simulate", "analysis",
                                                                        "servo")),
     ("methods", "the closed-form inverse (23)-(29), the certificate, the collocation NLP and "
-     "its guesses, identification", ("constraints", "inverse", "certificate", "ocp", "guess",
+     "its guesses, identification", ("constraints", "inverse", "certificate", "tailparam", "ocp", "guess",
                                          "identify")),
     ("study", "the feasibility search: grids, refinement, starts, verdict", ("feasibility",)),
     ("input", "problem files: YAML, validation", ("problem",)),

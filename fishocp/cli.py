@@ -21,7 +21,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .errors import ProblemError
-from .report import law_text
+from .tail import law_text
 from .folders import check_target
 from .formats import SERVO_FORMATS
 from .servo import DEFAULT_RATE_HZ

@@ -37,7 +37,7 @@ from .folders import (EXPORT_OUTPUTS, MARKER, own_files, read_summary, result_co
                       staged_dir, write_json, write_summary)
 from .servo import (DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  # noqa: F401
                     pulse_map, DEFAULT_RESOLUTION_US)
-from .tail import Joined, ModulatedSinusoid, PiecewiseCubic, Sinusoid
+from .tail import PiecewiseCubic, law_from_dict
 
 
 
@@ -103,43 +103,12 @@ def check_export_target(target: Path, result_dir: Path) -> None:
 
 
 def law_from_summary(summary: dict, cols: dict):
-    """The tail law of a solve, from its summary.json (``tail.law``); for a result folder that
-    predates it, a not-a-knot spline through solution.csv's θ."""
-    law = (summary.get("tail") or {}).get("law") or {}
-    main = _law_from(law)
-    if main is None:
-        return PiecewiseCubic(cols["t"], cols["theta"], source="solution.csv")
-    up = law.get("runup")
-    if up:
-        try:
-            first = PiecewiseCubic.from_bspline(up["knots_s"], np.radians(up["coefficients_deg"]),
-                                                "run-up")
-            return Joined(first, main, float(up["t_end_s"]))
-        except (KeyError, TypeError, ValueError):
-            return PiecewiseCubic(cols["t"], cols["theta"], source="solution.csv")
-    return main
-
-
-def _law_from(law: dict):
-    """The main tail law of summary.json's ``tail.law`` (None if it cannot be read)."""
-    r = math.radians
-    try:
-        if law.get("type") == "free" and "knots_s" in law:
-            return PiecewiseCubic.from_bspline(law["knots_s"], np.radians(law["coefficients_deg"]),
-                                               "solve")
-        if law.get("type") == "sinusoid" and law.get("varying"):
-            coefs = {}
-            for n in ("offset", "amplitude"):
-                coefs[n] = (np.radians(law[f"{n}_coefficients_deg"]) if n in law["varying"] else
-                            np.full(len(law["knots_s"]) + 2, r(law[f"{n}_deg"])))
-            return ModulatedSinusoid(law["knots_s"], coefs["offset"], coefs["amplitude"],
-                                     law["frequency_hz"], r(law["phase_deg"]))
-        if law.get("type") == "sinusoid":
-            return Sinusoid(r(law["offset_deg"]), r(law["amplitude_deg"]), law["frequency_hz"],
-                            r(law["phase_deg"]))
-    except (KeyError, TypeError, ValueError):
-        pass
-    return None
+    """The tail law of a solve, from its summary.json (``tail.law``,
+    :func:`fishocp.tail.law_from_dict`); for a result folder that predates it, a not-a-knot
+    spline through solution.csv's θ."""
+    law = law_from_dict((summary.get("tail") or {}).get("law") or {})
+    return law if law is not None else PiecewiseCubic(cols["t"], cols["theta"],
+                                                      source="solution.csv")
 
 
 def check_frames(t, theta_deg, *, stall_deg, max_rate_deg_s, calibration, clip: bool,

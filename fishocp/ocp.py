@@ -78,14 +78,13 @@ from . import interrupt
 from .collocation import Collocation
 from .model import NX, FishModel
 from .paths import Geometry, Path, PathSample
-from .spec import FREE, ROUND_EPS, TIME_EPS_S, LawSpec, TankSpec
-from .tail import (Joined, ModulatedSinusoid, PiecewiseCubic, Sinusoid, bernstein_points,
-                   bspline_derivative_matrix, bspline_design, bspline_fit, fade_in,
-                   modulated_expr)
-
-SIN_PARAMS = ("offset", "amplitude", "frequency", "phase")
-VARYING_ROWS = {"offset": 0, "amplitude": 3}   # rows of the envelope (θ0, θ0', θ0'', A, A', A'')
-REG_WEIGHT = 1e-6
+from .spec import ROUND_EPS, TIME_EPS_S, LawSpec, TankSpec
+from .tail import (Joined, PiecewiseCubic, Sinusoid, bernstein_points,
+                   bspline_derivative_matrix, bspline_design, bspline_fit, fade_in)
+# the tail law in the NLP: one class per kind (fishocp.tailparam); its constants are
+# fishocp.ocp's too
+from .tailparam import (BERNSTEIN_PIECE_S, REG_WEIGHT, SIN_PARAMS,  # noqa: F401
+                        VARYING_ROWS, _to_dm, parametrisation, spline_limit_rows, spline_rows)
 #: box on the body velocities [v_cx, v_cy, omega_z]: BOX_FACTOR x the largest the fish reaches
 #: with its fullest stroke (:attr:`OcpProblem.swim_envelope`).  Without it Ipopt found, in the
 #: unscored lead-in of a free initial state, v_cy = 485 m/s (a circle) and 885 m/s (a
@@ -94,9 +93,6 @@ REG_WEIGHT = 1e-6
 #: means a state a swimming fish has, not a violent start that 2 s of drag erase.
 BOX_FACTOR = 2.0
 FREQ_BOUNDS_HZ = (0.2, 5.0)
-#: longest piece on which the Bernstein bound of a tail limit is stated [s] (each knot interval
-#: is split into at least two): 0.05 s pieces for the free tail's 0.1 s knots.
-BERNSTEIN_PIECE_S = 0.25
 #: the tail limits the NLP states, tightened from the problem's by these fractions (of half
 #: the stall range, of the rate and of the acceleration limit): above Ipopt's constraint
 #: tolerance, and above what a not-a-knot spline through 50 Hz frames of a 1 Hz, 15° stroke
@@ -202,8 +198,8 @@ class OcpProblem:
     @property
     def spline_names(self) -> tuple[str, ...]:
         """The B-splines among the decision variables: 'theta' (the free tail) or the varying
-        sinusoid parameters."""
-        return ("theta",) if self.free_tail else self.varying
+        sinusoid parameters (:attr:`fishocp.tailparam.TailParametrisation.spline_names`)."""
+        return parametrisation(self).spline_names
 
     @cached_property
     def scales(self) -> dict:
@@ -265,17 +261,7 @@ def knot_times(ocp: OcpProblem) -> np.ndarray:
     * Varying offset/amplitude: every ``law.knot_spacing`` s (or closer) over the whole grid,
       lead-in included.
     """
-    t0, H = -ocp.lead_in, ocp.horizon
-    if ocp.free_tail:
-        s = ocp.knot_spacing
-        k0 = math.floor(t0 / s + ROUND_EPS)
-        k1 = max(math.ceil(H / s - ROUND_EPS), k0 + 1)
-        return s * np.arange(k0, k1 + 1)
-    if not ocp.varying:
-        return np.zeros(0)
-    t0 = max(t0, ocp.runup) if ocp.runup_spline else t0       # the law starts after a run-up
-    nk = max(2, math.ceil((H - t0) / ocp.law.knot_spacing - ROUND_EPS) + 1)
-    return np.linspace(t0, H, nk)
+    return parametrisation(ocp).knots(ocp)
 
 
 def runup_knots(ocp: OcpProblem) -> np.ndarray:
@@ -344,7 +330,8 @@ class Transcription:
                                        [[ocp.horizon]])
         self.t_colloc = np.concatenate([self.t0 + (k + tau[1:]) * self.h for k in range(N)])
         self.varying = ocp.varying
-        self.knots = knot_times(ocp)
+        self.param = parametrisation(ocp)      # how the NLP holds the tail law
+        self.knots = self.param.knots(ocp)
         self.runup_knots = runup_knots(ocp)
         self.progress_knots = progress_knots(ocp)
         self._build()
@@ -377,10 +364,8 @@ class Transcription:
         """B-spline coefficients [rad] by name ('theta', 'offset', 'amplitude')."""
         q = np.asarray(w, float).ravel()[self.slices["q"]] * self.ocp.scales["z"][0]
         out = {n: q[i * self.n_coef:(i + 1) * self.n_coef].copy()
-               for i, n in enumerate(self.ocp.spline_names)}
-        if self.ocp.free_tail and self.ocp.rest_start:     # held at 0: exactly
-            out["theta"][:3] = 0.0
-        return out
+               for i, n in enumerate(self.param.spline_names)}
+        return self.param.hold(self, out)
 
     def runup_coefs(self, w) -> np.ndarray:
         """The run-up tail B-spline's coefficients [rad] (empty without one)."""
@@ -425,24 +410,14 @@ class Transcription:
         s = self.ocp.scales
         w = np.zeros(self.nw)
         w[self.slices["x"]] = (np.asarray(XS) / s["x"][:, None]).ravel(order="F")
-        p = np.array(p, float)
-        q = []
-        for n in self.ocp.spline_names:
-            if n == "theta":
-                q.append(np.asarray((coefs or {})["theta"], float))
-                continue
-            i = SIN_PARAMS.index(n)
-            q.append(np.broadcast_to((coefs or {}).get(n, p[i]), (self.n_coef,)))
-            p[i] = 0.0                      # unused: the spline holds it
-        if self.ocp.free_tail:
-            p[:] = 0.0
+        p, q = self.param.join(self, p, coefs)
         w[self.slices["p"]] = p / s["p"]
         if q:
             w[self.slices["q"]] = np.concatenate(q) / s["z"][0]
         if self.ocp.runup_spline:
             r = (coefs or {}).get("runup")
             if r is None:
-                r = self.fit_runup(self._law(p, dict(zip(self.ocp.spline_names, q))))
+                r = self.fit_runup(self._law(p, dict(zip(self.param.spline_names, q))))
             w[self.slices["r"]] = np.asarray(r, float) / s["z"][0]
         if self.ocp.free_timing:
             sc = (coefs or {}).get("progress")
@@ -454,18 +429,9 @@ class Transcription:
         return w
 
     def fit_theta(self, law, fade: bool = True) -> np.ndarray:
-        """Coefficients [rad] of the free tail's B-spline closest (least squares, four samples
-        per knot interval) to the tail law ``law``; from rest (the first three coefficients
-        0: θ = θ̇ = θ̈ = 0 at the start) when the problem starts at rest, ``law`` then faded in
-        over the run-up (``fade``)."""
-        t = bernstein_points(self.knots, BERNSTEIN_PIECE_S)[0]
-        th = law.theta(t)
-        if self.ocp.rest_start and fade:
-            th = th * fade_in(t, self.ocp.runup or self.ocp.knot_spacing * 10)
-        c = bspline_fit(self.knots, t, th)
-        if self.ocp.rest_start:
-            c[:3] = 0.0
-        return c
+        """Coefficients [rad] of the free tail's B-spline closest to the tail law ``law``
+        (:meth:`fishocp.tailparam.FreeSpline.coefs_of`)."""
+        return self.param.coefs_of(self, law, fade)["theta"]
 
     def fit_runup(self, law) -> np.ndarray:
         """Coefficients [rad] of the run-up's tail B-spline: ``law`` faded in from rest over
@@ -496,13 +462,7 @@ class Transcription:
 
     def _law(self, p, coefs: dict):
         """The main tail law of sinusoid parameters ``p`` and B-spline coefficients [rad]."""
-        if self.ocp.free_tail:
-            return PiecewiseCubic.from_bspline(self.knots, coefs["theta"], "collocation")
-        if not self.varying:
-            return Sinusoid(*p)
-        full = {n: coefs.get(n, np.full(self.n_coef, p[i])) for i, n in
-                enumerate(SIN_PARAMS[:2])}
-        return ModulatedSinusoid(self.knots, full["offset"], full["amplitude"], p[2], p[3])
+        return self.param.law(self, p, coefs)
 
     # ----------------------------------------------------------------- the tail's splines
     def spline_basis(self, t) -> list:
@@ -510,36 +470,14 @@ class Transcription:
         (len(t) × n_coef) of its coefficients."""
         return [_to_dm(bspline_design(self.knots, np.asarray(t, float), nu)) for nu in range(3)]
 
-    def _envelope(self, P, Q, t):
-        """(θ0, θ0', θ0'', A, A', A'') at times ``t`` as a 6 × len(t) expression of the
-        sinusoid parameters P and the B-spline coefficients Q (both SI)."""
-        B = self.spline_basis(np.asarray(t, float)) if self.varying else None
-        rows, nc = [], self.n_coef
-        for n in VARYING_ROWS:
-            if n in self.varying:
-                i = self.varying.index(n)
-                q = Q[i * nc:(i + 1) * nc]
-                rows += [(B[k] @ q).T for k in range(3)]
-            else:
-                rows += [ca.repmat(P[SIN_PARAMS.index(n)], 1, len(t)),
-                         ca.MX(1, len(t)), ca.MX(1, len(t))]
-        return ca.vertcat(*rows)
-
     def _free_tail(self, Q, t, knots=None):
         """(θ, θ̇, θ̈) of the free tail (or of the B-spline on ``knots``) at times ``t`` as a
         3 × len(t) expression of its B-spline coefficients Q [rad]."""
-        k = self.knots if knots is None else knots
-        return ca.vertcat(*[(_to_dm(bspline_design(k, np.asarray(t, float), nu)) @ Q).T
-                            for nu in range(3)])
+        return spline_rows(Q, t, self.knots if knots is None else knots)
 
     def _law_rows(self, P, Q, t):
         """(θ, θ̇, θ̈) of the main tail law at times ``t`` (3 × len(t) expressions)."""
-        if self.ocp.free_tail:
-            return self._free_tail(Q, t)
-        E = self._envelope(P, Q, t)
-        th, thd, thdd = modulated_expr(ca.DM(np.asarray(t, float)).T, [E[i, :] for i in range(6)],
-                                       P[2], P[3])
-        return ca.vertcat(th, thd, thdd)
+        return self.param.rows(self, P, Q, t)
 
     def tail_rows(self, P, Q, R, t):
         """(θ, θ̇, θ̈) of the tail the servo executes at the increasing times ``t``: the
@@ -556,57 +494,20 @@ class Transcription:
             parts.append(self._law_rows(P, Q, t[~early]))
         return ca.horzcat(*parts)
 
-    def envelope_limits(self, E, f):
-        """The sinusoid's limits as expressions of its envelope E (6 × n, symbolic or numeric)
-        and frequency f [Hz]: {'stall_max', 'stall_min', 'rate', 'accel'}, each a list of rows
-        (the largest value of each limited quantity is the largest of its rows).  Exact for (6);
-        for varying parameters an upper bound from every sign combination of their derivatives."""
-        w = 2 * math.pi * f
-        d1 = [E[1, :]] if "offset" in self.varying else []
-        d2 = [E[2, :]] if "offset" in self.varying else []
-        if "amplitude" in self.varying:
-            d1 = d1 + [E[4, :]]
-            d2 = d2 + [E[5, :], 2 * w * E[4, :]]
-
-        def combos(terms, base):
-            out = [base]
-            for term in terms:
-                out = [o + sgn * term for o in out for sgn in (1, -1)]
-            return out
-        return {"stall_max": [E[0, :] + E[3, :]], "stall_min": [E[0, :] - E[3, :]],
-                "amplitude": [E[3, :]],
-                "rate": combos(d1, E[3, :] * w), "accel": combos(d2, E[3, :] * w ** 2)}
-
     def limit_rows(self, P, Q, t, knots=None):
         """The limited quantities at times ``t`` (expressions, one row each) with their bounds,
         tightened by :data:`LIMIT_BACKOFF`: a list of (row, lower, upper, name), ``name`` the
         problem key of the limit.  With ``knots``: those of the B-spline of coefficients
-        ``Q`` on them (the run-up's tail)."""
+        ``Q`` on them (the run-up's tail); else the law's (its parametrisation's rows)."""
         ocp = self.ocp
         lo, hi = ocp.stall
         b = LIMIT_BACKOFF["stall"] * 0.5 * (hi - lo)
-        r = None if ocp.max_rate is None else ocp.max_rate * (1 - LIMIT_BACKOFF["rate"])
-        a = None if ocp.max_accel is None else ocp.max_accel * (1 - LIMIT_BACKOFF["accel"])
-        out = []
-        if ocp.free_tail or knots is not None:
-            th = self._free_tail(Q, t, knots)
-            out.append((th[0, :], lo + b, hi - b, "tail.stall_deg"))
-            if r is not None:
-                out.append((th[1, :], -r, r, "tail.max_rate_deg_s"))
-            if a is not None:
-                out.append((th[2, :], -a, a, "tail.max_accel_deg_s2"))
-            return out
-        lim = self.envelope_limits(self._envelope(P, Q, t), P[2])
-        bounds = {"stall_max": (-np.inf, hi - b, "tail.stall_deg (max)"),
-                  "stall_min": (lo + b, np.inf, "tail.stall_deg (min)"),
-                  "rate": (-np.inf, r, "tail.max_rate_deg_s"),
-                  "accel": (-np.inf, a, "tail.max_accel_deg_s2")}
-        if "amplitude" in self.varying:
-            bounds["amplitude"] = (0.0, np.inf, "tail.law.amplitude_deg >= 0")
-        for key, (lo_k, hi_k, name) in bounds.items():
-            if hi_k is not None:
-                out += [(row, lo_k, hi_k, name) for row in lim[key]]
-        return out
+        bounds = (lo + b, hi - b,
+                  None if ocp.max_rate is None else ocp.max_rate * (1 - LIMIT_BACKOFF["rate"]),
+                  None if ocp.max_accel is None else ocp.max_accel * (1 - LIMIT_BACKOFF["accel"]))
+        if knots is not None:
+            return spline_limit_rows(spline_rows(Q, t, knots), bounds)
+        return self.param.limit_rows(self, P, Q, t, bounds)
 
     def active_limits(self, w, rel: float) -> list[str]:
         """Names of the tail limits whose constraints (at some instant) are within ``rel`` of
@@ -710,13 +611,10 @@ class Transcription:
                  "tail.max_rate_deg_s": ocp.max_rate or z[1],
                  "tail.max_accel_deg_s2": ocp.max_accel or z[2]}
         at = self.n_eq
-        # tail limits at every instant: exact once for a constant sinusoid, else on the
-        # Bernstein coefficients of every piece (the run-up's spline too)
-        if ocp.free_tail or self.varying:
-            tb, H = bernstein_points(self.knots, BERNSTEIN_PIECE_S)
-            H = _to_dm(H)
-        else:
-            tb, H = np.zeros(1), None
+        # tail limits at every instant: where the law's parametrisation states them (exact
+        # once for a constant sinusoid, else on the Bernstein coefficients of every piece);
+        # the run-up's spline on its own
+        tb, H = self.param.limit_points(self)
         groups = [(self.limit_rows(P, Q, tb), tb, H)]
         if ocp.runup_spline:
             tr_, Hr = bernstein_points(self.runup_knots, BERNSTEIN_PIECE_S)
@@ -749,11 +647,7 @@ class Transcription:
             at += D.shape[0]
         span = max(ocp.horizon - ocp.score_from, TIME_EPS_S)     # the scored duration
         self.cost_dev = ca.sum2(cost) / span
-        self.cost_reg = ca.MX(0)
-        if ocp.free_tail:               # the jerk, constant on each knot interval
-            mid = 0.5 * (self.knots[1:] + self.knots[:-1])
-            jerk = _to_dm(bspline_design(self.knots, mid, 3)) @ Q / ocp.scales["jerk"]
-            self.cost_reg = REG_WEIGHT * ca.sum1(ca.DM(np.diff(self.knots)) * jerk ** 2) / span
+        self.cost_reg = self.param.regularisation(self, Q, span)   # the free tail's jerk
         f = self.cost_dev + self.cost_reg
         if ocp.minimax:                 # e >= (deviation / tolerance)^2 at every scored point
             e = w[self.slices["e"]]
@@ -795,11 +689,10 @@ class Transcription:
         plo, phi = self.sinusoid_bounds()
         lb.append(plo / s["p"])
         ub.append(phi / s["p"])
-        for n in ocp.spline_names:
+        for n in self.param.spline_names:
             r = self.parameter_ranges[n]
-            lo_q, hi_q = np.full(self.n_coef, r[0]), np.full(self.n_coef, r[1])
-            if n == "theta" and ocp.rest_start:     # θ = θ̇ = θ̈ = 0 at the start
-                lo_q[:3] = hi_q[:3] = 0.0
+            lo_q, hi_q = self.param.coef_bounds(self, n, np.full(self.n_coef, r[0]),
+                                                np.full(self.n_coef, r[1]))
             lb.append(lo_q / s["z"][0])
             ub.append(hi_q / s["z"][0])
         if ocp.runup_spline:
@@ -838,17 +731,7 @@ class Transcription:
     def sinusoid_bounds(self):
         """Bounds of [θ0, A, f, φ]: equal for fixed values; physical ranges for free ones; 0 for
         varying ones (their splines hold them) and for the free tail."""
-        ocp = self.ocp
-        lo = np.zeros(4)
-        hi = np.zeros(4)
-        if ocp.free_tail:
-            return lo, hi
-        for i, name in enumerate(SIN_PARAMS):
-            v = getattr(ocp.law, name)
-            if name in self.varying:
-                continue
-            lo[i], hi[i] = self.parameter_ranges[name] if v == FREE else (v, v)
-        return lo, hi
+        return self.param.sinusoid_bounds(self)
 
     # ----------------------------------------------------------------- reading a solution
     def states(self, w) -> "CollocatedStates":
@@ -916,14 +799,6 @@ def sample_plan(states: CollocatedStates, law, model: FishModel, t) -> dict:
     r26 = np.array(model.residual_26.map(len(t))(x[:, 3:6].T, xdot[:, 3:6].T, thdd)).ravel()
     return {"t": t, "x": x, "theta": th, "theta_dot": thd, "theta_ddot": thdd,
             "residual_26": r26}
-
-
-def _to_dm(S) -> ca.DM:
-    """A scipy sparse matrix as a CasADi sparse DM."""
-    S = S.tocsc()
-    S.sort_indices()
-    sp = ca.Sparsity(S.shape[0], S.shape[1], S.indptr.tolist(), S.indices.tolist())
-    return ca.DM(sp, S.data.tolist())
 
 
 # ============================================================================ how to solve

@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 
 from .spec import NOSE_AHEAD_M, TIME_EPS_S  # noqa: E402
 from .model import STATE_NAMES, STATE_UNITS  # noqa: E402
-from .report import law_text  # noqa: E402
+from .tail import law_text  # noqa: E402
 
 BODY_FRONT = NOSE_AHEAD_M   # m ahead of the centre of mass
 #: the fish's length, nose to tail tip [m], and the smallest path extent, in fish lengths, at

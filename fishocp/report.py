@@ -6,6 +6,7 @@ from pathlib import Path
 
 from .errors import ProblemError
 from .folders import MARKER, claim, read_summary, users_outputs
+from .tail import law_text
 
 
 def _row(name, value, unit=""):
@@ -203,19 +204,3 @@ def _search_text(search: dict | None) -> str:
     return (f"{search['starts']} start(s), {search['solves']} solve(s), "
             f"{search['ipopt_iterations']} Ipopt iterations, within a budget of "
             f"{search['time_budget_s']:g} CPU s{exhausted} (timings: run.json)")
-
-
-def law_text(law: dict) -> str:
-    """One line for a tail-law summary (:func:`_law_summary`), in degrees and Hz."""
-    if law["type"] != "sinusoid":
-        return "free-form tail (C2 piecewise cubic)"
-    parts = []
-    for key, sym in (("offset", "theta0"), ("amplitude", "A")):
-        if key in law.get("varying", ()):
-            lo, hi = law[f"{key}_range_deg"]
-            parts.append(f"{sym} {lo:.2f} ... {hi:.2f} deg (varying)")
-        else:
-            parts.append(f"{sym} = {law[key + '_deg']:.2f} deg")
-    parts.append(f"f = {law['frequency_hz']:.3f} Hz")
-    parts.append(f"phase = {law['phase_deg']:.1f} deg")
-    return "sinusoid: " + ", ".join(parts)

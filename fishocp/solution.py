@@ -1101,36 +1101,9 @@ def _outside(t, dev, tol) -> list[dict]:
 
 
 def _law_summary(rep: SolveReport) -> dict:
+    """summary.json's ``tail.law``: the solved law in its file form (its parametrisation's
+    :meth:`~fishocp.tailparam.TailParametrisation.summary`), read back by
+    :func:`fishocp.tail.law_from_dict`."""
     tr = rep.tr
-    if tr.ocp.free_tail:
-        law = tr.tail_law(rep.nlp.w)
-        return {"type": "free", "representation": "C2 cubic B-spline (clamped), jerk constant "
-                "between breakpoints", "knot_spacing_s": tr.ocp.knot_spacing,
-                "knots_s": tr.knots.tolist(),
-                "coefficients_deg": np.degrees(tr.spline_coefs(rep.nlp.w)["theta"]).tolist(),
-                "breakpoints": int(len(law.breakpoints))}
-    p = tr.split(rep.nlp.w)[1]
-    law = tr.ocp.law
-    out = {"type": "sinusoid", "offset_deg": math.degrees(p[0]),
-           "amplitude_deg": math.degrees(p[1]), "frequency_hz": float(p[2]),
-           "phase_deg": math.degrees(p[3]),
-           "free": [n for n in ("offset", "amplitude", "frequency", "phase")
-                    if getattr(law, n) == FREE]}
-    if tr.ocp.runup_spline:    # the run-up's own tail, from rest, joined C² to the law
-        out["runup"] = {"t_end_s": tr.ocp.runup, "knots_s": tr.runup_knots.tolist(),
-                        "coefficients_deg": np.degrees(tr.runup_coefs(rep.nlp.w)).tolist(),
-                        "representation": "C2 cubic B-spline (clamped) from rest"}
-    if tr.varying:       # a varying parameter: its spline, and its range over the horizon
-        out["varying"] = list(tr.varying)
-        out["knots_s"] = tr.knots.tolist()
-        env = tr.tail_law(rep.nlp.w).envelope(rep.t[rep.t >= tr.ocp.score_from])
-        at_knots = tr.tail_law(rep.nlp.w).envelope(tr.knots)
-        for name, q in tr.spline_coefs(rep.nlp.w).items():
-            r = 0 if name == "offset" else 3
-            row = np.degrees(env[r])
-            out[f"{name}_deg"] = float(np.mean(row))
-            out[f"{name}_range_deg"] = [float(row.min()), float(row.max())]
-            out[f"{name}_at_knots_deg"] = np.degrees(at_knots[r]).tolist()
-            out[f"{name}_coefficients_deg"] = np.degrees(q).tolist()
-    return out
+    return tr.param.summary(tr, rep.nlp.w, rep.t[rep.t >= tr.ocp.score_from])
 

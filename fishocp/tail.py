@@ -449,3 +449,58 @@ def bernstein_points(breakpoints, max_piece: float, min_split: int = 2):
     H.data[np.abs(H.data) < 1e-14] = 0.0
     H.eliminate_zeros()
     return t, H
+
+
+# ============================================================================ the file form
+def law_from_dict(law: dict):
+    """The tail law that summary.json's ``tail.law`` describes (the one file form of a solved
+    tail law: :meth:`fishocp.tailparam.TailParametrisation.summary` writes it), the run-up's
+    B-spline joined to it where there is one; None if it cannot be read (an older folder)."""
+    main = _main_law_from_dict(law)
+    up = law.get("runup")
+    if main is None or not up:
+        return main
+    try:
+        first = PiecewiseCubic.from_bspline(up["knots_s"], np.radians(up["coefficients_deg"]),
+                                            "run-up")
+        return Joined(first, main, float(up["t_end_s"]))
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _main_law_from_dict(law: dict):
+    r = math.radians
+    try:
+        if law.get("type") == "free" and "knots_s" in law:
+            return PiecewiseCubic.from_bspline(law["knots_s"], np.radians(law["coefficients_deg"]),
+                                               "solve")
+        if law.get("type") == "sinusoid" and law.get("varying"):
+            coefs = {}
+            for n in ("offset", "amplitude"):
+                coefs[n] = (np.radians(law[f"{n}_coefficients_deg"]) if n in law["varying"] else
+                            np.full(len(law["knots_s"]) + 2, r(law[f"{n}_deg"])))
+            return ModulatedSinusoid(law["knots_s"], coefs["offset"], coefs["amplitude"],
+                                     law["frequency_hz"], r(law["phase_deg"]))
+        if law.get("type") == "sinusoid":
+            return Sinusoid(r(law["offset_deg"]), r(law["amplitude_deg"]), law["frequency_hz"],
+                            r(law["phase_deg"]))
+    except (KeyError, TypeError, ValueError):
+        pass
+    return None
+
+
+def law_text(law: dict) -> str:
+    """One line for summary.json's ``tail.law`` (:func:`law_from_dict`'s form), in degrees
+    and Hz."""
+    if law["type"] != "sinusoid":
+        return "free-form tail (C2 piecewise cubic)"
+    parts = []
+    for key, sym in (("offset", "theta0"), ("amplitude", "A")):
+        if key in law.get("varying", ()):
+            lo, hi = law[f"{key}_range_deg"]
+            parts.append(f"{sym} {lo:.2f} ... {hi:.2f} deg (varying)")
+        else:
+            parts.append(f"{sym} = {law[key + '_deg']:.2f} deg")
+    parts.append(f"f = {law['frequency_hz']:.3f} Hz")
+    parts.append(f"phase = {law['phase_deg']:.1f} deg")
+    return "sinusoid: " + ", ".join(parts)
