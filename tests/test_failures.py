@@ -74,7 +74,7 @@ def test_problem_too_large_for_the_machine_is_undecided_exit_3(tmp_path, run_cli
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "undecided" and s["solver"]["status"] == "Not_Run_Too_Large"
     assert sorted(p.name for p in out.iterdir()) == [".fishocp-result.json", "report.md",
-                                                     "summary.json"]
+                                                     "run.json", "summary.json"]
 
 
 def test_ctrl_c_exits_130_and_keeps_previous_results(tmp_path):
