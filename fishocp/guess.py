@@ -206,7 +206,7 @@ def steering_guess(tr: Transcription, p) -> dict:
     A_map = min(A, 0.8 * 0.5 * (hi - lo))       # leave the map an offset to measure with
     k, speed = steering_map(ocp, -0.5 * (0.5 * (hi - lo) - A_map), A_map)
     period = 1.0 / ocp.frequency_guess
-    t = np.linspace(tr.t0, ocp.horizon, max(200, int(20 * (ocp.horizon - tr.t0) / period)))
+    t = np.linspace(tr.t0, ocp.grid_end, max(200, int(20 * (ocp.grid_end - tr.t0) / period)))
     ps = ocp.path(np.maximum(t, 0.0))
     n = max(1, int(round(period / (t[1] - t[0]))))
     smooth = lambda v: moving_average(v, n)   # noqa: E731

@@ -104,6 +104,11 @@ FULL_STROKE_S = 30.0
 MINIMAX_MS_WEIGHT = 0.05
 
 
+#: the weight of the tail-out (OcpProblem.tail_out, method.tail_out_s) in the objective,
+#: against 1 over the horizon: enough to keep the last stroke from swinging to a limit or
+#: collapsing, little enough that a path continued in a straight line does not pull a plan
+#: that follows a swimmable track (0.1: the round trip of a simulated track within 0.1 mm)
+TAIL_OUT_WEIGHT = 0.1
 #: the tank's walls in the NLP are this much inside the allowed region [m], so that the
 #: re-simulated fish (within a tenth of the tolerance of the plan after refinement, 1 mm by
 #: default) between the collocation points still keeps the margin the certificate checks
@@ -136,6 +141,13 @@ class OcpProblem:
     geometry: Geometry | None = None   # free timing: the curve, by arc length
     speed_range: tuple = (0.0, 0.1)    # free timing: progression speed bounds [m/s]
     reach_end: bool = True             # free timing: the curve's end is reached by the horizon
+    tail_out: float = 0.0              # s scored past the horizon along the path continued
+
+    @property
+    def grid_end(self) -> float:
+        """The end of the NLP's grid [s]: the horizon and the tail-out after it (scored, the
+        path continued; the plan, its verdict and its servo frames end at the horizon)."""
+        return self.horizon + self.tail_out
 
     @property
     def free_tail(self) -> bool:
@@ -321,13 +333,13 @@ class Transcription:
         N, d = grid.intervals, grid.degree
         self.N, self.d = N, d
         self.t0 = -ocp.lead_in
-        self.h = (ocp.horizon - self.t0) / N
+        self.h = (ocp.grid_end - self.t0) / N      # the horizon and its tail-out
         self.npts = N * (d + 1) + 1
         cl = grid.colloc
         tau = cl.tau
         self.t_nodes = self.t0 + np.arange(N + 1) * self.h
         self.t_points = np.concatenate([self.t0 + (k + tau) * self.h for k in range(N)] +
-                                       [[ocp.horizon]])
+                                       [[ocp.grid_end]])
         self.t_colloc = np.concatenate([self.t0 + (k + tau[1:]) * self.h for k in range(N)])
         self.varying = ocp.varying
         self.param = parametrisation(ocp)      # how the NLP holds the tail law
@@ -379,10 +391,14 @@ class Transcription:
 
     def progress(self, w, t, nu: int = 0) -> np.ndarray:
         """Progress s(t) [m] along a free timing's curve (``nu`` = 1: its speed [m/s]), at
-        times ``t`` [s]; before the scored part it is 0."""
+        times ``t`` [s]; before the scored part it is 0, after the horizon (the tail-out) it
+        goes on at the horizon's speed."""
         t = np.atleast_1d(np.asarray(t, float))
-        B = bspline_design(self.progress_knots, np.maximum(t, self.ocp.score_from), nu)
-        v = B @ self.progress_coefs(w)
+        H, c = self.ocp.horizon, self.progress_coefs(w)
+        tc = np.clip(t, self.ocp.score_from, H)
+        v = bspline_design(self.progress_knots, tc, nu) @ c
+        speed_end = bspline_design(self.progress_knots, [H], 1) @ c
+        v = v + (np.maximum(t - H, 0.0) * speed_end[0] if nu == 0 else 0.0)
         return np.where(t < self.ocp.score_from, 0.0, v)
 
     def desired(self, w, t):
@@ -571,12 +587,23 @@ class Transcription:
         scored = self.t_colloc >= ocp.score_from - TIME_EPS_S
         if not ocp.free_timing:
             ref = ocp.path(np.where(scored, self.t_colloc, ocp.score_from))
-            return ca.DM(np.vstack([ref.X, ref.Y, scored.astype(float)]))
+            return ca.DM(np.vstack([ref.X, ref.Y, self.score_weights(scored)]))
+        H = ocp.horizon                  # the tail-out goes on at the horizon's speed
         Bs = _to_dm(bspline_design(self.progress_knots,
-                                   np.maximum(self.t_colloc, ocp.score_from)))
-        sv = (Bs @ S).T
+                                   np.clip(self.t_colloc, ocp.score_from, H)))
+        Bv = _to_dm(bspline_design(self.progress_knots, [H], 1))
+        past = ca.DM(np.maximum(self.t_colloc - H, 0.0)).T
+        sv = (Bs @ S).T + past * (Bv @ S)
         xy = ocp.geometry.function().map(len(self.t_colloc))(sv)
-        return ca.vertcat(xy, ca.DM(scored.astype(float)).T)
+        return ca.vertcat(xy, ca.DM(self.score_weights(scored)).T)
+
+    def score_weights(self, scored) -> np.ndarray:
+        """The objective's weight of each collocation point: 1 where scored up to the
+        horizon, :data:`TAIL_OUT_WEIGHT` in the tail-out (the path there is a continuation the
+        fish need not follow closely: it only keeps the last stroke from a swing whose
+        consequence comes after the horizon), 0 before the scored part."""
+        past = self.t_colloc > self.ocp.horizon + TIME_EPS_S
+        return np.where(past, TAIL_OUT_WEIGHT, 1.0) * scored
 
     # ----------------------------------------------------------------- the NLP
     def _build(self):
@@ -645,13 +672,14 @@ class Transcription:
             self.limit_blocks.append(("path.speed_range", slice(at, at + D.shape[0]),
                                       max(hi_v, 1e-3)))
             at += D.shape[0]
-        span = max(ocp.horizon - ocp.score_from, TIME_EPS_S)     # the scored duration
+        span = max(ocp.horizon - ocp.score_from + TAIL_OUT_WEIGHT * ocp.tail_out,
+                   TIME_EPS_S)                       # the scored duration, the tail-out weighted
         self.cost_dev = ca.sum2(cost) / span
         self.cost_reg = self.param.regularisation(self, Q, span)   # the free tail's jerk
         f = self.cost_dev + self.cost_reg
         if ocp.minimax:                 # e >= (deviation / tolerance)^2 at every scored point
-            e = w[self.slices["e"]]
-            sel = np.flatnonzero(scored)
+            e = w[self.slices["e"]]             # over the horizon: the verdict's largest
+            sel = np.flatnonzero(scored & (self.t_colloc <= ocp.horizon + TIME_EPS_S))
             g.append(ca.vec(dev2)[sel] - e)
             lbg.append(np.full(len(sel), -np.inf))
             ubg.append(np.zeros(len(sel)))

@@ -365,6 +365,16 @@ SCHEMA: dict[str, Key] = {
                                 meaning='solve/check: a wall-clock cap on the search [s] as well '
                                         '(none by default: the verdict then does not depend on '
                                         "the machine's load)"),
+    'method.tail_out_s': Key(kind='number', default=1.0, lo=0, hi=10,
+                             meaning='solve/check, a free or varying tail (whose last stroke '
+                                     'may differ from the others) on a path whose continuation '
+                                     'is known (circle, line, figure_eight, lemniscate; a free '
+                                     "timing's curve along its end tangent; not csv or timed "
+                                     'waypoints): the plan is scored this long past horizon_s, '
+                                     'weighted 0.1, so that its last stroke is chosen for what '
+                                     'comes after it, not for the last samples alone [s]; the '
+                                     'verdict, the servo file and the certificate end at '
+                                     'horizon_s; 0: none'),
     'method.eps_v': Key(kind='number', default=0.001, lo=0, hi=1, lo_open=True,
                         meaning='smoothing of |v_c| in the NLP [m/s]'),
     'method.eps_w': Key(kind='number', default=0.01, lo=0, hi=1, lo_open=True,

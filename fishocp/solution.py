@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from types import SimpleNamespace
 import time
 from dataclasses import dataclass, field
 
@@ -189,12 +190,29 @@ def build_ocp(problem: Problem, runup: float | None = None,
                      f, lead_in=lead, knot_spacing=spacing, tank=problem.tank,
                      constraints=tuple(of_tank(problem.tank)),
                      score_from=runup, rest_start=rest_start, geometry=problem.geometry,
-                     speed_range=problem.speed_range, reach_end=reach_end)
+                     speed_range=problem.speed_range, reach_end=reach_end,
+                     tail_out=tail_out(problem, law, path))
     if ocp.free_timing:
         ocp = dataclasses.replace(ocp, path=TimedGeometry(problem.geometry, ocp.nominal_speed,
                                                           runup))
     return ocp
 
+
+
+def tail_out(problem: Problem, law, path) -> float:
+    """How long [s] the plan is scored past its horizon (``method.tail_out_s``): only where
+    the law's last stroke may differ from the others (its parametrisation's ``free_end``: a
+    free or varying tail) and the path's continuation is known — an analytic path (circle,
+    line, figure-eight, lemniscate) goes on as it is, a free timing's curve along its end
+    tangent at the fish's speed; a timed track or waypoints end where their samples do, and
+    a continuation guessed for them pulled plans of swimmable tracks off their law."""
+    from .tailparam import parametrisation
+
+    if not parametrisation(SimpleNamespace(law=law)).free_end:
+        return 0.0
+    if problem.geometry is None and math.isfinite(getattr(path, "t_end", math.inf)):
+        return 0.0
+    return float(problem.method["tail_out_s"])
 
 
 def first_runup(problem: Problem) -> float:
@@ -269,7 +287,7 @@ def free_knot_spacing(rate_hz: float) -> float:
 
 
 def grid_for(ocp: OcpProblem, method: dict, factor: int = 1) -> Grid:
-    n = math.ceil((ocp.horizon + ocp.lead_in) * method["intervals_per_s"] - ROUND_EPS) * factor
+    n = math.ceil((ocp.grid_end + ocp.lead_in) * method["intervals_per_s"] - ROUND_EPS) * factor
     return Grid(max(n, 2), method["degree"], method["scheme"])
 
 

@@ -35,6 +35,11 @@ SIN_PARAMS = ("offset", "amplitude", "frequency", "phase")
 VARYING_ROWS = {"offset": 0, "amplitude": 3}   # rows of the envelope (θ0, θ0', θ0'', A, A', A'')
 #: weight of the free tail's jerk in the objective (in tolerance² units per (jerk scale)²)
 REG_WEIGHT = 1e-6
+#: weight of a varying offset's or amplitude's curvature in the objective (in tolerance² units
+#: per (half the stall range per knot spacing squared)², integrated): 1e-4 moved a varying
+#: offset recovered from its own simulated track by 0.2 deg, 1e-5 keeps it within 0.2 deg and
+#: still holds the 50 s S-curve's last stroke inside the rest's amplitudes
+ENVELOPE_REG_WEIGHT = 1e-5
 #: longest piece on which the Bernstein bound of a tail limit is stated [s] (each knot interval
 #: is split into at least two): 0.05 s pieces for the free tail's 0.1 s knots.
 BERNSTEIN_PIECE_S = 0.25
@@ -73,6 +78,10 @@ class TailParametrisation:
 
     #: the B-splines among the NLP's variables, by name
     spline_names: tuple = ()
+    #: whether the law's last stroke is free to differ from the others (a B-spline's last
+    #: coefficients): then its plan is scored past the horizon (``method.tail_out_s``); a
+    #: constant sinusoid's last stroke is every stroke, and its plan needs none
+    free_end: bool = True
 
     @staticmethod
     def matches(law) -> bool:
@@ -155,7 +164,7 @@ class FreeSpline(TailParametrisation):
         return law.type == "free"
 
     def knots(self, ocp) -> np.ndarray:
-        t0, H, s = -ocp.lead_in, ocp.horizon, ocp.knot_spacing
+        t0, H, s = -ocp.lead_in, ocp.grid_end, ocp.knot_spacing
         k0 = math.floor(t0 / s + ROUND_EPS)
         k1 = max(math.ceil(H / s - ROUND_EPS), k0 + 1)
         return s * np.arange(k0, k1 + 1)
@@ -219,6 +228,8 @@ class FreeSpline(TailParametrisation):
 class ConstantSinusoid(TailParametrisation):
     """``tail.law.type: sinusoid`` with constant parameters: (6), each parameter given or free
     (a variable within its physical range); its limits exact, stated once."""
+
+    free_end = False
 
     @staticmethod
     def matches(law) -> bool:
@@ -318,6 +329,8 @@ class VaryingSinusoid(ConstantSinusoid):
     grid, after a run-up), the others as for the constant sinusoid; its limits bounded from
     the envelope on the Bernstein coefficients of every piece."""
 
+    free_end = True
+
     @staticmethod
     def matches(law) -> bool:
         return law.type == "sinusoid" and bool(law.varying)
@@ -330,7 +343,7 @@ class VaryingSinusoid(ConstantSinusoid):
         self._names = tuple(varying)
 
     def knots(self, ocp) -> np.ndarray:
-        t0, H = -ocp.lead_in, ocp.horizon
+        t0, H = -ocp.lead_in, ocp.grid_end
         t0 = max(t0, ocp.runup) if ocp.runup_spline else t0       # the law starts after a run-up
         nk = max(2, math.ceil((H - t0) / ocp.law.knot_spacing - ROUND_EPS) + 1)
         return np.linspace(t0, H, nk)
@@ -347,6 +360,22 @@ class VaryingSinusoid(ConstantSinusoid):
     def limit_points(self, tr):
         tb, H = bernstein_points(tr.knots, BERNSTEIN_PIECE_S)
         return tb, _to_dm(H)
+
+    def regularisation(self, tr, Q, span):
+        """The varying parameters' curvature, lightly: where the deviation does not decide a
+        coefficient (the last one, whose stroke moves the fish after the horizon) the spline
+        goes on as it was instead of anywhere (an amplitude that collapses or swells in the
+        last stroke).  In units of half the stall range per knot spacing squared."""
+        k = tr.knots
+        half = 0.5 * (tr.ocp.stall[1] - tr.ocp.stall[0])
+        scale = half / tr.ocp.law.knot_spacing ** 2
+        mid = 0.5 * (k[1:] + k[:-1])
+        D2 = _to_dm(bspline_design(k, mid, 2))
+        nc, total = tr.n_coef, 0
+        for i in range(len(self.spline_names)):
+            curv = D2 @ Q[i * nc:(i + 1) * nc] / scale
+            total = total + ca.sum1(ca.DM(np.diff(k)) * curv ** 2)
+        return ENVELOPE_REG_WEIGHT * total / span
 
     def law(self, tr, p, coefs):
         full = {n: coefs.get(n, np.full(tr.n_coef, p[i])) for i, n in

@@ -383,6 +383,7 @@ VALID = {
     "method.time_budget_s": CIRCLE + "method: {time_budget_s: 120}\n",
     "method.wall_budget_s": CIRCLE + "method: {wall_budget_s: 900}\n",
     "method.eps_w": CIRCLE + "method: {eps_w: 0.02}\n",
+    "method.tail_out_s": CIRCLE + "method: {tail_out_s: 0.5}\n",
     "export.rate_hz": CIRCLE + "export: {rate_hz: 100}\n",
     "export.format": CIRCLE + "export: {format: [csv, c]}\n",
     "export.clip": CIRCLE + "export: {clip: true}\n",

@@ -1,0 +1,85 @@
+"""The plan's end is as sound as its middle (method.tail_out_s): scored a second past the
+horizon along the path continued, the last stroke is chosen for what comes after it; the
+servo frames of its last second swing no wider, and to no larger angle, than those of the
+rest of the plan.  Measured on servo.csv (what the servo executes), each stroke's amplitude
+as half the peak-to-peak angle over a one-second window (the 1 Hz stroke's period)."""
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import PROBLEMS, read_servo, write_problem
+
+S_CURVE = """
+name: s_varying
+horizon_s: 50
+initial_state: free
+path:
+  type: waypoints
+  timing: free
+  points: [[0.0, 0.0], [0.15, 0.04], [0.3, 0.0], [0.45, -0.04], [0.6, 0.0]]
+tail:
+  stall_deg: 30
+  max_rate_deg_s: 200
+  law: {type: sinusoid, offset_deg: varying, amplitude_deg: varying, frequency_hz: 1.0,
+        phase_deg: free}
+"""
+
+
+def last_second_against_the_rest(folder):
+    """(largest |theta| of the last second, of the rest), (its amplitude, the rest's largest)
+    [deg], from the servo frames after the run-up."""
+    s = json.loads((folder / "summary.json").read_text())
+    t, th = read_servo(folder)
+    end, start = t[-1], s["runup_s"]
+    last, rest = t >= end - 1.0, (t >= start) & (t < end - 1.0)
+    windows = [0.5 * np.ptp(th[(t >= a) & (t <= a + 1.0)])
+               for a in np.arange(start, end - 2.0 + 1e-9, 0.5)]
+    return ((np.abs(th[last]).max(), np.abs(th[rest]).max()),
+            (0.5 * np.ptp(th[last]), max(windows)))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", ["tracked", "s_curve_varying"])
+def test_the_last_second_swings_no_wider_than_the_rest(tmp_path, run_cli, case):
+    if case == "tracked":
+        f = PROBLEMS / "tracked.yaml"
+    else:
+        f = write_problem(tmp_path, S_CURVE)
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "r", "--no-plots", "--quiet")
+    assert code == 0 and ": feasible" in out, out + err
+    (peak_last, peak_rest), (amp_last, amp_rest) = last_second_against_the_rest(tmp_path / "r")
+    print(f"{case}: last second |theta| {peak_last:.2f} deg (rest {peak_rest:.2f}), "
+          f"amplitude {amp_last:.2f} deg (rest at most {amp_rest:.2f})")
+    assert peak_last <= peak_rest + 1e-6 and amp_last <= amp_rest + 1e-6
+    # the tail-out is scored, not planned for the servo: the frames end at the horizon
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    t, _ = read_servo(tmp_path / "r")
+    assert math.isclose(t[-1], s["plan_s"], abs_tol=1e-9) and s["method"]["tail_out_s"] == 1.0
+
+
+def test_the_tail_out_is_scored_where_the_last_stroke_is_free_and_the_path_goes_on(tmp_path):
+    """A free or varying tail on an analytic path or a free timing's curve: scored past the
+    horizon; a constant sinusoid (its last stroke is every stroke) or a timed track (its
+    continuation is unknown): not; method.tail_out_s: 0 turns it off."""
+    from fishocp.problem import load_problem
+    from fishocp.solution import build_ocp
+
+    circle = "path: {type: circle, radius: 0.3, speed: 0.02}\n"
+    free, sin = "tail: {law: {type: free}}\n", ("tail: {law: {type: sinusoid, amplitude_deg: "
+                                                 "10, frequency_hz: 1}}\n")
+    varying = ("tail: {law: {type: sinusoid, offset_deg: varying, amplitude_deg: 10, "
+               "frequency_hz: 1}}\n")
+    curve = ("path: {type: waypoints, timing: free, points: [[0, 0], [0.03, 0.01], [0.06, 0], "
+             "[0.09, -0.01]]}\n")
+    track = ("path: {type: waypoints, points: [[0, 0, 0], [2, 0.04, 0], [3, 0.06, 0.01], "
+             "[4, 0.08, 0.02]]}\n")
+    cases = [(circle + free, 1.0), (circle + varying, 1.0), (curve + varying, 1.0),
+             (circle + sin, 0.0), (track + free, 0.0),
+             (circle + free + "method: {tail_out_s: 0}\n", 0.0)]
+    for i, (text, want) in enumerate(cases):
+        p = load_problem(write_problem(tmp_path, "horizon_s: 4\ninitial_state: free\n" + text,
+                                       f"p{i}.yaml"))
+        ocp = build_ocp(p, runup=0.0)
+        assert ocp.tail_out == want and ocp.grid_end == ocp.horizon + want, (text, ocp.tail_out)
