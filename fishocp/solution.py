@@ -191,7 +191,7 @@ def build_ocp(problem: Problem, runup: float | None = None,
                      constraints=tuple(of_tank(problem.tank)),
                      score_from=runup, rest_start=rest_start, geometry=problem.geometry,
                      speed_range=problem.speed_range, reach_end=reach_end,
-                     tail_out=tail_out(problem, law, path))
+                     tail_out=tail_out(problem, law, path) if reach_end else 0.0)
     if ocp.free_timing:
         ocp = dataclasses.replace(ocp, path=TimedGeometry(problem.geometry, ocp.nominal_speed,
                                                           runup))
@@ -205,7 +205,10 @@ def tail_out(problem: Problem, law, path) -> float:
     free or varying tail) and the path's continuation is known — an analytic path (circle,
     line, figure-eight, lemniscate) goes on as it is, a free timing's curve along its end
     tangent at the fish's speed; a timed track or waypoints end where their samples do, and
-    a continuation guessed for them pulled plans of swimmable tracks off their law."""
+    a continuation guessed for them pulled plans of swimmable tracks off their law.  A run-up
+    probe (the path's first seconds, ``path_horizon``) has none either: its end is no end of
+    the path, and scored past it the figure-eight's 3 s probe arrived 9.4 mm off where it
+    arrives 5.3 mm off without."""
     from .tailparam import parametrisation
 
     if not parametrisation(SimpleNamespace(law=law)).free_end:

@@ -61,8 +61,9 @@ def test_the_last_second_swings_no_wider_than_the_rest(tmp_path, run_cli, case):
 
 def test_the_tail_out_is_scored_where_the_last_stroke_is_free_and_the_path_goes_on(tmp_path):
     """A free or varying tail on an analytic path or a free timing's curve: scored past the
-    horizon; a constant sinusoid (its last stroke is every stroke) or a timed track (its
-    continuation is unknown): not; method.tail_out_s: 0 turns it off."""
+    horizon; a constant sinusoid (its last stroke is every stroke), a timed track (its
+    continuation is unknown) or a run-up probe (the path's first seconds: no end): not;
+    method.tail_out_s: 0 turns it off."""
     from fishocp.problem import load_problem
     from fishocp.solution import build_ocp
 
@@ -83,3 +84,4 @@ def test_the_tail_out_is_scored_where_the_last_stroke_is_free_and_the_path_goes_
                                        f"p{i}.yaml"))
         ocp = build_ocp(p, runup=0.0)
         assert ocp.tail_out == want and ocp.grid_end == ocp.horizon + want, (text, ocp.tail_out)
+        assert build_ocp(p, runup=0.0, path_horizon=2.0).tail_out == 0.0   # a run-up probe
