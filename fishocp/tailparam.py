@@ -40,6 +40,8 @@ REG_WEIGHT = 1e-6
 #: offset recovered from its own simulated track by 0.2 deg, 1e-5 keeps it within 0.2 deg and
 #: still holds the 50 s S-curve's last stroke inside the rest's amplitudes
 ENVELOPE_REG_WEIGHT = 1e-5
+#: the knot intervals at the end (2 s each by default) whose curvature it weighs
+ENVELOPE_REG_PIECES = 2
 #: longest piece on which the Bernstein bound of a tail limit is stated [s] (each knot interval
 #: is split into at least two): 0.05 s pieces for the free tail's 0.1 s knots.
 BERNSTEIN_PIECE_S = 0.25
@@ -362,19 +364,21 @@ class VaryingSinusoid(ConstantSinusoid):
         return tb, _to_dm(H)
 
     def regularisation(self, tr, Q, span):
-        """The varying parameters' curvature, lightly: where the deviation does not decide a
-        coefficient (the last one, whose stroke moves the fish after the horizon) the spline
-        goes on as it was instead of anywhere (an amplitude that collapses or swells in the
-        last stroke).  In units of half the stall range per knot spacing squared."""
+        """The varying parameters' curvature on the last :data:`ENVELOPE_REG_PIECES` knot
+        intervals, lightly: where the deviation does not decide a coefficient (the last ones,
+        whose strokes move the fish after the horizon) the spline goes on as it was instead of
+        anywhere (an amplitude that collapses or swells in the last stroke); elsewhere the
+        deviation decides, and a penalty there would only slow the steering (onto the path
+        after a run-up).  In units of half the stall range per knot spacing squared."""
         k = tr.knots
         half = 0.5 * (tr.ocp.stall[1] - tr.ocp.stall[0])
         scale = half / tr.ocp.law.knot_spacing ** 2
-        mid = 0.5 * (k[1:] + k[:-1])
+        mid = 0.5 * (k[1:] + k[:-1])[-ENVELOPE_REG_PIECES:]
         D2 = _to_dm(bspline_design(k, mid, 2))
         nc, total = tr.n_coef, 0
         for i in range(len(self.spline_names)):
             curv = D2 @ Q[i * nc:(i + 1) * nc] / scale
-            total = total + ca.sum1(ca.DM(np.diff(k)) * curv ** 2)
+            total = total + ca.sum1(ca.DM(np.diff(k)[-ENVELOPE_REG_PIECES:]) * curv ** 2)
         return ENVELOPE_REG_WEIGHT * total / span
 
     def law(self, tr, p, coefs):
