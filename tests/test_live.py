@@ -63,7 +63,8 @@ class Tank(threading.Thread):
         self.sent_t = []                  # the camera's t of each measurement sent
         self.truth = []
         self.stop_msg = None
-        self.max_lag = 0.0                # how far behind real time the tank's loop fell [s]
+        self.max_lag = 0.0                # how far behind real time the tank's loop fell [s],
+                                          # from its first command on
 
     def theta(self, t):
         if self.spline is None:
@@ -118,7 +119,8 @@ class Tank(threading.Thread):
                 self.apply(self.inbox.pop(0)[1])
             t_k = k / 30.0
             if now >= t_k:                # the exposure: the fish moved on to it
-                self.max_lag = max(self.max_lag, now - t_k)
+                if self.grid is not None:     # once the plan runs (not the start-up)
+                    self.max_lag = max(self.max_lag, now - t_k)
                 t_prev = max((k - 1) / 30.0, 0.0)
                 if k > 0:
                     sol = solve_ivp(rhs, (t_prev, t_k), self.x, method="DOP853", rtol=1e-8,
