@@ -341,6 +341,9 @@ class Transcription:
         self.t_points = np.concatenate([self.t0 + (k + tau) * self.h for k in range(N)] +
                                        [[ocp.grid_end]])
         self.t_colloc = np.concatenate([self.t0 + (k + tau[1:]) * self.h for k in range(N)])
+        # the points of the plan itself (not its tail-out): where the walls and obstacles
+        # hold, as the certificate checks them; past the horizon nothing is asked of the fish
+        self.in_plan = np.flatnonzero(self.t_points <= ocp.horizon + TIME_EPS_S)
         self.varying = ocp.varying
         self.param = parametrisation(ocp)      # how the NLP holds the tail law
         self.knots = self.param.knots(ocp)
@@ -655,14 +658,15 @@ class Transcription:
                                           scale.get(name, z[0])))
                 at += len(tb_)
         self.constraint_blocks = []       # (constraint, slice of g)
+        pts, n_in = self.in_plan, len(self.in_plan)
         for c in ocp.constraints:          # at every node and collocation point, backed off
-            rows, lo, hi = c.nlp_rows(XS[0, :] * ocp.scales["x"][0],
-                                      XS[1, :] * ocp.scales["x"][1], WALL_BACKOFF_M)
+            rows, lo, hi = c.nlp_rows(XS[0, pts] * ocp.scales["x"][0],
+                                      XS[1, pts] * ocp.scales["x"][1], WALL_BACKOFF_M)
             g.append(rows.T)
-            lbg.append(np.full(self.npts, lo))
-            ubg.append(np.full(self.npts, hi))
-            self.constraint_blocks.append((c, slice(at, at + self.npts)))
-            at += self.npts
+            lbg.append(np.full(n_in, lo))
+            ubg.append(np.full(n_in, hi))
+            self.constraint_blocks.append((c, slice(at, at + n_in)))
+            at += n_in
         if ocp.free_timing:            # progression speed within path.speed_range
             D = _to_dm(bspline_derivative_matrix(self.progress_knots))
             g.append(D @ S)
@@ -706,8 +710,8 @@ class Transcription:
             lbx[3, :] = 0.0
         if ocp.tank is not None:       # the walls, at every node and collocation point, backed
             x0, x1, y0, y1 = ocp.tank.allowed      # off for the re-simulation's certificate
-            b = WALL_BACKOFF_M
-            lbx[0, :], ubx[0, :], lbx[1, :], ubx[1, :] = x0 + b, x1 - b, y0 + b, y1 - b
+            b, pts = WALL_BACKOFF_M, self.in_plan
+            lbx[0, pts], ubx[0, pts], lbx[1, pts], ubx[1, pts] = x0 + b, x1 - b, y0 + b, y1 - b
         if isinstance(init, str) and init == "rest":
             lbx[:, 0] = ubx[:, 0] = 0.0
         elif not isinstance(init, str):

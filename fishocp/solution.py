@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from types import SimpleNamespace
 import time
 from dataclasses import dataclass, field
 
@@ -209,9 +208,9 @@ def tail_out(problem: Problem, law, path) -> float:
     probe (the path's first seconds, ``path_horizon``) has none either: its end is no end of
     the path, and scored past it the figure-eight's 3 s probe arrived 9.4 mm off where it
     arrives 5.3 mm off without."""
-    from .tailparam import parametrisation
+    from .tailparam import law_parametrisation
 
-    if not parametrisation(SimpleNamespace(law=law)).free_end:
+    if not law_parametrisation(law).free_end:
         return 0.0
     if problem.geometry is None and math.isfinite(getattr(path, "t_end", math.inf)):
         return 0.0
@@ -801,17 +800,18 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     if ocp.forward_only and s["x"][:, 3].min() <= ACTIVE_FRACTION * ocp.scales["x"][3]:
         out.append("forward_only (v_cx >= 0)")
     XS = tr.split(rep.nlp.w)[0]
+    XP = XS[:, tr.in_plan]                             # the plan's points, not its tail-out
     near = WALL_BACKOFF_M + ACTIVE_FRACTION * problem.tolerance_m   # the NLP's wall bound
     if ocp.tank is not None:
         x0, x1, y0, y1 = ocp.tank.allowed
-        for name, hit in (("tank.x (min wall)", XS[0] <= x0 + near),
-                          ("tank.x (max wall)", XS[0] >= x1 - near),
-                          ("tank.y (min wall)", XS[1] <= y0 + near),
-                          ("tank.y (max wall)", XS[1] >= y1 - near)):
+        for name, hit in (("tank.x (min wall)", XP[0] <= x0 + near),
+                          ("tank.x (max wall)", XP[0] >= x1 - near),
+                          ("tank.y (min wall)", XP[1] <= y0 + near),
+                          ("tank.y (max wall)", XP[1] >= y1 - near)):
             if hit.any():
                 out.append(name)
     for c in ocp.constraints:                          # the obstacles
-        if c.active(XS[0], XS[1], near):
+        if c.active(XP[0], XP[1], near):
             out.append(c.key)
     box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
     if np.any(np.abs(XS[3:6, 1:]) >= (1 - ACTIVE_FRACTION) * box[:, 1:]):

@@ -409,7 +409,11 @@ PARAMETRISATIONS = [FreeSpline, ConstantSinusoid, VaryingSinusoid]
 
 def parametrisation(ocp) -> TailParametrisation:
     """The parametrisation of the problem ``ocp``'s tail law."""
-    law = ocp.law
+    return law_parametrisation(ocp.law)
+
+
+def law_parametrisation(law) -> TailParametrisation:
+    """The parametrisation of the tail law ``law`` (a :class:`~fishocp.spec.LawSpec`)."""
     for cls in PARAMETRISATIONS:
         if cls.matches(law):
             return cls(law.varying) if cls is VaryingSinusoid else cls()

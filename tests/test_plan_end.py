@@ -85,3 +85,29 @@ def test_the_tail_out_is_scored_where_the_last_stroke_is_free_and_the_path_goes_
         ocp = build_ocp(p, runup=0.0)
         assert ocp.tail_out == want and ocp.grid_end == ocp.horizon + want, (text, ocp.tail_out)
         assert build_ocp(p, runup=0.0, path_horizon=2.0).tail_out == 0.0   # a run-up probe
+
+
+def test_the_walls_and_obstacles_hold_over_the_plan_not_its_tail_out(tmp_path):
+    """The tail-out asks nothing of the fish: the tank's walls and an obstacle bound the
+    plan's points (as the certificate checks them), none after the horizon — a path that ends
+    facing a wall is not made harder by where its continuation would go."""
+    from fishocp.ocp import NX, Transcription
+    from fishocp.problem import load_problem
+    from fishocp.solution import build_ocp, grid_for
+
+    p = load_problem(write_problem(tmp_path, """
+        horizon_s: 4
+        initial_state: {X: 0.5, Y: 0.5, psi_deg: 0}
+        runup_s: 0
+        path: {type: line, start: [0.5, 0.5], speed: 0.02}
+        tail: {law: {type: free}}
+        tank: {x: [0, 5], y: [0, 1], obstacles: [{center: [3, 0.5], radius: 0.05}]}
+    """))
+    ocp = build_ocp(p)
+    assert ocp.tail_out == 1.0
+    tr = Transcription(ocp, grid_for(ocp, p.method))
+    lbx = tr.lbx[tr.slices["x"]].reshape(NX, -1, order="F")
+    plan = tr.t_points <= ocp.horizon + 1e-9
+    assert np.all(np.isfinite(lbx[0, plan][1:])) and np.all(np.isinf(lbx[0, ~plan]))
+    (c, sl), = tr.constraint_blocks
+    assert sl.stop - sl.start == plan.sum()
