@@ -35,6 +35,7 @@ ARCHITECTURE = (
     ("control", "the closed loop: a receding-horizon re-planner on the camera, its "
      "simulation, the live loop over UDP and a simulated tank", ("control", "live")),
     ("studies", "sweeps and robustness studies on a Dask cluster", ("studies",)),
+    ("app", "the planner in a browser: a page and an HTTP API over the public API", ("app",)),
     ("cli", "the command line and its supervisor", ("cli", "supervise", "_entry", "__main__",
                                                      "__init__")),
 )

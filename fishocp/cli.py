@@ -21,7 +21,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from .errors import ProblemError
-from .tail import law_text
+from .report import verdict_line
 from .folders import check_target
 from .formats import SERVO_FORMATS
 from .servo import DEFAULT_RATE_HZ
@@ -272,6 +272,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="figure formats, comma-separated: png, pdf, svg (default png)")
     sub.add_parser("keys", help="print the problem-file reference (Markdown)",
                    description="Print every key of the problem format as a Markdown table.")
+    p = sub.add_parser("app", help="the planner in a browser: draw a path, see the verdict",
+                       description="Serve the planner's page and its HTTP API (POST /api/check, "
+                                   "/api/solve with a problem document as JSON) until Ctrl-C: "
+                                   "draw a path in the tank or load a problem file, drag the "
+                                   "fish's start, Check or Solve, download the YAML and the "
+                                   "servo files. Serves on localhost unless --host is given.")
+    p.add_argument("--port", type=int, default=8050, help="the port (default 8050; 0: any "
+                   "free one)")
+    p.add_argument("--host", default="127.0.0.1", help="the address to serve on (default "
+                   "127.0.0.1, this machine only; 0.0.0.0 serves every network the machine is "
+                   "on)")
+    p.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    p.add_argument("--problems", type=Path, default=None, help="the folder of problem files "
+                   "the page lists (default ./problems where it exists)")
     return ap
 
 
@@ -319,6 +333,8 @@ def _dispatch(args, supervise: bool = False) -> int:
     if args.command == "keys":
         print(api.keys(), end="")
         return EXIT_OK
+    if args.command == "app":
+        return _app(args)
     if args.command == "report":
         print(f"report -> {api.write_report(args.result_dir)}")
         return EXIT_OK
@@ -425,6 +441,29 @@ def _dispatch(args, supervise: bool = False) -> int:
                           target=out if args.command == "solve" else None, name=problem.name)
         return _solve_or_check(args, problem, out, plots, write)
     raise SystemExit(f"unknown command {args.command}")
+
+
+def _app(args) -> int:
+    from . import app
+
+    if not 0 <= args.port <= 65535:
+        raise ProblemError(None, "--port", f"must be 0 ... 65535, got {args.port}")
+    if args.problems is not None and not args.problems.is_dir():
+        raise ProblemError(args.problems, "--problems", "not a folder")
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"fishocp: warning: serving on {args.host}: anyone who can reach this machine "
+              "can run solves on it", file=sys.stderr)
+
+    def ready(url):
+        print(f"fishocp app: serving the planner on {url} (Ctrl-C to stop)", flush=True)
+
+    try:
+        app.serve(host=args.host, port=args.port, problems_dir=args.problems,
+                  open_browser=not args.no_browser, ready=ready)
+    except KeyboardInterrupt:
+        print("fishocp app: stopped", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return EXIT_OK
 
 
 def _study(args) -> int:
@@ -612,54 +651,6 @@ def _print_export(meta, where, *, moving_said=False):
               (f"; use --rate {rec:g} or more" if rec else ""), file=sys.stderr)
 
 
-#: at most this many spans outside the tolerance are named in a verdict line
-MAX_SPANS = 3
-
-
-def _verdict_line(problem, s) -> str:
-    """The verdict, the largest deviation and the spans outside tolerance, the active limits
-    by their key, the warnings, and the whole search's iterations and wall time."""
-    if "resimulation_error_m" not in s:       # not solved at all
-        return f"{problem.name}: {s['status']}: {s['message']} (Ipopt {s['solver']['status']})"
-    parts = [f"{problem.name}: {s['status']}: {s['message']}"]
-    spans = s.get("outside_tolerance") or []
-    if spans and s["status"] != "feasible":
-        shown = ", ".join(f"{a['t_start_s']:.2f}-{a['t_end_s']:.2f} s ("
-                          f"{a['max_deviation_m'] * 1e3:.3g} mm)" for a in spans[:MAX_SPANS])
-        more = f" and {len(spans) - MAX_SPANS} more" if len(spans) > MAX_SPANS else ""
-        parts.append(f"outside the tolerance during {shown}{more}")
-    if s.get("active_constraints"):
-        parts.append("active: " + ", ".join(s["active_constraints"]))
-    if s.get("tail_starts_at_rest"):
-        x0 = s["initial_state"]
-        parts.append(f"from rest at ({x0[0]:.3f}, {x0[1]:.3f}) m, heading "
-                     f"{math.degrees(x0[2]):.0f} deg: run-up {s['runup_s']:g} s")
-    timing = s.get("timing")
-    if timing:
-        parts.append(f"the fish takes {timing['duration_s']:.1f} s along the path at "
-                     f"{timing['mean_speed_m_s']:.3g} m/s mean ({timing['min_speed_m_s']:.3g}"
-                     f" ... {timing['max_speed_m_s']:.3g} m/s)")
-    law = s["tail"]["law"]
-    if law["type"] == "sinusoid" and (law["free"] or law.get("varying")):
-        parts.append(f"tail {law_text(law)}")
-    search = s.get("search") or {}
-    n = search.get("solves", 0)
-    tried = (s.get("runup_search") or {}).get("tried") or []
-    more = [r for r in (s.get("suggestion") or {}).get("searched", [])]
-    before = ""
-    if tried or more:
-        it = sum(r.get("ipopt_iterations", 0) for r in tried)
-        before = (f" (after {len(tried)} run-up{'s' * (len(tried) != 1)} tried on the path's "
-                  f"start, {it} iterations)" if tried else "")
-        if more:
-            before += f" (and {len(more)} slower speed{'s' * (len(more) != 1)} tried)"
-    parts.append(f"{search['ipopt_iterations']} Ipopt iterations in {n} solve{'s' * (n != 1)}"
-                 f" ({search['ipopt_time_s']:.1f} s){before}; {search['elapsed_s']:.1f} s in "
-                 "all, wall-clock" if search else
-                 f"Ipopt {s['solver']['status']} ({s['solver']['iterations']} iterations)")
-    return "; ".join(parts)
-
-
 def _print_warnings(s, *, files=True) -> bool:
     """The solve's warnings, one line each on stderr (without ``files``, `check`, none about
     the servo file it does not write); True if one said the servo file assumes a moving
@@ -693,11 +684,11 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
         result = api.solve(problem, progress=progress, verbose=args.verbose,
                            crosscheck=not check, suggest=not args.no_suggest)
     if check:
-        print(_verdict_line(problem, result.summary))
+        print(verdict_line(problem.name, result.summary))
         _print_warnings(result.summary, files=False)
         return codes[result.status]
     meta = write_solution(result, out, plots=plots, **(write or {}))
-    print(_verdict_line(problem, result.summary) + f" -> {out}")
+    print(verdict_line(problem.name, result.summary) + f" -> {out}")
     moving = _print_warnings(result.summary)
     if meta is not None:
         _print_export(meta, out, moving_said=moving)

@@ -2,6 +2,7 @@
 (verdict, limits, deviations, export) with its figures."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from .errors import ProblemError
@@ -204,3 +205,53 @@ def _search_text(search: dict | None) -> str:
     return (f"{search['starts']} start(s), {search['solves']} solve(s), "
             f"{search['ipopt_iterations']} Ipopt iterations, within a budget of "
             f"{search['time_budget_s']:g} CPU s{exhausted} (timings: run.json)")
+
+
+#: at most this many spans outside the tolerance are named in a verdict line
+MAX_SPANS = 3
+
+
+def verdict_line(name: str, s: dict) -> str:
+    """The one-line verdict of a solve's summary ``s`` (of the problem ``name``), as `fishocp
+    check` prints it and the app shows it: the verdict, the largest deviation and the spans
+    outside tolerance, the active limits by their key, the run-up, the timing, a free tail's
+    law, and the whole search's iterations and times (Ipopt's, and the wall clock's)."""
+    if "resimulation_error_m" not in s:       # not solved at all
+        return f"{name}: {s['status']}: {s['message']} (Ipopt {s['solver']['status']})"
+    parts = [f"{name}: {s['status']}: {s['message']}"]
+    spans = s.get("outside_tolerance") or []
+    if spans and s["status"] != "feasible":
+        shown = ", ".join(f"{a['t_start_s']:.2f}-{a['t_end_s']:.2f} s ("
+                          f"{a['max_deviation_m'] * 1e3:.3g} mm)" for a in spans[:MAX_SPANS])
+        more = f" and {len(spans) - MAX_SPANS} more" if len(spans) > MAX_SPANS else ""
+        parts.append(f"outside the tolerance during {shown}{more}")
+    if s.get("active_constraints"):
+        parts.append("active: " + ", ".join(s["active_constraints"]))
+    if s.get("tail_starts_at_rest"):
+        x0 = s["initial_state"]
+        parts.append(f"from rest at ({x0[0]:.3f}, {x0[1]:.3f}) m, heading "
+                     f"{math.degrees(x0[2]):.0f} deg: run-up {s['runup_s']:g} s")
+    timing = s.get("timing")
+    if timing:
+        parts.append(f"the fish takes {timing['duration_s']:.1f} s along the path at "
+                     f"{timing['mean_speed_m_s']:.3g} m/s mean ({timing['min_speed_m_s']:.3g}"
+                     f" ... {timing['max_speed_m_s']:.3g} m/s)")
+    law = s["tail"]["law"]
+    if law["type"] == "sinusoid" and (law["free"] or law.get("varying")):
+        parts.append(f"tail {law_text(law)}")
+    search = s.get("search") or {}
+    n = search.get("solves", 0)
+    tried = (s.get("runup_search") or {}).get("tried") or []
+    more = [r for r in (s.get("suggestion") or {}).get("searched", [])]
+    before = ""
+    if tried or more:
+        it = sum(r.get("ipopt_iterations", 0) for r in tried)
+        before = (f" (after {len(tried)} run-up{'s' * (len(tried) != 1)} tried on the path's "
+                  f"start, {it} iterations)" if tried else "")
+        if more:
+            before += f" (and {len(more)} slower speed{'s' * (len(more) != 1)} tried)"
+    parts.append(f"{search['ipopt_iterations']} Ipopt iterations in {n} solve{'s' * (n != 1)}"
+                 f" ({search['ipopt_time_s']:.1f} s){before}; {search['elapsed_s']:.1f} s in "
+                 "all, wall-clock" if search else
+                 f"Ipopt {s['solver']['status']} ({s['solver']['iterations']} iterations)")
+    return "; ".join(parts)
