@@ -58,6 +58,10 @@ PAGE_DIR = Path(__file__).with_name("webpage")
 MAX_BODY_BYTES = 2_000_000
 #: the name a posted document goes by in messages, unless ``?file=`` names it
 REQUEST_SOURCE = "<request>"
+#: the host names a request may address when the app serves this machine only
+LOCAL_HOSTS = ("127.0.0.1", "localhost", "::1")
+#: the name of a posted document that has none and is not named by ``?file=``
+DEFAULT_NAME = "problem"
 #: the keys the page edits (each with the schema's range, default and units)
 PAGE_KEYS = ("horizon_s", "tolerance_m", "initial_state", "initial_state.X", "initial_state.Y",
              "initial_state.psi_deg", "path.speed", "path.timing", "path.speed_range",
@@ -82,44 +86,100 @@ def _anchor(file) -> Path:
     return Path(file or REQUEST_SOURCE)
 
 
-def parse_document(doc, file=None):
+def _inside(path: Path, roots) -> bool:
+    return any(path.is_relative_to(r) for r in roots)
+
+
+def check_name(file, roots, key: str = "file") -> None:
+    """A document's name (``?file=`` or a job's ``file``): None, or a file name inside one of
+    the folders ``roots`` the app serves (its working folder and its problems folder)."""
+    if file is None:
+        return
+    if not isinstance(file, str):
+        raise ProblemError(REQUEST_SOURCE, key, f"must be a file name (a string), got "
+                           f"{type(file).__name__}")
+    p = Path(file)
+    if p.name in ("", ".", "..") or "\0" in file or not _inside(
+            (Path.cwd() / p).resolve(), roots):
+        raise ProblemError(REQUEST_SOURCE, key, f"must name a file inside the folder the app "
+                           f"serves, got {file!r}")
+
+
+#: the keys of a document that name a file the problem reads
+FILE_KEYS = (("path", "file"), ("tail", "law", "file"))
+
+
+def check_files(doc, file, roots) -> None:
+    """The files a document names (``path.file``, ``tail.law.file``) must be inside the
+    folders ``roots`` the app serves: a page or a script may read the problems there, nothing
+    else."""
+    for keys in FILE_KEYS:
+        v = doc
+        for k in keys:
+            v = v.get(k) if isinstance(v, dict) else None
+        if not isinstance(v, str):
+            continue                                   # absent, or the schema refuses it
+        where = (Path.cwd() / _anchor(file).parent / v).resolve()
+        if not _inside(where, roots):
+            raise ProblemError(_anchor(file), ".".join(keys), f"the app reads files only "
+                               f"inside the folders it serves, got {v!r}")
+
+
+def parse_document(doc, file=None, roots=None):
     """The validated :class:`~fishocp.problem.Problem` of a JSON problem document (raises
-    ProblemError naming ``file``, the key and what is allowed)."""
+    ProblemError naming ``file``, the key and what is allowed, as `fishocp check` does for
+    the same document in a file of that name); with ``roots``, the document's name and the
+    files it reads must be inside those folders (:func:`check_name`, :func:`check_files`)."""
     from .problem import problem_from_document
 
-    if not isinstance(doc, dict):
-        raise ProblemError(_anchor(file), "", f"a problem document is a mapping of keys, got "
-                           f"{type(doc).__name__}")
+    if roots is not None:
+        check_name(file, roots)
+    if isinstance(doc, dict):
+        if roots is not None:
+            check_files(doc, file, roots)
+        if file is None and "name" not in doc:      # as a dict given to fishocp.load_problem
+            doc = {**doc, "name": DEFAULT_NAME}
     return problem_from_document(doc, _anchor(file))
 
 
-def document_yaml(doc, file=None) -> str:
+def document_yaml(doc, file=None, roots=None) -> str:
     """The document as the YAML `fishocp solve` reads: validated, dumped, and read back to the
     same problem (a ProblemError otherwise)."""
     import yaml
 
-    from .problem import parse_problem
+    from .problem import _Loader, parse_problem
 
-    parse_document(doc, file)
-    text = yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=100)
-    parse_problem(text, _anchor(file))
-    return text
+    class Dumper(yaml.SafeDumper):
+        """Quotes every string the problem loader would read as something else (``1e5``)."""
+
+    def text(dumper, value):
+        tag = _Loader.resolve(_Loader, yaml.ScalarNode, value, (True, False))
+        style = "'" if tag != "tag:yaml.org,2002:str" else None
+        return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=style)
+
+    Dumper.add_representer(str, text)
+    parse_document(doc, file, roots)
+    out = yaml.dump(doc, Dumper=Dumper, sort_keys=False, default_flow_style=None, width=100,
+                    allow_unicode=True)
+    parse_problem(out, _anchor(file))
+    return out
 
 
-def load_yaml(text: str, file) -> dict:
+def load_yaml(text: str, file, roots=None) -> dict:
     """The document of a problem file's text (validated; a ProblemError names ``file``)."""
-    from .problem import parse_problem, read_document
+    from .problem import read_document
 
-    parse_problem(text, _anchor(file))
-    return read_document(text, _anchor(file))
+    doc = read_document(text, _anchor(file))
+    parse_document(doc, file, roots)
+    return doc
 
 
-def preview(doc, file=None) -> dict:
+def preview(doc, file=None, roots=None) -> dict:
     """What the page draws before any solve: the desired path (fixed timing: at its times;
     free timing: along the curve), the tank, the start pose and the horizon."""
     import numpy as np
 
-    p = parse_document(doc, file)
+    p = parse_document(doc, file, roots)
     out = {"name": p.name, "horizon_s": p.horizon_s, "tolerance_m": p.tolerance_m,
            "free_timing": p.free_timing, "tank": _tank(p.tank), "desired": None,
            "initial_state": (p.initial_state if isinstance(p.initial_state, str)
@@ -181,7 +241,8 @@ def answer(result, folder: Path | None = None) -> dict:
         t = np.linspace(0.0, result.plan_s, max(n, 2))
         smp = result.sample(t)
         out["plan"] = {"t": t, "X": smp["X"], "Y": smp["Y"], "X_desired": smp["X_desired"],
-                       "Y_desired": smp["Y_desired"], "theta_deg": np.degrees(smp["theta"])}
+                       "Y_desired": smp["Y_desired"], "psi": smp["psi"],
+                       "theta_deg": np.degrees(smp["theta"])}
     if folder is not None:
         out["files"] = {n: n for n in DOWNLOADS if (folder / n).is_file()}
     return _jsonable(out)
@@ -252,8 +313,8 @@ class Jobs:
     """The server's jobs: run one at a time, in order, each in a child process; a page's new
     job supersedes its older ones (cancelled if running, never returned as current)."""
 
-    def __init__(self, workdir: Path):
-        self.workdir = workdir
+    def __init__(self, workdir: Path, roots=None):
+        self.workdir, self.roots = workdir, roots
         self.jobs: dict[str, Job] = {}
         self.queue: list[Job] = []
         self.lock = threading.Condition()
@@ -265,12 +326,11 @@ class Jobs:
     def submit(self, kind: str, doc, file, page: str | None, suggest: bool = True) -> Job:
         if kind not in ("check", "solve"):
             raise ProblemError(_anchor(file), "kind", f"must be check or solve, got {kind!r}")
-        parse_document(doc, file)                        # bad input: refused before any work
+        parse_document(doc, file, self.roots)            # bad input: refused before any work
         with self.lock:
-            folder = None
+            job = Job(kind, doc, file, page, suggest, None)
             if kind == "solve":
-                folder = self.workdir / f"job{len(self.jobs) + 1}"
-            job = Job(kind, doc, file, page, suggest, folder)
+                job.folder = self.workdir / f"job-{job.id}"
             if page is not None:
                 for old in self.jobs.values():
                     if old.page == page and not old.finished.is_set():
@@ -371,11 +431,13 @@ class Jobs:
 
 
 # ============================================================================ the server
-def make_app(jobs: Jobs, problems_dir: Path | None):
-    """The WSGI application (bottle) of the page and its API."""
+def make_app(jobs: Jobs, problems_dir: Path | None, allowed_hosts=LOCAL_HOSTS):
+    """The WSGI application (bottle) of the page and its API; ``allowed_hosts``: the host
+    names a request may address (None: any, for ``--host`` serving a network)."""
     import bottle
 
     app = bottle.Bottle()
+    roots = jobs.roots
 
     def reply(data, status=200):
         bottle.response.status = status
@@ -384,18 +446,58 @@ def make_app(jobs: Jobs, problems_dir: Path | None):
         return json.dumps(_jsonable(data), allow_nan=False)
 
     def body():
-        n = bottle.request.content_length
-        if n > MAX_BODY_BYTES:
-            raise ProblemError(_anchor(_file()), "", f"the request is {n:,} bytes, more than "
-                               f"{MAX_BODY_BYTES:,}")
-        raw = bottle.request.body.read(MAX_BODY_BYTES + 1)
+        where = _anchor(_file())
+        if "chunked" in bottle.request.headers.get("Transfer-Encoding", "").lower():
+            raise ProblemError(where, "", "send the document with a Content-Length (not "
+                               "chunked)")
         try:
-            return json.loads(raw.decode("utf-8") or "null")
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ProblemError(_anchor(_file()), "", f"not a JSON document: {exc}") from None
+            n = int(bottle.request.headers.get("Content-Length") or 0)
+        except ValueError:
+            raise ProblemError(where, "", "the Content-Length is not a number") from None
+        if n > MAX_BODY_BYTES:
+            raise ProblemError(where, "", f"the request is {n:,} bytes, more than "
+                               f"{MAX_BODY_BYTES:,}")
+        raw = bottle.request.environ["wsgi.input"].read(n) if n > 0 else b""
+
+        def pairs(items):
+            seen = {}
+            for k, v in items:
+                if k in seen:
+                    raise ProblemError(where, k, "appears twice in one mapping; give it once")
+                seen[k] = v
+            return seen
+        try:
+            return json.loads(raw.decode("utf-8") or "null", object_pairs_hook=pairs)
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+            if isinstance(exc, ProblemError):
+                raise
+            what = "nested too deeply" if isinstance(exc, RecursionError) else str(exc)
+            raise ProblemError(where, "", f"not a JSON document: {what}") from None
 
     def _file():
-        return bottle.request.query.getunicode("file") or None
+        file = bottle.request.query.getunicode("file") or None
+        check_name(file, roots, "?file")
+        return file
+
+    @app.hook("before_request")
+    def same_origin():
+        """Only this page and local scripts: a request from another site's page (an Origin
+        that is not this server's) or under another host name (DNS rebinding) is refused."""
+        host = bottle.request.headers.get("Host", "")
+        origin = bottle.request.headers.get("Origin")
+        if origin is not None and origin.rstrip("/") not in (f"http://{host}",):
+            bottle.abort(403, "requests from other sites' pages are refused")
+        if allowed_hosts and host.rsplit(":", 1)[0].strip("[]") not in allowed_hosts:
+            bottle.abort(403, f"unknown host {host!r}")
+
+    @app.error(400)
+    @app.error(403)
+    @app.error(404)
+    @app.error(405)
+    @app.error(500)
+    def http_error(err):
+        bottle.response.content_type = "application/json"
+        return json.dumps({"error": f"fishocp: error: {err.status_line}: {err.body}"})
 
     def guarded(fn):
         def wrapper(*args, **kwargs):
@@ -427,14 +529,15 @@ def make_app(jobs: Jobs, problems_dir: Path | None):
     @app.get("/api/problems/<name>")
     @guarded
     def get_problem(name):
-        if problems_dir is None or Path(name).name != name or not name.endswith(".yaml"):
-            raise ProblemError(name, "", "not a shipped problem")
-        f = problems_dir / name
-        if not f.is_file():
-            raise ProblemError(f, "", "file not found")
+        f = None if problems_dir is None else problems_dir / name
+        if f is None or Path(name).name != name or not name.endswith(".yaml") or \
+                not f.is_file():
+            return reply({"error": f"fishocp: error: {name}: not a problem of "
+                          f"{problems_dir or 'the app (no problems folder)'}"}, 404)
         text = f.read_text(encoding="utf-8")
         rel = Path(os.path.relpath(f)) if not f.is_absolute() else f
-        return reply({"file": str(rel), "document": load_yaml(text, rel), "yaml": text})
+        return reply({"file": str(rel), "document": load_yaml(text, str(rel), roots),
+                      "yaml": text})
 
     @app.post("/api/load")
     @guarded
@@ -442,18 +545,19 @@ def make_app(jobs: Jobs, problems_dir: Path | None):
         b = body()
         if not isinstance(b, dict) or not isinstance(b.get("yaml"), str):
             raise ProblemError(_anchor(_file()), "", 'send {"yaml": the file\'s text, "file": its name}')
-        file = str(b.get("file") or "uploaded.yaml")
-        return reply({"file": file, "document": load_yaml(b["yaml"], file)})
+        file = b.get("file") or "uploaded.yaml"
+        doc = load_yaml(b["yaml"], file, roots)
+        return reply({"file": file, "document": doc})
 
     @app.post("/api/preview")
     @guarded
     def post_preview():
-        return reply(preview(body(), _file()))
+        return reply(preview(body(), _file(), roots))
 
     @app.post("/api/yaml")
     @guarded
     def post_yaml():
-        text = document_yaml(body(), _file())
+        text = document_yaml(body(), _file(), roots)
         bottle.response.content_type = "application/x-yaml; charset=utf-8"
         return text
 
@@ -488,9 +592,16 @@ def make_app(jobs: Jobs, problems_dir: Path | None):
         if not isinstance(b, dict):
             raise ProblemError(_anchor(_file()), "", 'send {"kind": "check" or "solve", "problem": a '
                                'problem document, "page": an id}')
-        job = jobs.submit(str(b.get("kind")), b.get("problem"), b.get("file") or _file(),
-                          page=str(b.get("page") or "") or None,
-                          suggest=bool(b.get("suggest", True)))
+        file = b.get("file") or _file()
+        check_name(file, roots)
+        page, suggest = b.get("page"), b.get("suggest", True)
+        if page is not None and not isinstance(page, str):
+            raise ProblemError(_anchor(file), "page", "must be a string (the page's id)")
+        if not isinstance(suggest, bool):
+            raise ProblemError(_anchor(file), "suggest", f"must be true or false, got "
+                               f"{suggest!r}")
+        job = jobs.submit(str(b.get("kind")), b.get("problem"), file, page=page or None,
+                          suggest=suggest)
         return reply(job.view())
 
     @app.get("/api/jobs/<jid>")
@@ -535,14 +646,17 @@ def serve(*, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, problems_dir=No
         def log_message(self, *args):          # the page polls: no line per request
             pass
 
+    problems = Path(problems_dir) if problems_dir is not None else (
+        Path("problems") if Path("problems").is_dir() else None)
+    roots = (Path.cwd().resolve(),) + (() if problems is None else (problems.resolve(),))
     workdir = Path(tempfile.mkdtemp(prefix="fishocp-app-"))
-    jobs = Jobs(workdir)
+    jobs = Jobs(workdir, roots)
     try:
-        problems = Path(problems_dir) if problems_dir is not None else (
-            Path("problems") if Path("problems").is_dir() else None)
         try:
-            httpd = make_server(host, port, make_app(jobs, problems), server_class=Server,
-                                handler_class=Quiet)
+            local = host in LOCAL_HOSTS
+            httpd = make_server(host, port, make_app(jobs, problems,
+                                                     LOCAL_HOSTS if local else None),
+                                server_class=Server, handler_class=Quiet)
         except OSError as exc:
             raise ProblemError(None, "--port", f"cannot serve on {host}:{port}: "
                                f"{exc.strerror or exc}; choose another --port") from None

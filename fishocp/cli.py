@@ -457,12 +457,15 @@ def _app(args) -> int:
     def ready(url):
         print(f"fishocp app: serving the planner on {url} (Ctrl-C to stop)", flush=True)
 
+    from .interrupt import Interrupted
+
     try:
         app.serve(host=args.host, port=args.port, problems_dir=args.problems,
                   open_browser=not args.no_browser, ready=ready)
-    except KeyboardInterrupt:
-        print("fishocp app: stopped", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except Interrupted as exc:           # Ctrl-C or SIGTERM: the way the server stops
+        print(f"fishocp app: stopped ({exc}); its jobs ended, its temporary folder removed",
+              file=sys.stderr)
+        return exc.exit_code
     return EXIT_OK
 
 

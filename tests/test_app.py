@@ -107,9 +107,67 @@ def test_a_request_that_is_not_a_problem_is_refused_in_one_line(server):
     status, body = _post(server + "api/check", None, raw=b"{not json")
     assert status == 400 and body["error"].startswith("fishocp: error: <request>: not a JSON")
     status, body = _post(server + "api/check", [1, 2])
-    assert status == 400 and "a problem document is a mapping" in body["error"]
+    assert status == 400 and "<document>: must be a mapping of keys" in body["error"]
     status, body = _post(server + "api/jobs", {"kind": "optimise", "problem": QUICK})
     assert status == 400 and "kind: must be check or solve" in body["error"]
+
+
+def _raw(url, body: bytes, headers=None):
+    req = urllib.request.Request(url, data=body, headers=headers or {}, method="POST")
+    try:
+        with urllib.request.urlopen(req, timeout=60) as r:
+            return r.status, r.read().decode()
+    except urllib.error.HTTPError as exc:
+        return exc.code, exc.read().decode()
+
+
+def test_the_server_reads_no_file_outside_the_folders_it_serves(server):
+    """A document may read the problems' CSVs, not any file on the machine (whose first line
+    a message would show)."""
+    for name in ("../../etc/passwd", "/etc/passwd", "problems/../../etc/hostname"):
+        doc = {**QUICK, "path": {"type": "csv", "file": name}}
+        status, body = _post(server + "api/preview", doc)
+        assert status == 400 and "reads files only inside the folders it serves" in \
+            body["error"] and "root:" not in body["error"], body
+    law = {**QUICK, "tail": {"law": {"type": "table", "file": "/etc/hostname"}}}
+    status, body = _post(server + "api/check", law)
+    assert status == 400 and "tail.law.file" in body["error"]
+    # the anchor itself: ?file= may not climb out either
+    status, body = _post(server + "api/check?file=../x.yaml", QUICK)
+    assert status == 400 and "?file: must name a file inside" in body["error"]
+    # a shipped problem's own CSV is read
+    doc = yaml.safe_load((ROOT / "problems" / "paper_inverse.yaml").read_text())
+    status, body = _post(server + "api/preview?file=problems/paper_inverse.yaml", doc)
+    assert status == 200 and len(body["desired"]["X"]) > 10
+
+
+def test_requests_from_another_sites_page_are_refused(server):
+    status, body = _raw(server + "api/check", json.dumps(QUICK).encode(),
+                        {"Origin": "http://example.com"})
+    assert status == 403 and "other sites" in body
+    status, body = _raw(server + "api/check", json.dumps(QUICK).encode(),
+                        {"Host": "attacker.example"})            # DNS rebinding
+    assert status == 403 and "unknown host" in body
+    status, body = _raw(server + "api/check", b"{}", {"Content-Length": "abc"})
+    assert status == 400
+
+
+def test_json_is_read_as_strictly_as_yaml(server):
+    """A key twice, a number of 5000 digits, nesting 100,000 deep: one line each, as the YAML
+    loader's."""
+    for raw, said in ((b'{"horizon_s": 2, "horizon_s": 3}', "horizon_s: appears twice"),
+                      (b'{"horizon_s": 1' + b"0" * 5000 + b"}", "not a JSON document"),
+                      (b"[" * 100000, "nested too deeply")):
+        status, body = _raw(server + "api/check", raw)
+        assert status == 400 and said in json.loads(body)["error"], body
+
+
+def test_the_yaml_download_quotes_what_would_read_back_as_a_number(server):
+    doc = {**QUICK, "name": "1e5", "description": "2e3"}
+    status, text = _raw(server + "api/yaml", json.dumps(doc).encode())
+    assert status == 200
+    back = yaml.safe_load(text)
+    assert back["name"] == "1e5" and back["description"] == "2e3"
 
 
 def test_a_good_document_gets_the_verdict_of_fishocp_check(server, tmp_path):

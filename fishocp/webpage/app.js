@@ -388,6 +388,12 @@ function render() {
     const [hx, hy] = tx(ps.X + f * 0.2 * c, ps.Y + f * 0.2 * s);
     svg.appendChild(el("circle", {cx: hx, cy: hy, r: 5, fill: "#fff", stroke: "#8a4b00", id: "heading", "data-testid": "heading", cursor: "grab"}));
     legend.push(["#ffb347", `the fish at rest at its start${f > 1 ? ` (drawn ${f.toFixed(1)}× its size)` : " (to scale)"}`]);
+  } else if (S.answer && S.answer.plan) {
+    const a = S.answer.plan, k0 = 0.25 * k, f = Math.max(1, FISH_MIN_PX / k0);
+    const c = Math.cos(a.psi[0]), s = Math.sin(a.psi[0]);
+    const pts = FISH.map(([bx, by]) => tx(a.X[0] + f * (c * bx - s * by), a.Y[0] + f * (s * bx + c * by)).map((v) => v.toFixed(1)).join(","));
+    svg.appendChild(el("polygon", {points: pts.join(" "), fill: "#ddd", "fill-opacity": 0.75, stroke: "#777", "data-testid": "fish-free"}));
+    legend.push(["#bbb", `start: free, where the solver put the fish, already swimming${f > 1 ? ` (drawn ${f.toFixed(1)}× its size)` : " (to scale)"}`]);
   } else {
     legend.push(["#ffb347", "start: free (the solver places a swimming fish)"]);
   }
@@ -403,7 +409,7 @@ function render() {
     let marked = false;
     for (const s of S.answer.outside_tolerance) {
       polyline(svg, a.X.map((x, i) => (a.t[i] >= s.t_start_s - 1e-9 && a.t[i] <= s.t_end_s + 1e-9) ? x : null), a.Y, tx,
-               {stroke: "#d1452a", "stroke-width": 5, "stroke-opacity": 0.75, "stroke-linecap": "round"});
+               {stroke: "#d1452a", "stroke-width": 6, "stroke-opacity": 0.4, "stroke-linecap": "round"});
       marked = true;
     }
     if (marked) legend.push(["#d1452a", `outside the tolerance (${(S.answer.tolerance_m * 1000).toFixed(3).replace(/\.?0+$/, "")} mm)`]);
@@ -430,7 +436,7 @@ function renderTail() {
   const st = (S.answer && S.answer.limits.stall_deg) || (S.preview && S.preview.stall_deg) || [-30, 30];
   const T = a ? a.t[a.t.length - 1] : (S.preview ? S.preview.horizon_s : 10);
   const lo = Math.min(st[0], -5) - 6, hi = Math.max(st[1], 5) + 6;
-  const L = 44, R = 8, TOP = 8, B = 22;
+  const L = 44, R = 8, TOP = 20, B = 22;
   const tx = (t, th) => [L + (t / T) * (W - L - R), TOP + (hi - th) / (hi - lo) * (H - TOP - B)];
   const ts = niceStep(T, 10);
   for (let t = 0; t <= T + 1e-9; t += ts) {
@@ -457,7 +463,7 @@ function renderTail() {
   if (a) {
     polyline(svg, a.t, a.theta_deg, tx, {stroke: "#1f6fd1", "stroke-width": 1.4});
     const rate = S.answer.limits.max_rate_deg_s;
-    svg.appendChild(el("text", {x: W - R - 4, y: TOP + 11, "font-size": 11, fill: "#1f6fd1", "text-anchor": "end"},
+    svg.appendChild(el("text", {x: W - R - 4, y: 13, "font-size": 11, fill: "#1f6fd1", "text-anchor": "end"},
                        `θ(t) [deg], the tail's angle; dashed: the stall bounds ${+st[0].toFixed(2)}° and ${+st[1].toFixed(2)}°${rate ? `; servo speed limit ${+rate.toFixed(3)} deg/s` : ""}`));
   } else {
     svg.appendChild(el("text", {x: W / 2, y: H / 2, "font-size": 12, fill: "#99a", "text-anchor": "middle"}, "θ(t) appears here after Check or Solve"));
