@@ -35,18 +35,45 @@ TANK_VIEW_PAD_M = 0.25
 BODY_WIDTH = 0.08   # m
 
 
+#: the body's half-width along it, as (fraction of the way from the nose to the tail joint,
+#: fraction of BODY_WIDTH / 2): a streamlined fish, widest a third of the way back
+BODY_PROFILE = ((0.0, 0.0), (0.04, 0.45), (0.12, 0.75), (0.3, 1.0), (0.55, 0.9),
+                (0.8, 0.55), (1.0, 0.22))
+#: the caudal fin's span at the tail's tip, as a fraction of l2 (a forked fin)
+FIN_SPAN = 0.9
+
+
+#: outlines are drawn at least this many (drawn) fish lengths apart along the path
+OUTLINE_SPACING_BODIES = 1.2
+
+
+def _nice(v: float) -> float:
+    """The smallest of 1, 2, 2.5, 5 x 10^k at or above ``v``."""
+    p = 10 ** math.floor(math.log10(v))
+    return next(m * p for m in (1, 2, 2.5, 5, 10) if m * p >= v - 1e-12)
+
+
 def fish_outline(X, Y, psi, theta, l1=0.07, l2=0.05, scale=1.0):
-    """Body polygon and tail segment (11) in the inertial frame [m], drawn ``scale`` x its
-    size about the centre of mass."""
+    """The fish seen from above, ``scale`` x its size about the centre of mass, in the
+    inertial frame [m]: the body (a closed polygon from the nose, NOSE_AHEAD_M ahead of the
+    centre of mass, to the tail joint l1 behind it, (11)) and the caudal fin (the segment l2
+    at theta from the joint, (7)-(8), with its forked tip) as one polyline."""
     l1, l2 = l1 * scale, l2 * scale
-    front, width = BODY_FRONT * scale, BODY_WIDTH * scale
-    s = np.linspace(0, 2 * math.pi, 40)
-    half = 0.5 * (front + l1)
-    mid = 0.5 * (front - l1)
-    bx = mid + half * np.cos(s)
-    by = 0.5 * width * np.sin(s) * (0.55 + 0.45 * np.cos(s))
-    tx = np.array([-l1, -l1 - l2 * math.cos(theta)])
-    ty = np.array([0.0, -l2 * math.sin(theta)])
+    front, half = BODY_FRONT * scale, 0.5 * BODY_WIDTH * scale
+    u = np.array([p[0] for p in BODY_PROFILE])
+    w = np.array([p[1] for p in BODY_PROFILE]) * half
+    xb = front - u * (front + l1)
+    bx = np.concatenate([xb, xb[::-1]])
+    by = np.concatenate([w, -w[::-1]])
+    # the fin: joint -> tip, then the fork's two rays back from the tip
+    ct, st = math.cos(theta), math.sin(theta)
+    tip = np.array([-l1 - l2 * ct, -l2 * st])
+    back = np.array([-ct, -st])                # along the fin, away from the body
+    side = np.array([-st, ct])
+    r1 = tip + FIN_SPAN * l2 * (0.35 * back + 0.5 * side)
+    r2 = tip + FIN_SPAN * l2 * (0.35 * back - 0.5 * side)
+    tx = np.array([-l1, tip[0], r1[0], tip[0], r2[0]])
+    ty = np.array([0.0, tip[1], r1[1], tip[1], r2[1]])
     c, si = math.cos(psi), math.sin(psi)
 
     def tr(x, y):
@@ -64,8 +91,8 @@ def draw_fish(ax, t, x, theta, every_s, params=None, color="0.3", scale=1.0):
     idx = idx[idx < len(t)]
     for i in idx:
         (bx, by), (tx, ty) = fish_outline(x[i, 0], x[i, 1], x[i, 2], theta[i], l1, l2, scale)
-        ax.fill(bx, by, facecolor="none", edgecolor=color, lw=0.7)
-        ax.plot(tx, ty, color=color, lw=1.5)
+        ax.fill(bx, by, facecolor="0.88", edgecolor=color, lw=0.7, alpha=0.8, zorder=1.5)
+        ax.plot(tx, ty, color=color, lw=1.2, zorder=1.5, solid_capstyle="round")
 
 
 def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, every_s=None,
@@ -82,16 +109,20 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
     ax.plot(x[:, 0], x[:, 1], "C0", lw=1.2, label=label)
     for X, Y, label, style in extra:
         ax.plot(X, Y, style, lw=1.0, label=label)
-    if every_s is None:
-        every_s = max(1.0, round((t[-1] - t[0]) / 12))
     extent = float(max(np.ptp(x[:, 0]), np.ptp(x[:, 1]), 1e-9))
     scale = min(1.0, extent / OUTLINE_EXTENT_BODIES / FISH_LENGTH_M)
+    if every_s is None:                 # about 12 outlines, none on top of the one before
+        length = float(np.sum(np.hypot(np.diff(x[:, 0]), np.diff(x[:, 1]))))
+        apart = OUTLINE_SPACING_BODIES * FISH_LENGTH_M * scale * (t[-1] - t[0]) / max(
+            length, 1e-9)
+        every_s = _nice(max(1.0, (t[-1] - t[0]) / 12, apart))
     draw_fish(ax, t, x, theta, every_s, params, scale=scale)
     ax.plot(x[0, 0], x[0, 1], "o", ms=9, mfc="none", mec="g", mew=2, zorder=5,
             label=f"start (t = {t[0]:g} s)")
     ax.plot(x[-1, 0], x[-1, 1], "s", ms=5, color="r", zorder=6,
             label=f"end (t = {t[-1]:g} s)")
-    ax.set_aspect("equal", adjustable="box" if tank is not None else "datalim")
+    ax.set_aspect("equal", adjustable="box")          # the axes follow the data: no blank bands
+    ax.margins(0.04)
     if tank is not None:             # the path and the walls near it, not the whole tank
         xs = np.concatenate([x[:, 0]] + ([desired[0]] if desired is not None else []))
         ys = np.concatenate([x[:, 1]] + ([desired[1]] if desired is not None else []))
@@ -104,11 +135,27 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
     ax.set_ylabel("Y [m]")
     ax.set_title(title)
     ax.grid(alpha=0.3)
+    fit_height(fig, ax)
     outlines = f"fish outlines every {every_s:g} s" + (f", drawn at {scale:.2g} x their size"
                                                        if scale < 1 else "")
     caption(fig, (caption_text or "") + ("; " if caption_text else "") + outlines)
     legend_outside(ax)
     return fig
+
+
+#: a path figure's axes take about this fraction of its width (the legend beside them); its
+#: height follows the data's aspect within these bounds [in]
+AXES_WIDTH_FRACTION, MIN_HEIGHT_IN, MAX_HEIGHT_IN = 0.6, 2.9, 7.5
+
+
+def fit_height(fig, ax):
+    """The figure's height to the data's aspect (equal axes), so that no blank band is left
+    above or below a wide path or beside a tall one."""
+    ax.autoscale_view()
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    w = fig.get_figwidth() * AXES_WIDTH_FRACTION
+    h = w * (y1 - y0) / max(x1 - x0, 1e-12) + 1.6          # the title, labels and caption
+    fig.set_size_inches(fig.get_figwidth(), min(MAX_HEIGHT_IN, max(MIN_HEIGHT_IN, h)))
 
 
 def legend_outside(ax):
@@ -137,7 +184,7 @@ def draw_tank(ax, tank):
             label="tank walls")
     a0, a1, b0, b1 = tank.allowed
     ax.plot([a0, a1, a1, a0, a0], [b0, b0, b1, b1, b0], ":", color="0.45", lw=1.0,
-            label=f"walls less the margin ({tank.margin:g} m)")
+            label=f"centre of mass's bound (walls less {tank.inset:g} m)")
     from .constraints import of_tank
 
     for c in of_tank(tank):                 # each constraint draws itself
@@ -180,8 +227,16 @@ def save(fig, path, formats=("png",)):
     display is needed to save) and close it."""
     path = Path(path)
     for fmt in formats:
-        fig.savefig(path.with_suffix(f".{fmt}"), dpi=PNG_DPI if fmt == "png" else None)
+        # tight: the legend and an inset beside the axes are never cut
+        fig.savefig(path.with_suffix(f".{fmt}"), dpi=PNG_DPI if fmt == "png" else None,
+                    bbox_inches="tight", pad_inches=0.08)
     plt.close(fig)
+
+
+#: how overlaid tracks are told apart: a line's dashes, a camera's markers (at most this many)
+TRACK_DASHES = ("--", "-.", ":")
+TRACK_MARKERS = ("o", "s", "^")
+MAX_TRACK_MARKERS = 400
 
 
 def overlay_tracks(ax, result, tracks):
@@ -197,11 +252,16 @@ def overlay_tracks(ax, result, tracks):
         else:
             label += " (outside the horizon)"
         dense = len(tr.t) > 1 and np.median(np.diff(tr.t)) < 1.0 / DENSE_TRACK_HZ
-        if dense:            # a simulation's output: a line; a camera's samples: dots
-            ax.plot(tr.X, tr.Y, "-", lw=1.0, color=f"C{3 + k}", label=label)
-        else:
-            ax.plot(tr.X, tr.Y, ".", ms=2.5, color=f"C{3 + k}", alpha=0.8, label=label)
-    ax.legend(fontsize=8, loc="best")
+        color = f"C{3 + k}"
+        if dense:            # a simulation's output: a line, each track its own dashes
+            ax.plot(tr.X, tr.Y, TRACK_DASHES[k % len(TRACK_DASHES)], lw=1.6, color=color,
+                    alpha=0.9, zorder=2.5, label=label)
+        else:                # a camera's samples: hollow rings, thinned, beneath the plan
+            step = max(1, len(tr.t) // MAX_TRACK_MARKERS)
+            ax.plot(tr.X[::step], tr.Y[::step], TRACK_MARKERS[k % len(TRACK_MARKERS)], ms=3.5,
+                    mfc="none", mec=color, mew=0.8, alpha=0.7, zorder=1.2,
+                    label=label + (f", every {step}th sample" if step > 1 else ""))
+    legend_outside(ax)
 
 
 def inverse_figure(inv, *, stall, title):
@@ -342,6 +402,7 @@ def solution_figures(result) -> dict:
     ax.plot([s["X_desired"][i], s["X"][i]], [s["Y_desired"][i], s["Y"][i]], "r-",
             lw=2, label=f"largest deviation, t = {t[i]:.2f} s")
     legend_outside(ax)
+    inset_at(ax, i, s, extra, deviation[i], tol)
     path_fig = fig
 
     tail = problem.tail
@@ -382,6 +443,55 @@ def solution_figures(result) -> dict:
     fig.tight_layout()
     caption(fig, f"{verdict_caption(result)}; {law_text(result.summary['tail']['law'])}")
     return {"path": path_fig, "tail": fig}
+
+
+#: an inset magnifies the largest deviation when it is smaller than this fraction of the plot
+INSET_BELOW_FRACTION = 0.02
+
+
+#: the inset's size [in]
+INSET_SIZE_IN = 2.0
+
+
+def inset_at(ax, i, s, extra, dev, tol):
+    """A magnified view of the largest deviation (sample ``i``), to the right of the legend,
+    when it is smaller than INSET_BELOW_FRACTION of the plot: the desired path, the plan, the
+    re-simulated frames and the deviation at the scale of the tolerance; a grey box on the
+    path shows where it is."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    if not dev > 0 or dev >= INSET_BELOW_FRACTION * max(x1 - x0, y1 - y0):
+        return None
+    fig = ax.figure
+    fig.canvas.draw()                                 # where the legend ended up
+    inv = fig.transFigure.inverted()
+    leg = ax.get_legend()
+    right = (leg.get_window_extent().transformed(inv).x1 if leg is not None
+             else ax.get_position().x1)
+    top = ax.get_position().y1
+    w, h = INSET_SIZE_IN / fig.get_figwidth(), INSET_SIZE_IN / fig.get_figheight()
+    inset = fig.add_axes([right + 0.6 / fig.get_figwidth(), top - h, w, h])
+    cx, cy = 0.5 * (s["X"][i] + s["X_desired"][i]), 0.5 * (s["Y"][i] + s["Y_desired"][i])
+    half = max(2.0 * dev, 0.6 * tol)
+    inset.plot(s["X_desired"], s["Y_desired"], "k--", lw=1.0)
+    inset.plot(s["X"], s["Y"], "C0", lw=1.0)
+    for X, Y, _, style in extra:
+        inset.plot(X, Y, style, lw=1.0)
+    inset.plot([s["X_desired"][i], s["X"][i]], [s["Y_desired"][i], s["Y"][i]], "r-", lw=2)
+    inset.set_xlim(cx - half, cx + half)
+    inset.set_ylim(cy - half, cy + half)
+    inset.set_aspect("equal", adjustable="box")
+    inset.tick_params(labelsize=6)
+    for axis in (inset.xaxis, inset.yaxis):
+        axis.set_major_locator(matplotlib.ticker.MaxNLocator(3))
+    inset.set_title(f"the grey box, magnified {(x1 - x0) / (2 * half):.0f}x:\nthe largest "
+                    f"deviation, {dev * 1e3:.3g} mm", fontsize=7)
+    inset.grid(alpha=0.3)
+    shown = ax.indicate_inset([cx - half, cy - half, 2 * half, 2 * half], inset,
+                              edgecolor="0.35")
+    lines = shown.connectors if hasattr(shown, "connectors") else shown[1]   # matplotlib < 3.10
+    for line in lines or ():                           # the box only: no lines across the legend
+        line.set_visible(False)
+    return inset
 
 
 def _spans(mask) -> list[tuple[int, int]]:
@@ -475,31 +585,69 @@ def sweep_figure(keys, values, rows, tolerance):
     return fig
 
 
-def robust_figure(keys, rows, plan, closed_loop: bool = False):
-    """The fan: the desired path and each case's open-loop re-simulation of the servo
-    frames (``closed_loop``: its path with the controller in the loop), coloured by its
-    largest deviation."""
-    fig, ax = plt.subplots(figsize=(6.4, 5.2), constrained_layout=True)
-    ax.plot(plan.X_desired, plan.Y_desired, "k--", lw=1.2, label="desired path", zorder=3)
+#: robust.png labels every case up to this many (beyond, the best and the worst); its axes'
+#: width [in]
+MAX_CASE_LABELS = 16
+ROBUST_AXES_WIDTH_IN = 4.6
+
+
+def tolerance_band(ax, X, Y, tol, **kw):
+    """The band within ``tol`` [m] of the path (X, Y), a polygon of its two offset curves
+    (NaN samples, where nothing is scored, left out)."""
+    ok = np.isfinite(X) & np.isfinite(Y)
+    X, Y = np.asarray(X)[ok], np.asarray(Y)[ok]
+    if len(X) < 2:
+        return
+    dx, dy = np.gradient(X), np.gradient(Y)
+    n = np.hypot(dx, dy)
+    n[n == 0] = 1.0
+    nx, ny = -dy / n, dx / n
+    ax.fill(np.concatenate([X + tol * nx, (X - tol * nx)[::-1]]),
+            np.concatenate([Y + tol * ny, (Y - tol * ny)[::-1]]), lw=0, **kw)
+
+
+def robust_figure(keys, rows, plan, closed_loop: bool = False, tolerance=None):
+    """The fan: the desired path with its tolerance band and each case's open-loop
+    re-simulation of the servo frames (``closed_loop``: its path with the controller in the
+    loop), coloured by its largest deviation and labelled by its values."""
     ok = [r for r in rows if r["status"] == "done" and r.get("_path")]
+    xs = np.concatenate([np.asarray(plan.X_desired, float)] + [np.asarray(r["_path"][0], float)
+                                                               for r in ok])
+    ys = np.concatenate([np.asarray(plan.Y_desired, float)] + [np.asarray(r["_path"][1], float)
+                                                               for r in ok])
+    aspect = (np.nanmax(ys) - np.nanmin(ys)) / max(np.nanmax(xs) - np.nanmin(xs), 1e-9)
+    height = min(MAX_HEIGHT_IN, max(MIN_HEIGHT_IN + 0.6, ROBUST_AXES_WIDTH_IN * aspect + 1.3))
+    fig, ax = plt.subplots(figsize=(9.0, height), constrained_layout=True)
+    if tolerance:
+        tolerance_band(ax, plan.X_desired, plan.Y_desired, tolerance, color="0.5", alpha=0.18,
+                       label=f"within the tolerance ({tolerance * 1e3:g} mm)")
+    ax.plot(plan.X_desired, plan.Y_desired, "k--", lw=1.2, label="desired path", zorder=3)
     if ok:
         devs = np.array([r["max_deviation_m"] for r in ok]) * 1e3
         norm = matplotlib.colors.Normalize(vmin=devs.min(), vmax=max(devs.max(),
                                                                       devs.min() + 1e-9))
         cmap = matplotlib.colormaps["viridis"]
-        for r, d in zip(ok, devs):
-            ax.plot(r["_path"][0], r["_path"][1], color=cmap(norm(d)), lw=0.9, alpha=0.8)
+        order = np.argsort(devs)
+        named = set(order) if len(ok) <= MAX_CASE_LABELS else {order[0], order[-1]}
+        for j in order[::-1]:                        # the worst in the legend first
+            r, d = ok[j], devs[j]
+            shown = ", ".join(f"{k} = {r['values'][k]:.4g}" for k in keys)
+            tag = (" (worst)" if j == order[-1] and len(ok) > 1 else
+                   " (best)" if j == order[0] and len(ok) > 1 else "")
+            ax.plot(r["_path"][0], r["_path"][1], color=cmap(norm(d)), lw=0.9, alpha=0.8,
+                    label=f"{shown}: {d:.3g} mm{tag}" if j in named else None)
         sm = matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap)
-        fig.colorbar(sm, ax=ax, label="largest deviation [mm]")
-        worst = max(ok, key=lambda r: r["max_deviation_m"])
-        shown = ", ".join(f"{k}={worst['values'][k]:g}" for k in keys)
-        ax.plot([], [], color=cmap(1.0), label=f"worst: {shown}")
-    ax.set_aspect("equal", adjustable="datalim")
+        fig.colorbar(sm, ax=ax, label="largest deviation [mm]", pad=0.01, shrink=0.85,
+                     aspect=25)
+        if len(ok) > MAX_CASE_LABELS:
+            ax.plot([], [], " ", label=f"(the other {len(ok) - 2} cases by colour)")
+    ax.set_aspect("equal", adjustable="box")
+    ax.margins(0.04)
     ax.set_xlabel("X [m]")
     ax.set_ylabel("Y [m]")
     ax.set_title(f"The plan closed loop, {len(rows)} true fish" if closed_loop else
                  f"Servo frames re-simulated open loop, {len(rows)} fish variants")
-    ax.legend(fontsize=8, loc="best")
+    fig.legend(*ax.get_legend_handles_labels(), fontsize=7, loc="outside right upper")
     ax.grid(alpha=0.3)
     return fig
 

@@ -796,12 +796,12 @@ def _sweep_figure(keys, values, rows, tolerance, plan):
 
 def _robust_figure(keys, values, rows, tolerance, plan):
     from . import plots as pl
-    return pl.robust_figure(keys, rows, plan)
+    return pl.robust_figure(keys, rows, plan, tolerance=tolerance)
 
 
 def _closed_loop_figure(keys, values, rows, tolerance, plan):
     from . import plots as pl
-    return pl.robust_figure(keys, rows, plan, closed_loop=True)
+    return pl.robust_figure(keys, rows, plan, closed_loop=True, tolerance=tolerance)
 
 
 @dataclass

@@ -81,3 +81,96 @@ def test_path_png_says_the_verdicts_numbers_and_its_title_follows_the_verdict():
         assert np.allclose(got, want, atol=0.005), (name, got, want)   # printed to 0.01 mm
         plt.close("all")
     assert "closest" not in SOLUTION_TITLES["feasible"]
+
+
+def test_a_small_largest_deviation_gets_an_inset_and_a_large_one_none():
+    """Shipped circle (4.75 mm on a ~0.5 m plot: under 2 %): an inset centred on the largest
+    deviation, magnified so that the deviation spans a readable part of it; tight_circle
+    (39 mm on a ~0.2 m plot): none, the deviation is visible as it is."""
+    import matplotlib.pyplot as plt
+
+    from conftest import ROOT
+    from fishocp.api import load_result
+    from fishocp.plots import INSET_BELOW_FRACTION, solution_figures
+
+    r = load_result(ROOT / "results" / "circle")
+    fig = solution_figures(r)["path"]
+    assert len(fig.axes) == 2
+    main, inset = fig.axes
+    (x0, x1), (y0, y1) = main.get_xlim(), main.get_ylim()
+    dev = r.summary["max_deviation_m"]
+    assert dev < INSET_BELOW_FRACTION * max(x1 - x0, y1 - y0)
+    (a0, a1), (b0, b1) = inset.get_xlim(), inset.get_ylim()
+    assert dev / (a1 - a0) > 0.2                   # the deviation spans a fifth of it or more
+    # the inset is beside the axes and their legend, not on them
+    fig.canvas.draw()
+    ib = inset.get_window_extent()
+    assert ib.x0 > main.get_window_extent().x1 and ib.x0 > main.get_legend().get_window_extent().x1
+    plt.close("all")
+    r = load_result(ROOT / "results" / "tight_circle")
+    assert len(solution_figures(r)["path"].axes) == 1
+    plt.close("all")
+
+
+def test_robust_png_has_the_tolerance_band_and_a_label_on_every_case():
+    import matplotlib.pyplot as plt
+    from types import SimpleNamespace
+
+    from fishocp.plots import robust_figure
+
+    a = np.linspace(0, np.pi, 50)
+    plan = SimpleNamespace(X_desired=np.cos(a), Y_desired=np.sin(a))
+    rows = [{"status": "done", "max_deviation_m": 0.002 * (k + 1), "values": {"fish.C_D": c},
+             "_path": (1.01 * np.cos(a), np.sin(a))} for k, c in enumerate((2.0, 2.2, 2.44))]
+    fig = robust_figure(["fish.C_D"], rows, plan, tolerance=0.01)
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert labels[0] == "within the tolerance (10 mm)"
+    for c, mm in ((2.0, 2), (2.2, 4), (2.44, 6)):
+        assert any(f"fish.C_D = {c:g}: {mm:g} mm" in t for t in labels), labels
+    # the band: a polygon whose points lie within the tolerance of the path, on both sides
+    band = fig.axes[0].patches[0].get_path().vertices
+    r = np.hypot(band[:, 0], band[:, 1])
+    assert np.allclose(np.sort(np.abs(r - 1))[-5:], 0.01, rtol=0.05) and r.min() < 1 < r.max()
+    plt.close("all")
+
+
+def test_the_fish_outline_is_a_body_and_a_forked_fin_where_the_model_puts_them():
+    from fishocp.plots import fish_outline
+    from fishocp.spec import NOSE_AHEAD_M
+
+    (bx, by), (tx, ty) = fish_outline(0.0, 0.0, 0.0, 0.0, l1=0.07, l2=0.05)
+    assert np.isclose(bx.max(), NOSE_AHEAD_M) and np.isclose(bx.min(), -0.07)   # nose, joint
+    assert np.allclose(by, -by[::-1])                               # symmetric about its axis
+    assert (tx[0], ty[0]) == (-0.07, 0.0) and np.isclose(tx[1], -0.12)   # joint -> tip (11)
+    assert tx[2] < tx[1] and ty[2] > 0 > ty[4]                       # the fork opens backwards
+    (_, _), (tx2, ty2) = fish_outline(0.0, 0.0, np.pi / 2, 0.3, l1=0.07, l2=0.05)
+    assert np.isclose(tx2[1], 0.05 * np.sin(0.3)) and np.isclose(ty2[1], -0.07 - 0.05 * np.cos(0.3))
+
+
+def test_overlaid_tracks_sit_beside_the_data_and_are_told_apart(tmp_path, run_cli):
+    """Two tracks of one path (a camera's samples and a simulation's output): different
+    styles, drawn beneath the plan, the legend outside the axes."""
+    import matplotlib.pyplot as plt
+
+    import fishocp
+    from fishocp.identify import Track
+    from fishocp.plots import figures
+
+    f = write_problem(tmp_path, SIM)
+    r = fishocp.simulate(f)
+    t = np.arange(0, 6, 1 / 30)
+    cam = Track(t, np.interp(t, r.t, r.x[:, 0]) + 0.001, np.interp(t, r.t, r.x[:, 1]),
+                source=str(tmp_path / "camera.csv"))
+    t2 = np.arange(0, 6, 0.01)
+    sim = Track(t2, np.interp(t2, r.t, r.x[:, 0]), np.interp(t2, r.t, r.x[:, 1]) - 0.001,
+                source=str(tmp_path / "other" / "path.csv"))
+    fig = figures(r, [cam, sim])["path"]
+    ax = fig.axes[0]
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    a = next(v for k, v in lines.items() if k.startswith("camera"))
+    b = next(v for k, v in lines.items() if k.startswith("other/path"))
+    assert (a.get_linestyle(), a.get_marker()) != (b.get_linestyle(), b.get_marker())
+    assert a.get_zorder() < lines["centre of mass"].get_zorder()
+    fig.canvas.draw()
+    assert ax.get_legend().get_window_extent().x0 >= ax.get_window_extent().x1
+    plt.close("all")
