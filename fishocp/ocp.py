@@ -142,6 +142,7 @@ class OcpProblem:
     speed_range: tuple = (0.0, 0.1)    # free timing: progression speed bounds [m/s]
     reach_end: bool = True             # free timing: the curve's end is reached by the horizon
     tail_out: float = 0.0              # s scored past the horizon along the path continued
+    end_rest: bool = False             # the tail at rest (θ = θ̇ = θ̈ = 0) at the horizon
 
     @property
     def grid_end(self) -> float:
@@ -633,6 +634,8 @@ class Transcription:
             T = np.array([ocp.runup])
             g.append((self._free_tail(R, T, self.runup_knots) - self._law_rows(P, Q, T))
                      / ca.DM(z))
+        if ocp.end_rest:               # end: rest: the tail straight and still at the horizon
+            g.append(self.tail_rows(P, Q, R, np.array([ocp.horizon])) / ca.DM(z))
         self.n_eq = sum(gi.shape[0] for gi in g)
         lbg, ubg = [np.zeros(self.n_eq)], [np.zeros(self.n_eq)]
         self.limit_blocks = []            # (limit name, slice of g, scale)

@@ -174,6 +174,12 @@ SCHEMA: dict[str, Key] = {
     'tolerance_m': Key(kind='number', default=0.01, lo=0, hi=10, lo_open=True,
                        meaning='largest deviation from the desired path still counted as followed'
                                " [m]; ~3 camera pixels of the paper's 720p view of a 5 m tank"),
+    'end': Key(kind='choice', default='swim', choices=('swim', 'rest'),
+               meaning='how the plan ends: swim: the tail beats on to the last frame (the fish '
+                       'swims on); rest: the tail comes to rest, straight and still (theta = '
+                       'theta_dot = theta_ddot = 0 at horizon_s), so the servo file ends at the '
+                       'rest angle and the fish glides on (solve, check; a free tail, or a '
+                       'sinusoid whose amplitude_deg is varying)'),
     'forward_only': Key(kind='bool', default=True,
                         meaning='collocation: constrain surge v_cx >= 0 (no backwards swimming)'),
     **{f'fish.{f.name}': Key(kind='number', default=f.default, lo=0,
@@ -722,6 +728,7 @@ class Problem:
     geometry: P.Geometry | None = None   # timing free: the curve
     speed_range: tuple = DEFAULT_SPEED_RANGE
     time_scale: float = 1.0
+    end: str = "swim"                 # 'swim' or 'rest': the tail at rest at horizon_s
 
     @property
     def starts_at_rest(self) -> bool:
@@ -882,6 +889,9 @@ def problem_from_document(doc, file) -> Problem:
                                                if path_sec is not None else
                                                (None, None, DEFAULT_SPEED_RANGE, 1.0))
     tol = top.get("tolerance_m")
+    end = top.get("end")
+    if end == "rest":
+        _check_law_can_stop(tail.law, file)
     forward = top.get("forward_only")
     method = _method(top.sub("method"))
     solver = _solver(top.sub("solver"))
@@ -893,7 +903,7 @@ def problem_from_document(doc, file) -> Problem:
         _check_calibration_covers_stall(export["calibration"], tail, file)
     return Problem(file, name, description, fish, horizon, init, tail, rate, path, tol, forward,
                    method, solver, export, tank=tank, raw=doc, runup=runup, geometry=geometry,
-                   speed_range=speed_range, time_scale=time_scale)
+                   speed_range=speed_range, time_scale=time_scale, end=end)
 
 
 def _runup(top: _Section, init):
@@ -973,6 +983,22 @@ def _initial_state(top: _Section, file):
          sec.get("v_cy"), sec.get("omega_z")]
     sec.finish()
     return np.array(x)
+
+
+def _check_law_can_stop(law, file) -> None:
+    """``end: rest`` needs a law the solver can bring to rest at the horizon: a free tail, or
+    a sinusoid whose amplitude varies (and whose offset varies or is 0)."""
+    if law is None or law.type == "free":
+        return
+    if law.type == "sinusoid" and "amplitude" in law.varying and (
+            "offset" in law.varying or law.offset == 0.0):
+        return
+    what = ("a table law is played as it is" if law.type == "table" else
+            "a sinusoid of constant amplitude never stops" if "amplitude" not in law.varying
+            else "a constant offset other than 0 holds the tail bent")
+    raise ProblemError(file, "end", f"rest needs a tail the solver can bring to rest: "
+                       f"tail.law.type: free, or a sinusoid with amplitude_deg: varying (and "
+                       f"offset_deg: varying or 0); {what}")
 
 
 def _tail(sec: _Section | None, file, horizon) -> TailSpec:

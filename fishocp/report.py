@@ -231,6 +231,10 @@ def verdict_line(name: str, s: dict) -> str:
         x0 = s["initial_state"]
         parts.append(f"from rest at ({x0[0]:.3f}, {x0[1]:.3f}) m, heading "
                      f"{math.degrees(x0[2]):.0f} deg: run-up {s['runup_s']:g} s")
+    end = s.get("end") or {}
+    if end.get("mode") == "rest":
+        parts.append(f"the tail at rest at the end ({round(end['theta_deg'], 2) + 0.0:g} deg), "
+                     f"the fish gliding at {end['speed_m_s']:.2g} m/s")
     timing = s.get("timing")
     if timing:
         parts.append(f"the fish takes {timing['duration_s']:.1f} s along the path at "

@@ -190,7 +190,8 @@ def build_ocp(problem: Problem, runup: float | None = None,
                      constraints=tuple(of_tank(problem.tank)),
                      score_from=runup, rest_start=rest_start, geometry=problem.geometry,
                      speed_range=problem.speed_range, reach_end=reach_end,
-                     tail_out=tail_out(problem, law, path) if reach_end else 0.0)
+                     tail_out=tail_out(problem, law, path) if reach_end else 0.0,
+                     end_rest=problem.end == "rest" and reach_end)
     if ocp.free_timing:
         ocp = dataclasses.replace(ocp, path=TimedGeometry(problem.geometry, ocp.nominal_speed,
                                                           runup))
@@ -210,8 +211,8 @@ def tail_out(problem: Problem, law, path) -> float:
     arrives 5.3 mm off without."""
     from .tailparam import law_parametrisation
 
-    if not law_parametrisation(law).free_end:
-        return 0.0
+    if not law_parametrisation(law).free_end or problem.end == "rest":
+        return 0.0                   # end: rest: the plan ends at rest, nothing comes after
     if problem.geometry is None and math.isfinite(getattr(path, "t_end", math.inf)):
         return 0.0
     return float(problem.method["tail_out_s"])
@@ -964,6 +965,11 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
                  "max_accel_deg_s2": float(np.degrees(np.abs(s["theta_ddot"]).max())),
                  "law": _law_summary(rep)},
         "min_v_cx_m_s": float(s["x"][:, 3].min()),
+        # how the plan ends (end: swim | rest): the tail's angle, rate and the fish's speed at
+        # the plan's last sample
+        "end": {"mode": problem.end, "theta_deg": float(np.degrees(s["theta"][-1])),
+                "theta_dot_deg_s": float(np.degrees(s["theta_dot"][-1])),
+                "speed_m_s": float(np.hypot(s["x"][-1, 3], s["x"][-1, 4]))},
         "max_abs_residual_26_rad_s2": float(np.abs(s["residual_26"]).max()),
         "active_constraints": active_constraints(rep, problem) if sol.success else [],
         "lead_in_at_envelope": lead_in_at_envelope(rep) if sol.success else None,

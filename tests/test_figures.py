@@ -100,7 +100,7 @@ def test_a_small_largest_deviation_gets_an_inset_and_a_large_one_none():
     (x0, x1), (y0, y1) = main.get_xlim(), main.get_ylim()
     dev = r.summary["max_deviation_m"]
     assert dev < INSET_BELOW_FRACTION * max(x1 - x0, y1 - y0)
-    (a0, a1), (b0, b1) = inset.get_xlim(), inset.get_ylim()
+    a0, a1 = inset.get_xlim()
     assert dev / (a1 - a0) > 0.2                   # the deviation spans a fifth of it or more
     # the inset is beside the axes and their legend, not on them
     fig.canvas.draw()

@@ -111,3 +111,70 @@ def test_the_walls_and_obstacles_hold_over_the_plan_not_its_tail_out(tmp_path):
     assert np.all(np.isfinite(lbx[0, plan][1:])) and np.all(np.isinf(lbx[0, ~plan]))
     (c, sl), = tr.constraint_blocks
     assert sl.stop - sl.start == plan.sum()
+
+
+REST_LINE = """
+name: rest_line
+horizon_s: 8
+initial_state: free
+end: {end}
+path: {{type: line, speed: 0.02}}
+tail:
+  stall_deg: 30
+  max_rate_deg_s: 200
+  law: {{type: free}}
+"""
+
+
+@pytest.mark.slow
+def test_end_rest_brings_the_tail_to_rest_and_the_servo_file_ends_there(tmp_path, run_cli):
+    """``end: rest``: the servo file's last frame is at the horizon with the tail straight and
+    still (the B-spline's theta, theta_dot and theta_ddot 0 there: to round-off); the plan is
+    certified as any other (its frames re-simulated from the fish's start); the summary and the
+    verdict line say so, with the fish's speed as it glides on.  The same problem with
+    ``end: swim`` ends mid-stroke."""
+    import fishocp
+    from conftest import independent_run
+
+    out = tmp_path / "rest"
+    code, stdout, err = run_cli("solve", write_problem(tmp_path, REST_LINE.format(end="rest")),
+                                "--out", out, "--no-plots")
+    assert code == 0, err
+    assert "the tail at rest at the end (0 deg), the fish gliding at" in stdout
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "feasible" and s["end"]["mode"] == "rest"
+    t, th = read_servo(out)
+    assert t[-1] == pytest.approx(s["plan_s"]) and abs(th[-1]) < 1e-6
+    res = fishocp.load_result(out)
+    assert abs(math.degrees(res.tail.theta_dot(np.array([s["plan_s"]]))[0])) < 1e-6
+    assert abs(math.degrees(res.tail.theta_ddot(np.array([s["plan_s"]]))[0])) < 1e-4
+    # the fish glides on at the speed the summary gives (an independent integration)
+    x = independent_run(out, s["initial_state"], np.array([0.0, s["plan_s"]]))
+    assert np.hypot(x[3, -1], x[4, -1]) == pytest.approx(s["end"]["speed_m_s"], abs=5e-4)
+    swim = tmp_path / "swim"
+    code, _, err = run_cli("solve", write_problem(tmp_path, REST_LINE.format(end="swim"),
+                                                  "swim.yaml"), "--out", swim, "--no-plots")
+    assert code == 0, err
+    assert abs(read_servo(swim)[1][-1]) > 1.0            # mid-stroke: degrees from straight
+
+
+@pytest.mark.parametrize("law,why", [
+    ("{type: sinusoid, offset_deg: 0, amplitude_deg: free, frequency_hz: 1}",
+     "a sinusoid of constant amplitude never stops"),
+    ("{type: sinusoid, offset_deg: -5, amplitude_deg: varying, frequency_hz: 1}",
+     "a constant offset other than 0 holds the tail bent"),
+])
+def test_end_rest_with_a_law_that_cannot_stop_is_refused_by_name(tmp_path, run_cli, law, why):
+    doc = REST_LINE.format(end="rest").replace("{type: free}", law)
+    code, stdout, err = run_cli("check", write_problem(tmp_path, doc))
+    assert code == 2 and stdout == ""
+    assert "end: rest needs a tail the solver can bring to rest" in err and why in err
+
+
+def test_end_rest_is_accepted_with_a_varying_amplitude_and_swim_is_the_default():
+    from fishocp.problem import load_problem
+
+    base = {"horizon_s": 4, "path": {"type": "line", "speed": 0.02}}
+    law = {"type": "sinusoid", "offset_deg": 0, "amplitude_deg": "varying", "frequency_hz": 1}
+    assert load_problem({**base, "end": "rest", "tail": {"law": law}}).end == "rest"
+    assert load_problem({**base, "tail": {"law": law}}).end == "swim"
