@@ -247,7 +247,7 @@ def _worker() -> str:
 
 SWEEP_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "offset_deg", "amplitude_deg",
                  "frequency_hz", "phase_deg", "theta_min_deg", "theta_max_deg",
-                 "ipopt_iterations", "time_s", "worker", "message", "error")
+                 "ipopt_iterations", "message", "error")
 
 
 @dataclass
@@ -344,7 +344,7 @@ def resimulate_case(fish: dict, plan: Plan, keep_path: bool = True) -> dict:
 
 
 ROBUST_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "time_of_max_deviation_s",
-                  "within_tolerance", "time_s", "worker", "error")
+                  "within_tolerance", "error")
 
 
 # ============================================================================ the cluster
@@ -529,6 +529,22 @@ def _clock(s: float) -> str:
 
 
 # ============================================================================ the folder
+#: where and how long a study ran — machine facts, not results: kept in the study's run.json
+#: (its description's) and cases/NNNNN.run.json (each case's), which git ignores, so that a
+#: study run again on another machine leaves its tracked files as they were; the study's
+#: result (StudyResult.summary, each row) carries them all the same
+RUN_KEYS = ("scheduler", "dashboard", "workers", "resumed", "wall_time_s",
+            "wall_time_total_s", "versions")
+CASE_RUN_KEYS = ("time_s", "worker")
+RUN_FILE = "run.json"
+
+
+def split_run(record: dict, keys) -> tuple[dict, dict]:
+    """(the record less ``keys``, the record's ``keys``)."""
+    return ({k: v for k, v in record.items() if k not in keys},
+            {k: record[k] for k in keys if k in record})
+
+
 class StudyFolder:
     """A study's result folder, written as the cases finish (module docstring).
 
@@ -649,33 +665,49 @@ class StudyFolder:
         marker = self.dir / MARKER
         if not marker.exists():
             self._atomic(marker, json.dumps({"fishocp_version": __version__, "files": [
-                "cases", f"{self.kind}.csv", f"{self.kind}.json", f"{self.kind}.png"]},
-                indent=1) + "\n")
+                "cases", f"{self.kind}.csv", f"{self.kind}.json", f"{self.kind}.png",
+                RUN_FILE]}, indent=1) + "\n")
         self.write_meta({**description, "status": "running"})
         return self.done()
 
     def previous_wall_time(self) -> float:
-        """The wall time [s] of the earlier runs of this study (0 for a new one)."""
-        try:
-            meta = json.loads((self.dir / f"{self.kind}.json").read_text(encoding="utf-8"))
-            return float(meta.get("wall_time_total_s", meta.get("wall_time_s", 0.0)))
-        except (OSError, ValueError, TypeError, AttributeError):
-            return 0.0
+        """The wall time [s] of the earlier runs of this study (0 for a new one): its run.json
+        (or, for a study written before, its description)."""
+        for name in (RUN_FILE, f"{self.kind}.json"):
+            try:
+                meta = json.loads((self.dir / name).read_text(encoding="utf-8"))
+                return float(meta.get("wall_time_total_s", meta.get("wall_time_s", 0.0)))
+            except (OSError, ValueError, TypeError, AttributeError):
+                continue
+        return 0.0
 
     def done(self) -> dict:
+        """The finished cases by index: each case file with its run file's timings."""
         rows = {}
         for f in sorted((self.dir / "cases").glob("*.json")):
+            if f.name.endswith(".run.json"):
+                continue
             try:
                 rec = json.loads(f.read_text(encoding="utf-8"))
                 rows[int(rec["index"])] = rec
             except (OSError, ValueError, KeyError, TypeError):
                 continue        # a case file cut short is run again
+            try:
+                rec.update(json.loads(f.with_suffix(".run.json").read_text(encoding="utf-8")))
+            except (OSError, ValueError, TypeError):
+                pass            # its timings are gone (a clone): the row is the row
         return rows
 
     def record(self, index: int, values: dict, row: dict) -> None:
+        """A finished case: its values and row in cases/NNNNN.json, where and how long it ran
+        in cases/NNNNN.run.json (first: a case file is complete only with its timings
+        written)."""
         from .folders import to_jsonable
 
-        rec = to_jsonable({"index": index, "values": values, **row})
+        rec, run = split_run(to_jsonable({"index": index, "values": values, **row}),
+                             CASE_RUN_KEYS)
+        self._atomic(self.dir / "cases" / f"{index:05d}.run.json",
+                     json.dumps(run, allow_nan=False) + "\n")
         self._atomic(self.dir / "cases" / f"{index:05d}.json",
                      json.dumps(rec, allow_nan=False) + "\n")
 
@@ -693,8 +725,13 @@ class StudyFolder:
         return rows
 
     def write_meta(self, meta: dict) -> None:
+        """The study's description in <kind>.json, its machine facts in run.json."""
         from .folders import to_jsonable
 
+        meta, run = split_run(meta, RUN_KEYS)
+        if run:
+            self._atomic(self.dir / RUN_FILE, json.dumps(to_jsonable(run), indent=2,
+                                                         allow_nan=False) + "\n")
         self._atomic(self.dir / f"{self.kind}.json", json.dumps(
             to_jsonable({**meta, "fingerprint": self.fingerprint,
                          **({"identity": self.identity} if self.identity else {})}),
@@ -881,8 +918,7 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
 CLOSED_LOOP_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "time_of_max_deviation_s",
                        "within_tolerance", "open_loop_max_deviation_m",
                        "open_loop_within_tolerance", "replans", "deadline_misses",
-                       "replan_time_median_s", "replan_time_p95_s", "time_s", "worker",
-                       "error")
+                       "replan_time_median_s", "replan_time_p95_s", "error")
 
 
 def closed_loop_case(fish: dict, result_dir: str, camera: dict, options: dict) -> dict:

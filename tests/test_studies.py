@@ -24,8 +24,14 @@ VOLATILE = ("worker", "time_s")
 
 
 def rows(folder, name="sweep"):
+    """The study's table, each row with where and how long its case ran (cases/NNNNN.run.json,
+    kept out of the tracked table)."""
     with open(folder / f"{name}.csv", newline="") as fh:
-        return list(csv.DictReader(fh))
+        table = list(csv.DictReader(fh))
+    for r in table:
+        run = folder / "cases" / f"{int(r['case']):05d}.run.json"
+        r.update({k: str(v) for k, v in json.loads(run.read_text()).items()})
+    return table
 
 
 def stable(rs):
@@ -175,7 +181,7 @@ def test_a_sweep_on_a_scheduler_and_worker_started_from_the_dask_command_line(tm
         got = rows(tmp_path / "cluster")
         assert [g["status"] for g in got] == ["feasible", "infeasible"]
         assert {g["worker"] for g in got} == {"tank-pc"}
-        meta = json.loads((tmp_path / "cluster" / "sweep.json").read_text())
+        meta = json.loads((tmp_path / "cluster" / "run.json").read_text())
         assert meta["scheduler"] == address
     finally:
         for p in reversed(procs):
@@ -317,7 +323,7 @@ def test_a_study_with_no_more_cases_than_workers_runs_in_process(tmp_path, monke
     monkeypatch.setattr(distributed, "LocalCluster", no_cluster)
     r = fishocp.robust(plan, vary=["fish.C_D=2.074,2.44"], out=tmp_path / "a", workers=2,
                        plots=False)
-    s = json.loads((tmp_path / "a" / "robust.json").read_text())
+    s = json.loads((tmp_path / "a" / "run.json").read_text())
     assert r.status == "complete" and s["scheduler"] == "in-process"
     got = {float(g["fish.C_D"]): float(g["max_deviation_m"]) for g in rows(r.folder, "robust")}
     assert set(got) == {2.074, 2.44} and all(g["worker"] == "local"
@@ -405,3 +411,32 @@ def test_a_new_kind_of_study_is_one_registered_studykind(tmp_path):
     finally:
         STUDIES.pop("squares", None)
         plt.close("all")
+
+
+def test_a_studys_tracked_files_hold_no_timings_or_machine_facts(tmp_path):
+    """Where and how long a study ran (the scheduler, the workers, the seconds, the library
+    versions) are in run.json and cases/NNNNN.run.json, which git ignores; the table, the
+    description and the case files are the same wherever and however fast it runs.  A copy
+    without them (a clone) resumes all the same."""
+    import shutil
+
+    f = write_problem(tmp_path, BASE)
+    r = fishocp.sweep(f, [SPEEDS], out=tmp_path / "a", workers=1, plots=False)
+    assert r.success and r.summary["wall_time_s"] > 0 and "versions" in r.summary
+    head = (tmp_path / "a" / "sweep.csv").read_text().splitlines()[0].split(",")
+    assert not set(VOLATILE) & set(head)
+    meta = json.loads((tmp_path / "a" / "sweep.json").read_text())
+    run = json.loads((tmp_path / "a" / "run.json").read_text())
+    for k in ("scheduler", "workers", "wall_time_s", "versions", "resumed"):
+        assert k not in meta and k in run
+    for case in (tmp_path / "a" / "cases").glob("0000?.json"):
+        assert not set(VOLATILE) & set(json.loads(case.read_text()))
+    ignored = (ROOT / ".gitignore").read_text()
+    assert "results/**/run.json" in ignored and "results/**/cases/*.run.json" in ignored
+    # the tracked files alone (a clone): resumed, nothing run again, the same table
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    for p in [tmp_path / "b" / "run.json", *(tmp_path / "b" / "cases").glob("*.run.json")]:
+        p.unlink()
+    before = (tmp_path / "b" / "sweep.csv").read_text()
+    again = fishocp.sweep(f, [SPEEDS], out=tmp_path / "b", workers=1, plots=False)
+    assert again.summary["resumed"] == 2 and (tmp_path / "b" / "sweep.csv").read_text() == before
