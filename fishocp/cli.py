@@ -559,7 +559,9 @@ def _closed_loop(args) -> int:
     cl = control.closed_loop(result, fish=fish, camera=camera, replan_hz=args.replan_hz,
                              horizon_s=args.horizon_s)
     control.write_closed_loop(cl, out, plots=not args.no_plots, figures=figures)
-    print(f"{result.problem.name}: {cl.message} -> {out}")
+    rt = cl.summary["replan_time_s"]                # this machine's (run.json, not the result)
+    print(f"{result.problem.name}: {cl.message}; re-plans took {rt['median'] * 1e3:.0f} ms "
+          f"median, {rt['p95'] * 1e3:.0f} ms p95 here -> {out}")
     return EXIT_OK if cl.feasible else EXIT_INFEASIBLE
 
 

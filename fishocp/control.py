@@ -974,9 +974,7 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     status = "within_tolerance" if within else "outside_tolerance"
     msg = (f"closed loop: largest deviation {mx * 1e3:.3g} mm "
            f"({'within' if within else 'outside'} the {tol * 1e3:g} mm tolerance), open loop "
-           f"{mo * 1e3:.3g} mm; {st['replans']} re-plans, median "
-           f"{st['replan_time_s']['median'] * 1e3:.0f} ms, p95 "
-           f"{st['replan_time_s']['p95'] * 1e3:.0f} ms, {st['deadline_misses']} deadline "
+           f"{mo * 1e3:.3g} mm; {st['replans']} re-plans, {st['deadline_misses']} deadline "
            f"misses")
     summary.update(status=status, message=msg)
     law = ctrl.buffer.law
@@ -1050,7 +1048,7 @@ def write_closed_loop(cl: ClosedLoopResult, out, *, plots: bool = True,
     frames' start, compute time, status, the estimate), closed_loop.json and
     closed_loop.png.  Written atomically (fishocp.folders); returns the folder."""
     from .csvio import write_csv
-    from .folders import staged_dir, write_json
+    from .folders import staged_dir, write_summary
 
     out = Path(out)
     with staged_dir(out, command="closed-loop") as tmp:
@@ -1066,7 +1064,8 @@ def write_closed_loop(cl: ClosedLoopResult, out, *, plots: bool = True,
         write_csv(tmp / "camera.csv", ["t", "X", "Y", "psi", "received_s"],
                   [cam[:, i] for i in range(5)])
         rows = cl.replans
-        names = ["t", "t0", "compute_s", "iterations", "missed", "predicted_deviation_m"]
+        # each re-plan's compute time is the machine's: in run.json, not in replans.csv
+        names = ["t", "t0", "iterations", "missed", "predicted_deviation_m"]
         cols = [np.array([float(r.get(k, np.nan)) if k != "missed" else float(bool(r.get(k)))
                           for r in rows]) for k in names]
         est = np.array([r["state"] for r in rows]) if rows else np.zeros((0, NX))
@@ -1083,7 +1082,8 @@ def write_closed_loop(cl: ClosedLoopResult, out, *, plots: bool = True,
                                    *(f"{v:.9g}" for v in est[i]),
                                    *(f"{f[i]:.9g}" for f in fish)]))
         (tmp / "replans.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
-        write_json(tmp / "closed_loop.json", cl.summary)
+        write_summary(tmp, cl.summary, "closed_loop.json",
+                      {"replans_compute_s": [float(r.get("compute_s", np.nan)) for r in rows]})
         if plots:
             from . import plots as pl
 

@@ -92,15 +92,17 @@ def write_json(path: Path, data: dict) -> None:
 #: from run to run and machine to machine, so they are kept out of the result itself (a
 #: re-run of the same problem writes the same summary.json; git ignores run.json)
 RUN_FILE = "run.json"
-#: summary keys that are timings (seconds of the run, not of the fish) and go to run.json
+#: summary keys that are timings (seconds of the run, not of the fish) and go to run.json;
+#: RUN_GROUPS: keys whose whole value does (the closed loop's re-plan times)
 RUN_KEYS = frozenset({"time_s", "elapsed_s", "cpu_s", "ipopt_time_s"})
+RUN_GROUPS = frozenset({"replan_time_s"})
 
 
 def _split_run(obj, prefix: str, run: dict):
     if isinstance(obj, dict):
         kept = {}
         for k, v in obj.items():
-            if k in RUN_KEYS and not isinstance(v, (dict, list)):
+            if (k in RUN_KEYS and not isinstance(v, (dict, list))) or k in RUN_GROUPS:
                 run[f"{prefix}{k}"] = v
             else:
                 kept[k] = _split_run(v, f"{prefix}{k}.", run)
@@ -132,12 +134,15 @@ def merge_run(summary: dict, run: dict) -> dict:
     return summary
 
 
-def write_summary(folder: Path, summary: dict) -> None:
-    """``folder``/summary.json without the timings, and the timings in ``folder``/run.json."""
+def write_summary(folder: Path, summary: dict, name: str = "summary.json",
+                  extra_run: dict | None = None) -> None:
+    """``folder``/``name`` (summary.json) without the timings, and the timings (and
+    ``extra_run``) in ``folder``/run.json."""
     kept, run = split_run(to_jsonable(summary))
-    write_json(Path(folder) / "summary.json", kept)
-    write_json(Path(folder) / RUN_FILE, {"note": "timings of the run that wrote summary.json "
-                                         "[s]; they vary from run to run", "timings": run})
+    write_json(Path(folder) / name, kept)
+    write_json(Path(folder) / RUN_FILE, {"note": f"timings of the run that wrote {name} [s]; "
+                                         "they vary from run to run", "timings": run,
+                                         **to_jsonable(extra_run or {})})
 
 
 def read_summary(result_dir: Path, *, need: tuple = ()) -> dict:

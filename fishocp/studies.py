@@ -533,13 +533,12 @@ def _clock(s: float) -> str:
 #: (its description's) and cases/NNNNN.run.json (each case's), which git ignores, so that a
 #: study run again on another machine leaves its tracked files as they were; the study's
 #: result (StudyResult.summary, each row) carries them all the same
-RUN_KEYS = ("scheduler", "dashboard", "workers", "resumed", "wall_time_s",
-            "wall_time_total_s", "versions")
-CASE_RUN_KEYS = ("time_s", "worker")
-RUN_FILE = "run.json"
+STUDY_RUN_KEYS = ("scheduler", "dashboard", "workers", "resumed", "wall_time_s",
+                  "wall_time_total_s", "versions", "replan_time_p95_s")
+CASE_RUN_KEYS = ("time_s", "worker", "replan_time_median_s", "replan_time_p95_s")
 
 
-def split_run(record: dict, keys) -> tuple[dict, dict]:
+def _split_keys(record: dict, keys) -> tuple[dict, dict]:
     """(the record less ``keys``, the record's ``keys``)."""
     return ({k: v for k, v in record.items() if k not in keys},
             {k: record[k] for k in keys if k in record})
@@ -658,7 +657,7 @@ class StudyFolder:
     def start(self, description: dict) -> dict:
         """Create the folder (or take up the interrupted study in it); the rows already done
         by case index."""
-        from .folders import MARKER
+        from .folders import MARKER, RUN_FILE
         from ._version import __version__
 
         (self.dir / "cases").mkdir(parents=True, exist_ok=True)
@@ -673,6 +672,8 @@ class StudyFolder:
     def previous_wall_time(self) -> float:
         """The wall time [s] of the earlier runs of this study (0 for a new one): its run.json
         (or, for a study written before, its description)."""
+        from .folders import RUN_FILE
+
         for name in (RUN_FILE, f"{self.kind}.json"):
             try:
                 meta = json.loads((self.dir / name).read_text(encoding="utf-8"))
@@ -704,8 +705,8 @@ class StudyFolder:
         written)."""
         from .folders import to_jsonable
 
-        rec, run = split_run(to_jsonable({"index": index, "values": values, **row}),
-                             CASE_RUN_KEYS)
+        rec, run = _split_keys(to_jsonable({"index": index, "values": values, **row}),
+                               CASE_RUN_KEYS)
         self._atomic(self.dir / "cases" / f"{index:05d}.run.json",
                      json.dumps(run, allow_nan=False) + "\n")
         self._atomic(self.dir / "cases" / f"{index:05d}.json",
@@ -728,7 +729,9 @@ class StudyFolder:
         """The study's description in <kind>.json, its machine facts in run.json."""
         from .folders import to_jsonable
 
-        meta, run = split_run(meta, RUN_KEYS)
+        from .folders import RUN_FILE
+
+        meta, run = _split_keys(meta, STUDY_RUN_KEYS)
         if run:
             self._atomic(self.dir / RUN_FILE, json.dumps(to_jsonable(run), indent=2,
                                                          allow_nan=False) + "\n")
@@ -918,7 +921,7 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
 CLOSED_LOOP_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "time_of_max_deviation_s",
                        "within_tolerance", "open_loop_max_deviation_m",
                        "open_loop_within_tolerance", "replans", "deadline_misses",
-                       "replan_time_median_s", "replan_time_p95_s", "error")
+                       "error")
 
 
 def closed_loop_case(fish: dict, result_dir: str, camera: dict, options: dict) -> dict:

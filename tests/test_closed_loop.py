@@ -59,6 +59,11 @@ def test_servo_executed_reproduces_the_closed_loop(paper_case, tmp_path):
     frames = np.loadtxt(out / "servo_executed.csv", delimiter=",", skiprows=1)
     rec = np.genfromtxt(out / "closed_loop.csv", delimiter=",", names=True)
     s = json.loads((out / "closed_loop.json").read_text())
+    # the re-plans' compute times are the machine's: in run.json (git-ignored), not the result
+    run = json.loads((out / "run.json").read_text())
+    assert "replan_time_s" not in s and run["timings"]["replan_time_s"]["median"] > 0
+    assert "ms" not in s["message"] and "compute_s" not in (out / "replans.csv").read_text()
+    assert len(run["replans_compute_s"]) == s["replans"]
     sp = CubicSpline(frames[:, 0], np.radians(frames[:, 1]), bc_type="not-a-knot")
     f = FishModel(true_fish(load_result(PLAN).problem.fish, PAPER_FISH)).f
     assert s["true_fish"]["C_D"] == 2.074
