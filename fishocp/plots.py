@@ -222,14 +222,20 @@ DENSE_TRACK_HZ = 60.0
 PNG_DPI = 150
 
 
+#: the metadata that would date a figure's file, left out (and an SVG's ids salted alike)
+UNDATED = {"pdf": {"CreationDate": None}, "svg": {"Date": None}}
+matplotlib.rcParams["svg.hashsalt"] = "fishocp"
+
+
 def save(fig, path, formats=("png",)):
     """Write ``fig`` to ``path`` (its suffix replaced by each of ``formats``; any backend: no
     display is needed to save) and close it."""
     path = Path(path)
     for fmt in formats:
-        # tight: the legend and an inset beside the axes are never cut
+        # tight: the legend and an inset beside the axes are never cut; no date in a PDF or
+        # an SVG, so that the same figure is the same file
         fig.savefig(path.with_suffix(f".{fmt}"), dpi=PNG_DPI if fmt == "png" else None,
-                    bbox_inches="tight", pad_inches=0.08)
+                    bbox_inches="tight", pad_inches=0.08, metadata=UNDATED.get(fmt))
     plt.close(fig)
 
 

@@ -662,10 +662,15 @@ class StudyFolder:
 
         (self.dir / "cases").mkdir(parents=True, exist_ok=True)
         marker = self.dir / MARKER
-        if not marker.exists():
-            self._atomic(marker, json.dumps({"fishocp_version": __version__, "files": [
-                "cases", f"{self.kind}.csv", f"{self.kind}.json", f"{self.kind}.png",
-                RUN_FILE]}, indent=1) + "\n")
+        files = ["cases", f"{self.kind}.csv", f"{self.kind}.json", f"{self.kind}.png",
+                 RUN_FILE]
+        try:
+            listed = json.loads(marker.read_text(encoding="utf-8")).get("files", [])
+        except (OSError, ValueError, AttributeError):
+            listed = None
+        if listed is None or RUN_FILE not in listed:     # new, or written before run.json
+            self._atomic(marker, json.dumps({"fishocp_version": __version__, "files": files},
+                                            indent=1) + "\n")
         self.write_meta({**description, "status": "running"})
         return self.done()
 

@@ -26,5 +26,5 @@ done
 python scripts/tank_run.py results/tank_wall --fish C_D=2.074 --out problems/tracks/tank_wall_run.csv
 fishocp identify problems/tracks/tank_wall_run.csv --tail results/tank_wall/servo.csv --estimate C_D
 fishocp solve problems/tank_wall_identified.yaml
-fishocp robust results/tank_wall --vary fish.C_D=2.074,2.44
+fishocp robust results/tank_wall --vary fish.C_D=2.074
 fishocp robust results/tank_wall_identified --vary fish.C_D=2.074

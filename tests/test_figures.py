@@ -1,6 +1,7 @@
 """Figures for a paper: --figures writes each format; --track overlays measured paths with
 their RMS distance; bad values are refused before any work."""
 import numpy as np
+import pytest
 
 from conftest import write_problem
 
@@ -174,3 +175,46 @@ def test_overlaid_tracks_sit_beside_the_data_and_are_told_apart(tmp_path, run_cl
     fig.canvas.draw()
     assert ax.get_legend().get_window_extent().x0 >= ax.get_window_extent().x1
     plt.close("all")
+
+
+def test_a_tracked_fish_has_one_deviation_in_caption_report_summary_and_verdict(tmp_path,
+                                                                                run_cli):
+    """The tracked fish (problems/tracked.yaml): the deviation the verdict line prints, the
+    caption's, report.md's and summary.json's are one number for each quantity (the plan's,
+    the servo frames' re-simulated), each named where it is another one."""
+    import json
+    import re
+
+    import matplotlib.pyplot as plt
+
+    from conftest import PROBLEMS
+    from fishocp.api import load_result
+    from fishocp.plots import solution_figures
+
+    out = tmp_path / "tracked"
+    code, stdout, err = run_cli("solve", PROBLEMS / "tracked.yaml", "--out", out, "--quiet")
+    assert code == 0, err
+    s = json.loads((out / "summary.json").read_text())
+    plan_mm = s["max_deviation_m"] * 1e3
+    frames_mm = s["certificate"]["max_deviation_resimulated_m"] * 1e3
+    # the verdict line: the plan's in m, the re-simulated frames' in mm
+    line = stdout.splitlines()[0]
+    assert float(re.search(r"max deviation ([0-9.]+) m", line).group(1)) * 1e3 == \
+        pytest.approx(plan_mm, abs=0.005)
+    assert float(re.search(r"stay within ([0-9.]+) mm", line).group(1)) == \
+        pytest.approx(frames_mm, rel=5e-3)
+    # the caption: both, named
+    fig = solution_figures(load_result(out))["path"]
+    text = " ".join(t.get_text() for t in fig.texts)
+    got = {m.group(1): float(m.group(2)) for m in re.finditer(
+        r"(the plan's largest deviation|the servo frames' re-simulated) ([0-9.]+) mm", text)}
+    assert got == pytest.approx({"the plan's largest deviation": plan_mm,
+                                 "the servo frames' re-simulated": frames_mm}, abs=0.005)
+    plt.close("all")
+    # report.md: the same two, each in its named row
+    report = (out / "report.md").read_text()
+    rows = dict(re.findall(r"^\| ([^|]+) \| ([^|]+) \|$", report, re.M))
+    nums = [float(v) for k, v in rows.items() if "deviation" in k
+            for v in re.findall(r"([0-9.]+) mm", v)]
+    assert any(abs(n - plan_mm) < 0.005 for n in nums), rows
+    assert any(abs(n - frames_mm) < 0.005 for n in nums), rows

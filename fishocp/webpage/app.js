@@ -384,7 +384,7 @@ function render() {
   if (ps) {
     const len = 0.25 * k, f = Math.max(1, FISH_MIN_PX / len), c = Math.cos(ps.psi_deg * Math.PI / 180), s = Math.sin(ps.psi_deg * Math.PI / 180);
     const pts = FISH.map(([bx, by]) => tx(ps.X + f * (c * bx - s * by), ps.Y + f * (s * bx + c * by)).map((v) => v.toFixed(1)).join(","));
-    svg.appendChild(el("polygon", {points: pts.join(" "), fill: "#ffb347", "fill-opacity": 0.75, stroke: "#8a4b00", "data-testid": "fish", id: "fish", cursor: "move"}));
+    svg.appendChild(el("polygon", {points: pts.join(" "), fill: "#ffb347", "fill-opacity": 0.5, stroke: "#8a4b00", "data-testid": "fish", id: "fish", cursor: "move"}));
     const [hx, hy] = tx(ps.X + f * 0.2 * c, ps.Y + f * 0.2 * s);
     svg.appendChild(el("circle", {cx: hx, cy: hy, r: 5, fill: "#fff", stroke: "#8a4b00", id: "heading", "data-testid": "heading", cursor: "grab"}));
     legend.push(["#ffb347", `the fish at rest at its start${f > 1 ? ` (drawn ${f.toFixed(1)}× its size)` : " (to scale)"}`]);
@@ -392,7 +392,7 @@ function render() {
     const a = S.answer.plan, k0 = 0.25 * k, f = Math.max(1, FISH_MIN_PX / k0);
     const c = Math.cos(a.psi[0]), s = Math.sin(a.psi[0]);
     const pts = FISH.map(([bx, by]) => tx(a.X[0] + f * (c * bx - s * by), a.Y[0] + f * (s * bx + c * by)).map((v) => v.toFixed(1)).join(","));
-    svg.appendChild(el("polygon", {points: pts.join(" "), fill: "#ddd", "fill-opacity": 0.75, stroke: "#777", "data-testid": "fish-free"}));
+    svg.appendChild(el("polygon", {points: pts.join(" "), fill: "none", stroke: "#888", "stroke-dasharray": "3 2", "data-testid": "fish-free"}));
     legend.push(["#bbb", `start: free, where the solver put the fish, already swimming${f > 1 ? ` (drawn ${f.toFixed(1)}× its size)` : " (to scale)"}`]);
   } else {
     legend.push(["#ffb347", "start: free (the solver places a swimming fish)"]);
@@ -442,7 +442,8 @@ function renderTail() {
   for (let t = 0; t <= T + 1e-9; t += ts) {
     const [px] = tx(t, 0);
     svg.appendChild(el("line", {x1: px, x2: px, y1: TOP, y2: H - B, stroke: "#eef0f3"}));
-    svg.appendChild(el("text", {x: px - 4, y: H - 8, "font-size": 10, fill: "#778"}, +t.toFixed(2)));
+    if (px < W - R - 40)                   // the last one would run into "t [s]"
+      svg.appendChild(el("text", {x: px - 4, y: H - 8, "font-size": 10, fill: "#778"}, +t.toFixed(2)));
   }
   const hs = niceStep(hi - lo, 5);
   for (let v = Math.ceil(lo / hs) * hs; v <= hi; v += hs) {
