@@ -1111,7 +1111,9 @@ def _closed_loop_findings(keys, values, rows, tolerance) -> dict:
         out["open_loop_worst_max_deviation_m"] = max(r["open_loop_max_deviation_m"]
                                                      for r in ok)
         out["deadline_misses"] = int(sum(r["deadline_misses"] for r in ok))
-        out["replan_time_p95_s"] = max(r["replan_time_p95_s"] for r in ok)
+        # this machine's (run.json): a clone's resumed cases have none
+        times = [r["replan_time_p95_s"] for r in ok if r.get("replan_time_p95_s") is not None]
+        out["replan_time_p95_s"] = max(times) if times else None
     return out
 
 
