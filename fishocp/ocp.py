@@ -154,6 +154,33 @@ class OcpProblem:
     def free_tail(self) -> bool:
         return self.law.type == "free"
 
+    def limit_bounds(self) -> tuple:
+        """The bounds the NLP keeps on the tail: (stall lower, stall upper, rate or None,
+        acceleration or None) [rad, rad/s, rad/s²], each limit tightened by
+        :data:`LIMIT_BACKOFF` (the stall's by a fraction of half its range)."""
+        lo, hi = self.stall
+        b = LIMIT_BACKOFF["stall"] * 0.5 * (hi - lo)
+        return (lo + b, hi - b,
+                None if self.max_rate is None else self.max_rate * (1 - LIMIT_BACKOFF["rate"]),
+                None if self.max_accel is None else
+                self.max_accel * (1 - LIMIT_BACKOFF["accel"]))
+
+    def limit_scales(self) -> dict:
+        """Each tail limit by its problem key: (its scale, the back-off the NLP keeps from it)
+        [deg, deg/s, deg/s²]; the scale: the stall bounds' half range, the rate or the
+        acceleration limit itself."""
+        lo_b, hi_b, r_b, a_b = self.limit_bounds()
+        half = 0.5 * math.degrees(self.stall[1] - self.stall[0])
+        stall = (half, math.degrees(lo_b - self.stall[0]))
+        out = {"tail.stall_deg (max)": stall, "tail.stall_deg (min)": stall}
+        if self.max_rate is not None:
+            out["tail.max_rate_deg_s"] = (math.degrees(self.max_rate),
+                                          math.degrees(self.max_rate - r_b))
+        if self.max_accel is not None:
+            out["tail.max_accel_deg_s2"] = (math.degrees(self.max_accel),
+                                            math.degrees(self.max_accel - a_b))
+        return out
+
     @property
     def runup(self) -> float:
         """Length [s] of the run-up from rest before the scored path (0: none)."""
@@ -519,12 +546,7 @@ class Transcription:
         tightened by :data:`LIMIT_BACKOFF`: a list of (row, lower, upper, name), ``name`` the
         problem key of the limit.  With ``knots``: those of the B-spline of coefficients
         ``Q`` on them (the run-up's tail); else the law's (its parametrisation's rows)."""
-        ocp = self.ocp
-        lo, hi = ocp.stall
-        b = LIMIT_BACKOFF["stall"] * 0.5 * (hi - lo)
-        bounds = (lo + b, hi - b,
-                  None if ocp.max_rate is None else ocp.max_rate * (1 - LIMIT_BACKOFF["rate"]),
-                  None if ocp.max_accel is None else ocp.max_accel * (1 - LIMIT_BACKOFF["accel"]))
+        bounds = self.ocp.limit_bounds()
         if knots is not None:
             return spline_limit_rows(spline_rows(Q, t, knots), bounds)
         return self.param.limit_rows(self, P, Q, t, bounds)

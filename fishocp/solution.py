@@ -26,7 +26,7 @@ from .constraints import violations as constraint_violations
 from .feasibility import REFINE_FRACTION, Search, Study
 from .inverse import closed_form_inverse
 from .model import FishModel
-from .ocp import (LIMIT_BACKOFF, WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
+from .ocp import (WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
                   variable_sizes)
 from .paths import Delayed, SplinePath, TimedGeometry
 from .problem import RUNUP_MAX_AUTO_S, RUNUP_STEP_S, Problem
@@ -786,15 +786,7 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     out = tr.active_limits(rep.nlp.w, ACTIVE_FRACTION)
     cert = rep.certificate
     if cert is not None and cert.margins:          # the frames the servo executes
-        half = 0.5 * math.degrees(ocp.stall[1] - ocp.stall[0])
-        scale = {"tail.stall_deg (max)": (half, LIMIT_BACKOFF["stall"] * half),
-                 "tail.stall_deg (min)": (half, LIMIT_BACKOFF["stall"] * half)}
-        if ocp.max_rate is not None:
-            r = math.degrees(ocp.max_rate)
-            scale["tail.max_rate_deg_s"] = (r, LIMIT_BACKOFF["rate"] * r)
-        if ocp.max_accel is not None:
-            a = math.degrees(ocp.max_accel)
-            scale["tail.max_accel_deg_s2"] = (a, LIMIT_BACKOFF["accel"] * a)
+        scale = ocp.limit_scales()
         for name, margin in cert.margins.items():
             if name in scale and margin - scale[name][1] <= ACTIVE_FRACTION * scale[name][0]:
                 out.append(name)
