@@ -12,6 +12,7 @@ the tool's (conftest.independent_run).  Screenshots of each state go to $FISHOCP
 """
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -223,6 +224,22 @@ def _chromium() -> str | None:
     return None
 
 
+@contextlib.contextmanager
+def _no_address_space_cap():
+    """Chromium reserves far more address space than it uses (its JavaScript heap's cage):
+    under the cap a solve in this process put on it (fishocp.solution.limit_memory, a soft
+    RLIMIT_AS, inherited by the browser playwright starts) it dies at launch.  The soft
+    limit is lifted to the hard one meanwhile."""
+    import resource
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_AS)
+    resource.setrlimit(resource.RLIMIT_AS, (hard, hard))
+    try:
+        yield
+    finally:
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
+
+
 @pytest.mark.slow
 def test_the_page_in_a_headless_browser(server, tmp_path):
     pw = pytest.importorskip("playwright.sync_api", reason="playwright is not installed "
@@ -234,7 +251,7 @@ def test_the_page_in_a_headless_browser(server, tmp_path):
     shots = Path(os.environ.get("FISHOCP_APP_SHOTS") or tmp_path / "shots")
     shots.mkdir(parents=True, exist_ok=True)
     circle = ROOT / "problems" / "circle.yaml"
-    with pw.sync_playwright() as p:
+    with _no_address_space_cap(), pw.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=browser_exe, args=["--no-sandbox"])
         page = browser.new_page(viewport={"width": 1280, "height": 800}, accept_downloads=True)
         errors = []

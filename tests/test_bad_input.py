@@ -316,6 +316,7 @@ def test_bad_tail_table_names_the_row(tmp_path, run_cli, content, what):
 VALID = {
     "name": "name: demo\n", "description": "description: a demo\n", "horizon_s": "",
     "tolerance_m": "tolerance_m: 0.02\n", "forward_only": "forward_only: false\n",
+    "end": "end: rest\ntail: {law: {type: free}}\n",
     **{f"fish.{k}": f"fish: {{{k}: 0.2}}\n" for k in (
         "m_b", "m_star", "l1", "l2", "J", "S_A", "C_D", "C_L", "K_D", "rho",
         "added_mass_ratio", "added_mass_ratio_x", "added_mass_ratio_y")},

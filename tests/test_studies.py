@@ -140,7 +140,8 @@ def test_ctrl_c_keeps_the_finished_cases_and_the_same_command_resumes(tmp_path):
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130, err
     assert "Traceback" not in err and "the same command resumes" in err
-    kept = sorted(q.name for q in (out / "cases").iterdir())
+    kept = sorted(q.name for q in (out / "cases").iterdir()     # the case files, not
+                  if not q.name.endswith(".run.json"))          # their timings beside them
     assert "00000.json" in kept and len(kept) < 6
     assert json.loads((out / "sweep.json").read_text())["status"] == "interrupted"
     first = (out / "cases" / "00000.json").read_bytes()
