@@ -37,7 +37,7 @@ tail = result.tail
 print(f"tail: theta0 = {tail.offset_deg:.2f} deg, A = {tail.amplitude_deg:.2f} deg, "
       f"f = {tail.frequency_hz:g} Hz")
 t = np.linspace(0, problem.horizon_s, 601)
-s = result.sample(t)                      # X, Y, X_desired, ..., theta, theta_dot, theta_ddot
+s = result.sample(["X", "Y", "X_desired", "Y_desired"], grid=t)   # result.names has them all
 gap = np.hypot(s["X"] - s["X_desired"], s["Y"] - s["Y_desired"])
 print(f"sampled at {len(t)} times: largest gap {gap.max() * 1e3:.2f} mm")
 

@@ -98,10 +98,7 @@ def load_result(folder) -> Result:
         Not a solve result folder, or one written before results kept their problem.
     """
     from .csvio import read_table
-    from .export import law_from_summary
     from .folders import read_summary
-    from .problem import problem_from_document
-    from .results import TableStates
 
     folder = Path(folder)
     s = read_summary(folder, need=("command", "status"))
@@ -112,9 +109,7 @@ def load_result(folder) -> Result:
         raise ProblemError(folder / "summary.json", "problem_document", "missing: this result "
                            "was written by a fishocp that did not keep the problem in it; solve "
                            "it again")
-    where = Path(s.get("problem_dir") or ".") / (s.get("problem_file") or "problem.yaml")
-    problem = problem_from_document(s["problem_document"], where)
-    states = tail = x0 = None
+    cols = {}
     sol = folder / "solution.csv"
     if s.get("status") != "undecided" and sol.is_file() and "tail" in s:
         cols = read_table(sol, key="solution.csv", problem_file=folder,
@@ -122,21 +117,11 @@ def load_result(folder) -> Result:
                           optional=("X_desired", "Y_desired", "theta_dot", "theta_ddot",
                                     "residual_26", "s_m", "speed_m_s"),
                           nullable=("X_desired", "Y_desired"))
-        x = np.column_stack([cols[k] for k in ("X", "Y", "psi", "v_cx", "v_cy", "omega_z")])
-        states = TableStates(cols["t"], x)
-        tail = law_from_summary(s, cols)
-        x0 = np.asarray(s["initial_state"], float)
-        progress = None
-        if "s_m" in cols:
-            from .tail import PiecewiseCubic
-            progress = PiecewiseCubic(cols["t"], cols["s_m"], source="solution.csv")
-    else:
-        progress = None
-    return SolveResult(s["status"], s["message"], problem, s,
-                       max_deviation_m=s.get("max_deviation_m", math.nan),
-                       rms_deviation_m=s.get("rms_deviation_m", math.nan), tail=tail,
-                       initial_state=x0, states=states, certificate=None,
-                       runup_s=float(s.get("runup_s") or 0.0), progress=progress)
+    result = SolveResult.from_dict({"result": "SolveResult", "status": s["status"],
+                                    "message": s["message"], "summary": s,
+                                    "samples": {k: v.tolist() for k, v in cols.items()}})
+    result.folder = folder
+    return result
 
 
 def simulate(problem) -> SimulationResult:
@@ -206,7 +191,26 @@ def write_results(result: Result, folder, *, plots: bool = True, figures=("png",
     writer = {SolveResult: runs.write_solution, SimulationResult: runs.write_simulation,
               InverseResult: runs.write_inverse}[type(result)]
     writer(result, folder, plots=plots, figures=figures, tracks=tracks)
+    if isinstance(result, SolveResult):
+        result.folder = folder
     return folder
+
+
+def result_folder(result, what: str, *, out=None) -> Path:
+    """The result folder a folder-reading command works on, from a result object or a folder:
+    a folder as given; a solve result's own :attr:`~SolveResult.folder` (where it was written
+    or loaded from); an in-memory solve result written first into ``out``
+    (:func:`write_results`, no figures).  ProblemError for anything else."""
+    if isinstance(result, (str, Path)):
+        return Path(result)
+    _check_result(result, what, SolveResult)
+    if result.folder is not None:
+        return Path(result.folder)
+    if out is None:
+        raise ProblemError(result.problem.file, "out", f"{what} of a result only in memory "
+                           "writes it into a folder: give out=FOLDER (or write_results(result, "
+                           "FOLDER) first)")
+    return write_results(result, out, plots=False)
 
 
 def check_figures(figures) -> tuple:
@@ -251,16 +255,46 @@ def _check_result(result, what: str, kind=None) -> None:
 
 def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), clip: bool = False,
                  out=None) -> dict:
-    """`fishocp export`: the servo files (servo.csv, servo.json, servo.h for ``formats`` "csv",
-    "json", "c") of a solve's result folder at ``rate_hz`` [Hz] (default 50), checked against
-    its limits and re-simulated open loop; written into ``result_dir`` (whose summary.json then
-    records the export) or into ``out``, atomically.  Returns the export's summary
-    (servo_meta.json).  Bad input (rate, folder) raises ProblemError before anything is
-    written."""
+    """`fishocp export`: the servo files of a solve, checked against its limits and
+    re-simulated open loop, written atomically.
+
+    Parameters
+    ----------
+    result_dir : SolveResult or path-like
+        The solve: its result folder, or the result object (one that was written or loaded
+        exports from its folder; one only in memory is written into ``out`` with its servo
+        files, and needs it).
+    rate_hz : float, optional
+        The frame rate [Hz] (default 50).
+    formats : str or sequence of str
+        "csv" (servo.csv), "json" (servo.json), "c" (servo.h), or several.
+    clip : bool
+        Clip frames past a limit (and report them) instead of refusing.
+    out : path-like, optional
+        Write into this folder instead of the result folder (whose summary.json then records
+        the export).
+
+    Returns
+    -------
+    dict
+        The export's summary (servo_meta.json).
+
+    Raises
+    ------
+    ProblemError
+        Bad input (rate, formats, folder), before anything is written.
+    """
     from .export import export_servo as export
     from .folders import check_target
     from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
 
+    if not isinstance(result_dir, (str, Path)):
+        _check_result(result_dir, "export_servo", SolveResult)
+        if result_dir.folder is None:
+            if out is None:
+                raise ProblemError(result_dir.problem.file, "out", "export_servo of a result "
+                                   "only in memory writes it into a folder: give out=FOLDER")
+            check_target(Path(out))
     rate = DEFAULT_RATE_HZ if rate_hz is None else rate_hz
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not \
             MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
@@ -275,18 +309,45 @@ def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), 
                            f"several), got {bad[0] if bad else 'none'!r}")
     if out is not None:
         check_target(Path(out))
-    return export(Path(result_dir), rate_hz=float(rate), formats=list(dict.fromkeys(formats)),
+    if not isinstance(result_dir, (str, Path)) and result_dir.folder is None:
+        folder = result_folder(result_dir, "export_servo", out=out)   # the result, then ...
+        out = None                                                     # ... its export
+    else:
+        folder = result_folder(result_dir, "export_servo")
+    return export(folder, rate_hz=float(rate), formats=list(dict.fromkeys(formats)),
                   clip=clip, out=None if out is None else Path(out))
 
 
-def write_report(result_dir) -> Path:
-    """`fishocp report`: RESULT_DIR/report.md, one Markdown page of a result folder (verdict,
-    limits, deviations, export, figures); the folder must be one fishocp wrote.  Returns the
-    report's path."""
+def write_report(result_dir, *, out=None) -> Path:
+    """`fishocp report`: report.md, one Markdown page of a result (verdict, limits,
+    deviations, export, figures).
+
+    Parameters
+    ----------
+    result_dir : SolveResult or path-like
+        A result folder fishocp wrote, or a solve result (written or loaded: its folder; only
+        in memory: written into ``out`` first, with its figures).
+    out : path-like, optional
+        Where an in-memory result is written (a new or empty folder, or an earlier result).
+
+    Returns
+    -------
+    pathlib.Path
+        The report's path (in the result folder).
+
+    Raises
+    ------
+    ProblemError
+        Not a result folder; an in-memory result without ``out``.
+    """
     from .folders import is_result_dir
     from .report import write_report as write
 
-    result_dir = Path(result_dir)
+    if not isinstance(result_dir, (str, Path)) and getattr(result_dir, "folder", 1) is None \
+            and out is not None:
+        _check_result(result_dir, "write_report", SolveResult)
+        write_results(result_dir, out)
+    result_dir = result_folder(result_dir, "write_report")
     if not is_result_dir(result_dir):           # report.md is written in place
         raise ProblemError(result_dir, "", "not a fishocp result folder (no marker "
                            ".fishocp-result.json, no summary.json naming fishocp_version)")

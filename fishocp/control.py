@@ -45,8 +45,9 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from .model import NX, FishModel
+from .model import NX, STATE_NAMES, FishModel
 from .params import FishParams
+from .results import STATE_SAMPLES, Sampled
 from .servo import servo_law
 from .tail import bspline_design
 
@@ -818,9 +819,16 @@ def _silenced_stdout(on: bool):
 
 # ============================================================================ the study
 @dataclass
-class ClosedLoopResult:
+class ClosedLoopResult(Sampled):
     """What :func:`closed_loop` found: the true fish's motion closed and open loop, the
-    frames it executed, the camera's measurements and the controller's record."""
+    frames it executed, the camera's measurements and the controller's record.
+
+    Samples as every result does (:meth:`fishocp.results.Sampled.sample`): the true fish's
+    state closed loop and the executed tail (:data:`fishocp.results.STATE_SAMPLES`),
+    X_open, Y_open (the same fish open loop), X_desired, Y_desired and deviation_m; exact at
+    the record's times ``t``, between them not-a-knot cubic splines through the record (the
+    tail: the servo's own spline through the executed frames).
+    """
 
     status: str
     message: str
@@ -835,6 +843,8 @@ class ClosedLoopResult:
     camera: np.ndarray                  # (n, 5): t, X, Y, psi, delivered at
     replans: list = field(default_factory=list)
 
+    names = STATE_SAMPLES + ("X_open", "Y_open", "X_desired", "Y_desired", "deviation_m")
+
     @property
     def success(self) -> bool:
         return self.status != "failed"
@@ -842,6 +852,72 @@ class ClosedLoopResult:
     @property
     def feasible(self) -> bool:
         return self.status == "within_tolerance"
+
+    def _sample(self, t, extrapolate):
+        from scipy.interpolate import CubicSpline
+
+        if self.x is None:
+            raise ValueError(f"a failed closed loop has nothing to sample ({self.message})")
+        tc = np.clip(t, self.t[0], self.t[-1])
+        i = np.clip(np.searchsorted(self.t, tc), 0, len(self.t) - 1)
+        exact = self.t[i] == tc
+        Xd, Yd = self.desired
+
+        def at(values):
+            values = np.asarray(values, float)
+            ok = np.isfinite(values)
+            between = (CubicSpline(self.t[ok], values[ok])(tc) if ok.sum() >= 4 else
+                       np.interp(tc, self.t[ok], values[ok]) if ok.any() else
+                       np.full(len(tc), np.nan))
+            return np.where(exact, values[i], between)
+
+        out = {n: at(self.x[:, k]) for k, n in enumerate(STATE_NAMES)}
+        law = servo_law(self.frames_t, np.radians(self.frames_theta_deg))
+        out.update(theta=law.theta(tc), theta_dot=law.theta_dot(tc),
+                   theta_ddot=law.theta_ddot(tc), X_open=at(self.x_open[:, 0]),
+                   Y_open=at(self.x_open[:, 1]))
+        xd, yd = np.asarray(Xd, float)[i], np.asarray(Yd, float)[i]
+        out["X_desired"] = np.where(exact, xd, at(Xd))
+        out["Y_desired"] = np.where(exact, yd, at(Yd))
+        out["deviation_m"] = np.hypot(out["X"] - out["X_desired"], out["Y"] - out["Y_desired"])
+        return out
+
+    def to_dict(self) -> dict:
+        """The closed loop as plain JSON data (strict), what :meth:`from_dict` rebuilds it
+        from: ``result``, ``status``, ``message``, ``summary`` and the record's arrays (the
+        true fish closed and open loop, the desired path, the executed frames, the camera's
+        measurements, the re-plans' log)."""
+        from .folders import to_jsonable
+
+        return to_jsonable({
+            "result": "ClosedLoopResult", "status": self.status, "message": self.message,
+            "summary": self.summary, "t": self.t, "x": self.x, "x_open": self.x_open,
+            "desired": None if self.desired is None else [list(d) for d in self.desired],
+            "theta": self.theta, "frames_t": self.frames_t,
+            "frames_theta_deg": self.frames_theta_deg,
+            "camera": None if self.camera is None else np.asarray(self.camera).tolist(),
+            "replans": self.replans})
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "ClosedLoopResult":
+        """The closed loop :meth:`to_dict` wrote (possibly through JSON); ProblemError for
+        a dict that is not one."""
+        from .errors import ProblemError
+
+        if not isinstance(data, dict) or data.get("result") != "ClosedLoopResult":
+            raise ProblemError(None, "result", "must be a ClosedLoopResult's to_dict()")
+
+        def arr(v):
+            return None if v is None else np.array(
+                [[np.nan if e is None else e for e in r] if isinstance(r, list) else
+                 (np.nan if r is None else r) for r in v], float)
+
+        desired = data.get("desired")
+        return cls(data["status"], data["message"], dict(data["summary"]), arr(data["t"]),
+                   arr(data["x"]), arr(data["x_open"]),
+                   None if desired is None else (arr(desired[0]), arr(desired[1])),
+                   arr(data["theta"]), arr(data["frames_t"]), arr(data["frames_theta_deg"]),
+                   arr(data["camera"]), list(data.get("replans") or []))
 
 
 def true_fish(base: FishParams, fish=None) -> FishParams:

@@ -379,12 +379,11 @@ def verdict_caption(result) -> str:
 def solution_figures(result) -> dict:
     """`solve` figures: desired vs closest path with fish outlines (and the servo frames
     re-simulated), the tail against its limits, and the deviation over time."""
-    from .simulate import output_grid
     from .tail import ModulatedSinusoid
 
     problem = result.problem
-    t = output_grid(result.plan_s, problem.rate_hz)
-    s = result.sample(t)
+    s = result.sample()                              # on the plan's output grid
+    t = s["t"]
     x = np.column_stack([s[k] for k in ("X", "Y", "psi", "v_cx", "v_cy", "omega_z")])
     # the distance from the desired path where it is scored (0 during a run-up, after a free
     # timing's end)

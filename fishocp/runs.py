@@ -225,8 +225,7 @@ def write_solution(result, out: Path, *, plots: bool = True, figures=("png",),
     with _result_dir(out, "solve") as tmp:
         meta = None
         if result.states is not None:
-            t = output_grid(result.plan_s, problem.rate_hz)
-            s = result.sample(t)
+            s = result.sample()                     # on the plan's output grid, result.t
             header = SOLUTION_HEADER + (TIMING_COLUMNS if result.progress is not None else [])
             write_csv(tmp / "solution.csv", header, [s[k] for k in header])
         write_summary(tmp, _with_tracks(

@@ -289,6 +289,31 @@ class Plan:
                    cols["t"], cols["X_desired"], cols["Y_desired"], float(summary["tolerance_m"]))
 
 
+def plan_of(result, what: str, out) -> tuple[Plan, object]:
+    """The plan a study of a solve re-simulates, and what its cases load: from a result folder
+    (path-like, or a result written or loaded, :attr:`SolveResult.folder`) its servo.csv and
+    the folder; from a result only in memory its servo frames (:func:`fishocp.servo_frames`,
+    those its folder's servo.csv would hold) and the result itself, with ``out`` required
+    (there is no folder to put the study beside)."""
+    from .api import _check_result, servo_frames
+    from .results import SolveResult
+
+    if isinstance(result, (str, Path)):
+        return Plan.from_folder(result), str(result)
+    _check_result(result, what, SolveResult)
+    if result.folder is not None:
+        return Plan.from_folder(result.folder), str(result.folder)
+    if out is None:
+        raise ProblemError(result.problem.file, "out", f"{what} of a result only in memory "
+                           "needs out=FOLDER (there is no result folder to put it beside)")
+    frames = servo_frames(result)
+    s = result.sample(["X_desired", "Y_desired"])
+    plan = Plan(f"{result.problem.file} (solved in memory)", frames.t, frames.theta_deg,
+                np.asarray(result.initial_state, float), result.problem.fish.as_dict(),
+                s["t"], s["X_desired"], s["Y_desired"], float(result.problem.tolerance_m))
+    return plan, result
+
+
 def robust_cases(plan: Plan, values: list[dict]) -> list[dict]:
     """The fish of each case: the plan's fish with the varied ``fish.<field>`` keys set, each
     validated (a bad key or value is a ProblemError naming it)."""
@@ -898,17 +923,18 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
     ``samples`` points of a Latin hypercube over ``sample`` ranges (``"fish.C_D=1.8:2.6"``,
     seeded by ``seed``); robust.csv, robust.json (worst case, fraction within tolerance, the
     parameter that matters most) and robust.png (the fan of paths) in ``out`` (default
-    ``RESULT_DIR-robust``)."""
+    ``RESULT_DIR-robust``).  ``result_dir`` is a solve's folder or its SolveResult (one only in
+    memory needs ``out``; :func:`plan_of`)."""
     vary = [v if isinstance(v, Vary) else Vary.parse(v) for v in vary]
     sample = [s if isinstance(s, Sample) else Sample.parse(s) for s in sample]
     if bool(vary) == bool(sample):
         raise ProblemError(None, "--vary", "give --vary KEY=VALUES or --sample KEY=LO:HI "
                            "(with --samples N), not both, not neither")
-    plan = Plan.from_folder(result_dir)
+    plan, source = plan_of(result_dir, "robust", out)
     values = grid(vary) if vary else latin_hypercube(sample, samples, seed)
     keys = [v.key for v in vary] if vary else [s.key for s in sample]
     fishes = robust_cases(plan, values)
-    out = Path(out) if out is not None else robust_folder(result_dir)
+    out = Path(out) if out is not None else robust_folder(source)
     how = ({"grid": {v.key: list(v.values) for v in vary}} if vary else
            {"latin_hypercube": {s.key: [s.lo, s.hi] for s in sample}, "samples": samples,
             "seed": seed})
@@ -929,9 +955,9 @@ CLOSED_LOOP_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "time_of_
                        "error")
 
 
-def closed_loop_case(fish: dict, result_dir: str, camera: dict, options: dict) -> dict:
+def closed_loop_case(fish: dict, result_dir, camera: dict, options: dict) -> dict:
     """One closed-loop case on a worker: :func:`fishocp.control.closed_loop` of the plan in
-    ``result_dir`` on the true fish ``fish`` (all its parameters), the camera and controller
+    ``result_dir`` (a folder's path, or the SolveResult) on the true fish ``fish`` (all its parameters), the camera and controller
     ``options`` given."""
     from .control import Camera, closed_loop
     from .params import FishParams
@@ -970,7 +996,8 @@ def closed_loop_study(result_dir, *, sample=(), samples: int = 16, seed: int = 0
     closed_loop_study.csv, closed_loop_study.json (the fraction within tolerance closed loop
     and open loop, the worst case, the parameter that matters most, the re-plans' times) and
     closed_loop_study.png (the fan of closed-loop paths) in ``out`` (default
-    ``RESULT_DIR-closed-loop-study``).  ``camera`` is a :class:`fishocp.control.Camera`
+    ``RESULT_DIR-closed-loop-study``; a SolveResult only in memory needs it, :func:`plan_of`).
+    ``camera`` is a :class:`fishocp.control.Camera`
     (default the paper's); its seed is each case's, plus the case's index."""
     import dataclasses
 
@@ -980,14 +1007,14 @@ def closed_loop_study(result_dir, *, sample=(), samples: int = 16, seed: int = 0
     if not sample:
         raise ProblemError(None, "--sample", "give at least one KEY=LO:HI (e.g. "
                            "fish.C_D=1.952:2.928)")
-    plan = Plan.from_folder(result_dir)
+    plan, source = plan_of(result_dir, "closed_loop_study", out)
     values = latin_hypercube(sample, samples, seed)
     keys = [s.key for s in sample]
     fishes = robust_cases(plan, values)
     camera = camera or Camera()
     options = {k: v for k, v in (("replan_hz", replan_hz), ("horizon_s", horizon_s))
                if v is not None}
-    out = Path(out) if out is not None else Path(f"{Path(result_dir)}-closed-loop-study")
+    out = Path(out) if out is not None else Path(f"{Path(source)}-closed-loop-study")
     how = {"latin_hypercube": {s.key: [s.lo, s.hi] for s in sample}, "samples": samples,
            "seed": seed, "camera": camera.to_dict(), "controller": options}
     folder = StudyFolder(out, "closed_loop_study",
@@ -995,7 +1022,7 @@ def closed_loop_study(result_dir, *, sample=(), samples: int = 16, seed: int = 0
                          CLOSED_LOOP_COLUMNS, identity=(os.path.normpath(plan.source), how))
     desc = {"command": "closed-loop", "result": plan.source, "tolerance_m": plan.tolerance_m,
             "fish": plan.fish, **how, "cases": len(values)}
-    items = {i: (f, str(result_dir), dataclasses.asdict(
+    items = {i: (f, source, dataclasses.asdict(
         dataclasses.replace(camera, seed=camera.seed + i)), options)
         for i, f in enumerate(fishes)}
     return run_study("closed_loop_study", StudyCases(folder, desc, keys, values, items, (),

@@ -66,7 +66,7 @@ def test_results_pickle(solved):
     r = pickle.loads(pickle.dumps(solved))
     t = np.linspace(0, 4, 50)
     a, b = r.sample(t), solved.sample(t)
-    assert all(np.array_equal(a[k], b[k]) for k in a)
+    assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
     assert r.status == solved.status and r.certificate.max_deviation_m == \
         solved.certificate.max_deviation_m
 
@@ -219,3 +219,135 @@ def test_the_api_checks_its_arguments():
                  lambda: fishocp.servo_frames(None)):
         with pytest.raises(fishocp.ProblemError, match="takes a"):
             call()
+
+
+def _inverse(rate_hz):
+    """The paper's inverse over its first 3 s at an output rate [Hz] (its path file read from
+    the problems folder)."""
+    from fishocp.problem import problem_from_document
+
+    doc = __import__("yaml").safe_load((PROBLEMS / "paper_inverse.yaml").read_text())
+    doc.update(horizon_s=3, output={"rate_hz": rate_hz})
+    return fishocp.inverse(problem_from_document(doc, PROBLEMS / "paper_inverse.yaml"))
+
+
+def test_every_result_samples_the_same_state_names_on_its_own_grid(solved):
+    """sample(names, grid=) on every result (rockit's form): the state and the tail's three
+    quantities everywhere, the result's own grid ``t`` by default, ``sample(t)`` the same as
+    ``sample(grid=t)``, a name it does not have a ProblemError listing those it has."""
+    from fishocp.results import STATE_SAMPLES
+
+    sim = fishocp.simulate(PROBLEMS / "paper_fig3.yaml")
+    inv = _inverse(100)
+    for r in (solved, sim, inv):
+        assert set(STATE_SAMPLES) <= set(r.names), type(r).__name__
+        whole = r.sample()
+        assert set(whole) == {"t", *r.names} and np.array_equal(whole["t"], r.t)
+        assert all(whole[n].shape == r.t.shape for n in r.names)
+        g = np.linspace(0.0, float(r.t[-1]), 37)
+        two = r.sample(["X", "theta"], grid=g)
+        assert set(two) == {"t", "X", "theta"}
+        assert np.array_equal(two["X"], r.sample(g)["X"], equal_nan=True)
+        assert set(r.sample("psi", grid=1.0)) == {"t", "psi"}
+        with pytest.raises(fishocp.ProblemError, match="it has X, Y, psi"):
+            r.sample(["X", "velocity"])
+        with pytest.raises(fishocp.ProblemError, match="grid"):
+            r.sample(grid="control")
+    # the simulation's grid is its output grid; the solve's that of solution.csv
+    assert np.array_equal(sim.t, sim.sample()["t"])
+    assert solved.t[-1] == pytest.approx(solved.plan_s, abs=1e-12)
+
+
+def test_the_inverse_samples_between_its_grid_as_a_refined_inverse_does():
+    """Between its output samples the inverse is a cubic through them, not a straight line:
+    sampled at the 400 Hz grid's times, the 50 Hz inverse is within a 100th of the linear
+    interpolation's error of the 400 Hz inverse (ψ, θ: O(h⁴) against O(h²), h = 20 ms, 8×
+    finer; the grids' own integration differences, at the tolerances of (27)'s integrator,
+    are far below either)."""
+    coarse, fine = _inverse(50), _inverse(400)
+    inside = (fine.t > 0.5) & (fine.t < 2.5)       # away from the start's transient
+    g = fine.t[inside]
+    ref = fine.sample(["psi", "theta"], grid=g)
+    got = coarse.sample(["psi", "theta"], grid=g)
+    for n in ("psi", "theta"):
+        cubic = np.abs(got[n] - ref[n]).max()
+        linear = np.abs(np.interp(g, coarse.t, getattr(coarse.solution, n)) - ref[n]).max()
+        assert cubic < linear / 100, (n, cubic, linear)
+    # X, Y are the desired path's own, at any time
+    p = coarse.problem.path(g)
+    assert np.array_equal(coarse.sample("X", grid=g)["X"], p.X)
+
+
+def test_every_result_round_trips_through_its_dict_as_strict_json(solved):
+    """to_dict()/from_dict(): strict JSON, the same class, status, message, summary, and the
+    same samples at the grid's times; a solve's tail law to 1e-12 anywhere; the wrong class or
+    a dict that is not a result's is a ProblemError."""
+    from fishocp.results import Result
+
+    sim = fishocp.simulate(PROBLEMS / "paper_fig3.yaml")
+    inv = _inverse(100)
+    loaded = fishocp.load_result(ROOT / "results" / "circle")
+    for r in (solved, loaded, sim, inv):
+        text = json.dumps(r.to_dict(), allow_nan=False)
+        back = Result.from_dict(json.loads(text))
+        assert type(back) is type(r)
+        assert (back.status, back.message, back.feasible) == (r.status, r.message, r.feasible)
+        assert back.to_summary() == r.to_summary()
+        a, b = r.sample(), back.sample()
+        for n in r.names:
+            if n == "residual_26" and r is solved:
+                # (26)'s residual takes the states' derivatives: a dict holds the states at
+                # the samples, and their spline's slope is not the collocation polynomials'
+                # (one-sided at the intervals' joins); a loaded result's is the spline's both
+                # times, and round-trips exactly
+                continue
+            assert np.allclose(a[n], b[n], rtol=0, atol=1e-12, equal_nan=True), (n, type(r))
+    t = np.linspace(0, solved.plan_s, 1001)
+    back = fishocp.SolveResult.from_dict(json.loads(json.dumps(solved.to_dict())))
+    assert np.max(np.abs(back.tail.theta(t) - solved.tail.theta(t))) < 1e-12
+    assert back.max_deviation_m == solved.max_deviation_m
+    with pytest.raises(fishocp.ProblemError, match="holds a SimulationResult"):
+        fishocp.SolveResult.from_dict(sim.to_dict())
+    with pytest.raises(fishocp.ProblemError, match="result"):
+        Result.from_dict({"status": "done"})
+
+
+def test_export_report_and_robust_take_a_result_object_or_its_folder(tmp_path, solved):
+    """A result object is as good as its folder: export_servo, write_report and robust of the
+    in-memory result (written into ``out``) give the files and rows that the same calls on
+    the folder write_results wrote give; one only in memory without ``out`` is refused with
+    a ProblemError naming ``out``, before anything is written."""
+    import copy
+
+    mem = copy.copy(solved)
+    mem.folder = None
+    for call in (lambda: fishocp.export_servo(mem), lambda: fishocp.write_report(mem),
+                 lambda: fishocp.robust(mem, vary=["fish.C_D=2.2"])):
+        with pytest.raises(fishocp.ProblemError, match="out"):
+            call()
+    assert not any(tmp_path.iterdir())
+    folder = fishocp.write_results(copy.copy(solved), tmp_path / "folder", plots=False)
+    on_folder = fishocp.export_servo(folder, rate_hz=25, out=tmp_path / "e1")
+    on_result = fishocp.export_servo(copy.copy(mem), rate_hz=25, out=tmp_path / "e2")
+    assert (tmp_path / "e1" / "servo.csv").read_text() == (tmp_path / "e2" / "servo.csv").read_text()
+    assert on_folder["max_deviation_from_path_m"] == on_result["max_deviation_from_path_m"]
+    assert on_folder["certified"] == on_result["certified"]
+    loaded = fishocp.load_result(folder)           # a loaded result works on its own folder
+    assert fishocp.write_report(loaded) == folder / "report.md"
+    assert fishocp.write_report(copy.copy(mem), out=tmp_path / "rep").is_file()
+    a = fishocp.robust(folder, vary=["fish.C_D=2.074,2.44"], out=tmp_path / "r1", workers=1,
+                       plots=False)
+    b = fishocp.robust(copy.copy(mem), vary=["fish.C_D=2.074,2.44"], out=tmp_path / "r2",
+                       workers=1, plots=False)
+    # the folder's study reads servo.csv (angles to 15 digits), the in-memory one takes the
+    # frames unrounded; the adaptive integrator's steps then differ, which moves the
+    # deviation by its tolerances (rtol 1e-10, atol 1e-12: 7e-9 relative seen): rel 1e-6 is that
+    # with room, and far below any deviation a study reports (0.1 mm in 8 mm is 1e-2)
+    assert a.summary["worst_case"]["max_deviation_m"] == pytest.approx(
+        b.summary["worst_case"]["max_deviation_m"], rel=1e-6)
+    import csv
+    ta, tb = (list(csv.DictReader(open(tmp_path / r / "robust.csv"))) for r in ("r1", "r2"))
+    assert len(ta) == len(tb) == 2
+    for x, y in zip(ta, tb):
+        assert float(x["max_deviation_m"]) == pytest.approx(float(y["max_deviation_m"]),
+                                                            rel=1e-6)

@@ -201,3 +201,28 @@ def test_not_a_solve_folder(run_cli, tmp_path):
     code, _, err = run_cli("closed-loop", tmp_path, "--out", tmp_path / "cl")
     assert code == 2 and err.startswith("fishocp: error:")
     shutil.rmtree(tmp_path / "cl", ignore_errors=True)
+
+
+def test_the_closed_loop_samples_and_round_trips_as_every_result(paper_case):
+    """A closed loop is a result like the others: the state and the tail's names on its own
+    grid (exactly the record there: closed_loop.csv's numbers), its largest deviation the
+    summary's, and to_dict()/from_dict() through strict JSON giving back the same samples
+    anywhere (between records too: the splines are rebuilt from the same record)."""
+    from fishocp.control import ClosedLoopResult
+    from fishocp.results import STATE_SAMPLES
+
+    cl = paper_case
+    assert set(STATE_SAMPLES) <= set(cl.names)
+    s = cl.sample()
+    assert np.array_equal(s["t"], cl.t) and np.array_equal(s["X"], cl.x[:, 0])
+    assert np.max(np.abs(s["theta"] - cl.theta)) < 1e-12
+    assert np.nanmax(s["deviation_m"]) == pytest.approx(cl.summary["max_deviation_m"],
+                                                        rel=1e-12)
+    back = ClosedLoopResult.from_dict(json.loads(json.dumps(cl.to_dict(), allow_nan=False)))
+    g = np.linspace(cl.t[0], cl.t[-1], 1237)          # between the records
+    a, b = cl.sample(grid=g), back.sample(grid=g)
+    for n in cl.names:
+        assert np.allclose(a[n], b[n], rtol=0, atol=1e-12, equal_nan=True), n
+    assert (back.status, back.summary) == (cl.status, json.loads(json.dumps(cl.summary)))
+    with pytest.raises(ValueError, match="it has X, Y"):
+        cl.sample("speed")
