@@ -47,8 +47,9 @@ from . import guess as G
 from .certificate import Certificate, certify
 from .ocp import (EXPAND_MAX_VARIABLES, FREQ_BOUNDS_HZ, Grid, NlpSolution, OcpProblem,
                   Transcription, build_solver, full_stroke_amplitude, solve_nlp)
-from .spec import FREE, TIME_EPS_S, LawSpec
+from .spec import TIME_EPS_S
 from .simulate import output_grid, simulate
+from .tailparam import parametrisation
 
 #: Ipopt options for a warm start from another solution: keep the start where it is (Ipopt's
 #: default pushes it 1 % into the bounds).  Measured on corner.yaml refined from 10 to 20
@@ -391,19 +392,20 @@ class Search:
         the default), warm from ``warm``, or from ``seed(tr)``; a free tail goes through the
         sinusoid first (at the frequency of ``p``), unless ``direct`` (or from a seed)."""
         ocp = self.ocp
+        param = parametrisation(ocp)
+        first = param.first_stage(ocp, ocp.frequency_guess if p is None else float(p[2]))
         if seed is not None:
             tr, sol = self.nlp(ocp, grid, seed, warm=True)
             return self.evaluate(label, tr, sol)
-        if direct and ocp.free_tail:
+        if direct and first is not None:
             tr, sol = self.nlp(ocp, grid, lambda tr: G.path_following_guess(tr, p), warm=False)
             return self.evaluate(label, tr, sol)
         if warm is not None:
             tr, sol = self.nlp(ocp, grid, lambda tr: G.from_solution(tr, warm.tr, warm.sol.w),
                                warm=True)
             return self.evaluate(label, tr, sol)
-        if ocp.free_tail:
-            f = ocp.frequency_guess if p is None else float(p[2])
-            pre = dataclasses.replace(ocp, law=LawSpec("sinusoid", FREE, FREE, f, FREE))
+        if first is not None:
+            pre = dataclasses.replace(ocp, law=first)
             tr_s, sol_s = self.nlp(pre, grid, lambda tr: G.path_following_guess(tr, p), warm=False)
             if sol_s.success:
                 w0 = lambda tr: G.from_solution(tr, tr_s, sol_s.w)      # noqa: E731
@@ -411,7 +413,8 @@ class Search:
                 w0 = lambda tr: G.path_following_guess(tr, p)            # noqa: E731
             tr, sol = self.nlp(ocp, grid, w0, warm=sol_s.success)
             ps = tr_s.split(sol_s.w)[1]
-            sol.stats["presolve"] = {"stage": "sinusoid (offset, amplitude, phase free)",
+            sol.stats["presolve"] = {"stage": f"{parametrisation(pre).text(pre)} (offset, "
+                                     "amplitude, phase free)",
                                      "status": sol_s.status, "iterations": sol_s.iterations,
                                      "time_s": sol_s.time_s,
                                      "sinusoid_deg_hz": [math.degrees(ps[0]), math.degrees(ps[1]),
@@ -440,14 +443,14 @@ class Search:
         * ``phase``, ``offset``, ``amplitude``: other values of the parameters the law leaves
           free (a free tail: those of its sinusoid first stage)."""
         ocp = self.ocp
-        law = LawSpec("sinusoid", FREE, FREE, ocp.frequency_guess, FREE) if ocp.free_tail \
-            else ocp.law
+        param = parametrisation(ocp)
         base = G.default_sinusoid(tr)
         lo, hi = ocp.stall
         half, mid = 0.5 * (hi - lo), 0.5 * (hi + lo)
-        free = {n_: getattr(law, n_) in (FREE, "varying")
-                for n_ in ("offset", "amplitude", "frequency", "phase")}
-        strokes = ocp.free_tail or free["frequency"]
+        free = param.start_freedom(ocp)
+        strokes = free["frequency"]
+        # a law solved through a first stage may also be solved from a stroke directly
+        direct = param.first_stage(ocp, ocp.frequency_guess) is not None
 
         def sin(**change):
             p = base.copy()
@@ -476,18 +479,18 @@ class Search:
                 fam["frequency"] += [Start("frequency", f"{f:g} Hz, fullest stroke "
                                            f"{math.degrees(A):.3g} deg",
                                            sin(offset=mid, amplitude=A, frequency=f),
-                                           direct=ocp.free_tail),
+                                           direct=direct),
                                      Start("frequency", f"{f:g} Hz, fullest stroke "
                                            f"{math.degrees(A):.3g} deg, phase 180 deg",
                                            sin(offset=mid, amplitude=A, frequency=f,
-                                               phase=math.pi), direct=ocp.free_tail)]
-        if (ocp.free_tail or free["offset"]) and abs(G.path_curvature(ocp)) > 1e-9:
+                                               phase=math.pi), direct=direct)]
+        if free["offset"] and abs(G.path_curvature(ocp)) > 1e-9:
             # strokes biased to turn on the path's curvature, at frequencies and amplitudes up
             # to the fullest the limits allow (pressed against a stall bound where they must)
             fs = [f for f in TURNING_FREQUENCIES_HZ if FREQ_BOUNDS_HZ[0] <= f <= FREQ_BOUNDS_HZ[1]
                   and (strokes or abs(f - f0) < 1e-9)]
             for f in fs:
-                for frac in (0.75, 1.0) if (ocp.free_tail or free["amplitude"]) else (None,):
+                for frac in (0.75, 1.0) if free["amplitude"] else (None,):
                     A = base[1] if frac is None else frac * fullest(f)
                     if A < MIN_STROKE_FRACTION * half or A > (1 - 1e-6) * half:
                         continue        # no stroke, or no room left to steer with
@@ -495,16 +498,16 @@ class Search:
                     fam["turning"].append(Start(
                         "turning", f"turning stroke {f:g} Hz, {math.degrees(A):.3g} deg about "
                         f"{math.degrees(off):.3g} deg", sin(offset=off, amplitude=A, frequency=f),
-                        direct=ocp.free_tail))
-        if ocp.free_tail or free["amplitude"]:
+                        direct=direct))
+        if free["amplitude"]:
             A = fullest(f0)
             fam["full"] += [Start("full stroke", f"fullest stroke {math.degrees(A):.3g} deg at "
-                                  f"{f0:g} Hz", sin(offset=mid, amplitude=A), direct=ocp.free_tail)]
+                                  f"{f0:g} Hz", sin(offset=mid, amplitude=A), direct=direct)]
             if free["phase"]:
                 fam["full"].append(Start("full stroke", f"fullest stroke {math.degrees(A):.3g} "
                                          f"deg at {f0:g} Hz, phase 180 deg",
                                          sin(offset=mid, amplitude=A, phase=math.pi),
-                                         direct=ocp.free_tail))
+                                         direct=direct))
         fam["inverse"] += [Start("inverse", "the closed-form inverse's tail", None, inverse=True)]
         if free["phase"]:
             fam["phase"] += [Start("phase", f"phase {d} deg", sin(phase=math.radians(d)))
@@ -826,9 +829,7 @@ def families(log: list) -> dict:
 
 
 def _kind(ocp: OcpProblem) -> str:
-    if ocp.free_tail:
-        return f"free (breakpoints every {ocp.knot_spacing:g} s)"
-    return "sinusoid, varying " + " and ".join(ocp.varying) if ocp.varying else "sinusoid"
+    return parametrisation(ocp).text(ocp)
 
 
 def decide(s: Search) -> Study:

@@ -169,10 +169,7 @@ def path_following_guess(tr: Transcription, p: np.ndarray | None = None) -> np.n
         XS[:, 0] = x0
     if p is None:
         p = default_sinusoid(tr)
-    coefs = steering_guess(tr, p) if tr.varying else None
-    if ocp.free_tail:
-        coefs = {"theta": tr.fit_theta(Sinusoid(*p))}
-    return tr.join(XS, p, coefs)
+    return tr.join(XS, p, tr.param.guess_coefs(tr, p))
 
 
 def steering_map(ocp, offset: float, amplitude: float,
@@ -183,7 +180,6 @@ def steering_map(ocp, offset: float, amplitude: float,
     last two thirds."""
     from .analysis import steady_circle
     from .simulate import simulate
-    from .tail import Sinusoid
 
     f = ocp.frequency_guess if frequency is None else frequency
     t = np.arange(0.0, 40.0 + TIME_EPS_S, 0.05)
@@ -228,17 +224,14 @@ def from_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.nda
     started from the mean-square optimum); the tail's coefficients copied where the splines
     are the same, else fitted to the old tail."""
     XS = tr_old.sample(w_old, tr_new.t_points)["x"].T
-    p = tr_old.split(w_old)[1]
-    coefs = {}
-    if tr_new.ocp.free_tail:
-        same = tr_old.ocp.free_tail and np.array_equal(tr_new.knots, tr_old.knots)
-        coefs = {"theta": tr_old.spline_coefs(w_old)["theta"] if same
-                 else tr_new.fit_theta(tr_old.tail_law(w_old), fade=False)}
-    elif tr_old.ocp.free_tail:
+    p = tr_old.param.stroke(tr_old, w_old)
+    if p is None:                                # the old law has no stroke: the tool's own
         p = default_sinusoid(tr_new)
-    elif tr_new.varying and tr_old.varying:   # same knots (they do not depend on the grid)
-        assert np.array_equal(tr_new.knots, tr_old.knots)
-        coefs = dict(tr_old.spline_coefs(w_old))
+    if tr_new.param.spline_names == tr_old.param.spline_names and \
+            np.array_equal(tr_new.knots, tr_old.knots):
+        coefs = dict(tr_old.spline_coefs(w_old))             # the same splines: copied
+    else:
+        coefs = tr_new.param.fit_coefs(tr_new, tr_old.tail_law(w_old))
     if (tr_new.ocp.runup_spline and tr_old.ocp.runup_spline and
             np.array_equal(tr_new.runup_knots, tr_old.runup_knots)):
         coefs["runup"] = tr_old.runup_coefs(w_old)
@@ -254,7 +247,6 @@ def extend_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.n
     the path's first seconds, e.g. a run-up's probe): that plan up to its end, the tool's own
     guess (:func:`path_following_guess`) after it; the tail likewise (the old law, then the
     guess's), fitted to the new transcription's splines."""
-    from .tail import Joined
 
     t_end = tr_old.ocp.horizon
     w_g = path_following_guess(tr_new)
@@ -265,20 +257,7 @@ def extend_solution(tr_new: Transcription, tr_old: Transcription, w_old) -> np.n
     XS[:, early] = tr_old.sample(w_old, t[early])["x"].T
     old_law = tr_old.tail_law(w_old)
     p = tr_old.split(w_old)[1]
-    coefs = {}
-    if tr_new.ocp.free_tail:
-        law = Joined(old_law, tr_new.tail_law(w_g), t_end)
-        coefs["theta"] = tr_new.fit_theta(law, fade=False)
-    elif tr_new.varying:
-        # the old envelope up to its end, the guess's (its steering feed-forward) after it
-        k = tr_new.knots
-        env = np.where(k[None, :] <= t_end, old_law.envelope(np.minimum(k, t_end)),
-                       tr_new.tail_law(w_g).envelope(k))
-        B = np.array(tr_new.spline_basis(k)[0])
-        rng = tr_new.parameter_ranges
-        rows = {"offset": 0, "amplitude": 3}
-        coefs = {n: np.clip(np.linalg.lstsq(B, env[rows[n]], rcond=None)[0], *rng[n])
-                 for n in tr_new.varying}
+    coefs = dict(tr_new.param.extend_coefs(tr_new, old_law, t_end, tr_new.tail_law(w_g)))
     if tr_new.ocp.runup_spline and np.array_equal(tr_new.runup_knots, tr_old.runup_knots):
         coefs["runup"] = tr_old.runup_coefs(w_old)
     if tr_new.ocp.free_timing:
@@ -358,28 +337,7 @@ def from_tail(tr: Transcription, law) -> np.ndarray:
     fitted to it by least squares at the law's frequency (those the law leaves free)."""
     w = path_following_guess(tr)
     XS, p = tr.split(w)
-    ocp = tr.ocp
-    coefs = {}
-    if ocp.free_tail:
-        coefs["theta"] = tr.fit_theta(law, fade=False)
-    else:
-        t = np.linspace(ocp.score_from, ocp.horizon, 2000)
-        f = p[2]
-        M = np.column_stack([np.ones_like(t), np.sin(2 * math.pi * f * t),
-                             np.cos(2 * math.pi * f * t)])
-        c = np.linalg.lstsq(M, law.theta(t), rcond=None)[0]
-        fit = {"offset": c[0], "amplitude": float(np.hypot(c[1], c[2])),
-               "phase": float(math.atan2(c[2], c[1]))}
-        lo, hi = ocp.stall
-        for i, name in enumerate(SIN_PARAMS):
-            if name in fit and getattr(ocp.law, name) in (FREE, VARYING):
-                p[i] = fit[name]
-        p[1] = min(p[1], 0.5 * (hi - lo))
-        p[0] = float(np.clip(p[0], lo + p[1], hi - p[1]))
-        if tr.varying:
-            coefs.update(tr.spline_coefs(w))
-            for n in tr.varying:
-                coefs[n] = np.full(tr.n_coef, p[SIN_PARAMS.index(n)])
+    p, coefs = tr.param.guess_from_law(tr, w, p, law)
     return tr.join(XS, p, coefs or None)
 
 

@@ -31,6 +31,7 @@ from .ocp import (WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
 from .paths import Delayed, SplinePath, TimedGeometry
 from .problem import RUNUP_MAX_AUTO_S, RUNUP_STEP_S, Problem
 from .spec import FREE, ROUND_EPS
+from .tailparam import parametrisation
 from .simulate import Trajectory, output_grid
 from .errors import ProblemError
 from .export import DEFAULT_EXPORT
@@ -809,8 +810,8 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
     if np.any(np.abs(XS[3:6, 1:]) >= (1 - ACTIVE_FRACTION) * box[:, 1:]):
         out.append("velocity box (2 x the full-stroke swimming speeds)")
-    if not ocp.free_tail:
-        p = tr.split(rep.nlp.w)[1]
+    p = tr.param.stroke(tr, rep.nlp.w)
+    if p is not None:                                  # the stroke's parameter bounds
         plo, phi = tr.sinusoid_bounds()
         names = ("offset_deg", "amplitude_deg", "frequency_hz", "phase_deg")
         for i, name in enumerate(names):
@@ -856,8 +857,8 @@ def crosscheck(rep: SolveReport, problem: Problem) -> dict:
     x0 = tr.sample(rep.nlp.w, np.array([T]))["x"][0]
     sign = problem.method["sign"]
     f, ph = problem.tail.frequency, problem.tail.phase
-    if not ocp.free_tail:
-        p = tr.split(rep.nlp.w)[1]
+    p = tr.param.stroke(tr, rep.nlp.w)
+    if p is not None:
         f = float(p[2])
         ph = float(p[3]) + 2 * math.pi * f * T          # the phase on the path's clock
     if sign == "frequency" and not f:
@@ -1049,7 +1050,7 @@ TOP_SPEED_FREQUENCIES_HZ = (0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0)
 
 
 def _frequency_free(ocp: OcpProblem) -> bool:
-    return ocp.free_tail or ocp.law.frequency == FREE
+    return parametrisation(ocp).start_freedom(ocp)["frequency"]
 
 
 def stroke_top_speed(ocp: OcpProblem) -> tuple[float | None, float | None]:

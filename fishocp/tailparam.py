@@ -15,7 +15,12 @@ of a problem whose ``tail.law`` it serves:
   (:meth:`limit_points`) and their rows (:meth:`limit_rows`);
 * **the objective's own term** (:meth:`regularisation`, none by default);
 * **the law** of a solution (:meth:`law`, a :class:`fishocp.tail.TailLaw`, whose
-  ``describe()`` and the tail module's serialisation are the description and the file form).
+  ``describe()`` and the tail module's serialisation are the description and the file form);
+* **the search and its guesses**: its one-line kind (:meth:`text`), which stroke parameters the
+  further starts may vary (:meth:`start_freedom`), a first stage a start is solved with
+  (:meth:`first_stage`), the solution's stroke (:meth:`stroke`), and the coefficients of the
+  path-following guess, of a warm start from another law and of a longer horizon
+  (:meth:`guess_coefs`, :meth:`fit_coefs`, :meth:`extend_coefs`).
 
 :func:`parametrisation` picks the class for a problem from :data:`PARAMETRISATIONS`: the
 free B-spline, the constant sinusoid (6), and (6) with a varying offset and/or amplitude.
@@ -27,7 +32,7 @@ import math
 import casadi as ca
 import numpy as np
 
-from .spec import FREE, ROUND_EPS
+from .spec import FREE, ROUND_EPS, VARYING
 from .tail import (ModulatedSinusoid, PiecewiseCubic, Sinusoid, bernstein_points,
                    bspline_design, bspline_fit, fade_in, modulated_expr)
 
@@ -143,6 +148,49 @@ class TailParametrisation:
         scored at (a varying parameter's range)."""
         raise NotImplementedError
 
+    # ------------------------------------------------------------- the search and its guesses
+    def text(self, ocp) -> str:
+        """What the law is, for the search's progress lines ("sinusoid, varying offset")."""
+        return "sinusoid, varying " + " and ".join(ocp.varying) if ocp.varying else "sinusoid"
+
+    def start_freedom(self, ocp) -> dict:
+        """Which of the stroke's offset, amplitude, frequency and phase the search's further
+        starts may try other values of (:meth:`fishocp.feasibility.Search.start_plan`): those
+        the problem leaves free (or varying)."""
+        return {n: getattr(ocp.law, n) in (FREE, VARYING) for n in SIN_PARAMS}
+
+    def first_stage(self, ocp, frequency_hz: float):
+        """The law a start is solved with first, its optimum then this law's guess (a
+        :class:`~fishocp.spec.LawSpec`); None: a start is solved with this law directly."""
+        return None
+
+    def stroke(self, tr, w):
+        """The solution's sinusoid parameters [θ0, A, f, φ] (rad, Hz) where the law has them
+        (the active list's parameter bounds, the cross-check's frequency and phase), else
+        None."""
+        return tr.split(w)[1]
+
+    def guess_coefs(self, tr, p) -> dict | None:
+        """The B-spline coefficients of the path-following guess whose stroke is ``p``
+        [θ0, A, f, φ] (None: the stroke itself, :meth:`join`)."""
+        return None
+
+    def guess_from_law(self, tr, w, p, law) -> tuple:
+        """(stroke, coefficients) of the guess ``w`` (its stroke ``p``) with the tail law
+        ``law`` instead of its own tail (:func:`fishocp.guess.from_tail`); by default the
+        guess's own."""
+        return p, None
+
+    def fit_coefs(self, tr, law) -> dict:
+        """A warm start's coefficients when the old solution's splines are not this law's: the
+        old tail law ``law`` fitted ({}: the stroke alone)."""
+        return {}
+
+    def extend_coefs(self, tr, law, t_end: float, guess_law) -> dict:
+        """A longer horizon's coefficients: the old law ``law`` up to ``t_end`` [s], the
+        guess's law ``guess_law`` after it ({}: the stroke alone)."""
+        return {}
+
     @staticmethod
     def runup_summary(tr, w) -> dict | None:
         """A sinusoid law's run-up tail: its own B-spline from rest, joined C² to the law."""
@@ -218,6 +266,37 @@ class FreeSpline(TailParametrisation):
     def law(self, tr, p, coefs):
         return PiecewiseCubic.from_bspline(tr.knots, coefs["theta"], "collocation")
 
+    def text(self, ocp) -> str:
+        return f"free (breakpoints every {ocp.knot_spacing:g} s)"
+
+    def start_freedom(self, ocp) -> dict:
+        """All four: a start is any stroke, at any frequency the limits leave."""
+        return dict.fromkeys(SIN_PARAMS, True)
+
+    def first_stage(self, ocp, frequency_hz):
+        """The sinusoid (6) with offset, amplitude and phase free at ``frequency_hz``."""
+        from .spec import LawSpec
+
+        return LawSpec("sinusoid", FREE, FREE, frequency_hz, FREE)
+
+    def stroke(self, tr, w):
+        return None
+
+    def guess_coefs(self, tr, p):
+        return {"theta": tr.fit_theta(Sinusoid(*p))}
+
+    def guess_from_law(self, tr, w, p, law):
+        """The B-spline fitted to ``law``."""
+        return p, {"theta": tr.fit_theta(law, fade=False)}
+
+    def fit_coefs(self, tr, law):
+        return {"theta": tr.fit_theta(law, fade=False)}
+
+    def extend_coefs(self, tr, law, t_end, guess_law):
+        from .tail import Joined
+
+        return {"theta": tr.fit_theta(Joined(law, guess_law, t_end), fade=False)}
+
     def summary(self, tr, w, t_scored):
         law = tr.tail_law(w)
         return {"type": "free", "representation": "C2 cubic B-spline (clamped), jerk constant "
@@ -236,6 +315,32 @@ class ConstantSinusoid(TailParametrisation):
     @staticmethod
     def matches(law) -> bool:
         return law.type == "sinusoid" and not law.varying
+
+    def guess_from_law(self, tr, w, p, law):
+        """The offset, amplitude and phase the law leaves free, fitted to ``law`` by least
+        squares at the stroke's frequency over the scored times, kept inside the stall
+        bounds; a varying one constant at its fit."""
+        ocp = tr.ocp
+        p = np.array(p, float)
+        t = np.linspace(ocp.score_from, ocp.horizon, 2000)
+        f = p[2]
+        M = np.column_stack([np.ones_like(t), np.sin(2 * math.pi * f * t),
+                             np.cos(2 * math.pi * f * t)])
+        c = np.linalg.lstsq(M, law.theta(t), rcond=None)[0]
+        fit = {"offset": c[0], "amplitude": float(np.hypot(c[1], c[2])),
+               "phase": float(math.atan2(c[2], c[1]))}
+        lo, hi = ocp.stall
+        for i, name in enumerate(SIN_PARAMS):
+            if name in fit and getattr(ocp.law, name) in (FREE, VARYING):
+                p[i] = fit[name]
+        p[1] = min(p[1], 0.5 * (hi - lo))
+        p[0] = float(np.clip(p[0], lo + p[1], hi - p[1]))
+        coefs = {}
+        if self.spline_names:
+            coefs.update(tr.spline_coefs(w))
+            for n in self.spline_names:
+                coefs[n] = np.full(tr.n_coef, p[SIN_PARAMS.index(n)])
+        return p, coefs
 
     def sinusoid_bounds(self, tr):
         lo, hi = np.zeros(4), np.zeros(4)
@@ -362,6 +467,23 @@ class VaryingSinusoid(ConstantSinusoid):
     def limit_points(self, tr):
         tb, H = bernstein_points(tr.knots, BERNSTEIN_PIECE_S)
         return tb, _to_dm(H)
+
+    def guess_coefs(self, tr, p):
+        """The steering feed-forward (:func:`fishocp.guess.steering_guess`)."""
+        from .guess import steering_guess
+
+        return steering_guess(tr, p)
+
+    def extend_coefs(self, tr, law, t_end, guess_law):
+        """The old envelope up to its end, the guess's (its steering feed-forward) after
+        it, fitted to the splines."""
+        k = tr.knots
+        env = np.where(k[None, :] <= t_end, law.envelope(np.minimum(k, t_end)),
+                       guess_law.envelope(k))
+        B = np.array(tr.spline_basis(k)[0])
+        rng = tr.parameter_ranges
+        return {n: np.clip(np.linalg.lstsq(B, env[VARYING_ROWS[n]], rcond=None)[0], *rng[n])
+                for n in self.spline_names}
 
     def regularisation(self, tr, Q, span):
         """The varying parameters' curvature on the last :data:`ENVELOPE_REG_PIECES` knot

@@ -73,3 +73,43 @@ def test_each_kind_of_law_has_one_parametrisation():
         assert sum(c.matches(law) for c in PARAMETRISATIONS) == 1
     with pytest.raises(ValueError, match="no NLP parametrisation"):
         parametrisation(type("O", (), {"law": LawSpec("table")})())
+
+
+@pytest.mark.parametrize("cls", list(LAWS))
+def test_the_search_and_its_guesses_ask_the_parametrisation(cls):
+    """The search's starts and the guesses branch on no kind of law: each class says what a
+    start may vary, its first stage, its stroke and its guesses' tail, each checked against
+    the law it gives.  The path-following guess's tail is the stroke it was given (a free
+    tail: within the B-spline fit of a sinusoid, 4 samples per 0.1 s knot interval, 0.05 deg
+    with room); a guess given a sinusoid law has that law (a sinusoid's free offset,
+    amplitude and phase recovered by least squares of an exact sinusoid: to rounding)."""
+    from fishocp.guess import from_tail, path_following_guess
+    from fishocp.tail import Sinusoid
+
+    tr = transcription(LAWS[cls])
+    param = tr.param
+    free = param.start_freedom(tr.ocp)
+    assert set(free) == {"offset", "amplitude", "frequency", "phase"}
+    assert free["frequency"] == (cls is FreeSpline)      # the sinusoids' frequency is 1 Hz
+    assert free["offset"] and free["amplitude"] and free["phase"]
+    first = param.first_stage(tr.ocp, 1.5)
+    if cls is FreeSpline:       # the free tail's first stage: the sinusoid, at the frequency
+        assert (first.type, first.frequency, first.offset) == ("sinusoid", 1.5, FREE)
+    else:
+        assert first is None
+    p = np.array([math.radians(-4.0), math.radians(12.0), 1.0, 0.3])
+    w = path_following_guess(tr, p)
+    t = np.linspace(0.0, 4.0, 401)
+    law = tr.tail_law(w)
+    if cls is not VaryingSinusoid:                   # a varying one steers on the curvature
+        tol = math.radians(0.05) if cls is FreeSpline else 1e-12
+        assert np.max(np.abs(law.theta(t) - Sinusoid(*p).theta(t))) < tol
+    stroke = param.stroke(tr, w)
+    if cls is FreeSpline:
+        assert stroke is None
+    else:
+        assert stroke[2] == p[2] and stroke[3] == pytest.approx(p[3], abs=1e-12)
+    target = Sinusoid(math.radians(-6.0), math.radians(14.0), 1.0, -0.7)
+    g = tr.tail_law(from_tail(tr, target))
+    tol = math.radians(0.05) if cls is FreeSpline else 1e-9
+    assert np.max(np.abs(g.theta(t) - target.theta(t))) < tol
