@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .constraints import of_tank
 from .constraints import violations as constraint_violations
 from .spec import LIMIT_SLACK
 from .model import FishModel
@@ -136,8 +137,8 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
                    sim.x[:, 1] - np.asarray(desired.Y, float))
     dev = np.where(np.isnan(dev), 0.0, dev)          # unscored samples
     walls = constraint_violations(tank, t, sim.x[:, 0], sim.x[:, 1])   # walls, obstacles
-    violations += [f"{w['wall']}: the re-simulated fish "
-                   f"{'comes inside its margin' if 'obstacles' in w['wall'] else 'crosses it'} "
+    breach = {c.key: c.breach for c in of_tank(tank)}
+    violations += [f"{w['wall']}: the re-simulated fish {breach[w['wall']]} "
                    f"by {w['by_m'] * 1e3:.3g} mm at t = {w['at_s']:.2f} s" for w in walls]
     end_gap = None
     if end is not None:

@@ -251,7 +251,9 @@ class Controller:
         self.tolerance = self.problem.tolerance_m
         self.tank = self.problem.tank
         from .constraints import of_tank
-        self._constraints = of_tank(self.tank)
+        # the constraints stated as rows (the obstacles); the walls, box bounds in the plan's
+        # NLP, are the re-plan's rows on X, Y below, from the same allowed region
+        self._constraints = [c for c in of_tank(self.tank) if not c.state_bounds(0.0)]
         # the reference: the plan's own motion (within the tolerance of the path where it is
         # scored, and the model's own motion before): on the model fish the plan's tail
         # tracks it exactly, so the re-plan corrects only what the model gets wrong

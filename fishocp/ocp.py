@@ -685,8 +685,11 @@ class Transcription:
         self.constraint_blocks = []       # (constraint, slice of g)
         pts, n_in = self.in_plan, len(self.in_plan)
         for c in ocp.constraints:          # at every node and collocation point, backed off
-            rows, lo, hi = c.nlp_rows(XS[0, pts] * ocp.scales["x"][0],
-                                      XS[1, pts] * ocp.scales["x"][1], WALL_BACKOFF_M)
+            stated = c.nlp_rows(XS[0, pts] * ocp.scales["x"][0],
+                                XS[1, pts] * ocp.scales["x"][1], WALL_BACKOFF_M)
+            if stated is None:             # a box bound of a state (a wall): in _bounds
+                continue
+            rows, lo, hi = stated
             g.append(rows.T)
             lbg.append(np.full(n_in, lo))
             ubg.append(np.full(n_in, hi))
@@ -733,10 +736,11 @@ class Transcription:
             ubx[3:6, 0], lbx[3:6, 0] = env, -env
         if ocp.forward_only:
             lbx[3, :] = 0.0
-        if ocp.tank is not None:       # the walls, at every node and collocation point, backed
-            x0, x1, y0, y1 = ocp.tank.allowed      # off for the re-simulation's certificate
-            b, pts = WALL_BACKOFF_M, self.in_plan
-            lbx[0, pts], ubx[0, pts], lbx[1, pts], ubx[1, pts] = x0 + b, x1 - b, y0 + b, y1 - b
+        pts = self.in_plan
+        for c in ocp.constraints:      # the walls: box bounds at every node and collocation
+            for i, lo, hi in c.state_bounds(WALL_BACKOFF_M):   # point, backed off for the
+                lbx[i, pts] = np.maximum(lbx[i, pts], lo)      # re-simulation's certificate
+                ubx[i, pts] = np.minimum(ubx[i, pts], hi)
         if isinstance(init, str) and init == "rest":
             lbx[:, 0] = ubx[:, 0] = 0.0
         elif not isinstance(init, str):

@@ -161,18 +161,10 @@ def build_ocp(problem: Problem, runup: float | None = None,
         free_knot_spacing(export_rate(problem))
     if problem.tank is not None and not free_init:
         X0, Y0 = problem.x0()[:2]
-        if problem.tank.outside([0.0], [X0], [Y0]):
-            a0, a1, b0, b1 = problem.tank.allowed
-            raise ProblemError(problem.file, "initial_state", f"the fish starts at ({X0:g}, "
-                               f"{Y0:g}) m, outside the tank's allowed region X in [{a0:g}, "
-                               f"{a1:g}], Y in [{b0:g}, {b1:g}] m (tank, less tank.margin_m); "
-                               "give a start inside it")
-        for c in of_tank(problem.tank):
+        for c in of_tank(problem.tank):                # the walls, then the obstacles
             if c.violations([0.0], [X0], [Y0]):
                 raise ProblemError(problem.file, "initial_state", f"the fish starts at "
-                                   f"({X0:g}, {Y0:g}) m, inside {c.key}'s margin (within "
-                                   f"{c.clearance:g} m of its centre {list(c.center)}); give a "
-                                   "start outside it")
+                                   f"({X0:g}, {Y0:g}) m, {c.refusal()}")
     if runup is None:
         runup = problem.runup if problem.runup != "auto" else first_runup(problem)
     runup = float(runup)
@@ -796,15 +788,7 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     XS = tr.split(rep.nlp.w)[0]
     XP = XS[:, tr.in_plan]                             # the plan's points, not its tail-out
     near = WALL_BACKOFF_M + ACTIVE_FRACTION * problem.tolerance_m   # the NLP's wall bound
-    if ocp.tank is not None:
-        x0, x1, y0, y1 = ocp.tank.allowed
-        for name, hit in (("tank.x (min wall)", XP[0] <= x0 + near),
-                          ("tank.x (max wall)", XP[0] >= x1 - near),
-                          ("tank.y (min wall)", XP[1] <= y0 + near),
-                          ("tank.y (max wall)", XP[1] >= y1 - near)):
-            if hit.any():
-                out.append(name)
-    for c in ocp.constraints:                          # the obstacles
+    for c in ocp.constraints:                          # the walls, the obstacles
         if c.active(XP[0], XP[1], near):
             out.append(c.key)
     box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]

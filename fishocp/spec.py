@@ -133,25 +133,6 @@ class TankSpec:
         m = self.inset
         return self.x[0] + m, self.x[1] - m, self.y[0] + m, self.y[1] - m
 
-    def outside(self, t, X, Y, slack: float = TANK_EDGE_SLACK_M) -> list[dict]:
-        """For each wall the points (X, Y) [m] at times ``t`` [s] cross by more than
-        ``slack`` [m] (by default only what rounding cannot explain): the wall's key, how far beyond the allowed region and when (the first
-        and the farthest crossing)."""
-        import numpy as np
-
-        x0, x1, y0, y1 = self.allowed
-        X, Y, t = np.asarray(X, float), np.asarray(Y, float), np.asarray(t, float)
-        out = []
-        for key, over in (("tank.x (min wall)", x0 - X), ("tank.x (max wall)", X - x1),
-                          ("tank.y (min wall)", y0 - Y), ("tank.y (max wall)", Y - y1)):
-            bad = np.flatnonzero(over > slack)
-            if bad.size:
-                i = bad[np.argmax(over[bad])]
-                out.append({"wall": key, "by_m": float(over[i]), "at_s": float(t[i]),
-                            "first_s": float(t[bad[0]]),
-                            "where_m": [float(X[i]), float(Y[i])]})
-        return out
-
     def summary(self) -> dict:
         """What summary.json's ``tank`` holds (and :meth:`from_summary` reads back)."""
         return {"x_m": list(self.x), "y_m": list(self.y), "margin_m": self.margin,

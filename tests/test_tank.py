@@ -139,10 +139,45 @@ def test_a_start_exactly_on_the_margin_is_not_refused_over_rounding():
     """0.1 + 0.02 is not 0.12 in floating point: a start exactly on the allowed region's edge
     (X = x_min + margin written as the user would) is inside, in every wall check (one slack,
     spec.TANK_EDGE_SLACK_M), while a start a micrometre outside is not."""
+    from fishocp.constraints import violations
     from fishocp.spec import TANK_EDGE_SLACK_M, TankSpec
 
     tank = TankSpec((0.1, 2.0), (0.1, 1.0), 0.02)
     assert tank.allowed[0] != 0.12                        # the rounding this is about
-    assert tank.outside([0.0], [0.12], [0.5]) == []
-    assert tank.outside([0.0], [0.12 - 1e-6], [0.5])[0]["wall"] == "tank.x (min wall)"
+    assert violations(tank, [0.0], [0.12], [0.5]) == []
+    assert violations(tank, [0.0], [0.12 - 1e-6], [0.5])[0]["wall"] == "tank.x (min wall)"
     assert TANK_EDGE_SLACK_M < 1e-6
+
+
+def test_the_walls_are_constraints_stated_as_the_nlps_box_bounds():
+    """The tank's four walls are constraints (fishocp.constraints.Wall) like its obstacles:
+    of_tank gives them first, each names its key, and the transcription's box bounds on X, Y
+    at the plan's points are the allowed region less the back-off — what the walls' state
+    bounds say, and nothing else bounds X, Y there (computed here from the tank itself)."""
+    import math
+
+    from fishocp.constraints import CircularObstacle, Wall, of_tank
+    from fishocp.model import FishModel
+    from fishocp.ocp import WALL_BACKOFF_M, Grid, OcpProblem, Transcription
+    from fishocp.paths import Line
+    from fishocp.spec import FREE, LawSpec, TankSpec
+
+    tank = TankSpec((0.0, 2.0), (0.0, 1.0), 0.1, obstacles=(((1.0, 0.5), 0.05),))
+    cs = of_tank(tank)
+    assert [type(c) for c in cs] == [Wall] * 4 + [CircularObstacle]
+    assert [c.key for c in cs[:4]] == ["tank.x (min wall)", "tank.x (max wall)",
+                                       "tank.y (min wall)", "tank.y (max wall)"]
+    s = math.radians(30)
+    ocp = OcpProblem(FishModel(), 3.0, Line((0.2, 0.3), 0.0, 0.02), 0.01, "free", (-s, s),
+                     None, None, LawSpec("sinusoid", FREE, FREE, 1.0, FREE), tank=tank,
+                     constraints=tuple(cs), lead_in=1.0)
+    tr = Transcription(ocp, Grid(6))
+    n = tr.npts
+    lbx = (tr.lbx[tr.slices["x"]].reshape(6, n, order="F") * ocp.scales["x"][:, None])
+    ubx = (tr.ubx[tr.slices["x"]].reshape(6, n, order="F") * ocp.scales["x"][:, None])
+    pts = tr.in_plan
+    b = WALL_BACKOFF_M
+    assert np.allclose(lbx[0, pts], 0.1 + b) and np.allclose(ubx[0, pts], 1.9 - b)
+    assert np.allclose(lbx[1, pts], 0.1 + b) and np.allclose(ubx[1, pts], 0.9 - b)
+    # one row block per obstacle, none for a wall
+    assert [c.key for c, _ in tr.constraint_blocks] == ["tank.obstacles[0]"]
