@@ -116,3 +116,21 @@ def test_help_explains_every_option(run_cli, capsys):
     text = capsys.readouterr().out
     for opt in ("--out", "--no-plots", "problem"):
         assert opt in text
+
+
+def test_help_lists_every_exit_code(run_cli, capsys):
+    """`fishocp --help` names every exit code the CLI can return: its constants, the live
+    loop's silent camera and the two signals' codes (fishocp.interrupt.EXIT_CODES)."""
+    import re
+
+    from fishocp import cli
+    from fishocp.interrupt import EXIT_CODES
+    from fishocp.live import EXIT_CAMERA_SILENT
+
+    with pytest.raises(SystemExit):
+        run_cli("--help")
+    text = " ".join(capsys.readouterr().out.split())
+    codes = {v for k, v in vars(cli).items() if k.startswith("EXIT_") and isinstance(v, int)}
+    codes |= set(EXIT_CODES.values()) | {EXIT_CAMERA_SILENT}
+    listed = {int(c) for c in re.findall(r"\b(\d+) [a-z]", text.split("Exit codes:")[1])}
+    assert codes <= listed, codes - listed
