@@ -86,8 +86,13 @@ REFERENCE_STEP_S = 0.01
 HEADING_ARM_M = 0.05
 TERMINAL_S = 1.0
 #: the weight of the correction's size (its bias in half stall ranges, its gain as it is)
-#: beside the tracking term (in tolerance² units): it keeps a correction that buys nothing at 0
-CORRECTION_WEIGHT = 1e-3
+#: beside the tracking term (in tolerance² units): it keeps a correction that buys nothing at
+#: 0, and one that would chase the camera's noise small.  Measured on the circle plan (C_D 2.074
+#: true fish): 1e-3 let it chase the noise (13.7 mm with a 15 Hz camera, 9.97 mm on one of six
+#: 30 Hz seeds); 0.3 kept 5.2 mm over those six seeds (worst 5.7) and at most 6.5 mm over eight
+#: cameras (15 / 30 / 60 Hz, 0.05-0.2 s, 1-2 mm); 0.03-1 all did better than 1e-3, 1 was
+#: slower to correct (6.1 mm worst)
+CORRECTION_WEIGHT = 0.3
 #: the correction's gain stays within ±this (the stroke between 0 and twice the plan's)
 GAIN_RANGE = 1.0
 #: the re-plan's Gauss-Newton: at most this many steps (warm-started from the running
