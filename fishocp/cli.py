@@ -84,6 +84,14 @@ def _add_workers(p):
                        help="run them on a running dask scheduler (e.g. tcp://10.0.0.5:8786)")
 
 
+
+def _endpoints(p, camera_help: str, servo_help: str) -> None:
+    """The live protocol's arguments of `live` and `tank-sim`: the plan's result folder and the
+    two UDP endpoints, HOST:PORT each."""
+    p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
+    p.add_argument("--camera", required=True, metavar="HOST:PORT", help=camera_help)
+    p.add_argument("--servo", required=True, metavar="HOST:PORT", help=servo_help)
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="fishocp",
@@ -213,11 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "servo_executed.csv, live.png) is written as the run goes. Exit 0 at "
                        "the plan's end or --duration-s, 2 bad input, 5 the camera fell silent, "
                        "130/143 interrupted; the stop datagram is always sent first.")
-    p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
-    p.add_argument("--camera", required=True, metavar="HOST:PORT",
-                   help="where fishocp listens for the camera's datagrams")
-    p.add_argument("--servo", required=True, metavar="HOST:PORT",
-                   help="where the fish listens for servo frames")
+    _endpoints(p, "where fishocp listens for the camera's datagrams",
+               "where the fish listens for servo frames")
     p.add_argument("--replan-hz", type=float, default=sp.REPLAN_HZ, help="re-plans per second "
                    f"[Hz] (default {sp.REPLAN_HZ:g})")
     p.add_argument("--duration-s", type=float, default=None, help="end after this long from "
@@ -235,11 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
                        "receives on --servo, seen by a camera that sends its measurements to "
                        "--camera with its latency and noise, in real time. It ends on the stop "
                        "datagram or after --duration-s.")
-    p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
-    p.add_argument("--camera", required=True, metavar="HOST:PORT",
-                   help="where to send the camera's datagrams (fishocp live's --camera)")
-    p.add_argument("--servo", required=True, metavar="HOST:PORT",
-                   help="where to listen for servo frames (fishocp live's --servo)")
+    _endpoints(p, "where to send the camera's datagrams (fishocp live's --camera)",
+               "where to listen for servo frames (fishocp live's --servo)")
     p.add_argument("--fish", action="append", default=[], metavar="KEY=VALUE",
                    help="the true fish's parameter, e.g. fish.C_D=2.074 (repeat for several)")
     _add_camera(p)

@@ -253,13 +253,8 @@ def finer_tail(problem: Problem, ocp: OcpProblem, study, deadline: float, say, p
               "max_deviation_resimulated_m": new_dev if math.isfinite(new_dev) else None}
     say(f"breakpoints every {spacing:g} s: {finer.status}" +
         (f" ({new_dev * 1e3:.3g} mm)" if math.isfinite(new_dev) else ""))
-    if _better(finer, study):
-        record["used"] = True
-        finer.message += (f" (with breakpoints every {spacing:g} s, finer than the default "
-                          f"{default:g} s: tail.law.knot_spacing_s {spacing:g})")
-        return finer, record
-    record["used"] = False
-    return study, record
+    return _prefer(finer, study, record, f" (with breakpoints every {spacing:g} s, finer than "
+                   f"the default {default:g} s: tail.law.knot_spacing_s {spacing:g})")
 
 
 def _executed(study) -> float:
@@ -273,6 +268,16 @@ def _better(new, old) -> bool:
     certified, or it is infeasible too with a closer best plan."""
     return new.status == "feasible" or (new.status == "infeasible" and
                                         _executed(new) < _executed(old))
+
+
+def _prefer(new, study, record: dict, note: str):
+    """(the study that makes the verdict, ``record`` with ``used``): ``new``, its message
+    followed by ``note`` (how it was found), where it is :func:`_better` than ``study``."""
+    record["used"] = _better(new, study)
+    if not record["used"]:
+        return study, record
+    new.message += note
+    return new, record
 
 
 def free_knot_spacing(rate_hz: float) -> float:
@@ -718,13 +723,8 @@ def continuation(problem: Problem, ocp: OcpProblem, study, certified, deadline: 
     out = {"tried": True, "from_fraction": certified[0], "steps": record}
     if fraction != 1.0 or not record:
         return study, out
-    if _better(prev, study):
-        out["used"] = True
-        prev.message += (f" (from the continuation of the plan certified at "
-                         f"{certified[0]:.3g} of the speed)")
-        return prev, out
-    out["used"] = False
-    return study, out
+    return _prefer(prev, study, out, f" (from the continuation of the plan certified at "
+                   f"{certified[0]:.3g} of the speed)")
 
 
 def _raise_suggestion(suggestion: dict, cont: dict) -> None:
