@@ -28,8 +28,23 @@ from .results import (InverseResult, Result, ServoFrames, SimulationResult,  # n
 
 
 def load_problem(source) -> Problem:
-    """A validated problem from a YAML file's path or a dict with the same keys (see the
-    README's key table).  Raises :class:`~fishocp.errors.ProblemError` naming the key."""
+    """A validated problem (the README's key table; `fishocp keys`).
+
+    Parameters
+    ----------
+    source : str, path-like, dict or Problem
+        A YAML problem file, or a dict with the same keys (relative file names then read from
+        the working folder); a Problem is returned as it is.
+
+    Returns
+    -------
+    Problem
+
+    Raises
+    ------
+    ProblemError
+        Bad input: the file, the key and what is allowed (a ValueError).
+    """
     if isinstance(source, Problem):
         return source
     return _load(source)
@@ -40,15 +55,41 @@ def solve(problem, *, progress=None, verbose: bool = False,
           crosscheck: bool = True, suggest: bool = True, executor=None,
           workers: int | None = None) -> SolveResult:
     """Decide the problem's feasibility and find the closest path and the tail profile
-    (:mod:`fishocp.feasibility`); in memory: writes nothing, and prints nothing unless
-    ``progress`` is True (lines on stderr) or a callable (given each line); ``verbose`` shows
-    Ipopt's own log; ``crosscheck`` runs the paper's closed-form method on the desired and the
-    closest path too (summary's ``crosscheck``; `fishocp check` skips it); ``suggest``: for an
-    infeasible time-stamped path, search the fastest speed at which it is certified
-    (summary's ``suggestion``); ``executor`` (a ``dask.distributed`` Client, or any executor
-    with ``submit``) runs the search's further starts in parallel on ``workers`` workers (default
-    the client's), with the same verdict and tail as in process.  Never raises for a solver
-    failure (status "undecided")."""
+    (:mod:`fishocp.feasibility`: the collocation NLP of (13)-(16) with (26) as an equality),
+    in memory: it writes nothing.
+
+    Parameters
+    ----------
+    problem : Problem, str, path-like or dict
+        What :func:`load_problem` takes.
+    progress : bool or callable, optional
+        True: progress lines on stderr; a callable: given each line; None: silent.
+    verbose : bool
+        Show Ipopt's own log.
+    crosscheck : bool
+        Run the paper's closed-form method (23)-(29) on the desired and the closest path too
+        (summary's ``crosscheck``; `fishocp check` skips it).
+    suggest : bool
+        For an infeasible time-stamped path, search the fastest speed at which it is certified
+        (summary's ``suggestion``).
+    executor : dask.distributed.Client or executor, optional
+        Runs the search's further starts in parallel (any executor with ``submit``), with the
+        same verdict and tail as in process.
+    workers : int, optional
+        How many of the executor's workers (default all of a client's).
+
+    Returns
+    -------
+    SolveResult
+        ``status`` "feasible" (a certificate: the servo frames re-simulated from where the
+        fish starts stay within the tolerance and the limits), "infeasible" (with what was
+        searched and what to change) or "undecided" (a solver failure, never raised).
+
+    Raises
+    ------
+    ProblemError
+        Bad input, before any work.
+    """
     from .solution import NotSolved, solve_problem
 
     problem = load_problem(problem)
@@ -125,14 +166,48 @@ def load_result(folder) -> Result:
 
 
 def simulate(problem) -> SimulationResult:
-    """The direct dynamics of the problem's tail law from its initial state (Fig. 3)."""
+    """The direct dynamics (13)-(16) of the problem's fixed tail law from its initial state
+    (the paper's Fig. 3).
+
+    Parameters
+    ----------
+    problem : Problem, str, path-like or dict
+        What :func:`load_problem` takes; its ``tail.law`` fixed (no free parameter).
+
+    Returns
+    -------
+    SimulationResult
+        ``status`` "done" or "failed" (the integrator's failure, never raised).
+
+    Raises
+    ------
+    ProblemError
+        Bad input, or a law with free parameters.
+    """
     from .runs import simulate_problem
 
     return simulate_problem(load_problem(problem))
 
 
 def inverse(problem) -> InverseResult:
-    """The paper's closed-form inverse on the problem's path, with its diagnostics."""
+    """The paper's closed-form inverse (23)-(29) on the problem's desired path, with its
+    diagnostics (tail reversals, consistency of (23) with (24), branch, sensitivity).
+
+    Parameters
+    ----------
+    problem : Problem, str, path-like or dict
+        What :func:`load_problem` takes.
+
+    Returns
+    -------
+    InverseResult
+        ``status`` "done" or "failed" (the integration of (27) failed, never raised).
+
+    Raises
+    ------
+    ProblemError
+        Bad input (e.g. ``method.sign: frequency`` without a tail frequency).
+    """
     from .runs import inverse_problem
 
     return inverse_problem(load_problem(problem))
@@ -140,12 +215,35 @@ def inverse(problem) -> InverseResult:
 
 def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
                  calibration: dict | None = None, clip: bool = False) -> ServoFrames:
-    """The servo frames of a solve's tail law (not re-read from a file): at ``rate_hz``
-    (default the problem's ``export.rate_hz``, else 50 Hz), from t = 0 to the first frame at
-    or after the horizon; ``calibration`` (default the problem's) adds pulse widths.  Checked as
-    `fishocp export` checks them (:func:`fishocp.export.check_frames`): a frame outside the
-    stall bounds or the pulse range raises ProblemError unless ``clip``; one that needs more
-    than the servo speed limit always does."""
+    """The servo frames of a solve's tail law (not re-read from a file), from t = 0 (the
+    fish at rest before a run-up) to the first frame at or after the plan's end.
+
+    Parameters
+    ----------
+    result : SolveResult
+        A solve with a plan.
+    rate_hz : float, optional
+        The frame rate [Hz] (default the problem's ``export.rate_hz``, else 50).
+    calibration : dict, optional
+        The servo's pulse map (default the problem's ``export.calibration``): adds pulse
+        widths [µs], the angles quantised as the servo receives them.
+    clip : bool
+        Clip frames outside the stall bounds or the pulse range (reported in ``clipped``)
+        instead of refusing them.
+
+    Returns
+    -------
+    ServoFrames
+        ``t`` [s], ``theta_deg`` [deg], ``pulse_us`` [µs] or None, ``rate_hz``, ``clipped``;
+        unpacks as ``t, theta_deg``.
+
+    Raises
+    ------
+    ProblemError
+        Checked as `fishocp export` checks them (:func:`fishocp.export.check_frames`): a
+        frame outside the stall bounds or the pulse range unless ``clip``; one that needs
+        more than the servo speed limit always; a solve without a plan.
+    """
     from .export import DEFAULT_EXPORT, check_frames
     from .servo import MAX_RATE_HZ, MIN_RATE_HZ, frames, received
 
@@ -175,10 +273,33 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
 def write_results(result: Result, folder, *, plots: bool = True, figures=("png",),
                   tracks=()) -> Path:
     """Write ``result`` as the command line does: the same files in the same atomic folder
-    (``fishocp solve``'s solution.csv byte for byte), refusing a folder that is neither new,
-    empty nor an earlier result.  ``figures``: the formats of the figures (png, pdf, svg);
-    ``tracks``: measured ``t,X,Y`` CSVs (or :class:`fishocp.identify.Track`) overlaid on the
-    path figure of a simulation or a solve, as the paper's Fig. 3.  Returns the folder."""
+    (``fishocp solve``'s solution.csv byte for byte).
+
+    Parameters
+    ----------
+    result : SolveResult, SimulationResult or InverseResult
+        The result; a SolveResult then remembers the folder (``result.folder``).
+    folder : str or path-like
+        New, empty, or an earlier result of fishocp (a user's files are never replaced).
+    plots : bool
+        Write the figures.
+    figures : str or sequence of str
+        Their formats: png, pdf, svg.
+    tracks : sequence
+        Measured ``t,X,Y`` CSVs (or :class:`fishocp.identify.Track`) overlaid on the path
+        figure of a simulation or a solve, as the paper's Fig. 3.
+
+    Returns
+    -------
+    pathlib.Path
+        The folder.
+
+    Raises
+    ------
+    ProblemError
+        Not a result, a folder that is not fishocp's, bad figure formats or tracks, before
+        anything is written.
+    """
     from . import runs
 
     _check_result(result, "write_results")
@@ -234,8 +355,23 @@ def read_tracks(tracks) -> list:
 
 
 def plot(result: Result) -> dict:
-    """The figures of a result as matplotlib figures by name ("path", "tail" or "states" or
-    "inverse"); matplotlib is imported here, never by ``import fishocp``; nothing is shown."""
+    """The figures of a result, nothing shown (matplotlib is imported here, never by
+    ``import fishocp``).
+
+    Parameters
+    ----------
+    result : SolveResult, SimulationResult or InverseResult
+
+    Returns
+    -------
+    dict
+        matplotlib figures by name ("path", "tail", "states" or "inverse").
+
+    Raises
+    ------
+    ProblemError
+        Not a result.
+    """
     from . import plots
 
     _check_result(result, "plot")
@@ -355,21 +491,48 @@ def write_report(result_dir, *, out=None) -> Path:
 
 
 def keys() -> str:
-    """`fishocp keys`: the reference of every problem-file key (type / allowed values, default,
-    meaning with units) as a Markdown table; the README's table is this text."""
+    """`fishocp keys`: the reference of every problem-file key.
+
+    Returns
+    -------
+    str
+        A Markdown table (type and allowed values, default, meaning with units), generated
+        from the schema (``fishocp.problem.SCHEMA``); the README's table is this text.
+    """
     from .problem import schema_markdown
 
     return schema_markdown()
 
 
 def identify(track, *, estimate, tail=None, problem=None, fish=None):
-    """Estimate fish parameters from a tracked run (:mod:`fishocp.identify`): ``track`` a CSV
-    ``t,X,Y`` path (or a :class:`fishocp.identify.Track`), the commanded tail either ``tail``
-    (a servo CSV ``t,theta_deg``, as servo.csv, or a TailLaw) or ``problem`` (its fixed
-    ``tail.law``); ``estimate`` the FishParams names (e.g. ["C_D"]); ``fish`` the starting
-    and fixed values (a FishParams, a dict, or a YAML file with a ``fish:`` block; default the
-    problem's fish, else Table I).  Returns an Identification (status "identified" |
-    "not_identifiable" | "failed"); bad input raises ProblemError before any fitting."""
+    """Estimate fish parameters from a tracked run (:mod:`fishocp.identify`: the collocation
+    of (13)-(16) fitted to the track).
+
+    Parameters
+    ----------
+    track : str, path-like or Track
+        A CSV ``t,X,Y`` [s, m].
+    estimate : str or sequence of str
+        The FishParams names to estimate (e.g. ["C_D"]).
+    tail : str, path-like or TailLaw, optional
+        The commanded tail: a servo CSV ``t,theta_deg`` (as servo.csv) or a law.
+    problem : Problem, str, path-like or dict, optional
+        Its fixed ``tail.law`` instead of ``tail`` (one of the two).
+    fish : FishParams, dict or path-like, optional
+        The starting and fixed values (a YAML file with a ``fish:`` block; default the
+        problem's fish, else Table I).
+
+    Returns
+    -------
+    Identification
+        ``status`` "identified", "not_identifiable", "poor_fit" or "failed", the estimates
+        with their standard deviations and 95 % intervals.
+
+    Raises
+    ------
+    ProblemError
+        Bad input, before any fitting.
+    """
     from .identify import Track, check_names
     from .identify import identify as fit
     from .params import FishParams
@@ -430,8 +593,31 @@ def _fish_from(source):
 
 def write_identification(ident, folder, *, track=None, plots: bool = True,
                          figures=("png",)) -> Path:
-    """Write an Identification as `fishocp identify` does: identify.json, identified.yaml (a
-    ``fish:`` block to paste into a problem) and identify.png, atomically."""
+    """Write an Identification as `fishocp identify` does, atomically: identify.json,
+    identified.yaml (a ``fish:`` block to paste into a problem) and identify.png.
+
+    Parameters
+    ----------
+    ident : Identification
+    folder : str or path-like
+        New, empty, or an earlier identification's.
+    track : Track, optional
+        The track, drawn beside the fit.
+    plots : bool
+        Write identify.png.
+    figures : str or sequence of str
+        Its formats: png, pdf, svg.
+
+    Returns
+    -------
+    pathlib.Path
+        The folder.
+
+    Raises
+    ------
+    ProblemError
+        Bad figure formats, a folder that is not fishocp's.
+    """
     from . import runs
 
     folder = Path(folder)

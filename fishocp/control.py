@@ -985,6 +985,12 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     ClosedLoopResult
         status "within_tolerance" | "outside_tolerance" | "failed" (the true fish could not
         be simulated).
+
+    Raises
+    ------
+    ProblemError
+        A plan without a tail, a fish key that is not a parameter or not > 0, controller
+        options out of range (:meth:`Controller.check_options`), before any work.
     """
     from .simulate import simulate
 

@@ -893,10 +893,40 @@ class StudyCases:
 
 def sweep(problem, varies, *, out, scheduler: str | None = None, workers: int | None = None,
           progress=None, plots: bool = True) -> StudyResult:
-    """`fishocp sweep`: solve every combination of the varied keys (``varies``: :class:`Vary`
-    or ``"KEY=VALUES"`` strings) on a Dask cluster and write sweep.csv, sweep.json and
-    sweep.png into ``out`` as the cases finish (an interrupted sweep is resumed by the same
-    call).  Bad input raises ProblemError before anything runs or is written."""
+    """`fishocp sweep`: solve every combination of the varied keys on a Dask cluster (or in
+    process when there are no more cases than workers), writing sweep.csv, sweep.json and
+    sweep.png into ``out`` as the cases finish; an interrupted sweep is resumed by the same
+    call.
+
+    Parameters
+    ----------
+    problem : Problem, str, path-like or dict
+        The base problem (:func:`fishocp.load_problem`).
+    varies : sequence of Vary or str
+        The keys and their values, ``"path.radius=0.05:0.55:11"`` or ``"path.speed=0.02,0.03"``.
+    out : str or path-like
+        The study's folder (new, empty, or this study's earlier one).
+    scheduler : str, optional
+        A Dask scheduler's address (default a LocalCluster).
+    workers : int, optional
+        The LocalCluster's workers (1: in process).
+    progress : bool or callable, optional
+        True: a bar on stderr; a callable (done, total, failed, elapsed_s).
+    plots : bool
+        Write sweep.png.
+
+    Returns
+    -------
+    StudyResult
+        ``status`` "complete" or "interrupted", the rows, the summary (sweep.json) and the
+        folder.
+
+    Raises
+    ------
+    ProblemError
+        A bad key or value (naming it and the case), a folder holding another study, before
+        anything runs or is written.
+    """
     varies = [v if isinstance(v, Vary) else Vary.parse(v) for v in varies]
     if not varies:
         raise ProblemError(None, "--vary", "give at least one KEY=VALUES")
@@ -919,12 +949,37 @@ def robust(result_dir, *, vary=(), sample=(), samples: int = 16, seed: int = 0, 
            scheduler: str | None = None, workers: int | None = None, progress=None,
            plots: bool = True) -> StudyResult:
     """`fishocp robust`: a solve's servo frames re-simulated open loop with the fish's
-    parameters varied — on the grid of ``vary`` (``"fish.C_D=2.074,2.44"``), or at
-    ``samples`` points of a Latin hypercube over ``sample`` ranges (``"fish.C_D=1.8:2.6"``,
-    seeded by ``seed``); robust.csv, robust.json (worst case, fraction within tolerance, the
-    parameter that matters most) and robust.png (the fan of paths) in ``out`` (default
-    ``RESULT_DIR-robust``).  ``result_dir`` is a solve's folder or its SolveResult (one only in
-    memory needs ``out``; :func:`plan_of`)."""
+    parameters varied; robust.csv, robust.json (the worst case, the fraction within the
+    tolerance, the parameter that matters most) and robust.png (the fan of paths).
+
+    Parameters
+    ----------
+    result_dir : SolveResult or path-like
+        The solve: its folder, or the result object (one only in memory needs ``out``;
+        :func:`plan_of`).
+    vary : sequence of Vary or str
+        A grid, ``"fish.C_D=2.074,2.44"`` (or ``vary`` or ``sample``, not both).
+    sample : sequence of Sample or str
+        Latin hypercube ranges, ``"fish.C_D=1.8:2.6"``.
+    samples : int
+        The hypercube's points.
+    seed : int
+        The hypercube's seed.
+    out : str or path-like, optional
+        The study's folder (default ``RESULT_DIR-robust``).
+    scheduler, workers, progress, plots
+        As :func:`sweep`'s.
+
+    Returns
+    -------
+    StudyResult
+
+    Raises
+    ------
+    ProblemError
+        A key that is not a fish parameter, a bad value, a folder without servo.csv, before
+        anything runs.
+    """
     vary = [v if isinstance(v, Vary) else Vary.parse(v) for v in vary]
     sample = [s if isinstance(s, Sample) else Sample.parse(s) for s in sample]
     if bool(vary) == bool(sample):

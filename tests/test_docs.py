@@ -24,3 +24,25 @@ def test_check_path_does_not_import_matplotlib():
             "print('matplotlib' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_the_public_functions_have_numpydoc_sections():
+    """Every public function of ``fishocp`` (its API names, and the methods named like their
+    modules) says its Parameters, Returns and Raises in numpydoc sections (keys, which takes
+    nothing and cannot fail, only Returns)."""
+    import inspect
+
+    import fishocp
+    from fishocp import api
+
+    names = [n for n in fishocp._API if inspect.isfunction(getattr(fishocp, n))]
+    funcs = {n: getattr(fishocp, n) for n in names}
+    funcs.update({n: getattr(api, n) for n in fishocp._CALLABLE_MODULES})
+    missing = []
+    for name, f in funcs.items():
+        doc = inspect.getdoc(f) or ""
+        need = ["Returns\n-------"] + ([] if name == "keys" else ["Raises\n------"])
+        if inspect.signature(f).parameters:
+            need.insert(0, "Parameters\n----------")
+        missing += [f"{name}: {n.splitlines()[0]}" for n in need if n not in doc]
+    assert not missing, missing
