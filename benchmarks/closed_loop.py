@@ -23,7 +23,10 @@ three accelerations; both re-plans use the model with those errors), inside the 
   change, IPOPT warm-started from its last solution by do-mpc, stopped at the deadline
   (``max_cpu_time``).
 
-Each controller runs the same camera seeds (``--seeds``, default 0 1 2).  The ratio of the
+A third row, do-mpc without a deadline (not real time: IPOPT runs to its end and every re-plan
+is sent), separates what its formulation tracks from what the deadline costs it.
+
+Each controller runs the same camera seeds (``--seeds``, default 0 to 5).  The ratio of the
 re-plan times (the median over every re-plan of every seed, one run, one machine, measured side
 by side) is what to read; the tracking errors come from the same simulated fish and noise.
 """
@@ -170,6 +173,15 @@ class DoMpcController(Controller):
         return cmd
 
 
+class DoMpcNoDeadline(DoMpcController):
+    """do-mpc's re-plan given all the time it takes (no deadline: the tracking its
+    formulation reaches, not a real-time controller)."""
+
+    def _build_dompc(self):
+        self.budget_s = 1e6
+        super()._build_dompc()
+
+
 def run(plan: Path, fish: dict, seeds, controller) -> dict:
     """The closed loop of ``plan`` on ``fish`` with ``controller`` for each camera seed: the
     largest deviation (mean and worst over the seeds), the re-plan times pooled."""
@@ -189,19 +201,21 @@ def run(plan: Path, fish: dict, seeds, controller) -> dict:
             "rms_deviation_mm": float(np.mean(rms)), "open_loop_mm": float(np.max(opened)),
             "replans": len(times), "misses": misses, "failures": failures,
             "median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95)),
-            "max_ms": float(t.max()), "max_rate_deg_s": float(np.max(rate))}
+            "max_ms": float(t.max()), "max_rate_deg_s": float(np.max(rate)), "per_seed_mm": devs}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--plan", type=Path, default=ROOT / "results" / "circle")
     ap.add_argument("--fish", default="C_D=2.074", help="the true fish, KEY=VALUE[,KEY=VALUE]")
-    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "benchmark_closed_loop.md")
     args = ap.parse_args(argv)
     fish = {k: float(v) for k, v in (p.split("=") for p in args.fish.split(","))}
     rows = {"fishocp": run(args.plan, fish, args.seeds, Controller),
-            "do-mpc": run(args.plan, fish, args.seeds, DoMpcController)}
+            "do-mpc": run(args.plan, fish, args.seeds, DoMpcController),
+            "do-mpc, no deadline (not real time)": run(args.plan, fish, args.seeds,
+                                                       DoMpcNoDeadline)}
     import do_mpc
 
     a, b = rows["fishocp"], rows["do-mpc"]
@@ -230,7 +244,14 @@ def main(argv=None) -> int:
               f"re-plan is **{b['median_ms'] / a['median_ms']:.1f}x** faster than do-mpc's "
               f"(p95 {b['p95_ms'] / a['p95_ms']:.1f}x), at a largest deviation of "
               f"{a['max_deviation_mm']:.2f} mm against {b['max_deviation_mm']:.2f} mm (the "
-              "mean over the seeds).", ""]
+              "mean over the seeds).", "",
+              "Largest deviation per seed [mm]:", "",
+              "| seed | " + " | ".join(rows) + " |", "|---|" + "---|" * len(rows)]
+    lines += [f"| {seed} | " + " | ".join(f"{r['per_seed_mm'][i]:.2f}" for r in rows.values()) +
+              " |" for i, seed in enumerate(args.seeds)]
+    better = sum(x <= y for x, y in zip(a["per_seed_mm"], b["per_seed_mm"]))
+    lines += ["", f"fishocp's deviation is at most do-mpc's on {better} of {len(args.seeds)} "
+              "seeds.", ""]
     text = "\n".join(lines)
     args.out.write_text(text, encoding="utf-8")
     print(text)

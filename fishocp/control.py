@@ -367,7 +367,8 @@ class Controller:
         self._rk4 = ca.Function("rk4", [xs, th, thdd, dt, e], [xn])
         xa = ca.vertcat(xs, e)
         xan = ca.vertcat(xn, e)                    # the errors: random walks
-        self._ekf_step = ca.Function("ekf", [xa, th, thdd, dt], [xan, ca.jacobian(xan, xa)])
+        self._ekf_step = _Evaluator(ca.Function("ekf", [xa, th, thdd, dt],
+                                                [xan, ca.densify(ca.jacobian(xan, xa))]))
         self._ne = na + ND
         # coefficient maps: C = E z + F q, z the free ones, q the join's three
         E = np.zeros((nc, nf))
@@ -472,7 +473,8 @@ class Controller:
                        ca.vertcat(zb / half, za))
         gg = ca.vertcat(*g)
         # the re-plan's own prediction of the path (X, Y at the nodes): its deviation
-        self._predict = ca.Function("predict", [w, p], [ca.horzcat(*positions)])
+        self._predict = _Evaluator(ca.Function("predict", [w, p],
+                                               [ca.densify(ca.horzcat(*positions))]))
         self.budget_s = max(self.lead_s - 1.0 / self.rate_hz, 0.01) if self._budget is None \
             else self._budget
         self._solver = GaussNewton(w, p, r, gg)
@@ -502,8 +504,7 @@ class Controller:
         for _ in range(n):
             th, thdd = self._tail3(self._t, dt)
             xn, A = self._ekf_step(self._x, th, thdd, dt)
-            A = np.array(A)
-            self._x = np.array(xn).ravel()
+            self._x = xn
             self._P = A @ self._P @ A.T + Q
             self._t += dt
 
@@ -702,7 +703,7 @@ class Controller:
         """The largest distance [m] of the re-plan's own prediction (the model with the
         estimated errors under the corrected tail, from the predicted state) from the plan's
         motion at the nodes."""
-        xy = np.array(self._predict(z, p))
+        xy = self._predict(z, p)[0]
         return float(np.max(np.hypot(xy[0] - ref[0], xy[1] - ref[1])))
 
     def stats(self) -> dict:
@@ -724,10 +725,12 @@ class GaussNewton:
 
     def __init__(self, w, p, r, g):
         self.nw, self.ng = w.numel(), g.numel()
-        self.fJ = ca.Function("gn_rJ", [w, p], [r, ca.jacobian(r, w)])
-        self.fG = ca.Function("gn_gG", [w, p], [g, ca.jacobian(g, w)])
-        self.fr = ca.Function("gn_r", [w, p], [r])
-        self.fg = ca.Function("gn_g", [w, p], [g])
+        # evaluated in place (_Evaluator): dense outputs, no conversions to and from DM
+        dense = ca.densify
+        self.fJ = _Evaluator(ca.Function("gn_rJ", [w, p], [dense(r), dense(ca.jacobian(r, w))]))
+        self.fG = _Evaluator(ca.Function("gn_gG", [w, p], [dense(g), dense(ca.jacobian(g, w))]))
+        self.fr = _Evaluator(ca.Function("gn_r", [w, p], [dense(r)]))
+        self.fg = _Evaluator(ca.Function("gn_g", [w, p], [dense(g)]))
         # constraints linear in w (the tail's limits; not the walls): their Jacobian is
         # evaluated once a solve and g follows the steps exactly
         self.linear = not ca.depends_on(ca.jacobian(g, w), w)
@@ -749,9 +752,8 @@ class GaussNewton:
 
         w = np.asarray(w, float).copy()
         lam = 1e-6
-        r, J = (v.full() for v in self.fJ(w, p))
-        g, G = (v.full() for v in self.fG(w, p))
-        r, g = r.ravel(), g.ravel()
+        r, J = self.fJ(w, p)
+        g, G = self.fG(w, p)
         phi = float(r @ r)
         status, steps = "max_iterations", GN_MAX_STEPS
         for k in range(GN_MAX_STEPS):
@@ -769,11 +771,11 @@ class GaussNewton:
                 # from a point that breaks a constraint (the warm start after a new join)
                 # the full step restores the linear ones: no line search
                 wn = w + d
-                rn = self.fr(wn, p).full().ravel()
+                rn = self.fr(wn, p)[0]
             else:
                 while step > 1e-3:
                     wn = w + step * d
-                    rn = self.fr(wn, p).full().ravel()
+                    rn = self.fr(wn, p)[0]
                     if float(rn @ rn) < phi * (1 - 1e-4 * step) or float(rn @ rn) <= phi:
                         break
                     step *= 0.5
@@ -783,20 +785,61 @@ class GaussNewton:
             if self.linear:
                 g = g + G @ (wn - w)
             else:
-                g, G = (v.full() for v in self.fG(wn, p))
-                g = g.ravel()
+                g, G = self.fG(wn, p)
             w = wn
             new = float(rn @ rn)
             done = phi - new <= GN_RTOL * max(phi, 1e-12)
-            r, J = (v.full() for v in self.fJ(w, p))
-            r = r.ravel()
+            r, J = self.fJ(w, p)
             phi = float(r @ r)
             if done:
                 status, steps = "converged", k + 1
                 break
-        if violation(w, self.fg(w, p).full().ravel()) > GN_FEASIBILITY:     # as evaluated
+        if violation(w, self.fg(w, p)[0]) > GN_FEASIBILITY:     # as evaluated
             return w, "infeasible", steps
         return w, status, steps
+
+
+class _Evaluator:
+    """A CasADi function of dense inputs and outputs evaluated in place, through its buffer
+    interface (``Function.buffer``): a call copies the arguments into the function's own
+    arrays and returns copies of its outputs as numpy arrays (vectors 1-D, matrices 2-D),
+    with none of the conversions to and from ``DM`` of an ordinary call (they took about a
+    third of a re-plan's time).
+
+    Parameters
+    ----------
+    f : casadi.Function
+        Every input and output dense (``casadi.densify``).
+
+    Raises
+    ------
+    ValueError
+        An input or output that is not dense.
+    """
+
+    def __init__(self, f: ca.Function):
+        self.function = f
+        for k in range(f.n_in()):
+            if not f.sparsity_in(k).is_dense():
+                raise ValueError(f"{f.name()}: input {k} is not dense")
+        for k in range(f.n_out()):
+            if not f.sparsity_out(k).is_dense():
+                raise ValueError(f"{f.name()}: output {k} is not dense")
+        self._buf, self._eval = f.buffer()
+        self._args = [np.zeros(f.nnz_in(k)) for k in range(f.n_in())]
+        self._res = [np.zeros(f.nnz_out(k)) for k in range(f.n_out())]
+        self._shapes = [f.size_out(k) for k in range(f.n_out())]
+        for k, a in enumerate(self._args):
+            self._buf.set_arg(k, memoryview(a))
+        for k, a in enumerate(self._res):
+            self._buf.set_res(k, memoryview(a))
+
+    def __call__(self, *args):
+        for a, v in zip(self._args, args, strict=True):
+            a[:] = np.ravel(v, order="F")
+        self._eval()
+        return [r.copy() if shape[1] == 1 else r.reshape(shape, order="F").copy()
+                for r, shape in zip(self._res, self._shapes)]
 
 
 @contextlib.contextmanager

@@ -226,3 +226,27 @@ def test_the_closed_loop_samples_and_round_trips_as_every_result(paper_case):
     assert (back.status, back.summary) == (cl.status, json.loads(json.dumps(cl.summary)))
     with pytest.raises(ValueError, match="it has X, Y"):
         cl.sample("speed")
+
+
+def test_the_in_place_evaluator_gives_what_an_ordinary_call_gives():
+    """The re-plan's functions are evaluated through CasADi's buffer interface
+    (control._Evaluator); against CasADi's ordinary call of the same function, on a vector
+    and a matrix output, to the last bit (the same arithmetic), twice (its buffers are
+    reused), and a sparse output refused."""
+    import casadi as ca
+
+    from fishocp.control import _Evaluator
+
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
+    y = ca.vertcat(ca.sin(x[0]) * p[0], x[1] ** 2 + p[1], x[2] * x[0])
+    f = ca.Function("f", [x, p], [ca.densify(y), ca.densify(ca.jacobian(y, x))])
+    ev = _Evaluator(f)
+    rng = np.random.default_rng(1)
+    for _ in range(2):
+        a, b = rng.normal(size=3), rng.normal(size=2)
+        v, J = ev(a, b)
+        v0, J0 = (np.array(o) for o in f(a, b))
+        assert v.shape == (3,) and J.shape == (3, 3)
+        assert np.array_equal(v, v0.ravel()) and np.array_equal(J, J0)
+    with pytest.raises(ValueError, match="not dense"):
+        _Evaluator(ca.Function("g", [x], [ca.diag(x)]))
