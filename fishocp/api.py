@@ -317,21 +317,32 @@ def write_results(result: Result, folder, *, plots: bool = True, figures=("png",
     return folder
 
 
-def result_folder(result, what: str, *, out=None) -> Path:
-    """The result folder a folder-reading command works on, from a result object or a folder:
-    a folder as given; a solve result's own :attr:`~SolveResult.folder` (where it was written
-    or loaded from); an in-memory solve result written first into ``out``
-    (:func:`write_results`, no figures).  ProblemError for anything else."""
+def _memory_only(result, what: str, out) -> bool:
+    """Whether ``result`` is a solve result only in memory, to be written into ``out`` (False
+    for a folder, or a result written or loaded).  ProblemError for what is neither a folder
+    nor a solve result, and, naming ``out``, for a result only in memory without it: before
+    any work."""
     if isinstance(result, (str, Path)):
-        return Path(result)
+        return False
     _check_result(result, what, SolveResult)
     if result.folder is not None:
-        return Path(result.folder)
+        return False
     if out is None:
         raise ProblemError(result.problem.file, "out", f"{what} of a result only in memory "
                            "writes it into a folder: give out=FOLDER (or write_results(result, "
                            "FOLDER) first)")
-    return write_results(result, out, plots=False)
+    return True
+
+
+def result_folder(result, what: str, *, out=None, plots: bool = False) -> Path:
+    """The result folder a folder-reading command works on, from a result object or a folder:
+    a folder as given; a solve result's own :attr:`~SolveResult.folder` (where it was written
+    or loaded from); an in-memory solve result written first into ``out``
+    (:func:`write_results`, with its figures if ``plots``).  ProblemError for anything else
+    (:func:`_memory_only`)."""
+    if _memory_only(result, what, out):
+        return write_results(result, out, plots=plots)
+    return Path(result) if isinstance(result, (str, Path)) else Path(result.folder)
 
 
 def check_figures(figures) -> tuple:
@@ -424,13 +435,7 @@ def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), 
     from .folders import check_target
     from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
 
-    if not isinstance(result_dir, (str, Path)):
-        _check_result(result_dir, "export_servo", SolveResult)
-        if result_dir.folder is None:
-            if out is None:
-                raise ProblemError(result_dir.problem.file, "out", "export_servo of a result "
-                                   "only in memory writes it into a folder: give out=FOLDER")
-            check_target(Path(out))
+    memory = _memory_only(result_dir, "export_servo", out)
     rate = DEFAULT_RATE_HZ if rate_hz is None else rate_hz
     if isinstance(rate, bool) or not isinstance(rate, (int, float)) or not \
             MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
@@ -445,13 +450,10 @@ def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), 
                            f"several), got {bad[0] if bad else 'none'!r}")
     if out is not None:
         check_target(Path(out))
-    if not isinstance(result_dir, (str, Path)) and result_dir.folder is None:
-        folder = result_folder(result_dir, "export_servo", out=out)   # the result, then ...
-        out = None                                                     # ... its export
-    else:
-        folder = result_folder(result_dir, "export_servo")
+    # a result only in memory is written into out, and exported there (in its own folder)
+    folder = result_folder(result_dir, "export_servo", out=out)
     return export(folder, rate_hz=float(rate), formats=list(dict.fromkeys(formats)),
-                  clip=clip, out=None if out is None else Path(out))
+                  clip=clip, out=None if memory or out is None else Path(out))
 
 
 def write_report(result_dir, *, out=None) -> Path:
@@ -479,11 +481,7 @@ def write_report(result_dir, *, out=None) -> Path:
     from .folders import is_result_dir
     from .report import write_report as write
 
-    if not isinstance(result_dir, (str, Path)) and getattr(result_dir, "folder", 1) is None \
-            and out is not None:
-        _check_result(result_dir, "write_report", SolveResult)
-        write_results(result_dir, out)
-    result_dir = result_folder(result_dir, "write_report")
+    result_dir = result_folder(result_dir, "write_report", out=out, plots=True)
     if not is_result_dir(result_dir):           # report.md is written in place
         raise ProblemError(result_dir, "", "not a fishocp result folder (no marker "
                            ".fishocp-result.json, no summary.json naming fishocp_version)")
