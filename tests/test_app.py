@@ -246,8 +246,7 @@ def test_the_page_in_a_headless_browser(server, tmp_path):
                              "(pip install playwright; it is in the test extra)")
     browser_exe = _chromium()
     if browser_exe is None:
-        pytest.skip("no chromium on this machine (Debian: apt-get install chromium; .ci/run "
-                    "installs it)")
+        pytest.skip("no chromium on this machine (Debian: apt-get install chromium)")
     shots = Path(os.environ.get("FISHOCP_APP_SHOTS") or tmp_path / "shots")
     shots.mkdir(parents=True, exist_ok=True)
     circle = ROOT / "problems" / "circle.yaml"
