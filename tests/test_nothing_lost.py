@@ -617,9 +617,14 @@ def test_the_supervised_child_dies_with_its_parent(tmp_path, sig):
 
     f = write_problem(tmp_path, SHORT.replace("horizon_s: 2", "horizon_s: 120"))
     out = tmp_path / "res"
+    # the signal at its default disposition in the fishocp process: a shell that starts the
+    # suite in the background without job control leaves SIGQUIT (and SIGINT) ignored, and
+    # an ignored disposition is inherited across exec
     p = subprocess.Popen([sys.executable, "-m", "fishocp", "solve", str(f), "--out", str(out),
                           "--no-plots"], cwd=ROOT, stdout=subprocess.DEVNULL,
-                         stderr=subprocess.DEVNULL)
+                         stderr=subprocess.DEVNULL,
+                         preexec_fn=None if sig == signal.SIGKILL else
+                         (lambda: signal.signal(sig, signal.SIG_DFL)))
     children = f"/proc/{p.pid}/task/{p.pid}/children"
     child = None
     for _ in range(600):                           # the fork happens after the imports
