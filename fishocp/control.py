@@ -1108,6 +1108,9 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
            f"({'within' if within else 'outside'} the {tol * 1e3:g} mm tolerance), open loop "
            f"{mo * 1e3:.3g} mm; {st['replans']} re-plans, {st['deadline_misses']} deadline "
            f"misses")
+    if st["failures"]:          # re-plans that were made but not sent: say how many
+        msg += (f", {st['failures']} not sent (their constraints, the tail's limits or the "
+                "tank's walls, could not be kept from the estimated state)")
     summary.update(status=status, message=msg)
     law = ctrl.buffer.law
     tt = np.linspace(0.0, T, max(2, int(T * 1000) + 1))

@@ -159,6 +159,25 @@ def test_a_missed_deadline_leaves_the_frames_running_and_is_counted():
     assert np.array_equal(ctrl.buffer.theta, before)
 
 
+def test_re_plans_not_sent_are_counted_and_said():
+    """A re-plan whose constraints cannot be kept is not sent: the frames already running
+    stay (the true fish then swims the plan open loop, as the same fish beside it does), and
+    the closed loop's line says how many were not sent."""
+    class Failing(Controller):
+        def _build(self):
+            super()._build()
+            self._solver.solve = lambda w, *a, **k: (w, "infeasible", 1)
+
+    cl = closed_loop(PLAN, fish=PAPER_FISH, camera=Camera(), controller=Failing)
+    s = cl.summary
+    assert s["failures"] == s["replans"] == sum(r["status"] == "infeasible"
+                                                for r in cl.replans) > 0
+    assert f"{s['failures']} not sent" in s["message"]
+    # nothing was sent: the closed loop is the open loop (the same RK4 at 2 ms against the
+    # simulation's adaptive integrator: 1e-6 m is far above their difference, far below a mm)
+    assert np.max(np.abs(cl.x[:, :2] - cl.x_open[:, :2])) < 1e-6
+
+
 def test_out_of_order_measurement_is_ignored():
     ctrl = Controller(PLAN)
     ctrl.initial_command()
