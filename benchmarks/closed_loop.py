@@ -4,6 +4,7 @@ Run from the repository root (do-mpc from the bench extra):
 
     .venv/bin/pip install -e '.[bench]'
     .venv/bin/python benchmarks/closed_loop.py        # writes results/benchmark_closed_loop.md
+    .venv/bin/python benchmarks/closed_loop.py --only fishocp --seeds 0   # one, as a process
 
 Both controllers close the loop of the same plan (``results/circle``, the README's main job:
 the paper's circle from rest, model C_D 2.44) on the paper's fish (C_D 2.074), seen by the same
@@ -182,6 +183,11 @@ class DoMpcNoDeadline(DoMpcController):
         super()._build_dompc()
 
 
+#: the controllers by the name ``--only`` takes
+CONTROLLERS = {"fishocp": Controller, "do-mpc": DoMpcController,
+               "do-mpc-no-deadline": DoMpcNoDeadline}
+
+
 def run(plan: Path, fish: dict, seeds, controller) -> dict:
     """The closed loop of ``plan`` on ``fish`` with ``controller`` for each camera seed: the
     largest deviation (mean and worst over the seeds), the re-plan times pooled."""
@@ -210,8 +216,16 @@ def main(argv=None) -> int:
     ap.add_argument("--fish", default="C_D=2.074", help="the true fish, KEY=VALUE[,KEY=VALUE]")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4, 5])
     ap.add_argument("--out", type=Path, default=ROOT / "results" / "benchmark_closed_loop.md")
+    ap.add_argument("--only", choices=sorted(CONTROLLERS),
+                    help="run one controller and print its row, writing nothing (to time each "
+                    "as a whole process, one beside the other)")
     args = ap.parse_args(argv)
     fish = {k: float(v) for k, v in (p.split("=") for p in args.fish.split(","))}
+    if args.only:
+        r = run(args.plan, fish, args.seeds, CONTROLLERS[args.only])
+        print(f"{args.only}: largest deviation {r['max_deviation_mm']:.2f} mm (mean over the "
+              f"seeds), re-plan median {r['median_ms']:.1f} ms, {r['misses']} deadline misses")
+        return 0
     rows = {"fishocp": run(args.plan, fish, args.seeds, Controller),
             "do-mpc": run(args.plan, fish, args.seeds, DoMpcController),
             "do-mpc, no deadline (not real time)": run(args.plan, fish, args.seeds,
