@@ -173,8 +173,9 @@ def test_re_plans_not_sent_are_counted_and_said():
     assert s["failures"] == s["replans"] == sum(r["status"] == "infeasible"
                                                 for r in cl.replans) > 0
     assert f"{s['failures']} not sent" in s["message"]
-    # nothing was sent: the closed loop is the open loop (the same RK4 at 2 ms against the
-    # simulation's adaptive integrator: 1e-6 m is far above their difference, far below a mm)
+    # nothing was sent: the closed loop is the open loop (RK4 at 2 ms against the simulation's
+    # adaptive integrator: 7.7e-8 m apart as measured; 1e-6 m is that with room, and far below
+    # the millimetres a single sent re-plan moves the fish)
     assert np.max(np.abs(cl.x[:, :2] - cl.x_open[:, :2])) < 1e-6
 
 
