@@ -18,8 +18,8 @@ from ._version import __version__ as __version__
 ARCHITECTURE = (
     ("base", "errors, parameters, the problem's numerical parts, paths, tail laws, collocation "
      "bases, tables, folders", ("_version", "errors", "params", "spec", "paths", "tail",
-                                "collocation", "interrupt", "budget", "csvio", "formats",
-                                "folders")),
+                                "collocation", "interrupt", "budget", "forked", "cache",
+                                "csvio", "formats", "folders")),
     ("model", "the symbolic model (1)-(16) in CasADi", ("model",)),
     ("numerics", "direct dynamics, steady-state analysis, the servo", ("simulate", "analysis",
                                                                        "servo")),
@@ -29,8 +29,9 @@ ARCHITECTURE = (
     ("study", "the feasibility search: grids, refinement, starts, verdict", ("feasibility",)),
     ("input", "problem files: YAML, validation", ("problem",)),
     ("output", "result objects, servo export, reports", ("results", "export", "report")),
-    ("orchestration", "a problem's solve, simulation and inverse, their files and figures",
-     ("solution", "runs", "plots")),
+    ("orchestration", "a problem's solve (the two stages of a start at rest, the search kept "
+     "for the next command), simulation and inverse, their files and figures",
+     ("runup", "solution", "runs", "plots")),
     ("api", "the public Python API", ("api",)),
     ("control", "the closed loop: a receding-horizon re-planner on the camera, its "
      "simulation, the live loop over UDP and a simulated tank", ("control", "live")),

@@ -53,7 +53,8 @@ def load_problem(source) -> Problem:
 # ============================================================================ the methods
 def solve(problem, *, progress=None, verbose: bool = False,
           crosscheck: bool = True, suggest: bool = True, executor=None,
-          workers: int | None = None) -> SolveResult:
+          workers: int | None = None, closest: bool = True,
+          cache: bool = False) -> SolveResult:
     """Decide the problem's feasibility and find the closest path and the tail profile
     (:mod:`fishocp.feasibility`: the collocation NLP of (13)-(16) with (26) as an equality),
     in memory: it writes nothing.
@@ -76,7 +77,16 @@ def solve(problem, *, progress=None, verbose: bool = False,
         Runs the search's further starts in parallel (any executor with ``submit``), with the
         same verdict and tail as in process.
     workers : int, optional
-        How many of the executor's workers (default all of a client's).
+        How many of the executor's workers (default all of a client's).  Without an
+        executor: how many processes the search's starts run in at a time (default one per
+        core; 1: in this process only, one after another).
+    closest : bool
+        Once a plan is certified, go on to the closest one the budget allows (`fishocp
+        check` stops at the first certificate: ``False``).
+    cache : bool
+        Continue from this problem's search where one was kept (:mod:`fishocp.cache`: the same
+        problem, files and code), and keep this one; the command line does (``--no-cache``
+        does not).  False (the default): nothing is read or written.
 
     Returns
     -------
@@ -97,9 +107,15 @@ def solve(problem, *, progress=None, verbose: bool = False,
         if executor is not None and workers is None:
             info = getattr(executor, "scheduler_info", None)
             workers = len(info()["workers"]) if info else 1
+        if executor is None:
+            from .forked import ForkExecutor, cores
+
+            n = cores() if workers is None else int(workers)
+            executor, workers = (ForkExecutor(n - 1), n - 1) if n > 1 else (None, 1)
         rep = solve_problem(problem, verbose=verbose, progress=progress,
                             with_crosscheck=crosscheck, with_suggestion=suggest,
-                            executor=executor, workers=max(1, workers or 1))
+                            executor=executor, workers=max(1, workers or 1), closest=closest,
+                            cache=cache)
     except NotSolved as exc:
         return SolveResult(exc.summary["status"], exc.summary["message"], problem, exc.summary)
     tr, w = rep.tr, rep.nlp.w

@@ -75,6 +75,16 @@ def _add_camera(p):
                    "closed-loop's Latin hypercube; default 0)")
 
 
+def _add_search_flags(p):
+    """The flags of `solve` and `check` that shape the search."""
+    p.add_argument("--no-suggest", action="store_true", help="an infeasible path: do not "
+                   "search the fastest speed at which it is swimmable")
+    p.add_argument("--no-cache", action="store_true", help="search again even if this "
+                   "problem's search was made before (it is kept, under its fingerprint, in "
+                   "$FISHOCP_CACHE, default ~/.cache/fishocp/searches)")
+    _add_workers(p)
+
+
 def _add_workers(p):
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None, metavar="N",
@@ -123,19 +133,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
     p.add_argument("--quiet", action="store_true", help="no progress lines (the verdict and "
                    "warnings only)")
-    p.add_argument("--no-suggest", action="store_true", help="an infeasible path: do not "
-                   "search the fastest speed at which it is swimmable")
-    _add_workers(p)
+    _add_search_flags(p)
     p = sub.add_parser("check", help="one-line feasibility verdict (exit 0/1/3)",
-                       description="Same question as solve; prints one line and writes nothing. "
-                                   "Exit 0 feasible, 1 infeasible, 3 undecided, 2 bad input.")
+                       description="Same question as solve; prints one line and writes no "
+                                   "result (its search is kept, see --no-cache, so that a "
+                                   "solve of the same problem continues from it). Exit 0 "
+                                   "feasible, 1 infeasible, 3 undecided, 2 bad input.")
     _add_problem(p, out=False)
     p.add_argument("--verbose", action="store_true", help="show Ipopt's own log")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (the "
                    "verdict and warnings only)")
-    p.add_argument("--no-suggest", action="store_true", help="an infeasible path: do not "
-                   "search the fastest speed at which it is swimmable")
-    _add_workers(p)
+    _add_search_flags(p)
     p = sub.add_parser("export", help="servo frames (CSV/JSON/C header) from a solve result",
                        description="Sample the tail profile of a `fishocp solve` result at the "
                                    "servo rate, check it against the limits, re-simulate it "
@@ -686,10 +694,13 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
         with studies.client(args.scheduler, args.workers) as c:     # one worker: in process
             result = api.solve(problem, progress=progress, verbose=args.verbose,
                                crosscheck=not check, suggest=not args.no_suggest,
-                               executor=None if isinstance(c, studies.InProcess) else c)
+                               executor=None if isinstance(c, studies.InProcess) else c,
+                               workers=1 if isinstance(c, studies.InProcess) else None,
+                               closest=not check, cache=not args.no_cache)
     else:
         result = api.solve(problem, progress=progress, verbose=args.verbose,
-                           crosscheck=not check, suggest=not args.no_suggest)
+                           crosscheck=not check, suggest=not args.no_suggest, closest=not check,
+                           cache=not args.no_cache)
     if check:
         print(verdict_line(problem.name, result.summary))
         _print_warnings(result.summary, files=False)

@@ -102,6 +102,12 @@ STROKE_EVIDENCE_FRACTION = 0.4
 #: far outside the tolerance, the search goes on while the last starts bring the best plan
 #: at least this fraction closer
 FAR_IMPROVEMENT = 0.1
+#: nearer, the starts end once the last AGREE_STARTS of them (each from another guess) found
+#: plans within AGREE_SPREAD of each other, all more than AGREE_MARGIN outside the tolerance:
+#: corner.yaml's eight starts all found 11.7-12.4 mm (the old search made all eight, 579 s)
+AGREE_STARTS = 4
+AGREE_SPREAD = 0.05
+AGREE_MARGIN = 0.1
 
 
 @dataclass(frozen=True)
@@ -116,6 +122,7 @@ class Start:
     p: tuple | None
     direct: bool = False
     inverse: bool = False
+    first: bool = False             # the first start: the tool's guess, or the seed
 
     def stroke(self) -> dict | None:
         """The stroke of the guess, in the units of a problem file."""
@@ -194,6 +201,8 @@ class Study:
     start_log: list = field(default_factory=list)   # the further starts (Search.start_log)
     workers: int = 1
     cpu_s: float | None = None                 # the budget's clock: CPU seconds of work
+    kept: dict | None = None                   # the record of a search kept (fishocp.cache)
+    closest: list = field(default_factory=list)    # the solves after it to the closest plan
 
     def best_converged(self) -> Candidate | None:
         """The converged candidate whose executed frames come closest to the path."""
@@ -201,6 +210,10 @@ class Study:
         return min(ok, key=lambda c: (c.executed_deviation, c.max_deviation)) if ok else None
 
     def record(self) -> dict:
+        if self.kept is not None:          # continued from a search kept for this problem
+            return {**self.kept, "cpu_s": self.cpu_s, "elapsed_s": self.elapsed_s,
+                    "continued_from_kept_search": True,
+                    "closest": [c.record() for c in self.closest]}
         devs = [c.max_deviation for c in self.candidates if c.sol.success]
         return {"starts": self.starts, "solves": len(self.candidates),
                 "converged": len(devs),
@@ -217,7 +230,8 @@ class Study:
                 "workers": self.workers,
                 "further_starts": self.start_log,
                 "families": families(self.start_log),
-                "candidates": [c.record() for c in self.candidates]}
+                "candidates": [c.record() for c in self.candidates],
+                "closest": [c.record() for c in self.closest]}
 
 
 class Search:
@@ -226,7 +240,7 @@ class Search:
     def __init__(self, ocp: OcpProblem, t, desired=None, *, method: dict, options: dict,
                  grid_for, fits, rate_hz: float, calibration: dict | None = None,
                  progress=True, verbose=False, should_stop=None, deadline: float | None = None,
-                 seed=None, executor=None, workers: int = 1):
+                 seed=None, executor=None, workers: int = 1, until=None):
         """``t`` [s] is the output grid the deviations are reported on (the desired path there
         is each transcription's, :meth:`~fishocp.ocp.Transcription.desired`: NaN where
         nothing is scored; ``desired`` is accepted for compatibility and ignored); ``method``
@@ -261,6 +275,7 @@ class Search:
         self.grids: list[dict] = []
         self.starts = 0
         self.far = None            # best executed deviation / tolerance, when starts were cut
+        self.agreed = None         # (smallest, largest) deviation of the starts that agreed
         self._transcriptions: dict = {}
         self._solvers: dict = {}
         self.repeated = False      # further starts: solvers expanded (see solver())
@@ -269,6 +284,8 @@ class Search:
         self.executor, self.workers = executor, workers
         self.start_log: list[dict] = []     # each further start: family, stroke, best
         self.start_index = 1
+        self.until = until         # a caller's reason to end the starts early (or None)
+        self.ended_by_caller = False
 
     # ------------------------------------------------------------------ plumbing
     def say(self, msg):
@@ -281,6 +298,10 @@ class Search:
 
     def out_of_time(self) -> bool:
         return B.now() >= self.deadline
+
+    def keep(self, tr: Transcription) -> None:
+        """Use the transcription ``tr`` (built elsewhere) for its problem and grid."""
+        self._transcriptions[(tr.ocp.law.type, str(tr.ocp.law), tr.ocp.minimax, tr.grid)] = tr
 
     def transcription(self, ocp: OcpProblem, grid: Grid) -> Transcription:
         """The transcription of a problem variant on a grid, built once."""
@@ -395,6 +416,8 @@ class Search:
         param = parametrisation(ocp)
         first = param.first_stage(ocp, ocp.frequency_guess if p is None else float(p[2]))
         if seed is not None:
+            if self.method.get("seed_minimax"):      # a seed near its optimum: minimax at once
+                ocp = dataclasses.replace(ocp, minimax=True)
             tr, sol = self.nlp(ocp, grid, seed, warm=True)
             return self.evaluate(label, tr, sol)
         if direct and first is not None:
@@ -466,7 +489,10 @@ class Search:
                                                         "amplitude")}
         solved = {g["intervals"] for g in self.grids}
         grid = tr.grid
-        if grid.intervals >= 4 and max(2, grid.intervals // 2) not in solved:
+        # a free tail's grid is never coarser than its breakpoints (ocp.grid_intervals)
+        coarsest = len(tr.knots) - 1 if ocp.free_tail else 2
+        if grid.intervals >= 4 and max(2, grid.intervals // 2) not in solved and \
+                grid.intervals // 2 >= coarsest:
             fam["coarse"].append(Start("coarse grid", "coarse grid", None))
         f0 = ocp.frequency_guess
         if strokes:
@@ -529,6 +555,10 @@ class Search:
         # interleave: one of each family in turn, the first families first
         order = ["coarse", "turning", "frequency", "full", "phase", "inverse", "offset",
                  "amplitude"]
+        if self.method.get("at_limits"):
+            # the plans so far ride the tail's limits: the fullest strokes first (near the
+            # stall bound at ~2 Hz the fish turns tightest and swims fastest)
+            order = ["frequency", "full"] + [k for k in order if k not in ("frequency", "full")]
         out = []
         while len(out) < n and any(fam[k] for k in order):
             for k in order:
@@ -538,64 +568,43 @@ class Search:
 
     # ------------------------------------------------------------------ the study
     def run(self) -> Study:
-        tol, m = self.ocp.tolerance, self.method
-        factor, warm = 1, None
-        self.starts = 1
-        while True:
-            grid = self.grid_for(self.ocp, m, factor)
-            self.say(f"{grid.intervals} intervals x degree {grid.degree}, "
-                     f"{_kind(self.ocp)} tail")
-            seed = self.seed if warm is None else None
-            c = self.solve_start(grid, warm=warm, seed=seed[1] if seed else None,
-                                 label=(f"start 1 ({seed[0]})" if seed else
-                                        "start 1 (the tool's guess)") +
-                                 (f", refined to {grid.intervals} intervals" if warm else ""))
-            self.grids.append({"intervals": grid.intervals, "degree": grid.degree,
-                               "scheme": grid.scheme, "ipopt_status": c.sol.status,
-                               "iterations": c.sol.iterations, "time_s": c.sol.time_s,
-                               "resimulation_error_m": c.resimulation_error,
-                               "certified": c.certified,
-                               **({"presolve": c.sol.stats["presolve"]}
-                                  if "presolve" in c.sol.stats else {})})
-            accurate = c.resimulation_error <= REFINE_FRACTION * tol
-            # a finer grid buys accuracy: worth it when the plan is not accurate, or when it is
-            # within the tolerance but its executed frames are not (an accurate plan outside
-            # the tolerance stays outside on a finer grid); a probe (one of several variants
-            # tried, e.g. run-ups) refines only a plan near the tolerance
-            worth = not accurate or (not c.certified and c.max_deviation <= tol)
-            if self.probe and (c.certified or c.max_deviation > PROBE_NEAR * tol):
-                worth = False
-            if not worth or not c.sol.success or self.out_of_time():
-                break
-            why = self.refinement_futile(c)
-            if why:
-                self.say(f"not refining: {why}")
-                self.grids[-1]["refinement_skipped"] = why
-                break
-            if not (m["refine"] and len(self.grids) <= m["max_refinements"]):
-                break
-            ok, why = self.fits(self.ocp, self.grid_for(self.ocp, m, factor * 2))
-            if not ok:
-                self.say("the refined grid would not fit in memory: not refining")
-                self.grids[-1]["refinement_skipped"] = why
-                break
-            self.say(f"{'certified, but the ' if c.certified else 'the '}re-simulation departs "
-                     f"{c.resimulation_error:.3g} m from the plan: refining the grid")
-            warm, factor = c, factor * 2
-        final = grid
-        if not self.any_certified() and not self.out_of_time():
-            best = self.best_converged(final)
-            if best is not None and self.probe and best.executed_deviation > PROBE_NEAR * tol:
-                best = None                 # a probe far outside: no minimax, no more starts
-                self.far = self.best_converged().executed_deviation / tol
-                self.method = {**self.method, "starts": 1}
-            if best is not None:
-                self.say("no certified tail yet: minimising the largest deviation")
-                self.minimax_from(best)
-        self.more_starts(final)
+        """The study (module docstring): the starts in their order on the grid of ``method``
+        (two or more at a time with an executor, :meth:`run_starts`), each refined while its
+        plan is within the tolerance and its frames are not, and minimaxed while it is not
+        certified, until one is certified; then, for ``closest`` (``solve``), the closest plan
+        from the certified one (:meth:`polish`)."""
+        grid = self.grid_for(self.ocp, self.method, 1)
+        self.say(f"{grid.intervals} intervals x degree {grid.degree}, {_kind(self.ocp)} tail")
+        tr = self.transcription(self.ocp, grid)
+        first = Start("first", self.seed[0] if self.seed else "the tool's guess", None,
+                      first=True)
+        n = int(self.method["starts"])
+        plan = [first] + (self.start_plan(tr, n - 1) if n > 1 else [])
+        self.run_starts(plan, grid)
         return decide(self)
 
-    def refinement_futile(self, c: Candidate) -> str | None:
+    def closest(self, c: Candidate) -> Candidate | None:
+        """``solve`` goes on from the certified plan ``c`` to the closest one the budget
+        allows: the largest deviation minimised (the minimax objective) from it (unless it is
+        a minimax plan), on grids refined while the plan and its re-simulation differ by more
+        than :data:`REFINE_FRACTION` of the tolerance (:meth:`accurate`: the plan a user gets
+        is the path the fish swims).  None: no time was left."""
+        if self.out_of_time():
+            return None
+        if c.objective != "minimax":
+            self.say("certified: minimising the largest deviation from it (the closest plan)")
+            c = self.refined(self.minimax_from(c))
+        return self.accurate(c)
+
+    def accurate(self, c: Candidate) -> Candidate:
+        """``c`` on grids refined (doubled, warm-started, with its objective) while its plan
+        and its re-simulation differ by more than :data:`REFINE_FRACTION` of the tolerance and
+        a finer grid can still bring them closer (:meth:`refinement_futile`), as
+        ``method.refine`` and ``method.max_refinements`` allow; the most accurate of them that
+        is certified where ``c`` is."""
+        return self.refined(c, accuracy=True)
+
+    def refinement_futile(self, c: Candidate, before: float | None = None) -> str | None:
         """Why a finer grid would not make the plan of ``c`` more accurate, or None.
 
         The plan and the re-simulation of its frames differ for three reasons: the grid (the
@@ -608,15 +617,15 @@ class Search:
         share is within the accuracy asked (REFINE_FRACTION x tolerance), or a refinement
         that did not halve the error (degree-3 collocation errors fall >= 16 x)."""
         tol = self.ocp.tolerance
-        if len(self.grids) >= 2:
-            before = self.grids[-2]["resimulation_error_m"]
+        if before is not None:
             if math.isfinite(before) and c.resimulation_error > 0.5 * before:
                 return (f"the last refinement only took it from {before * 1e3:.3g} to "
                         f"{c.resimulation_error * 1e3:.3g} mm: it is not the grid's")
         if not c.certified:
             return None
         grid_err = self.grid_error(c)
-        self.grids[-1]["grid_error_m"] = grid_err
+        if self.grids:
+            self.grids[-1]["grid_error_m"] = grid_err
         if grid_err <= REFINE_FRACTION * tol:
             return (f"the grid's share of the {c.resimulation_error * 1e3:.3g} mm is "
                     f"{grid_err * 1e3:.3g} mm (<= {REFINE_FRACTION * tol * 1e3:.3g} mm); the rest "
@@ -635,55 +644,73 @@ class Search:
         return float(np.max(np.hypot(sim.x[:, 0] - c.sample["x"][:, 0],
                                      sim.x[:, 1] - c.sample["x"][:, 1])))
 
-    def more_starts(self, grid: Grid):
-        """Up to ``method.starts`` − 1 further starts (:meth:`start_plan`), each solved with
-        both objectives, in order, until one is certified.  With an ``executor`` they run in
-        batches of its workers; their results are taken in the starts' order and the same
-        rules applied as in process, so the verdict and the tail do not depend on which worker
-        finishes first.  Far outside the tolerance, the search stops early only on evidence:
-        after :data:`FAR_STARTS` starts, when the best plan strokes (it is not a tail that
-        barely moves) and the last starts did not bring it :data:`FAR_IMPROVEMENT` closer."""
-        n = int(self.method["starts"])
-        if self.any_certified() or n <= 1:
-            return
-        tr = self.transcription(self.ocp, grid)
-        self.repeated = True
-        plan = self.start_plan(tr, n - self.starts)
-        if self.executor is None:
-            for start in plan:
-                if self._stop():
-                    return
-                self._take(start, self.run_start(start, grid, self.starts + 1))
-            return
-        width = max(1, int(self.workers))
-        for b in range(0, len(plan), width):
-            if self._stop():
-                return
-            batch = plan[b:b + width]
+    def run_starts(self, plan: list, grid: Grid):
+        """The starts of ``plan`` in order (:meth:`run_start`) until one is certified, the
+        budget runs out or far outside the tolerance the starts stop bringing the plan closer
+        (:meth:`_stop`).  With an executor they run ``1 + workers`` at a time: the first of
+        each batch here, the others on the executor (a forked child shares this search's
+        NLPs, :mod:`fishocp.forked`); their results are taken in the plan's order and the same
+        rules applied as in one process, a result past the start where those rules stop is
+        dropped, so that the verdict and the tail do not depend on the executor."""
+        from .forked import ForkExecutor
+
+        width = 1 + (max(1, int(self.workers)) if self.executor is not None else 0)
+        i = 0
+        while i < len(plan) and (i == 0 or not self._stop()):   # the first is always made
+            batch = plan[i:i + width]
             first = self.starts + 1
-            futures = [self.executor.submit(run_start_remote, self.remote_state(), start, grid,
-                                            first + k, max(0.0, self.deadline - B.now()))
-                       for k, start in enumerate(batch)]
-            results = []
-            for f in futures:          # in the starts' order, whichever finishes first
-                got, cpu_s = f.result()
-                B.charge(cpu_s)        # the workers' work counts against this search's budget
-                results.append(got)
-            for start, got in zip(batch, results):
-                if self._stop():
-                    return
-                self._take(start, [self.attach(c) for c in got])
+            if len(batch) > 1:
+                self.transcription(self.ocp, grid)     # built once, shared by the fork
+            futures = []
+            try:
+                for k, start in enumerate(batch[1:], 1):
+                    if isinstance(self.executor, ForkExecutor):
+                        futures.append(self.executor.submit(self._start_here, start, grid,
+                                                            first + k))
+                    else:
+                        futures.append(self.executor.submit(
+                            run_start_remote, self.remote_state(), start, grid, first + k,
+                            max(0.0, self.deadline - B.now())))
+                self._take(batch[0], self.run_start(batch[0], grid, first))
+                for start, f in zip(batch[1:], futures):     # in the plan's order
+                    if self._stop():
+                        break              # one process would not have made this start
+                    try:
+                        out, cpu_s = f.result()
+                    except Exception as exc:              # noqa: BLE001 - a start that failed
+                        self.say(f"  a start on a worker failed ({exc})")
+                        out, cpu_s = [], 0.0
+                    B.charge(cpu_s)        # the workers' work counts against the budget
+                    self._take(start, [self.attach(c) for c in out], here=False)
+            finally:
+                for f in futures:          # those not wanted (or after an interrupt)
+                    if hasattr(f, "cancel"):
+                        f.cancel()
+            i += width
+
+    def _start_here(self, start: "Start", grid: Grid, index: int):
+        """:meth:`run_start` in a forked child: its candidates without their transcriptions
+        (attached again by the parent, :meth:`attach`)."""
+        self.progress = False
+        self.candidates = []
+        got = self.run_start(start, grid, index)
+        return [dataclasses.replace(c, tr=_TrRef(c.tr.ocp.minimax, c.tr.grid)) for c in got]
 
     def _stop(self) -> bool:
-        """Whether the further starts end here (certified, out of starts or time, or far on
+        """Whether the starts end here (certified, out of starts or time, or far on
         evidence)."""
         n = int(self.method["starts"])
         if self.starts >= n or self.any_certified() or self.out_of_time():
             return True
+        if self.until is not None and self.until(self):
+            self.ended_by_caller = True
+            return True
         best = self.best_converged()
         tol = self.ocp.tolerance
-        if best is None or best.executed_deviation <= FAR_FACTOR * tol:
+        if best is None:
             return False
+        if best.executed_deviation <= FAR_FACTOR * tol:
+            return self._agreed(best)
         if self.starts < FAR_STARTS or not strokes(best):
             return False
         recent = [c.executed_deviation for c in self.candidates
@@ -695,33 +722,67 @@ class Search:
         self.far = best.executed_deviation / tol
         return True
 
-    def _take(self, start: "Start", got: list):
-        """Record a start's candidates (solved here or on a worker)."""
+    def _agreed(self, best: Candidate) -> bool:
+        """Whether the last :data:`AGREE_STARTS` starts, from as many different guesses, all
+        found plans within :data:`AGREE_SPREAD` of each other, every one more than
+        :data:`AGREE_MARGIN` outside the tolerance: their local optima agree, and the search
+        has its evidence (near the tolerance, where a start may still be certified, it goes
+        on)."""
+        tol = self.ocp.tolerance
+        if self.starts < AGREE_STARTS or best.executed_deviation <= (1 + AGREE_MARGIN) * tol:
+            return False
+        devs = [min((c.executed_deviation for c in self.candidates
+                     if c.start_index == k and c.sol.success), default=math.inf)
+                for k in range(self.starts - AGREE_STARTS + 1, self.starts + 1)]
+        if not all(math.isfinite(d) for d in devs) or max(devs) > (1 + AGREE_SPREAD) * min(devs):
+            return False
+        self.agreed = (min(devs), max(devs))
+        return True
+
+    def _take(self, start: "Start", got: list, here: bool = True):
+        """Record a start's candidates (solved here, already in the list, or on a worker)."""
         self.starts += 1
+        if start.first:
+            return
         self.start_log.append({"start": self.starts, "family": start.family, "name": start.name,
                                "stroke": start.stroke(),
                                "best_max_deviation_resimulated_m": min(
                                    (c.executed_deviation for c in got if c.sol.success),
                                    default=None),
                                "certified": any(c.certified and c.sol.success for c in got)})
-        if not self.executor:
-            return                      # run_start appended them already
-        self.candidates.extend(got)
+        if not here:
+            self.candidates.extend(got)
 
     def run_start(self, start: "Start", grid: Grid, index: int) -> list:
-        """One further start on ``grid``: its mean-square solve (the coarse grid's carried
-        over), then the minimax solve from it unless certified.  Returns its candidates."""
-        label = f"start {index} ({start.name})"
-        self.say(f"{label}, {grid.intervals} intervals")
+        """One start on ``grid``: its mean-square solve (the coarse grid's carried over),
+        refined while its plan is within the tolerance and its frames are not
+        (:meth:`refined`), then the minimax solve from it unless certified (a probe far
+        outside the tolerance: none).  Returns its candidates."""
+        label = (f"start {index} ({start.name})" if not start.first else
+                 f"start 1 ({start.name})")
+        if not start.first:
+            self.say(f"{label}, {grid.intervals} intervals")
         before = len(self.candidates)
         self.start_index = index
-        if start.p is None and not start.inverse:
+        # from the second start on, the same NLPs are solved again and again: their solvers
+        # are expanded (solver()); by the start's place in the plan, not by the process it
+        # runs in, so that the search is the same one at a time and two at a time
+        self.repeated = index >= 2
+        c = None
+        if start.first:
+            c = self.solve_start(grid, seed=self.seed[1] if self.seed else None, label=label)
+            self.grids.append({"intervals": grid.intervals, "degree": grid.degree,
+                               "scheme": grid.scheme, "ipopt_status": c.sol.status,
+                               "iterations": c.sol.iterations, "time_s": c.sol.time_s,
+                               "resimulation_error_m": c.resimulation_error,
+                               "certified": c.certified,
+                               **({"presolve": c.sol.stats["presolve"]}
+                                  if "presolve" in c.sol.stats else {})})
+        elif start.p is None and not start.inverse:
             coarse = dataclasses.replace(grid, intervals=max(2, grid.intervals // 2))
             c0 = self.solve_start(coarse, label=label + f", {coarse.intervals} intervals")
             if np.all(np.isfinite(c0.sol.w)) and not c0.certified and not self.out_of_time():
                 c = self.solve_start(grid, label=label, warm=c0)
-            else:
-                c = None
         elif start.inverse:
             law = G.inverse_tail(self.ocp)
             if law is None:
@@ -731,9 +792,61 @@ class Search:
             c = self.solve_start(grid, label=label, seed=lambda tr: G.from_tail(tr, law))
         else:
             c = self.solve_start(grid, np.array(start.p), label=label, direct=start.direct)
-        if c is not None and c.sol.success and not c.certified and not self.out_of_time():
-            self.minimax_from(c)
+        if c is not None:
+            c = self.refined(c)
+        tol = self.ocp.tolerance
+        far = self.probe and c is not None and c.executed_deviation > PROBE_NEAR * tol
+        if far:
+            self.far = c.executed_deviation / tol
+        if (c is not None and c.sol.success and not c.certified and not self.out_of_time()
+                and not far and c.objective == "mean-square"):
+            if start.first:
+                self.say("no certified tail yet: minimising the largest deviation")
+            self.refined(self.minimax_from(c))
         return self.candidates[before:]
+
+    def refined(self, c: Candidate, accuracy: bool = False) -> Candidate:
+        """``c``, or its plan on grids refined (doubled, warm-started, with its objective)
+        while it is within the tolerance, its executed frames are not and its re-simulation
+        departs from it by more than :data:`REFINE_FRACTION` of the tolerance: the grid is
+        then what keeps it from its certificate (``method.refine``, at most
+        ``method.max_refinements`` times, unless a finer grid cannot help,
+        :meth:`refinement_futile`)."""
+        tol, m = self.ocp.tolerance, self.method
+        refinements, before, best = 0, None, c
+        while (c.sol.success and (accuracy or not c.certified) and c.max_deviation <= tol
+               and not c.resimulation_error <= REFINE_FRACTION * tol and not self.out_of_time()
+               and m["refine"] and refinements < m["max_refinements"]):
+            why = self.refinement_futile(c, before)
+            if why:
+                self.say(f"not refining: {why}")
+                if self.grids:
+                    self.grids[-1]["refinement_skipped"] = why
+                break
+            factor = 2 * round(c.tr.grid.intervals / self.grid_for(self.ocp, m, 1).intervals)
+            grid = self.grid_for(self.ocp, m, max(2, factor))
+            ok, why = self.fits(self.ocp, grid)
+            if not ok:
+                self.say("the refined grid would not fit in memory: not refining")
+                if self.grids:
+                    self.grids[-1]["refinement_skipped"] = why
+                break
+            self.say(f"the re-simulation departs {c.resimulation_error:.3g} m from the plan: "
+                     f"refining the grid to {grid.intervals} intervals")
+            before = c.resimulation_error
+            ocp = dataclasses.replace(self.ocp, minimax=c.tr.ocp.minimax)
+            tr, sol = self.nlp(ocp, grid, lambda tr, c=c: G.from_solution(tr, c.tr, c.sol.w),
+                               warm=True)
+            c = self.evaluate(c.label + f", refined to {grid.intervals} intervals", tr, sol)
+            self.grids.append({"intervals": grid.intervals, "degree": grid.degree,
+                               "scheme": grid.scheme, "ipopt_status": sol.status,
+                               "iterations": sol.iterations, "time_s": sol.time_s,
+                               "resimulation_error_m": c.resimulation_error,
+                               "certified": c.certified})
+            refinements += 1
+            if c.certified or not best.certified:
+                best = c
+        return best if accuracy else c
 
     def remote_state(self):
         """What a worker needs to run this search's starts: its problem and options (picklable)
@@ -848,7 +961,10 @@ def decide(s: Search) -> Study:
                 + (("; a probe: no more starts" if getattr(s, "probe", False) else
                     f"; no more starts: the best is {s.far:.0f} x the tolerance with a full "
                     f"stroke, and the last {FAR_STARTS - 1} starts did not bring it "
-                    f"{FAR_IMPROVEMENT:.0%} closer") if s.far else ""))
+                    f"{FAR_IMPROVEMENT:.0%} closer") if s.far else "")
+                + (f"; no more starts: the last {AGREE_STARTS} found "
+                   f"{s.agreed[0] * 1e3:.3g}-{s.agreed[1] * 1e3:.3g} mm, within "
+                   f"{AGREE_SPREAD:.0%} of each other" if getattr(s, "agreed", None) else ""))
     certified = [c for c in s.candidates if c.certified and c.sol.success]
     if certified:
         c = min(certified, key=lambda c: c.cert.max_deviation_m)

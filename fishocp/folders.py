@@ -92,9 +92,11 @@ def write_json(path: Path, data: dict) -> None:
 #: from run to run and machine to machine, so they are kept out of the result itself (a
 #: re-run of the same problem writes the same summary.json; git ignores run.json)
 RUN_FILE = "run.json"
-#: summary keys that are timings (seconds of the run, not of the fish) and go to run.json;
+#: summary keys that are timings (seconds of the run, not of the fish) or other facts of the
+#: run (its workers, whether it continued from a search kept, fishocp.cache) and go to run.json;
 #: RUN_GROUPS: keys whose whole value does (the closed loop's re-plan times)
-RUN_KEYS = frozenset({"time_s", "elapsed_s", "cpu_s", "ipopt_time_s"})
+RUN_KEYS = frozenset({"time_s", "elapsed_s", "cpu_s", "ipopt_time_s", "workers",
+                      "continued_from_kept_search"})
 RUN_GROUPS = frozenset({"replan_time_s"})
 
 

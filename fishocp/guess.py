@@ -369,3 +369,50 @@ def turning_offset(ocp, amplitude: float, frequency: float) -> float:
     k, _ = steering_map(ocp, probe, amplitude, frequency)
     off = kappa / k if abs(k) > 1e-12 else 0.5 * (lo + hi)
     return float(np.clip(off, lo + amplitude, hi - amplitude))
+
+
+def onto_path(tr: Transcription, swim_tr: Transcription, swim_w, runup: float,
+              fade_s: float, head=None) -> np.ndarray:
+    """The guess of a fish put at rest from the plan of the same path swum as if the fish were
+    already swimming (``swim_tr``, ``swim_w``: ``initial_state: free``, on the path's clock):
+    that plan's states and tail on the path, ``runup`` seconds later on the servo's clock;
+    before it, the run-up the tool's guess makes (:class:`RunupGuide`, from the pose to the
+    path's start) with the swimming plan's tail faded in (:func:`fishocp.tail.fade_in`) over
+    its last ``fade_s`` seconds (a sinusoid law's run-up tail is its own B-spline from rest,
+    fitted by the transcription).  The path's part is a plan the fish can swim; the run-up's
+    is the NLP's to find (module docstring of :mod:`fishocp.runup`).  ``head`` (a
+    transcription and its solution on the same servo clock: the run-up and the path's first
+    seconds, solved) replaces both up to its horizon."""
+    from .tail import PiecewiseCubic, fade_in
+
+    w = path_following_guess(tr)
+    XS, p = tr.split(w)
+    t = tr.t_points
+    lead = swim_tr.ocp.lead_in
+    end = runup + swim_tr.ocp.grid_end         # the swimming plan covers the path up to here
+    on = (t >= runup - TIME_EPS_S) & (t <= end)
+    XS[:, on] = swim_tr.sample(swim_w, t[on] - runup)["x"].T
+    law = swim_tr.tail_law(swim_w)
+    fade = min(fade_s, runup, lead) if runup > 0 else 0.0
+    tt = np.arange(0.0, tr.ocp.grid_end + 0.005 + TIME_EPS_S, 0.005)
+    th = np.where(tt <= end, law.theta(np.clip(tt - runup, -lead, end - runup)),
+                  tr.tail_law(w).theta(tt))         # after it, the tool's own guess
+    if fade > 0:
+        th = th * fade_in(tt - (runup - fade), fade)
+    if head is not None:
+        h_tr, h_w = head
+        t_end = h_tr.ocp.horizon
+        early = t <= t_end
+        XS[:, early] = h_tr.sample(h_w, t[early])["x"].T
+        th = np.where(tt <= t_end, h_tr.tail_law(h_w).theta(np.minimum(tt, t_end)), th)
+    stroke = swim_tr.param.stroke(swim_tr, swim_w)
+    if stroke is not None:                       # the stroke on the servo's clock
+        p = np.array(stroke, float)
+        p[3] = p[3] - 2 * math.pi * p[2] * runup
+    p, coefs = tr.param.guess_from_law(tr, w, p, PiecewiseCubic(tt, th, source="swimming"))
+    if tr.ocp.law.type == "sinusoid":            # what the problem fixes stays as it is
+        given = default_sinusoid(tr)
+        for i, name in enumerate(SIN_PARAMS):
+            if getattr(tr.ocp.law, name) not in (FREE, VARYING):
+                p[i] = given[i]
+    return tr.join(XS, p, coefs or None)

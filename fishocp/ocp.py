@@ -64,6 +64,7 @@ the same largest deviation the closest on average is chosen.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import math
 import time
@@ -143,12 +144,15 @@ class OcpProblem:
     reach_end: bool = True             # free timing: the curve's end is reached by the horizon
     tail_out: float = 0.0              # s scored past the horizon along the path continued
     end_rest: bool = False             # the tail at rest (θ = θ̇ = θ̈ = 0) at the horizon
+    grid_pad: float = 0.0              # s of unscored grid after the tail-out (knot alignment)
 
     @property
     def grid_end(self) -> float:
-        """The end of the NLP's grid [s]: the horizon and the tail-out after it (scored, the
-        path continued; the plan, its verdict and its servo frames end at the horizon)."""
-        return self.horizon + self.tail_out
+        """The end of the NLP's grid [s]: the horizon, the tail-out after it (scored, the
+        path continued; the plan, its verdict and its servo frames end at the horizon) and the
+        pad that ends the grid on a breakpoint of the free tail (unscored,
+        :func:`aligned_to_knots`)."""
+        return self.horizon + self.tail_out + self.grid_pad
 
     @property
     def free_tail(self) -> bool:
@@ -288,6 +292,35 @@ def full_stroke(model: FishModel, stall: tuple, max_rate, max_accel, frequency: 
     A = full_stroke_amplitude(0.5 * (hi - lo), frequency, max_rate, max_accel)
     t = np.arange(0.0, FULL_STROKE_S + TIME_EPS_S, 0.01)
     return simulate(model, Sinusoid(0.5 * (lo + hi), A, frequency), np.zeros(6), t)
+
+
+def aligned_to_knots(ocp: OcpProblem) -> OcpProblem:
+    """A free tail's problem whose NLP grid starts and ends on the tail's breakpoints: the
+    lead-in of a free initial state lengthened to a whole number of breakpoint intervals, and
+    the grid padded (unscored, :attr:`OcpProblem.grid_pad`) to the breakpoint after the
+    tail-out.  With whole breakpoint intervals per collocation interval (:func:`grid_intervals`)
+    θ(t) is one cubic on every interval, as the collocation polynomial assumes: with
+    breakpoints inside the intervals the optimiser found plans 4.3 mm from an 8 cm circle that
+    re-simulated 238 mm off (0.04 s breakpoints on 0.1 s intervals); aligned, the plan and its
+    re-simulation agreed to 0.2 mm.  Other laws are returned as they are."""
+    if not ocp.free_tail:
+        return ocp
+    s = ocp.knot_spacing
+    lead = s * math.ceil(ocp.lead_in / s - ROUND_EPS) if ocp.lead_in > 0 else 0.0
+    end = ocp.horizon + ocp.tail_out
+    pad = s * math.ceil(end / s - ROUND_EPS) - end
+    return dataclasses.replace(ocp, lead_in=lead, grid_pad=max(pad, 0.0))
+
+
+def grid_intervals(ocp: OcpProblem, intervals_per_s: float) -> int:
+    """Collocation intervals of the NLP's grid at ``intervals_per_s``: for a free tail a whole
+    number of them on every breakpoint interval (at least one: the grid is never coarser than
+    the tail), else that many per second of the grid."""
+    span = ocp.grid_end + ocp.lead_in
+    if ocp.free_tail:
+        knots = max(1, round(span / ocp.knot_spacing))
+        return knots * max(1, math.ceil(intervals_per_s * ocp.knot_spacing - ROUND_EPS))
+    return math.ceil(span * intervals_per_s - ROUND_EPS)
 
 
 # ============================================================================ how to discretise
@@ -627,9 +660,10 @@ class Transcription:
         """The objective's weight of each collocation point: 1 where scored up to the
         horizon, :data:`TAIL_OUT_WEIGHT` in the tail-out (the path there is a continuation the
         fish need not follow closely: it only keeps the last stroke from a swing whose
-        consequence comes after the horizon), 0 before the scored part."""
+        consequence comes after the horizon), 0 before the scored part and in the grid's pad."""
         past = self.t_colloc > self.ocp.horizon + TIME_EPS_S
-        return np.where(past, TAIL_OUT_WEIGHT, 1.0) * scored
+        pad = self.t_colloc > self.ocp.horizon + self.ocp.tail_out + TIME_EPS_S
+        return np.where(pad, 0.0, np.where(past, TAIL_OUT_WEIGHT, 1.0)) * scored
 
     # ----------------------------------------------------------------- the NLP
     def _build(self):

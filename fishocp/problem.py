@@ -36,8 +36,12 @@ from .servo import DEFAULT_RATE_HZ, DEFAULT_RESOLUTION_US, MAX_RATE_HZ, MIN_RATE
 
 #: a key without a default: the problem must give it
 REQUIRED = "required"
-#: ``runup_s: auto`` tries run-ups in steps of this [s], up to RUNUP_MAX_AUTO_S
-RUNUP_STEP_S = 0.25
+#: ``runup_s: auto`` tries run-ups in steps of this [s], up to RUNUP_MAX_AUTO_S: a whole
+#: number of servo frames at 50 Hz (10) and of a free tail's breakpoints (0.1 and 0.04 s), so
+#: that the path starts on a frame and on a breakpoint (run-ups of 1.25 s put the servo file's
+#: end between two breakpoints, where the servo's spline through the frames overshot the
+#: stall bound by 0.03 deg)
+RUNUP_STEP_S = 0.2
 RUNUP_MAX_AUTO_S = 10.0
 #: the longest run-up a problem may give [s]
 RUNUP_MAX_S = 600.0

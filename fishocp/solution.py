@@ -19,7 +19,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import budget as B
+from . import cache as C
+from . import interrupt
 from . import guess as G
+from . import runup
 from .certificate import Certificate
 from .constraints import of_tank
 from .constraints import violations as constraint_violations
@@ -27,10 +30,10 @@ from .feasibility import REFINE_FRACTION, Search, Study
 from .inverse import closed_form_inverse
 from .model import FishModel
 from .ocp import (WALL_BACKOFF_M, Grid, NlpSolution, OcpProblem, Transcription,
-                  variable_sizes)
+                  aligned_to_knots, grid_intervals, variable_sizes)
 from .paths import Delayed, SplinePath, TimedGeometry
-from .problem import RUNUP_MAX_AUTO_S, RUNUP_STEP_S, Problem
-from .spec import FREE, ROUND_EPS
+from .problem import RUNUP_STEP_S, Problem
+from .spec import FREE
 from .tailparam import parametrisation
 from .simulate import Trajectory, output_grid
 from .errors import ProblemError
@@ -54,13 +57,6 @@ BYTES_PER_VARIABLE = 15e3
 #: resolves tail motion up to ~5 Hz, above the fish's ~1 Hz stroke and near a hobby servo's
 #: small-signal bandwidth; independent of the collocation grid (see :func:`free_knot_spacing`).
 FREE_KNOT_SPACING_S = 0.1
-#: a free tail found infeasible at the default breakpoints is searched again with breakpoints
-#: this fraction as far apart (the nearest multiple, at least two, of the frame period: 0.06 s
-#: at 50 Hz): strokes near the stall bound at ~2 Hz need them (an 8 cm circle at 0.04 m/s from
-#: rest: 10.4 mm at 0.1 s, certified at 9.99 mm at 0.06 s)
-FINER_KNOT_FRACTION = 0.6
-#: the starts of that second search
-FINER_KNOT_STARTS = 3
 MEMORY_FRACTION = 0.85     # address-space cap, as a fraction of physical memory
 
 
@@ -188,7 +184,7 @@ def build_ocp(problem: Problem, runup: float | None = None,
     if ocp.free_timing:
         ocp = dataclasses.replace(ocp, path=TimedGeometry(problem.geometry, ocp.nominal_speed,
                                                           runup))
-    return ocp
+    return aligned_to_knots(ocp)
 
 
 
@@ -217,44 +213,6 @@ def first_runup(problem: Problem) -> float:
     rest)."""
     law = problem.tail.law
     return 0.0 if law is None or law.type == "free" else RUNUP_STEP_S
-
-
-def finer_tail(problem: Problem, ocp: OcpProblem, study, deadline: float, say, par, **kw):
-    """An infeasible free tail at the default breakpoints (``tail.law.knot_spacing_s`` not
-    given) searched again with breakpoints :data:`FINER_KNOT_FRACTION` as far apart
-    (:data:`FINER_KNOT_STARTS` starts, the same run-up): a B-spline with 0.1 s breakpoints
-    cannot follow the fullest strokes at ~2 Hz that a tight, fast path from rest needs.
-    Returns (the study the verdict comes from: the finer one when it is certified or comes
-    closer, else ``study``; its record for summary.json, or None when not tried)."""
-    import copy
-
-    from .problem import problem_from_document
-
-    law = problem.tail.law
-    if law is None or law.type != "free" or law.knot_spacing:
-        return study, None
-    rate = export_rate(problem)
-    default = free_knot_spacing(rate)
-    frames = max(2, round(FINER_KNOT_FRACTION * default * rate))
-    spacing = frames / rate
-    if spacing >= default - 1e-12:
-        return study, None
-    doc = copy.deepcopy(problem.raw)
-    doc.setdefault("tail", {}).setdefault("law", {})["knot_spacing_s"] = spacing
-    doc["runup_s"] = ocp.score_from if problem.starts_at_rest else doc.get("runup_s", 0)
-    variant = problem_from_document(doc, problem.file)
-    say(f"infeasible with breakpoints every {default:g} s: searching again with breakpoints "
-        f"every {spacing:g} s (tail.law.knot_spacing_s)")
-    finer = staged_study(variant, build_ocp(variant, ocp.score_from), deadline,
-                         method={"starts": min(FINER_KNOT_STARTS,
-                                               int(problem.method["starts"]))}, **par, **kw)
-    new_dev = _executed(finer)
-    record = {"knot_spacing_s": spacing, "status": finer.status,
-              "max_deviation_resimulated_m": new_dev if math.isfinite(new_dev) else None}
-    say(f"breakpoints every {spacing:g} s: {finer.status}" +
-        (f" ({new_dev * 1e3:.3g} mm)" if math.isfinite(new_dev) else ""))
-    return _prefer(finer, study, record, f" (with breakpoints every {spacing:g} s, finer than "
-                   f"the default {default:g} s: tail.law.knot_spacing_s {spacing:g})")
 
 
 def _executed(study) -> float:
@@ -288,17 +246,19 @@ def free_knot_spacing(rate_hz: float) -> float:
 
 
 def grid_for(ocp: OcpProblem, method: dict, factor: int = 1) -> Grid:
-    n = math.ceil((ocp.grid_end + ocp.lead_in) * method["intervals_per_s"] - ROUND_EPS) * factor
+    n = grid_intervals(ocp, method["intervals_per_s"]) * factor
     return Grid(max(n, 2), method["degree"], method["scheme"])
 
 
 def solve_problem(problem: Problem, *, verbose=False, progress=True,
                   with_crosscheck=True, should_stop=None, with_suggestion=True,
-                  executor=None, workers: int = 1) -> SolveReport:
+                  executor=None, workers: int = 1, closest: bool = True,
+                  cache: bool = False) -> SolveReport:
     """The feasibility study (:mod:`fishocp.feasibility`) and its report; ``with_crosscheck``
     runs the closed-form method on the desired and the closest path too (`fishocp check`
-    skips it: 2.4 of its 4.9 s on circle.yaml, for files it does not write).  With
-    ``runup_s: auto`` the run-up is searched first (:func:`auto_runup`); an infeasible
+    skips it: 2.4 of its 4.9 s on circle.yaml, for files it does not write).  A fish put at
+    rest is searched in two stages (:mod:`fishocp.runup`), another by the problem's own
+    search (:func:`fishocp.runup.direct`); an infeasible
     time-stamped path gets a suggestion, the fastest speed at which it is certified
     (:func:`suggest`), unless ``with_suggestion`` is False.  ``executor`` (a dask Client, or
     anything with ``submit``) runs the whole path's further starts on ``workers`` workers."""
@@ -309,26 +269,21 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     say = _sayer(progress)
     kw = dict(verbose=verbose, progress=progress, should_stop=should_stop)
     par = dict(executor=executor, workers=workers)
-    if problem.runup == "auto":
-        study, ocp, runup_search = auto_runup(problem, deadline, say, parallel=par, **kw)
+    key = C.fingerprint(problem, suggestion=with_suggestion) if cache else None
+    kept = _restore(problem, C.load(key)) if key else None
+    if kept is not None:
+        say("the search of this problem was made before (its verdict kept): continuing from it")
+        study, ocp, runup_search, finer, suggestion = kept
     else:
-        ocp = build_ocp(problem)
-        study, runup_search = staged_study(problem, ocp, deadline, **par, **kw), None
-    finer = None
-    if study.status == "infeasible" and B.now() < deadline:
-        study, finer = finer_tail(problem, ocp, study, deadline, say, par, **kw)
-    suggestion = None
-    if (with_suggestion and study.status == "infeasible" and not problem.free_timing
-            and B.now() < deadline):
-        say("infeasible: searching the fastest speed at which the path is swimmable")
-        suggestion = suggest(problem, ocp.score_from, deadline, say, **kw)
-        certified = suggestion.pop("_certified", None)
-        if certified is not None and B.now() < deadline:
-            study, cont = continuation(problem, ocp, study, certified, deadline, say, **kw)
-            suggestion["continuation"] = cont
-            _raise_suggestion(suggestion, cont)
-        if study.status == "infeasible":
-            study.message += "; " + suggestion["message"]
+        study, ocp, runup_search, finer, suggestion = _search(
+            problem, deadline, say, par, kw, with_suggestion)
+        if (key and study.status in ("feasible", "infeasible") and study.chosen is not None
+                and not study.budget_exhausted and B.now() < deadline
+                and not interrupt.pending()):        # a search made to its end, only
+            C.store(key, _kept_entry(problem, study, ocp, runup_search, finer, suggestion),
+                    study.chosen.sol.w)
+    if closest and study.status == "feasible" and B.now() < deadline:
+        study = closest_plan(problem, study, deadline, **kw)
     study.elapsed_s = time.monotonic() - t_wall
     study.cpu_s = min(B.now(), deadline) - cpu0
     c = study.chosen
@@ -360,6 +315,139 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     return rep
 
 
+def _search(problem: Problem, deadline: float, say, par: dict, kw: dict,
+            with_suggestion: bool):
+    """The search of a problem (its verdict's study, OcpProblem, run-up record, finer-tail
+    record, suggestion); "infeasible" only where the search was made to its end within the
+    budget, otherwise "undecided" with the best plan."""
+    build_ocp(problem, 0.0 if problem.runup == "auto" else None)   # bad input: before any work
+    finer = None
+    tools = dict(run_study=run_study, build_ocp=build_ocp, export_rate=export_rate,
+                 parallel=par)
+    if problem.starts_at_rest and problem.runup == 0.0:
+        # at rest with no run-up: the tail as the law has it from the first frame; the
+        # problem's own search first, then the two stages of a start at rest
+        study, ocp, _, runup_search = runup.direct(problem, deadline, say, **tools, **kw)
+        if study.status != "feasible" and B.now() < deadline:
+            again = runup.search(problem, deadline, say, evaluate=None, **tools, **kw)
+            if again[0].status == "feasible" or runup.executed(again[0]) < runup.executed(study):
+                study, ocp, _, runup_search = again
+    elif problem.starts_at_rest:
+        study, ocp, _, runup_search = runup.search(
+            problem, deadline, say, run_study=run_study, build_ocp=build_ocp,
+            export_rate=export_rate, parallel=par,
+            evaluate=lambda label, tr, sol: evaluate_plan(problem, tr, sol, label), **kw)
+    else:
+        study, ocp, _, runup_search = runup.direct(
+            problem, deadline, say, run_study=run_study, build_ocp=build_ocp,
+            export_rate=export_rate, parallel=par, **kw)
+    if study.status == "infeasible" and B.now() >= deadline:
+        study.status = "undecided"
+        study.message = (f"the budget (method.time_budget_s {problem.method['time_budget_s']:g}"
+                         " CPU s) ran out before the search was made to its end: "
+                         + study.message)
+    suggestion = None
+    if (with_suggestion and study.status == "infeasible" and not problem.free_timing
+            and B.now() < deadline):
+        say("infeasible: searching the fastest speed at which the path is swimmable")
+        suggestion = suggest(problem, ocp.score_from, deadline, say, **kw)
+        certified = suggestion.pop("_certified", None)
+        if certified is not None and B.now() < deadline:
+            study, cont = continuation(problem, ocp, study, certified, deadline, say, **kw)
+            suggestion["continuation"] = cont
+            _raise_suggestion(suggestion, cont)
+        if study.status == "infeasible":
+            study.message += "; " + suggestion["message"]
+    return study, ocp, runup_search, finer, suggestion
+
+
+def closest_plan(problem: Problem, study, deadline: float, **kw):
+    """``solve`` goes on from the certified plan to the closest one the budget allows
+    (:meth:`fishocp.feasibility.Search.closest`: the largest deviation minimised from it); the
+    verdict's study with it chosen where it is certified closer."""
+    c = study.chosen
+    if c is None or not c.certified:
+        return study
+    ocp = dataclasses.replace(c.tr.ocp, minimax=False)
+    search = _search_of(problem, ocp, deadline, **kw)
+    search.keep(c.tr)
+    best = search.closest(c)
+    study.closest = list(search.candidates)
+    if best is not None and best.certified and best.sol.success and \
+            best.executed_deviation < c.executed_deviation:
+        study.chosen = best
+        study.message = (f"max deviation {best.cert.max_deviation_m:.4g} m <= tolerance "
+                         f"{ocp.tolerance:g} m; {best.cert.message}")
+    return study
+
+
+def _search_of(problem: Problem, ocp: OcpProblem, deadline=None, *, verbose=False,
+               progress=False, should_stop=None) -> Search:
+    """A :class:`~fishocp.feasibility.Search` of ``ocp`` with the problem's options."""
+    return Search(ocp, output_grid(ocp.horizon, problem.rate_hz), method=problem.method,
+                  options=problem.solver, grid_for=grid_for, fits=fits_in_memory,
+                  rate_hz=export_rate(problem),
+                  calibration=(problem.export or DEFAULT_EXPORT)["calibration"],
+                  progress=progress, verbose=verbose, should_stop=should_stop,
+                  deadline=deadline)
+
+
+def _plan_variant(problem: Problem, ocp: OcpProblem) -> dict:
+    """How to build the OcpProblem ``ocp`` of ``problem`` again: a free tail's breakpoints
+    where the search chose others, the run-up of a fish put at rest."""
+    law = problem.tail.law
+    default = law.knot_spacing or free_knot_spacing(export_rate(problem))
+    ks = (ocp.knot_spacing if ocp.free_tail and not math.isclose(ocp.knot_spacing, default)
+          else None)
+    T = ocp.score_from if problem.starts_at_rest else None
+    return {"knot_spacing_s": ks, "runup_s": T}
+
+
+def _kept_entry(problem, study, ocp, runup_search, finer, suggestion) -> dict:
+    """What :mod:`fishocp.cache` keeps of a search: its verdict, its record and how to build
+    its plan's NLP again (the plan's variables are kept beside it)."""
+    c = study.chosen
+    sol = c.sol
+    return {"status": study.status, "message": study.message, "record": study.record(),
+            "grids": study.grids, "starts": study.starts,
+            "best_max_deviation_m": study.best_max_deviation_m,
+            "runup_search": runup_search, "finer_tail": finer, "suggestion": suggestion,
+            "plan": {**_plan_variant(problem, c.tr.ocp), "minimax": c.tr.ocp.minimax,
+                     "grid": [c.tr.grid.intervals, c.tr.grid.degree, c.tr.grid.scheme],
+                     "label": c.label,
+                     "sol": {"success": sol.success, "status": sol.status,
+                             "message": sol.message, "iterations": sol.iterations,
+                             "time_s": sol.time_s, "cost_deviation": sol.cost_deviation,
+                             "cost_regularisation": sol.cost_regularisation,
+                             "max_constraint_violation": sol.max_constraint_violation}}}
+
+
+def _restore(problem: Problem, entry: dict | None):
+    """The search kept in ``entry`` (:func:`_kept_entry`) rebuilt: its plan's NLP, the plan
+    certified again (as every plan is); None where it cannot be rebuilt."""
+    if entry is None:
+        return None
+    try:
+        plan = entry["plan"]
+        variant = (runup.with_knots(problem, plan["knot_spacing_s"])
+                   if plan["knot_spacing_s"] else problem)
+        ocp = build_ocp(variant, plan["runup_s"])
+        tr = Transcription(dataclasses.replace(ocp, minimax=plan["minimax"]),
+                           Grid(*plan["grid"]))
+        w = np.asarray(entry["w"], float)
+        if w.size != tr.nw:
+            return None
+        sol = NlpSolution(w=w, **plan["sol"])
+        c = evaluate_plan(problem, tr, sol, plan["label"])
+    except (KeyError, TypeError, ValueError, ProblemError):
+        return None
+    study = Study(entry["status"], entry["message"], c, [c], entry["grids"], entry["starts"],
+                  float(problem.method["time_budget_s"]), kept=entry["record"],
+                  best_max_deviation_m=entry["best_max_deviation_m"])
+    return study, ocp, entry["runup_search"], entry["finer_tail"], \
+        entry["suggestion"]
+
+
 def _sayer(progress):
     """A progress line printer for the stages of a solve (run-ups tried, suggestions), each
     with the time elapsed since the solve began."""
@@ -377,7 +465,7 @@ def _sayer(progress):
 
 def run_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None,
               verbose=False, progress=True, should_stop=None, seed=None, executor=None,
-              workers: int = 1) -> Study:
+              workers: int = 1, until=None) -> Study:
     """The feasibility study of one problem variant ``ocp`` (its run-up fixed), stopping at
     ``deadline`` (on the work clock, :func:`fishocp.budget.now`); ``method`` overrides the
     problem's keys."""
@@ -391,7 +479,7 @@ def run_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None
                     fits=fits_in_memory, rate_hz=export_rate(problem),
                     calibration=(problem.export or DEFAULT_EXPORT)["calibration"], progress=progress,
                     verbose=verbose, should_stop=should_stop, deadline=deadline, seed=seed,
-                    executor=executor, workers=workers)
+                    executor=executor, workers=workers, until=until)
     try:
         return search.run()
     except MemoryError:
@@ -399,145 +487,33 @@ def run_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None
                     "or lower method.intervals_per_s", "Out_Of_Memory")
 
 
+def evaluate_plan(problem: Problem, tr: Transcription, sol: NlpSolution, label: str):
+    """A plan of ``problem`` (its transcription ``tr`` and solution ``sol``) sampled and
+    certified as the search does (:meth:`fishocp.feasibility.Search.evaluate`)."""
+    search = _search_of(problem, tr.ocp)
+    search.keep(tr)
+    return search.evaluate(label, tr, sol)
+
+
 def staged_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=None,
                  executor=None, workers: int = 1, **kw):
     """:func:`run_study` of ``ocp``; after a run-up from rest on a path longer than
-    :data:`RUNUP_PROBE_PATH_S`, its first start is the plan of the run-up and the path's first
+    :data:`fishocp.runup.PROBE_PATH_S`, its first start is the plan of the run-up and the path's first
     seconds (a probe study of its own) extended to the whole path: a single start over the
     whole horizon often settles in a poor local optimum of the run-up (the paper's circle from
     0.1 m behind, 8 s: 23.9 mm from the tool's guess, 9.2 mm and certified so)."""
     seed = None
     T = ocp.score_from
-    if ocp.rest_start and T > 0 and problem.horizon_s > RUNUP_PROBE_PATH_S + 1e-9:
-        short = run_study(problem, build_ocp(problem, T, RUNUP_PROBE_PATH_S), deadline,
+    if ocp.rest_start and T > 0 and problem.horizon_s > runup.PROBE_PATH_S + 1e-9:
+        short = run_study(problem, build_ocp(problem, T, runup.PROBE_PATH_S), deadline,
                           method={"starts": 1, "probe": True}, **{**kw, "progress": False})
         best = short.best_converged()
         if best is not None:
             seed = ("the plan of the run-up and the path's first "
-                    f"{RUNUP_PROBE_PATH_S:g} s, extended to the whole path",
+                    f"{runup.PROBE_PATH_S:g} s, extended to the whole path",
                     lambda tr, c=best: G.extend_solution(tr, c.tr, c.sol.w))
     return run_study(problem, ocp, deadline, method=method, seed=seed, executor=executor,
                      workers=workers, **kw)
-
-
-#: the run-ups `auto` tries are searched with at most this many starts each (a probe that
-#: fails is only evidence that a longer run-up is needed), on the path's first
-#: RUNUP_PROBE_PATH_S seconds
-RUNUP_PROBE_STARTS = 1
-RUNUP_PROBE_PATH_S = 4.0
-#: the run-up's doubling stops when the longer one leaves the fish more than this fraction of
-#: the shorter one's deviation from the path (the run-up is not what fails)
-RUNUP_STALL = 0.8
-#: ... once the run-up is at least this long [s] (a shorter one may not reach the path at all,
-#: however much longer it is made)
-RUNUP_STALL_MIN_S = 4.0
-
-
-def runup_estimate(problem: Problem, ocp: OcpProblem) -> float:
-    """A run-up [s] too short to be worth trying: half the time the fish needs to cover the
-    distance from its pose to the path's start at its full-stroke top speed, in
-    :data:`RUNUP_STEP_S` steps."""
-    x0 = problem.x0()
-    if ocp.free_timing:
-        px, py = ocp.geometry.point([0.0])
-        start = (float(px[0]), float(py[0]))
-    else:
-        p0 = problem.path(np.array([0.0]))
-        start = (float(p0.X[0]), float(p0.Y[0]))
-    d = math.hypot(start[0] - x0[0], start[1] - x0[1])
-    v = max(ocp.top_speed, 1e-3)
-    return RUNUP_STEP_S * math.floor(0.5 * d / v / RUNUP_STEP_S)
-
-
-def auto_runup(problem: Problem, deadline: float, say, parallel=None, **kw):
-    """``runup_s: auto``: the shortest run-up, in :data:`RUNUP_STEP_S` steps up to
-    :data:`RUNUP_MAX_AUTO_S`, whose plan is certified.
-
-    Run-ups are tried on the first :data:`RUNUP_PROBE_PATH_S` seconds of the path (what a
-    run-up decides is whether the fish gets onto it), doubling from a lower estimate
-    (:func:`runup_estimate`) until one is certified, then by bisection; each is a study of its
-    own with at most :data:`RUNUP_PROBE_STARTS` starts, refined and minimaxed only near the
-    tolerance (``method["probe"]``).  The shortest certified run-up is then solved over the
-    whole path with the full search: that study is the verdict.  With none certified up to
-    the longest, the longest is solved so.  Returns the study, its problem variant and the
-    record of the run-ups tried."""
-    step = RUNUP_STEP_S
-    lo_T = first_runup(problem)
-    probe_h = RUNUP_PROBE_PATH_S
-    T = min(RUNUP_MAX_AUTO_S, max(lo_T, runup_estimate(problem, build_ocp(problem, lo_T))))
-    tried: dict[float, tuple] = {}
-    record = []
-
-    def key(T):
-        return round(T / step) * step
-
-    def probe(T):
-        T = key(T)
-        if T in tried:
-            return tried[T][0]
-        ocp = build_ocp(problem, T, probe_h)
-        starts = min(problem.method["starts"], RUNUP_PROBE_STARTS)
-        study = run_study(problem, ocp, deadline, method={"starts": starts, "probe": True},
-                          **{**kw, "progress": False})
-        ok = study.status == "feasible"
-        best = study.best_converged()
-        dev = best.executed_deviation if best is not None else math.inf
-        record.append({"runup_s": T, "status": study.status, "path_s": ocp.horizon - T,
-                       "max_deviation_resimulated_m": dev if math.isfinite(dev) else None,
-                       "ipopt_iterations": sum(c.sol.iterations for c in study.candidates),
-                       "solves": len(study.candidates)})
-        say(f"run-up {T:g} s (on the path's first {ocp.horizon - T:g} s): "
-            f"{'certified' if ok else study.status}"
-            + (f" ({dev * 1e3:.3g} mm)" if math.isfinite(dev) else ""))
-        tried[T] = (ok, study, ocp)
-        return ok
-
-    def out_of_time():
-        return B.now() >= deadline
-
-    good, bad = None, lo_T - step        # shortest certified; longest known not certified
-    devs = []
-    stalled = False
-    while True:
-        if probe(T):
-            good = T
-            break
-        bad = T
-        devs.append(record[-1]["max_deviation_resimulated_m"] or math.inf)
-        # a longer run-up that does not bring the fish closer: the path is what fails
-        stalled = (len(devs) >= 2 and T >= RUNUP_STALL_MIN_S and math.isfinite(devs[-2]) and
-                   devs[-1] > RUNUP_STALL * devs[-2])
-        if T >= RUNUP_MAX_AUTO_S or out_of_time() or stalled:
-            break
-        T = min(RUNUP_MAX_AUTO_S, max(2 * T, T + step, 4 * step))
-    while good is not None and good - bad > step + 1e-9 and not out_of_time():
-        mid = step * math.floor((good + bad) / 2 / step + 1e-9)
-        mid = max(mid, bad + step)
-        if probe(mid):
-            good = mid
-        else:
-            bad = mid
-    chosen = good if good is not None else max(tried)
-    say(f"run-up {chosen:g} s: the whole path" +
-        ("" if good is not None else f" (no run-up up to {chosen:g} s certified on its start)"))
-    ocp = build_ocp(problem, chosen)
-    seed = None
-    probed = tried[key(chosen)][1].chosen
-    if probed is not None and probed.sol.success and probe_h is not None:
-        # the whole path starts from the probe's plan of its beginning
-        seed = ("the run-up probe's plan, extended to the whole path",
-                lambda tr, c=probed: G.extend_solution(tr, c.tr, c.sol.w))
-    study = run_study(problem, ocp, deadline, seed=seed, **(parallel or {}), **kw)
-    if good is None:
-        why = (f"a longer run-up did not bring the fish closer (the last two tried: "
-               f"{devs[-2] * 1e3:.3g} and {devs[-1] * 1e3:.3g} mm)" if stalled else
-               f"no run-up up to {chosen:g} s is certified")
-        study.message = (f"{why} on the path's first {probe_h or problem.horizon_s:g} s; with "
-                         f"a run-up of {chosen:g} s: " + study.message)
-    return study, ocp, {"tried": sorted(record, key=lambda r: r["runup_s"]),
-                        "chosen_runup_s": chosen, "certified_on_probe": good is not None,
-                        "stalled": stalled,
-                        "step_s": step, "searched_up_to_s": max(tried)}
 
 
 #: the suggestion's search: slower speeds are tried at these fractions of the path's speed

@@ -125,10 +125,6 @@ def run(job, *, budget_s: float, wall_budget_s: float | None = None, target=None
             signal.signal(s, h)
 
 
-#: prctl(2)'s option that sends a signal to a process when its parent dies (Linux)
-PR_SET_PDEATHSIG = 1
-
-
 def _die_with(parent: int) -> None:
     """The child ends when its parent does, however the parent ends (SIGKILL, SIGHUP,
     SIGQUIT: no forwarding): Linux's parent-death signal, SIGKILL (its staging folder is then
@@ -136,17 +132,10 @@ def _die_with(parent: int) -> None:
     instant before it was set, :func:`fishocp.folders.staged_dir` still never moves a result
     into place once the parent is gone (:data:`fishocp.folders.PARENT`)."""
     from . import folders
+    from .forked import die_with_parent
 
     folders.PARENT = parent
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
-    except (OSError, AttributeError):
-        pass
-    if os.getppid() != parent:                     # the parent died before prctl took
-        os._exit(128 + int(signal.SIGKILL))
+    die_with_parent(parent)
 
 
 def _kill(pid: int, target) -> None:

@@ -37,6 +37,13 @@ def write_problem(folder: Path, text: str, name: str = "p.yaml") -> Path:
     return f
 
 
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path_factory, monkeypatch):
+    """Every test keeps its searches (fishocp.cache) in a folder of its own, never the
+    user's: a search kept by one test is never another's."""
+    monkeypatch.setenv("FISHOCP_CACHE", str(tmp_path_factory.mktemp("cache")))
+
+
 @pytest.fixture
 def run_cli(capsys):
     """Run the CLI in-process: returns (exit code, stdout, stderr)."""

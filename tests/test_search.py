@@ -181,27 +181,108 @@ tail: {stall_deg: 30, max_rate_deg_s: 200, law: {type: free}}
 
 
 @pytest.mark.slow
-def test_a_tight_fast_circle_from_rest_is_found_swimmable(tmp_path, run_cli):
-    """The audit's first counterexample (an 8 cm circle at 0.04 m/s from rest, free tail,
-    stall 30 deg, 200 deg/s; an independent search swam it at 9.69 mm): called infeasible at
-    10.4 mm with the default 0.1 s breakpoints, it is certified by the search again with
-    finer ones.  servo.csv, re-simulated by DOP853 from rest (conftest.independent_run),
-    stays within the tolerance, and its frames within the rate limit; the tolerance of the
-    comparison: DOP853 and CVODES agree to ~1e-6 m on these runs (tests/test_verdicts.py)."""
-    import json
-
-    from conftest import independent_run, read_servo
+def test_a_tight_fast_circle_from_rest_with_no_runup_is_found_swimmable(tmp_path, run_cli):
+    """The audit's first counterexample (an 8 cm circle at 0.04 m/s from rest, runup_s: 0,
+    free tail, stall 30 deg, 200 deg/s; an independent search swam it at 9.69 mm): called
+    infeasible at 10.4 mm with the default 0.1 s breakpoints, it is certified with finer ones.
+    servo.csv, executed by the reference fish from rest (tests/reference_model.py), stays
+    within the tolerance and the limits, and agrees with the certificate to 0.1 mm."""
+    import reference_model as R
 
     f = write_problem(tmp_path, AUDIT_C08)
-    code, out, err = run_cli("solve", f, "--out", tmp_path / "r", "--no-plots")
-    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "r", "--no-plots", "--no-cache")
+    dev, s = _certificate_holds(tmp_path / "r", lambda t: R.circle_point(
+        t, (0.0, 0.08), 0.08, 0.04))
     assert code == 0 and s["status"] == "feasible", s["message"]
-    assert s["finer_tail"]["used"] and s["finer_tail"]["knot_spacing_s"] < 0.1
-    t = np.linspace(0, 10, 1001)
-    x = independent_run(tmp_path / "r", np.zeros(6), t)
-    a = 2 * np.pi * 0.04 * t / (2 * np.pi * 0.08) - np.pi / 2      # the circle's angle
-    dev = np.hypot(x[0] - 0.08 * np.cos(a), x[1] - (0.08 + 0.08 * np.sin(a)))
-    assert dev.max() <= 0.01 + 1e-5
-    assert abs(dev.max() - s["certificate"]["max_deviation_resimulated_m"]) < 1e-4
-    tf, th = read_servo(tmp_path / "r")
-    assert np.abs(th).max() <= 30 + 1e-9 and np.max(np.abs(np.diff(th))) * 50 <= 200 + 1e-6
+    assert s["tail"]["law"]["knot_spacing_s"] < 0.1
+    assert dev <= 0.01 + 1e-5
+    assert abs(dev - s["certificate"]["max_deviation_resimulated_m"]) < 1e-4
+
+
+# ------------------------------------------------------------------ the search of issue 37
+#: the tight, fast circles from rest that an independent search swam within the tolerance
+#: (6 s, free tail, stall 30 deg, 200 deg/s, 10 mm): 8.48, 9.63 and 4.91 mm
+TIGHT_FROM_REST = [(0.06, 0.04, 6), (0.12, 0.05, 6), (0.20, 0.05, 6), (0.08, 0.04, 10)]
+
+
+def _circle_from_rest(folder, radius, speed, horizon, runup="", pose="rest"):
+    return write_problem(folder, f"""
+        name: tight
+        horizon_s: {horizon}
+        initial_state: {pose}
+        {runup}
+        tolerance_m: 0.01
+        path: {{type: circle, center: [0.0, {radius}], radius: {radius}, speed: {speed},
+                direction: ccw, start_angle_deg: -90}}
+        tail: {{stall_deg: 30, max_rate_deg_s: 200, law: {{type: free}}}}
+    """)
+
+
+def _certificate_holds(folder, path_xy, tol=0.01):
+    """A result folder's servo.csv executed by the reference fish (tests/reference_model.py,
+    scipy and the paper only) from where the fish is put: (its largest deviation from the
+    desired path over the scored part [m], the summary).  The executed profile keeps the
+    stall and rate limits at every instant (sampled at 10 kHz: between samples a 200 deg/s
+    profile moves 0.02 deg, below the 1e-6 relative slack asserted)."""
+    import json
+
+    import reference_model as R
+    from conftest import read_servo
+
+    s = json.loads((folder / "summary.json").read_text())
+    T, H = s["runup_s"], s["horizon_s"]
+    t = np.arange(0.0, T + H + 1e-9, 0.01)
+    x = R.result_run(folder, t)
+    on = t >= T - 1e-9
+    px, py = path_xy(t[on] - T)
+    dev = np.hypot(x[0, on] - px, x[1, on] - py)
+    tf, th = read_servo(folder)
+    sp = R.servo_spline(tf, th)
+    tt = np.linspace(0.0, tf[-1], int(tf[-1] * 1e4) + 1)
+    lim = s["limits"]
+    assert np.degrees(np.abs(sp(tt))).max() <= lim["stall_deg"][1] * (1 + 1e-6)
+    assert np.degrees(np.abs(sp(tt, 1))).max() <= lim["max_rate_deg_s"] * (1 + 1e-6)
+    return float(dev.max()), s
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("radius,speed,horizon", TIGHT_FROM_REST)
+def test_a_tight_fast_circle_from_rest_is_certified_and_its_servo_file_swims_it(
+        tmp_path, run_cli, radius, speed, horizon):
+    """Each tight, fast circle from rest (the fish at rest at its start, run-up auto) that an
+    independent search swam is certified (the three of issue 37's table and the audit's 8 cm
+    circle).  servo.csv executed by the reference fish from rest stays within the tolerance
+    and the limits, and agrees with the certificate to 0.1 mm (DOP853 and CVODES at 1e-10
+    agree to ~1e-8 m on these runs; 0.1 mm is a hundredth of the tolerance)."""
+    import reference_model as R
+
+    f = _circle_from_rest(tmp_path, radius, speed, horizon)
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "r", "--no-plots", "--no-cache")
+    dev, s = _certificate_holds(tmp_path / "r", lambda t: R.circle_point(
+        t, (0.0, radius), radius, speed))
+    assert code == 0 and s["status"] == "feasible", s["message"]
+    assert dev <= 0.01 + 1e-5
+    assert abs(dev - s["certificate"]["max_deviation_resimulated_m"]) < 1e-4
+
+
+@pytest.mark.slow
+def test_a_fish_put_beside_the_circle_and_turned_is_certified(tmp_path, run_cli):
+    """A fish put 6 cm beside the start of the paper's circle (outside it) and turned 25 deg,
+    free tail, 20 s, run-up auto: certified, the reference fish within the tolerance."""
+    import reference_model as R
+
+    f = write_problem(tmp_path, """
+        name: turned
+        horizon_s: 20
+        initial_state: {X: 0.0, Y: -0.4013, psi_deg: 25}
+        tolerance_m: 0.01
+        path: {type: circle, center: [0.0, 0.0], radius: 0.3413, speed: 0.0206,
+               direction: ccw, start_angle_deg: -90}
+        tail: {stall_deg: 30, max_rate_deg_s: 200, law: {type: free}}
+    """)
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "r", "--no-plots", "--no-cache")
+    dev, s = _certificate_holds(tmp_path / "r", lambda t: R.circle_point(
+        t, (0.0, 0.0), 0.3413, 0.0206))
+    assert code == 0 and s["status"] == "feasible", s["message"]
+    assert dev <= 0.01 + 1e-5
+    assert abs(dev - s["certificate"]["max_deviation_resimulated_m"]) < 1e-4

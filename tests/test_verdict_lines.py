@@ -107,7 +107,7 @@ def test_progress_lines_while_ipopt_runs_and_none_with_quiet(tmp_path, run_cli, 
     assert code == 0
     assert all(ln.startswith("fishocp: warning:") for ln in err.strip().splitlines())
     # check too shows its progress on stderr (its verdict alone on stdout), none with --quiet
-    code, out, err = run_cli("check", f)
+    code, out, err = run_cli("check", f, "--no-cache")       # its own search, not the kept one
     assert code == 0 and len(out.strip().splitlines()) == 1 and "Ipopt iteration" in err
     code, out, err = run_cli("check", f, "--quiet")
     assert code == 0 and all(ln.startswith("fishocp: warning:") for ln in err.strip().splitlines())

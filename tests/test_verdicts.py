@@ -206,8 +206,9 @@ def test_a_refinement_that_cannot_help_is_not_made(tmp_path):
     ocp = build_ocp(prob)
     s = search_for(prob, ocp)
     study = s.run()
-    assert study.status == "feasible"
-    assert len(s.grids) == 1 and "refinement_skipped" in s.grids[0]
+    assert study.status == "feasible" and len(s.grids) == 1   # check: its first certificate
+    assert s.accurate(study.chosen) is study.chosen         # solve: accurate, not refined
+    assert "refinement_skipped" in s.grids[0]
     g = s.grids[0]
     assert g["resimulation_error_m"] > REFINE_FRACTION * ocp.tolerance
     assert g["grid_error_m"] <= REFINE_FRACTION * ocp.tolerance
