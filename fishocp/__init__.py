@@ -31,7 +31,7 @@ ARCHITECTURE = (
     ("output", "result objects, servo export, reports", ("results", "export", "report")),
     ("orchestration", "a problem's solve (the two stages of a start at rest, the search kept "
      "for the next command), simulation and inverse, their files and figures",
-     ("runup", "solution", "runs", "plots")),
+     ("runup", "suggestion", "solution", "runs", "plots")),
     ("api", "the public Python API", ("api",)),
     ("control", "the closed loop: a receding-horizon re-planner on the camera, its "
      "simulation, the live loop over UDP and a simulated tank", ("control", "live")),

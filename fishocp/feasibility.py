@@ -123,6 +123,7 @@ class Start:
     direct: bool = False
     inverse: bool = False
     first: bool = False             # the first start: the tool's guess, or the seed
+    seed_minimax: bool = False      # the seed again, minimised for its largest deviation
 
     def stroke(self) -> dict | None:
         """The stroke of the guess, in the units of a problem file."""
@@ -408,7 +409,8 @@ class Search:
 
     # ------------------------------------------------------------------ one start
     def solve_start(self, grid: Grid, p=None, label="start 1 (the tool's guess)",
-                    warm: Candidate | None = None, seed=None, direct: bool = False) -> Candidate:
+                    warm: Candidate | None = None, seed=None, direct: bool = False,
+                    minimax: bool = False) -> Candidate:
         """Mean-square solve on ``grid`` from a guess with sinusoid parameters ``p`` (None:
         the default), warm from ``warm``, or from ``seed(tr)``; a free tail goes through the
         sinusoid first (at the frequency of ``p``), unless ``direct`` (or from a seed)."""
@@ -416,7 +418,7 @@ class Search:
         param = parametrisation(ocp)
         first = param.first_stage(ocp, ocp.frequency_guess if p is None else float(p[2]))
         if seed is not None:
-            if self.method.get("seed_minimax"):      # a seed near its optimum: minimax at once
+            if minimax:                              # a seed near its optimum: minimax at once
                 ocp = dataclasses.replace(ocp, minimax=True)
             tr, sol = self.nlp(ocp, grid, seed, warm=True)
             return self.evaluate(label, tr, sol)
@@ -579,7 +581,17 @@ class Search:
         first = Start("first", self.seed[0] if self.seed else "the tool's guess", None,
                       first=True)
         n = int(self.method["starts"])
-        plan = [first] + (self.start_plan(tr, n - 1) if n > 1 else [])
+        if self.seed and self.method.get("seed_pair"):
+            # a seed near its optimum, twice: its mean-square solve (enough, where it is
+            # certified) and its minimax solve from the seed itself (where the mean-square
+            # one moves away from it: an 8 cm circle from rest, 11.2 mm against 7.4 mm)
+            plan = [first, Start("seed", self.seed[0] + ", its largest deviation minimised",
+                                 None, seed_minimax=True)]
+            plan += self.start_plan(tr, n - 2) if n > 2 else []
+        else:
+            plan = [first] + (self.start_plan(tr, n - 1) if n > 1 else [])
+            if self.method.get("at_limits") and len(plan) > 1 and not plan[1].first:
+                plan[0], plan[1] = plan[1], plan[0]  # the fullest stroke before the seed
         self.run_starts(plan, grid)
         return decide(self)
 
@@ -709,8 +721,10 @@ class Search:
         tol = self.ocp.tolerance
         if best is None:
             return False
+        if self._agreed(best):
+            return True
         if best.executed_deviation <= FAR_FACTOR * tol:
-            return self._agreed(best)
+            return False
         if self.starts < FAR_STARTS or not strokes(best):
             return False
         recent = [c.executed_deviation for c in self.candidates
@@ -758,8 +772,7 @@ class Search:
         refined while its plan is within the tolerance and its frames are not
         (:meth:`refined`), then the minimax solve from it unless certified (a probe far
         outside the tolerance: none).  Returns its candidates."""
-        label = (f"start {index} ({start.name})" if not start.first else
-                 f"start 1 ({start.name})")
+        label = f"start {index} ({start.name})"
         if not start.first:
             self.say(f"{label}, {grid.intervals} intervals")
         before = len(self.candidates)
@@ -778,6 +791,8 @@ class Search:
                                "certified": c.certified,
                                **({"presolve": c.sol.stats["presolve"]}
                                   if "presolve" in c.sol.stats else {})})
+        elif start.seed_minimax:
+            c = self.solve_start(grid, seed=self.seed[1], label=label, minimax=True)
         elif start.p is None and not start.inverse:
             coarse = dataclasses.replace(grid, intervals=max(2, grid.intervals // 2))
             c0 = self.solve_start(coarse, label=label + f", {coarse.intervals} intervals")
@@ -798,8 +813,9 @@ class Search:
         far = self.probe and c is not None and c.executed_deviation > PROBE_NEAR * tol
         if far:
             self.far = c.executed_deviation / tol
+        paired = start.first and self.seed and self.method.get("seed_pair")
         if (c is not None and c.sol.success and not c.certified and not self.out_of_time()
-                and not far and c.objective == "mean-square"):
+                and not far and c.objective == "mean-square" and not paired):
             if start.first:
                 self.say("no certified tail yet: minimising the largest deviation")
             self.refined(self.minimax_from(c))

@@ -206,7 +206,38 @@ def search(problem: Problem, deadline: float, say, *, run_study, build_ocp, expo
             study.message = (f"max deviation {cut.cert.max_deviation_m:.4g} m <= tolerance "
                              f"{ocp.tolerance:g} m; {cut.cert.message}")
     record["chosen_runup_s"] = T
+    if study.status != "feasible":
+        study.message = _evidence(record, problem.tolerance_m) + "; " + study.message
     return study, ocp, base, record
+
+
+def _evidence(record: dict, tol: float) -> str:
+    """What the two stages searched, for a verdict that is not a certificate: the path as if
+    the fish were already swimming on it (its starts, breakpoints, closest plan), and the
+    run-ups from the pose tried on the path's first seconds and on the whole path."""
+    def mm(v):
+        return "-" if v is None else f"{v * 1e3:.3g} mm"
+
+    parts = []
+    for key in ("swimming", "swimming_fine"):
+        r = record.get(key)
+        if r:
+            spacing = (f", breakpoints every {r['knot_spacing_s']:g} s"
+                       if r.get("knot_spacing_s") else "")
+            parts.append(f"on the path as if already swimming{spacing}: {r['status']} "
+                         f"({mm(r['max_deviation_resimulated_m'])}, {r['starts']} "
+                         f"start{'s' * (r['starts'] != 1)})")
+    probes = record.get("probes") or []
+    if probes:
+        parts.append("run-ups on the path's first seconds: " + ", ".join(
+            f"{p['runup_s']:g} s {mm(p['max_deviation_resimulated_m'])}" for p in probes))
+    tried = record.get("tried") or []
+    if tried:
+        parts.append("from the pose on the whole path: " + ", ".join(
+            f"{r['runup_s']:g} s {mm(r['max_deviation_resimulated_m'])}" for r in tried))
+    if record.get("stalled"):
+        parts.append("a longer run-up did not bring the fish closer")
+    return "searched " + "; ".join(parts) if parts else "searched"
 
 
 #: a free tail's plan on the path certified with less than this fraction of the tolerance to
@@ -417,7 +448,7 @@ def _probe(problem, T, swim, ctx) -> dict:
     seed = ("the plan on the path as if already swimming, a run-up of "
             f"{T:g} s before it", lambda tr: G.onto_path(tr, swim.tr, swim.sol.w, T, FADE_S))
     st = ctx.run_study(problem, ocp, ctx.deadline,
-                       method={"starts": 1, "probe": True, "seed_minimax": True},
+                       method={"starts": 2, "probe": True, "seed_pair": True},
                        seed=seed, **{**ctx.kw, "progress": False})
     best = st.best_converged()
     return {"runup_s": T, "status": st.status, "dev": executed(st), "said": _said(st),
@@ -466,8 +497,8 @@ def _whole(problem, T, swim, probe, ctx):
         seed = (what + "the plan on the path as if already swimming",
                 lambda tr: G.onto_path(tr, swim.tr, swim.sol.w, T, FADE_S, head=head))
     return ctx.run_study(problem, ocp, ctx.deadline,
-                         method={"starts": 1, "seed_minimax": True}, seed=seed,
-                         **ctx.kw), ocp
+                         method={"starts": 2, "seed_pair": True}, seed=seed,
+                         **ctx.parallel, **ctx.kw), ocp
 
 
 def _public(probe: dict) -> dict:

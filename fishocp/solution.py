@@ -23,6 +23,7 @@ from . import cache as C
 from . import interrupt
 from . import guess as G
 from . import runup
+from . import suggestion as S
 from .certificate import Certificate
 from .constraints import of_tank
 from .constraints import violations as constraint_violations
@@ -39,6 +40,8 @@ from .simulate import Trajectory, output_grid
 from .errors import ProblemError
 from .export import DEFAULT_EXPORT
 
+#: the starts of each slower version of a path the suggestion tries (fishocp.suggestion)
+SUGGEST_STARTS = 2
 #: when a limit counts as active (``active_constraints``), for every kind of limit: the plan
 #: (the NLP's solution) or the servo frames it exports (the certificate's executed profile)
 #: come within this fraction of the limit's scale of the bound the NLP keeps (the stated
@@ -350,12 +353,24 @@ def _search(problem: Problem, deadline: float, say, par: dict, kw: dict,
     if (with_suggestion and study.status == "infeasible" and not problem.free_timing
             and B.now() < deadline):
         say("infeasible: searching the fastest speed at which the path is swimmable")
-        suggestion = suggest(problem, ocp.score_from, deadline, say, **kw)
-        certified = suggestion.pop("_certified", None)
-        if certified is not None and B.now() < deadline:
-            study, cont = continuation(problem, ocp, study, certified, deadline, say, **kw)
-            suggestion["continuation"] = cont
-            _raise_suggestion(suggestion, cont)
+        quiet = {**kw, "progress": False}
+
+        def swim(variant):
+            v = runup.swimming(variant) if variant.starts_at_rest else variant
+            window = runup.SWIM_MAX_S if v.horizon_s > runup.SWIM_MAX_S else None
+            return run_study(v, build_ocp(v, None, window), deadline,
+                             method={"starts": SUGGEST_STARTS}, **quiet)
+
+        def search(variant):
+            return _search(variant, deadline, lambda msg: None, par, quiet, False)[0]
+
+        stages = [(runup_search or {}).get(k) or {} for k in ("swimming", "swimming_fine")]
+        devs = [r["max_deviation_resimulated_m"] for r in stages
+                if r.get("max_deviation_resimulated_m") is not None]
+        own = min(devs) if devs else None
+        suggestion = S.suggest(problem, deadline, say, swim=swim, search=search,
+                               swim_is_search=not problem.starts_at_rest,
+                               own_dev=own if own is not None else runup.executed(study))
         if study.status == "infeasible":
             study.message += "; " + suggestion["message"]
     return study, ocp, runup_search, finer, suggestion
@@ -514,223 +529,6 @@ def staged_study(problem: Problem, ocp: OcpProblem, deadline: float, *, method=N
                     lambda tr, c=best: G.extend_solution(tr, c.tr, c.sol.w))
     return run_study(problem, ocp, deadline, method=method, seed=seed, executor=executor,
                      workers=workers, **kw)
-
-
-#: the suggestion's search: slower speeds are tried at these fractions of the path's speed
-#: until one is certified, then bisected until the fastest certified and the slowest not
-#: certified are within SUGGEST_RESOLUTION of each other
-SUGGEST_FRACTIONS = (0.8, 0.6, 0.4, 0.2)
-SUGGEST_RESOLUTION = 0.05
-#: the suggested values are rounded to this many significant digits (the value printed is the
-#: value certified)
-SUGGEST_DIGITS = 3
-
-
-def _round_sig(v: float, digits: int = SUGGEST_DIGITS, down: bool = True) -> float:
-    """``v`` to ``digits`` significant digits, rounded down (or up)."""
-    if v == 0:
-        return 0.0
-    f = 10.0 ** (math.floor(math.log10(abs(v))) - digits + 1)
-    q = math.floor(v / f + 1e-9) if down else math.ceil(v / f - 1e-9)
-    return round(q * f, 12)
-
-
-def suggestion_key(problem: Problem) -> str:
-    """The key a slower version of the path is asked with: ``path.speed`` where the path has
-    one (circle, line, figure_eight), else ``path.time_scale``."""
-    return "path.speed" if hasattr(problem.path, "speed") else "path.time_scale"
-
-
-def slower_problem(problem: Problem, fraction: float, runup) -> tuple[Problem, dict]:
-    """The problem with its path swum at ``fraction`` of its speed (rounded as
-    :data:`SUGGEST_DIGITS` says), and the keys that say so.  A path with time stamps
-    (waypoints, csv) is slowed by ``path.time_scale`` and its horizon_s stretched with it, so
-    that the whole path is swum; the run-up is ``runup`` (the one the problem's own search
-    found)."""
-    import copy
-
-    from .problem import problem_from_document
-
-    doc = copy.deepcopy(problem.raw)
-    path = doc.setdefault("path", {})
-    keys = {}
-    if suggestion_key(problem) == "path.speed":
-        v = _round_sig(problem.path.speed * fraction)
-        path["speed"] = v * problem.time_scale        # the document's speed, before its scale
-        keys["path.speed"] = v
-    else:
-        k = _round_sig(problem.time_scale / fraction, down=False)
-        path["time_scale"] = k
-        keys["path.time_scale"] = k
-        if path.get("type") in ("waypoints", "csv"):
-            h = _round_sig(problem.horizon_s * k / problem.time_scale, down=True)
-            doc["horizon_s"] = h
-            keys["horizon_s"] = h
-    doc["runup_s"] = runup
-    return problem_from_document(doc, problem.file), keys
-
-
-def suggest(problem: Problem, runup: float, deadline: float, say, **kw) -> dict:
-    """What to change when a time-stamped path is not swimmable: the fastest speed (to
-    :data:`SUGGEST_RESOLUTION`) at which it is certified, by bisection on certified checks,
-    each a study of its own (:func:`run_study`, the probe search of one start); within the
-    deadline.  Returns summary.json's ``suggestion``: the key and value, the certified
-    deviation, the fastest value found not certified, and every value tried."""
-    key = suggestion_key(problem)
-    tried = []
-    good = bad = None       # (fraction, keys, study)
-
-    def probe(fraction):
-        variant, keys = slower_problem(problem, fraction, runup)
-        shown = ", ".join(f"{k} {v:g}" for k, v in keys.items())
-        ocp = build_ocp(variant, runup)
-        study = staged_study(variant, ocp, deadline, method={"starts": 1, "probe": True},
-                             **{**kw, "progress": False})
-        best = study.best_converged()
-        dev = best.executed_deviation if best is not None else math.inf
-        say(f"suggestion: {shown}: {'certified' if study.status == 'feasible' else study.status}"
-            + (f" ({dev * 1e3:.3g} mm)" if math.isfinite(dev) else ""))
-        tried.append({**keys, "status": study.status,
-                      "max_deviation_resimulated_m": dev if math.isfinite(dev) else None})
-        return study.status == "feasible", keys, study
-
-    hi = 1.0
-    for fraction in SUGGEST_FRACTIONS:
-        if B.now() >= deadline:
-            break
-        ok, keys, study = probe(fraction)
-        if ok:
-            good = (fraction, keys, study)
-            break
-        bad, hi = (fraction, keys, study), fraction
-    if good is not None:
-        lo = good[0]
-        while hi / lo > 1 + SUGGEST_RESOLUTION and B.now() < deadline:
-            mid = math.sqrt(lo * hi)
-            ok, keys, study = probe(mid)
-            if keys == good[1] or (bad is not None and keys == bad[1]):
-                break                           # the rounding leaves nothing in between
-            if ok:
-                good, lo = (mid, keys, study), mid
-            else:
-                bad, hi = (mid, keys, study), mid
-    out = {"key": key, "searched": tried, "resolution": SUGGEST_RESOLUTION}
-    if good is None:
-        slowest = tried[-1] if tried else None
-        out.update(value=None, message=(
-            "no slower speed is swimmable" + (f" down to {', '.join(f'{k} {v:g}' for k, v in slowest.items() if k not in ('status', 'max_deviation_resimulated_m'))}"
-                                             if slowest else "") + " (local search)"))
-        return out
-    if problem.runup == "auto" and B.now() < deadline:
-        # the probes kept the problem's run-up; `check` with the suggested value searches its
-        # own: confirm it so, else the suggestion names the run-up too
-        variant, keys = slower_problem(problem, good[0], "auto")
-        say(f"suggestion: confirming {', '.join(f'{k} {v:g}' for k, v in keys.items())} with "
-            "its own run-up search")
-        rep = solve_problem(variant, with_crosscheck=False, with_suggestion=False,
-                            **{**kw, "progress": False})
-        if rep.status == "feasible":
-            good = (good[0], keys, rep.study)
-            out["confirmed"] = True
-        else:
-            good = (good[0], {**good[1], "runup_s": runup}, good[2])
-            out["confirmed"] = False
-    cert = good[2].chosen.cert
-    out["_certified"] = (good[0], good[2])      # for the continuation; not in summary.json
-    out.update(value=good[1][key], keys=good[1],
-               certified_max_deviation_m=cert.max_deviation_m if cert else None)
-    unit = {"path.speed": " m/s", "horizon_s": " s", "runup_s": " s"}
-    swim = ", ".join(f"{k} {v:g}{unit.get(k, '')}" for k, v in good[1].items())
-    msg = f"swimmable at {swim} (certified {out['certified_max_deviation_m'] * 1e3:.3g} mm)"
-    if bad is not None:
-        b = bad[1]
-        msg += "; not at " + ", ".join(f"{k} {v:g}{unit.get(k, '')}" for k, v in b.items()
-                                       if k not in ("horizon_s", "runup_s"))
-        out["not_certified_at"] = b
-    else:
-        original = problem.path.speed if key == "path.speed" else problem.time_scale
-        msg += f"; not at {key} {original:g}"
-    out["message"] = msg
-    return out
-
-
-#: the continuation from the fastest certified slower speed to the path's own: the speed is
-#: raised in this many steps (geometrically), each solve started from the plan of the last
-CONTINUATION_STEPS = 2
-
-
-def continuation(problem: Problem, ocp: OcpProblem, study, certified, deadline: float, say,
-                 **kw):
-    """An infeasible verdict's last search: from the plan certified at a slower speed (the
-    suggestion's, ``certified`` = (fraction, study)) back up to the path's own speed in
-    :data:`CONTINUATION_STEPS` steps, each solve started from the plan of the step before (a
-    continuation: near the edge of what the fish can do, a local search from the tool's own
-    starts settles in poorer optima than one that follows the swimmable plan as the path
-    speeds up).  Returns (the study the verdict comes from: the continuation's where it is
-    certified or closer than the search's, else ``study``; its record for summary.json)."""
-    fraction, prev = certified
-    if problem.horizon_s is None or suggestion_key(problem) != "path.speed":
-        return study, {"tried": False, "why": "a continuation keeps the horizon: path.speed "
-                       "paths only"}
-    steps = [fraction ** (1 - k / CONTINUATION_STEPS) for k in range(1, CONTINUATION_STEPS)]
-    record = []
-    for f in steps + [1.0]:
-        if B.now() >= deadline or prev.best_converged() is None:
-            break
-        c = prev.best_converged()
-        seed = (f"the plan at {fraction:.3g} of the speed, continued",
-                lambda tr, c=c: G.extend_solution(tr, c.tr, c.sol.w))
-        if f < 1.0:
-            variant, keys = slower_problem(problem, f, ocp.score_from)
-            target = build_ocp(variant, ocp.score_from)
-            method = {"starts": 1, "probe": True}
-        else:
-            variant, keys, target, method = problem, {}, ocp, {"starts": 1}
-        nxt = run_study(variant, target, deadline, method=method, seed=seed,
-                        **{**kw, "progress": False})
-        best = nxt.best_converged()
-        dev = best.executed_deviation if best is not None else math.inf
-        shown = ", ".join(f"{k} {v:g}" for k, v in keys.items()) or "the path's own speed"
-        say(f"continuation: {shown}: {nxt.status}" +
-            (f" ({dev * 1e3:.3g} mm)" if math.isfinite(dev) else ""))
-        record.append({**keys, "status": nxt.status,
-                       "max_deviation_resimulated_m": dev if math.isfinite(dev) else None})
-        prev, fraction = nxt, f
-    out = {"tried": True, "from_fraction": certified[0], "steps": record}
-    if fraction != 1.0 or not record:
-        return study, out
-    return _prefer(prev, study, out, f" (from the continuation of the plan certified at "
-                   f"{certified[0]:.3g} of the speed)")
-
-
-def _raise_suggestion(suggestion: dict, cont: dict) -> None:
-    """A continuation step certified at a faster speed than the suggestion's bisection found
-    raises the suggestion to it (the value printed is still a value certified), and the
-    next step's speed is then the one not certified."""
-    steps = [st for st in cont.get("steps", []) if st.get("path.speed") is not None]
-    key = suggestion.get("key")
-    if key != "path.speed" or suggestion.get("value") is None:
-        return
-    best = None
-    for i, st in enumerate(steps):
-        if st["status"] == "feasible" and st[key] > suggestion["value"]:
-            best = i
-    if best is None:
-        return
-    st = steps[best]
-    suggestion.update(value=st[key], keys={key: st[key]},
-                      certified_max_deviation_m=st["max_deviation_resimulated_m"],
-                      raised_by_continuation=True)
-    msg = (f"swimmable at {key} {st[key]:g} m/s (certified "
-           f"{st['max_deviation_resimulated_m'] * 1e3:.3g} mm, by continuation)")
-    later = [x for x in steps[best + 1:] if x["status"] != "feasible"]
-    if later:
-        suggestion["not_certified_at"] = {key: later[0][key]}
-        msg += f"; not at {key} {later[0][key]:g} m/s"
-    else:
-        suggestion.pop("not_certified_at", None)
-        msg += "; not at the path's own speed"
-    suggestion["message"] = msg
 
 
 def export_rate(problem: Problem) -> float:
