@@ -217,7 +217,9 @@ def verdict_line(name: str, s: dict) -> str:
     outside tolerance, the active limits by their key, the run-up, the timing, a free tail's
     law, and the whole search's iterations and times (Ipopt's, and the wall clock's)."""
     if "resimulation_error_m" not in s:       # not solved at all
-        return f"{name}: {s['status']}: {s['message']} (Ipopt {s['solver']['status']})"
+        why = s["solver"]["status"]
+        return (f"{name}: {s['status']}: {s['message']}" +
+                ("" if why == "Not_Run_Geometry" else f" (Ipopt {why})"))
     parts = [f"{name}: {s['status']}: {s['message']}"]
     spans = s.get("outside_tolerance") or []
     if spans and s["status"] != "feasible":

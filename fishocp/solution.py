@@ -41,7 +41,7 @@ from .errors import ProblemError
 from .export import DEFAULT_EXPORT
 
 #: the starts of each slower version of a path the suggestion tries (fishocp.suggestion)
-SUGGEST_STARTS = 2
+SUGGEST_STARTS = 1
 #: when a limit counts as active (``active_constraints``), for every kind of limit: the plan
 #: (the NLP's solution) or the servo frames it exports (the certificate's executed profile)
 #: come within this fraction of the limit's scale of the bound the NLP keeps (the stated
@@ -272,6 +272,12 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     say = _sayer(progress)
     kw = dict(verbose=verbose, progress=progress, should_stop=should_stop)
     par = dict(executor=executor, workers=workers)
+    build_ocp(problem, 0.0 if problem.runup == "auto" else None)   # bad input: before any work
+    geometry = geometric_facts(problem)
+    if geometry and not closest:
+        # a fact of the path and the tank, before any solve: no plan needs to be searched
+        # for `check` to know (the closest one around it is for `solve`)
+        _not_solved(problem, geometry, "Not_Run_Geometry", verdict="infeasible")
     key = C.fingerprint(problem, suggestion=with_suggestion) if cache else None
     kept = _restore(problem, C.load(key)) if key else None
     if kept is not None:
@@ -279,7 +285,7 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
         study, ocp, runup_search, finer, suggestion = kept
     else:
         study, ocp, runup_search, finer, suggestion = _search(
-            problem, deadline, say, par, kw, with_suggestion)
+            problem, deadline, say, par, kw, with_suggestion and not geometry)
         if (key and study.status in ("feasible", "infeasible") and study.chosen is not None
                 and not study.budget_exhausted and B.now() < deadline
                 and not interrupt.pending()):        # a search made to its end, only
@@ -287,6 +293,8 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
                     study.chosen.sol.w)
     if closest and study.status == "feasible" and B.now() < deadline:
         study = closest_plan(problem, study, deadline, **kw)
+    if geometry and study.status != "feasible":
+        study.message = geometry + "; " + study.message
     study.elapsed_s = time.monotonic() - t_wall
     study.cpu_s = min(B.now(), deadline) - cpu0
     c = study.chosen
@@ -323,7 +331,6 @@ def _search(problem: Problem, deadline: float, say, par: dict, kw: dict,
     """The search of a problem (its verdict's study, OcpProblem, run-up record, finer-tail
     record, suggestion); "infeasible" only where the search was made to its end within the
     budget, otherwise "undecided" with the best plan."""
-    build_ocp(problem, 0.0 if problem.runup == "auto" else None)   # bad input: before any work
     finer = None
     tools = dict(run_study=run_study, build_ocp=build_ocp, export_rate=export_rate,
                  parallel=par)
@@ -386,6 +393,7 @@ def closest_plan(problem: Problem, study, deadline: float, **kw):
     ocp = dataclasses.replace(c.tr.ocp, minimax=False)
     search = _search_of(problem, ocp, deadline, **kw)
     search.keep(c.tr)
+    search.repeated = True        # its several solves share one expanded solver
     best = search.closest(c)
     study.closest = list(search.candidates)
     if best is not None and best.certified and best.sol.success and \
@@ -463,6 +471,36 @@ def _restore(problem: Problem, entry: dict | None):
         entry["suggestion"]
 
 
+def geometric_facts(problem: Problem) -> str:
+    """What the tank makes impossible before any solve (empty: nothing): a desired path
+    that passes more than the tolerance inside an obstacle's margin or beyond a wall's — the
+    fish's centre of mass must keep out, so it leaves the path there by at least as much —
+    named by its key, with what would fix it.  A fact of geometry, not of a search."""
+    if problem.tank is None:
+        return ""
+    if problem.free_timing:
+        s = np.linspace(0.0, problem.geometry.length, 2001)
+        X, Y = problem.geometry.point(s)
+        t = s
+        where = "at s = {:.3f} m along it"
+    else:
+        t = output_grid(problem.horizon_s, 100.0)
+        ps = problem.path(t)
+        X, Y, where = ps.X, ps.Y, "at t = {:.2f} s of the path"
+    facts = []
+    for v in constraint_violations(problem.tank, t, X, Y):
+        if v["by_m"] <= problem.tolerance_m:
+            continue                         # the fish may keep out within the tolerance
+        kind = ("margin" if "obstacles" in v["wall"] else "allowed region (the wall less the "
+                "tank's margin)")
+        fix = ("move the path, the obstacle, or shrink tank.margin_m" if
+               "obstacles" in v["wall"] else "move the path, or the tank's walls")
+        facts.append(f"the desired path passes {v['by_m'] * 1e3:.3g} mm inside {v['wall']}'s "
+                     f"{kind} ({where.format(v['at_s'])}), more than the tolerance "
+                     f"{problem.tolerance_m * 1e3:g} mm: {fix}")
+    return "; ".join(facts)
+
+
 def _sayer(progress):
     """A progress line printer for the stages of a solve (run-ups tried, suggestions), each
     with the time elapsed since the solve began."""
@@ -536,9 +574,9 @@ def export_rate(problem: Problem) -> float:
     return (problem.export or DEFAULT_EXPORT)["rate_hz"]
 
 
-def _not_solved(problem: Problem, message: str, status: str):
+def _not_solved(problem: Problem, message: str, status: str, *, verdict: str = "undecided"):
     s = problem.header()
-    s.update({"command": "solve", "status": "undecided", "feasible": False, "message": message,
+    s.update({"command": "solve", "status": verdict, "feasible": False, "message": message,
               "tolerance_m": problem.tolerance_m,
               "solver": {"status": status, "iterations": 0, "time_s": 0.0, "success": False}})
     raise NotSolved(message, s)

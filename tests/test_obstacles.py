@@ -109,3 +109,22 @@ def test_a_start_inside_an_obstacles_margin_is_refused(tmp_path, run_cli):
                       "tail: {law: {type: free}}\n")
     code, _, err = run_cli("check", f)
     assert code == 2 and "tank.obstacles[0]" in err and "initial_state" in err
+
+
+def test_a_path_through_an_obstacles_margin_is_infeasible_by_geometry_before_any_solve(
+        tmp_path, run_cli):
+    """A line straight through an obstacle (radius 0.03 m, the default margin 0.12 m): the
+    desired path passes 150 mm inside the margin, which the fish's centre of mass must keep
+    out of: `check` says so at once (no NLP is built: the solver's status says it was not
+    run), names tank.obstacles[0] and the overlap, says what would fix it, and offers no
+    speed.  The overlap is the geometry's: margin + radius - distance = 0.15 m."""
+    import shutil
+
+    from conftest import ROOT
+
+    f = tmp_path / "p.yaml"
+    shutil.copy(ROOT / "benchmarks" / "cases" / "line_through_obstacle.yaml", f)
+    code, out, err = run_cli("check", f)
+    assert code == 1
+    assert "passes 150 mm inside tank.obstacles[0]'s margin" in out
+    assert "move the path" in out and "swimmable at" not in out and "Ipopt" not in out
