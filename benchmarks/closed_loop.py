@@ -13,7 +13,7 @@ horizon with 0.1 s steps, from the same estimate (fishocp's EKF, which learns C_
 three accelerations; both re-plans use the model with those errors), inside the same limits
 (stall, rate) and with the same deadline.  Only the re-plan differs:
 
-* **fishocp** (:class:`fishocp.control.Controller`): the plan's tail corrected by a bias and a
+* **fishocp** (:class:`fishocp.control.controller.Controller`): the plan's tail corrected by a bias and a
   gain (C² B-splines, 0.2 s breakpoints, 2 × 13 free coefficients), single shooting with RK4,
   at most three Gauss-Newton steps with qpOASES QPs, warm-started from the running
   correction;
@@ -47,8 +47,10 @@ sys.path.insert(0, str(ROOT))
 import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fishocp.control import (HEADING_ARM_M, NX, TERMINAL_S, Camera, Command,  # noqa: E402
-                             Controller, closed_loop)
+from fishocp.control.closed_loop import NX, closed_loop
+from fishocp.control.controller import Controller
+from fishocp.control.camera import Camera, Command  # noqa: F401
+from fishocp.control.defaults import HEADING_ARM_M, TERMINAL_S  # noqa: F401
 
 
 class DoMpcController(Controller):

@@ -9,7 +9,7 @@ Every comparison is made in one run on one machine, so the ratios are what to re
 times on shared 2-core machines vary by tens of percent from run to run).
 
 1. **NLP** of ``circle.yaml`` at horizons of 10, 20 and 40 s (one grid at the problem's
-   ``method.intervals_per_s``, no refinement): the tool (fishocp.ocp: one interval Function
+   ``method.intervals_per_s``, no refinement): the tool (fishocp.transcribe.ocp: one interval Function
    mapped over the grid, scaled variables, the tool's path-following guess, its Ipopt
    options) against a baseline written the straightforward way: CasADi ``Opti``, the same
    model Functions, the same grid and collocation matrices, the equations added in Python
@@ -50,15 +50,16 @@ import casadi as ca  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
-from fishocp import guess as G  # noqa: E402
-from fishocp.model import FishModel  # noqa: E402
-from fishocp.ocp import (BOX_FACTOR, IPOPT_SUCCESS, SIN_PARAMS, Transcription,  # noqa: E402
-                         build_solver, solve_nlp)
-from fishocp.params import FishParams  # noqa: E402
-from fishocp.problem import FREE, load_problem  # noqa: E402
-from fishocp.simulate import simulate  # noqa: E402
-from fishocp.solution import build_ocp, grid_for  # noqa: E402
-from fishocp.tail import Sinusoid  # noqa: E402
+from fishocp.transcribe import guess as G  # noqa: E402
+from fishocp.model.fish import FishModel  # noqa: E402
+from fishocp.transcribe.ocp import SIN_PARAMS, Transcription
+from fishocp.transcribe.ocpproblem import BOX_FACTOR  # noqa: F401
+from fishocp.transcribe.nlp import IPOPT_SUCCESS, build_solver, solve_nlp  # noqa: F401
+from fishocp.model.params import FishParams  # noqa: E402
+from fishocp.spec.problem import FREE, load_problem  # noqa: E402
+from fishocp.sim.simulate import simulate  # noqa: E402
+from fishocp.search.pipeline import build_ocp, grid_for  # noqa: E402
+from fishocp.model.tail import Sinusoid  # noqa: E402
 
 FIG3 = Sinusoid(math.radians(-9.5), math.radians(15.5), 1.0)   # the paper's Fig. 3 law
 
@@ -195,7 +196,7 @@ def baseline_free_tail(ocp, intervals: int, degree: int = 3, tail_guess: float =
     point, the tool's deviation cost; Ipopt's defaults; started from the desired positions
     with the tail at ``tail_guess`` [rad] and everything else zero (for the tracked Fig. 3
     path: its offset, -9.5 deg; with a zero tail guess Ipopt ends in Restoration_Failed)."""
-    from fishocp.collocation import Collocation
+    from fishocp.transcribe.collocation import Collocation
 
     t_build = time.perf_counter()
     cl = Collocation(degree, "legendre")

@@ -9,53 +9,45 @@ The public API (:mod:`fishocp.api`): :func:`load_problem`, :func:`solve`, :func:
 :class:`SolveResult`, :class:`SimulationResult`, :class:`InverseResult`, and
 :class:`ProblemError`.  ``import fishocp`` does not import matplotlib.
 
-The architecture is :data:`ARCHITECTURE`: layers from the bottom up, a module importing only
-from its own layer or those below (a test checks every import, lazy ones included).
+The architecture is :data:`ARCHITECTURE`: a package per layer, from the bottom up, a module
+importing only from its own package or those below (a test checks every import, lazy ones
+included, and that there is no import cycle).
 """
-from ._version import __version__ as __version__
+from fishocp._version import __version__ as __version__
 
-#: the layers of the package, bottom up: (name, what it does, its modules)
+#: the layers of the package, bottom up: (package, what it does); a module imports only from its
+#: own package, from those below it, and from the top-level modules :mod:`fishocp.errors` and
+#: :mod:`fishocp._version` (and :mod:`fishocp.api` from the layers above it)
 ARCHITECTURE = (
-    ("base", "errors, parameters, the problem's numerical parts, paths, tail laws, collocation "
-     "bases, tables, folders", ("_version", "errors", "params", "spec", "paths", "tail",
-                                "collocation", "interrupt", "budget", "forked", "cache",
-                                "csvio", "formats", "folders")),
-    ("model", "the symbolic model (1)-(16) in CasADi", ("model",)),
-    ("numerics", "direct dynamics, steady-state analysis, the servo", ("simulate", "analysis",
-                                                                       "servo")),
-    ("methods", "the closed-form inverse (23)-(29), the certificate, the collocation NLP and "
-     "its guesses, identification", ("constraints", "inverse", "certificate", "tailparam", "ocp", "guess",
-                                         "identify")),
-    ("study", "the feasibility search: grids, refinement, starts, verdict", ("feasibility",)),
-    ("input", "problem files: YAML, validation", ("problem",)),
-    ("output", "result objects, servo export, reports", ("results", "export", "report")),
-    ("orchestration", "a problem's solve (the two stages of a start at rest, the search kept "
-     "for the next command), simulation and inverse, their files and figures",
-     ("runup", "suggestion", "solution", "runs", "plots")),
-    ("api", "the public Python API", ("api",)),
-    ("control", "the closed loop: a receding-horizon re-planner on the camera, its "
-     "simulation, the live loop over UDP and a simulated tank", ("control", "live")),
-    ("studies", "sweeps and robustness studies on a Dask cluster", ("studies",)),
-    ("app", "the planner in a browser: a page and an HTTP API over the public API", ("app",)),
-    ("cli", "the command line and its supervisor", ("cli", "supervise", "_entry", "__main__",
-                                                     "__init__")),
+    ("runtime", "what a run needs from the machine: interrupts, CPU budgets, forked workers, "
+     "the kept searches"),
+    ("io", "tables and folders: CSV files, servo file formats, atomic result folders"),
+    ("model", "the fish: parameters, the symbolic model (1)-(16), desired paths, tail laws, "
+     "the servo's spline"),
+    ("spec", "the problem: its typed form, its YAML loader and schema, the tank's constraints"),
+    ("sim", "direct dynamics (Fig. 3), steady-state analysis, the closed-form inverse (23)-(29)"),
+    ("transcribe", "the collocation NLP: bases, the transcription, the tail parametrisations, "
+     "the guesses"),
+    ("search", "deciding a problem: the feasibility search, the certificate, the run-up, the "
+     "suggestion, the pipeline of a solve"),
+    ("identification", "the fish's parameters identified from a camera track"),
+    ("results", "result objects, servo export, reports, figures and result folders"),
+    ("api", "the public Python API (the module fishocp/api.py)"),
+    ("control", "the closed loop: a receding-horizon re-planner on the camera, its simulation, "
+     "the live loop over UDP and a simulated tank"),
+    ("studies", "sweeps and robustness studies on a Dask cluster"),
+    ("app", "the planner in a browser: a page and an HTTP API over the public API"),
+    ("cli", "the command line and its supervisor"),
 )
-
 #: the public names, and the module each comes from (imported on first use: ``import
 #: fishocp`` imports neither CasADi nor matplotlib, and changes nothing in ``os.environ``)
 _API = {n: "api" for n in ("InverseResult", "SimulationResult", "SolveResult", "ServoFrames",
-                           "export_servo", "keys", "load_problem", "load_result", "plot",
-                           "servo_frames", "solve", "write_report", "write_results",
-                           "write_identification")}
-_API.update({"ProblemError": "errors", "robust": "studies", "sweep": "studies",
-             "Controller": "control", "closed_loop": "control"})
-#: the methods whose module has their name: ``fishocp.simulate`` is the module
-#: fishocp/simulate.py, callable as the API function (``fishocp.simulate(problem)``), so that
-#: ``import fishocp.simulate`` and ``importlib.import_module("fishocp.simulate")`` give the
-#: module and nothing in this namespace shadows it
-_CALLABLE_MODULES = ("simulate", "inverse", "identify")
-
-__all__ = sorted(set(_API) | set(_CALLABLE_MODULES) | {"__version__"})
+                           "export_servo", "identify", "inverse", "keys", "load_problem",
+                           "load_result", "plot", "servo_frames", "simulate", "solve",
+                           "write_report", "write_results", "write_identification")}
+_API.update({"ProblemError": "errors", "robust": "studies.core", "sweep": "studies.core",
+             "Controller": "control.controller", "closed_loop": "control.closed_loop"})
+__all__ = sorted(set(_API) | {"__version__"})
 
 
 def __getattr__(name):
@@ -65,20 +57,8 @@ def __getattr__(name):
         value = getattr(importlib.import_module(f".{_API[name]}", __name__), name)
         globals()[name] = value
         return value
-    if name in _CALLABLE_MODULES:
-        return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module 'fishocp' has no attribute {name!r}")
 
 
 def __dir__():
     return __all__
-
-
-class CallableModule(__import__("types").ModuleType):
-    """The class of the modules named like API functions (:data:`_CALLABLE_MODULES`):
-    calling the module calls the API function of its name (:mod:`fishocp.api`)."""
-
-    def __call__(self, *args, **kwargs):
-        from . import api
-
-        return getattr(api, self.__name__.rsplit(".", 1)[1])(*args, **kwargs)

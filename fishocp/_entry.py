@@ -3,11 +3,10 @@ instant, before the command line's heavy imports (numpy, CasADi: about a second 
 
 A signal during those imports ends the program at once with one line and the signal's exit
 code (130, 143); nothing has been read or written yet.  Once the command runs, the handlers of
-:mod:`fishocp.interrupt` take over.
+:mod:`fishocp.runtime.interrupt` take over.
 """
 import os
 import signal
-
 
 _state = {"started": False}
 
@@ -27,7 +26,7 @@ def _starting(signum, frame):
 def main() -> int:
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, _starting)
-    from .cli import main as command_line
+    from fishocp.cli.main import main as command_line
 
     _state["started"] = True
     return command_line()

@@ -8,7 +8,7 @@
 >>> frames = fishocp.servo_frames(result)                       # t [s], theta_deg
 >>> fishocp.write_results(result, "results/circle")            # the folder `fishocp solve` writes
 
-Every method returns a result of :mod:`fishocp.results` (status / success / message /
+Every method returns a result of :mod:`fishocp.results.records` (status / success / message /
 ``sample(t)`` / ``to_summary()``, as scipy's ``OdeResult``): a solver or integrator failure is
 a status, never an exception; bad input raises :class:`~fishocp.errors.ProblemError` (a
 ValueError).
@@ -20,11 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ProblemError
-from .problem import Problem
-from .problem import load_problem as _load
-from .results import (InverseResult, Result, ServoFrames, SimulationResult,  # noqa: F401
+from fishocp.errors import ProblemError
+from fishocp.spec.problem import Problem
+from fishocp.spec.problem import load_problem as _load
+from fishocp.results.records import (InverseResult, Result, ServoFrames, SimulationResult,  # noqa: F401
                       SolveResult)
+from fishocp.results.output import _check_result, _memory_only, check_figures, read_tracks
 
 
 def load_problem(source) -> Problem:
@@ -56,7 +57,7 @@ def solve(problem, *, progress=None, verbose: bool = False,
           workers: int | None = None, closest: bool = True,
           cache: bool = False) -> SolveResult:
     """Decide the problem's feasibility and find the closest path and the tail profile
-    (:mod:`fishocp.feasibility`: the collocation NLP of (13)-(16) with (26) as an equality),
+    (:mod:`fishocp.search.feasibility`: the collocation NLP of (13)-(16) with (26) as an equality),
     in memory: it writes nothing.
 
     Parameters
@@ -84,7 +85,7 @@ def solve(problem, *, progress=None, verbose: bool = False,
         Once a plan is certified, go on to the closest one the budget allows (`fishocp
         check` stops at the first certificate: ``False``).
     cache : bool
-        Continue from this problem's search where one was kept (:mod:`fishocp.cache`: the same
+        Continue from this problem's search where one was kept (:mod:`fishocp.runtime.cache`: the same
         problem, files and code), and keep this one; the command line does (``--no-cache``
         does not).  False (the default): nothing is read or written.
 
@@ -100,7 +101,7 @@ def solve(problem, *, progress=None, verbose: bool = False,
     ProblemError
         Bad input, before any work.
     """
-    from .solution import NotSolved, solve_problem
+    from fishocp.search.pipeline import NotSolved, solve_problem
 
     problem = load_problem(problem)
     try:
@@ -108,7 +109,7 @@ def solve(problem, *, progress=None, verbose: bool = False,
             info = getattr(executor, "scheduler_info", None)
             workers = len(info()["workers"]) if info else 1
         if executor is None:
-            from .forked import ForkExecutor, cores
+            from fishocp.runtime.forked import ForkExecutor, cores
 
             n = cores() if workers is None else int(workers)
             executor, workers = (ForkExecutor(n - 1), n - 1) if n > 1 else (None, 1)
@@ -121,7 +122,7 @@ def solve(problem, *, progress=None, verbose: bool = False,
     tr, w = rep.tr, rep.nlp.w
     progress = None
     if tr.ocp.free_timing:
-        from .tail import PiecewiseCubic
+        from fishocp.model.tail import PiecewiseCubic
         progress = PiecewiseCubic.from_bspline(tr.progress_knots, tr.progress_coefs(w),
                                                "progress")
     return SolveResult(rep.status, rep.message, problem, rep.summary,
@@ -154,8 +155,8 @@ def load_result(folder) -> Result:
     ProblemError
         Not a solve result folder, or one written before results kept their problem.
     """
-    from .csvio import read_table
-    from .folders import read_summary
+    from fishocp.io.csvio import read_table
+    from fishocp.io.folders import read_summary
 
     folder = Path(folder)
     s = read_summary(folder, need=("command", "status"))
@@ -200,7 +201,7 @@ def simulate(problem) -> SimulationResult:
     ProblemError
         Bad input, or a law with free parameters.
     """
-    from .runs import simulate_problem
+    from fishocp.results.runs import simulate_problem
 
     return simulate_problem(load_problem(problem))
 
@@ -224,7 +225,7 @@ def inverse(problem) -> InverseResult:
     ProblemError
         Bad input (e.g. ``method.sign: frequency`` without a tail frequency).
     """
-    from .runs import inverse_problem
+    from fishocp.results.runs import inverse_problem
 
     return inverse_problem(load_problem(problem))
 
@@ -256,12 +257,13 @@ def servo_frames(result: SolveResult, *, rate_hz: float | None = None,
     Raises
     ------
     ProblemError
-        Checked as `fishocp export` checks them (:func:`fishocp.export.check_frames`): a
+        Checked as `fishocp export` checks them (:func:`fishocp.results.export.check_frames`): a
         frame outside the stall bounds or the pulse range unless ``clip``; one that needs
         more than the servo speed limit always; a solve without a plan.
     """
-    from .export import DEFAULT_EXPORT, check_frames
-    from .servo import MAX_RATE_HZ, MIN_RATE_HZ, frames, received
+    from fishocp.model.servo import DEFAULT_EXPORT
+    from fishocp.results.export import check_frames
+    from fishocp.model.servo import MAX_RATE_HZ, MIN_RATE_HZ, frames, received
 
     _check_result(result, "servo_frames", SolveResult)
     if result.tail is None:
@@ -302,7 +304,7 @@ def write_results(result: Result, folder, *, plots: bool = True, figures=("png",
     figures : str or sequence of str
         Their formats: png, pdf, svg.
     tracks : sequence
-        Measured ``t,X,Y`` CSVs (or :class:`fishocp.identify.Track`) overlaid on the path
+        Measured ``t,X,Y`` CSVs (or :class:`fishocp.identification.track.Track`) overlaid on the path
         figure of a simulation or a solve, as the paper's Fig. 3.
 
     Returns
@@ -316,7 +318,7 @@ def write_results(result: Result, folder, *, plots: bool = True, figures=("png",
         Not a result, a folder that is not fishocp's, bad figure formats or tracks, before
         anything is written.
     """
-    from . import runs
+    from fishocp.results import runs
 
     _check_result(result, "write_results")
     folder = Path(folder)
@@ -331,54 +333,6 @@ def write_results(result: Result, folder, *, plots: bool = True, figures=("png",
     if isinstance(result, SolveResult):
         result.folder = folder
     return folder
-
-
-def _memory_only(result, what: str, out) -> bool:
-    """Whether ``result`` is a solve result only in memory, to be written into ``out`` (False
-    for a folder, or a result written or loaded).  ProblemError for what is neither a folder
-    nor a solve result, and, naming ``out``, for a result only in memory without it: before
-    any work."""
-    if isinstance(result, (str, Path)):
-        return False
-    _check_result(result, what, SolveResult)
-    if result.folder is not None:
-        return False
-    if out is None:
-        raise ProblemError(result.problem.file, "out", f"{what} of a result only in memory "
-                           "writes it into a folder: give out=FOLDER (or write_results(result, "
-                           "FOLDER) first)")
-    return True
-
-
-def result_folder(result, what: str, *, out=None, plots: bool = False) -> Path:
-    """The result folder a folder-reading command works on, from a result object or a folder:
-    a folder as given; a solve result's own :attr:`~SolveResult.folder` (where it was written
-    or loaded from); an in-memory solve result written first into ``out``
-    (:func:`write_results`, with its figures if ``plots``).  ProblemError for anything else
-    (:func:`_memory_only`)."""
-    if _memory_only(result, what, out):
-        return write_results(result, out, plots=plots)
-    return Path(result) if isinstance(result, (str, Path)) else Path(result.folder)
-
-
-def check_figures(figures) -> tuple:
-    """The figure formats, validated (png, pdf, svg; a comma-separated string or a list)."""
-    from .spec import FIGURE_FORMATS as FORMATS
-
-    items = figures.split(",") if isinstance(figures, str) else list(figures)
-    items = [str(f).strip().lower() for f in items if str(f).strip()]
-    bad = [f for f in items if f not in FORMATS]
-    if bad or not items:
-        raise ProblemError(None, "--figures", f"must be one or more of {', '.join(FORMATS)} "
-                           f"(comma-separated), got {repr(bad[0]) if bad else 'nothing'}")
-    return tuple(dict.fromkeys(items))
-
-
-def read_tracks(tracks) -> list:
-    """Measured tracks (CSV paths ``t,X,Y`` or Track objects), each validated."""
-    from .identify import Track
-
-    return [t if isinstance(t, Track) else Track.read(t) for t in tracks or ()]
 
 
 def plot(result: Result) -> dict:
@@ -399,21 +353,10 @@ def plot(result: Result) -> dict:
     ProblemError
         Not a result.
     """
-    from . import plots
+    from fishocp.results import plots
 
     _check_result(result, "plot")
     return plots.figures(result)
-
-
-def _check_result(result, what: str, kind=None) -> None:
-    """ProblemError unless ``result`` is a result object (of ``kind``)."""
-    from .results import Result
-
-    want = kind or Result
-    if not isinstance(result, want):
-        raise ProblemError(None, "result", f"{what} takes a {want.__name__} (from "
-                           f"fishocp.solve, simulate, inverse or load_result), got "
-                           f"{type(result).__name__}")
 
 
 def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), clip: bool = False,
@@ -447,9 +390,9 @@ def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), 
     ProblemError
         Bad input (rate, formats, folder), before anything is written.
     """
-    from .export import export_servo as export
-    from .folders import check_target
-    from .servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
+    from fishocp.results.export import export_servo as export
+    from fishocp.io.folders import check_target
+    from fishocp.model.servo import DEFAULT_RATE_HZ, MAX_RATE_HZ, MIN_RATE_HZ
 
     memory = _memory_only(result_dir, "export_servo", out)
     rate = DEFAULT_RATE_HZ if rate_hz is None else rate_hz
@@ -458,7 +401,7 @@ def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), 
         raise ProblemError(result_dir, "rate_hz", f"must be a number in [{MIN_RATE_HZ:g}, "
                            f"{MAX_RATE_HZ:g}] Hz, got {rate!r}")
     formats = [formats] if isinstance(formats, str) else list(formats)
-    from .formats import SERVO_FORMATS
+    from fishocp.io.formats import SERVO_FORMATS
 
     bad = [f for f in formats if f not in SERVO_FORMATS]
     if bad or not formats:
@@ -494,8 +437,8 @@ def write_report(result_dir, *, out=None) -> Path:
     ProblemError
         Not a result folder; an in-memory result without ``out``.
     """
-    from .folders import is_result_dir
-    from .report import write_report as write
+    from fishocp.io.folders import is_result_dir
+    from fishocp.results.report import write_report as write
 
     result_dir = result_folder(result_dir, "write_report", out=out, plots=True)
     if not is_result_dir(result_dir):           # report.md is written in place
@@ -511,9 +454,9 @@ def keys() -> str:
     -------
     str
         A Markdown table (type and allowed values, default, meaning with units), generated
-        from the schema (``fishocp.problem.SCHEMA``); the README's table is this text.
+        from the schema (``fishocp.spec.schema.SCHEMA``); the README's table is this text.
     """
-    from .problem import schema_markdown
+    from fishocp.spec.schema import schema_markdown
 
     return schema_markdown()
 
@@ -547,9 +490,9 @@ def identify(track, *, estimate, tail=None, problem=None, fish=None):
     ProblemError
         Bad input, before any fitting.
     """
-    from .identify import Track, check_names
-    from .identify import identify as fit
-    from .params import FishParams
+    from fishocp.identification.track import Track, check_names
+    from fishocp.identification.fit import identify as fit
+    from fishocp.model.params import FishParams
 
     tr = track if isinstance(track, Track) else Track.read(track)
     names = check_names([estimate] if isinstance(estimate, str) else list(estimate),
@@ -577,8 +520,8 @@ def identify(track, *, estimate, tail=None, problem=None, fish=None):
 
 def _servo_file_law(path: Path):
     """The profile a servo executes through a ``t,theta_deg`` file (servo.csv)."""
-    from .export import read_servo
-    from .servo import servo_law
+    from fishocp.results.export import read_servo
+    from fishocp.model.servo import servo_law
 
     t, theta_deg = read_servo(path, key="--tail")
     return servo_law(t, np.radians(theta_deg))
@@ -587,7 +530,8 @@ def _servo_file_law(path: Path):
 def _fish_from(source):
     """Fish parameters from a dict of fields or a YAML file holding a ``fish:`` block (or
     the fields themselves), validated as a problem file's ``fish:`` is."""
-    from .problem import problem_from_document, read_document
+    from fishocp.spec.problem import problem_from_document
+    from fishocp.spec.yamlfile import read_document
 
     where = Path("<fish>")
     if isinstance(source, dict):
@@ -632,9 +576,20 @@ def write_identification(ident, folder, *, track=None, plots: bool = True,
     ProblemError
         Bad figure formats, a folder that is not fishocp's.
     """
-    from . import runs
+    from fishocp.results import runs
 
     folder = Path(folder)
     runs.write_identification(ident, folder, track=track, plots=plots,
                               figures=check_figures(figures))
     return folder
+
+
+def result_folder(result, what: str, *, out=None, plots: bool = False) -> Path:
+    """The result folder a folder-reading command works on, from a result object or a folder:
+    a folder as given; a solve result's own :attr:`~SolveResult.folder` (where it was written
+    or loaded from); an in-memory solve result written first into ``out``
+    (:func:`write_results`, with its figures if ``plots``).  ProblemError for anything else
+    (:func:`_memory_only`)."""
+    if _memory_only(result, what, out):
+        return write_results(result, out, plots=plots)
+    return Path(result) if isinstance(result, (str, Path)) else Path(result.folder)

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fishocp.model import FishModel
-from fishocp.params import FishParams
-from fishocp.servo import servo_law
-from fishocp.simulate import simulate
+from fishocp.model.fish import FishModel
+from fishocp.model.params import FishParams
+from fishocp.model.servo import servo_law
+from fishocp.sim.simulate import simulate
 
 ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 ap.add_argument("result_dir", type=Path)

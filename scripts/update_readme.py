@@ -1,9 +1,9 @@
 """Regenerate the generated tables of README.md: the problem-file reference (from
-fishocp.problem.SCHEMA) and the CSV files' columns with units (fishocp.runs.COLUMN_UNITS)."""
+fishocp.spec.schema.SCHEMA) and the CSV files' columns with units (fishocp.results.runs.COLUMN_UNITS)."""
 from pathlib import Path
 
-from fishocp.problem import schema_markdown
-from fishocp.runs import columns_markdown
+from fishocp.spec.schema import schema_markdown
+from fishocp.results.runs import columns_markdown
 
 readme = Path(__file__).resolve().parents[1] / "README.md"
 text = readme.read_text(encoding="utf-8")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from fishocp.cli import main
+from fishocp.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
@@ -39,7 +39,7 @@ def write_problem(folder: Path, text: str, name: str = "p.yaml") -> Path:
 
 @pytest.fixture(autouse=True)
 def _own_cache(tmp_path_factory, monkeypatch):
-    """Every test keeps its searches (fishocp.cache) in a folder of its own, never the
+    """Every test keeps its searches (fishocp.runtime.cache) in a folder of its own, never the
     user's: a search kept by one test is never another's."""
     monkeypatch.setenv("FISHOCP_CACHE", str(tmp_path_factory.mktemp("cache")))
 
@@ -75,8 +75,8 @@ def independent_run(folder: Path, x0, t, fish=None):
     from scipy.integrate import solve_ivp
     from scipy.interpolate import CubicSpline
 
-    from fishocp.model import FishModel
-    from fishocp.params import FishParams
+    from fishocp.model.fish import FishModel
+    from fishocp.model.params import FishParams
 
     s = json.loads((folder / "summary.json").read_text())
     t_f, th = read_servo(folder)

@@ -4,7 +4,7 @@ import math
 import numpy as np
 from scipy.signal import lombscargle
 
-from fishocp.analysis import fit_sinusoid, periodogram
+from fishocp.sim.analysis import fit_sinusoid, periodogram
 
 
 def test_the_periodogram_is_scipys_floating_mean_lomb_scargle():

@@ -188,14 +188,15 @@ def test_feasible_is_the_verdict_and_success_is_a_decided_one(solved):
 def test_modules_are_not_shadowed_and_import_changes_no_environment():
     code = ("import importlib, os, sys, types; env = dict(os.environ); import fishocp; "
             "light = 'casadi' not in sys.modules; "
-            "m = importlib.import_module('fishocp.simulate'); "
-            "print(isinstance(m, types.ModuleType), m is fishocp.simulate, "
-            "dict(os.environ) == env, light, callable(fishocp.simulate))")
+            "m = importlib.import_module('fishocp.sim.simulate'); "
+            "print(isinstance(m, types.ModuleType), fishocp.sim.simulate is m, "
+            "dict(os.environ) == env, light, isinstance(fishocp.simulate, types.FunctionType),"
+            " fishocp.simulate is importlib.import_module('fishocp.api').simulate)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=ROOT, check=True, env={k: v for k, v in __import__("os").environ.items()
                                                    if k not in ("OMP_NUM_THREADS",
                                                                 "OPENBLAS_NUM_THREADS")})
-    assert out.stdout.split() == ["True"] * 5
+    assert out.stdout.split() == ["True"] * 6
 
 
 def test_the_api_checks_its_arguments():
@@ -224,7 +225,7 @@ def test_the_api_checks_its_arguments():
 def _inverse(rate_hz):
     """The paper's inverse over its first 3 s at an output rate [Hz] (its path file read from
     the problems folder)."""
-    from fishocp.problem import problem_from_document
+    from fishocp.spec.problem import problem_from_document
 
     doc = __import__("yaml").safe_load((PROBLEMS / "paper_inverse.yaml").read_text())
     doc.update(horizon_s=3, output={"rate_hz": rate_hz})
@@ -235,7 +236,7 @@ def test_every_result_samples_the_same_state_names_on_its_own_grid(solved):
     """sample(names, grid=) on every result (rockit's form): the state and the tail's three
     quantities everywhere, the result's own grid ``t`` by default, ``sample(t)`` the same as
     ``sample(grid=t)``, a name it does not have a ProblemError listing those it has."""
-    from fishocp.results import STATE_SAMPLES
+    from fishocp.results.records import STATE_SAMPLES
 
     sim = fishocp.simulate(PROBLEMS / "paper_fig3.yaml")
     inv = _inverse(100)
@@ -282,7 +283,7 @@ def test_every_result_round_trips_through_its_dict_as_strict_json(solved):
     """to_dict()/from_dict(): strict JSON, the same class, status, message, summary, and the
     same samples at the grid's times; a solve's tail law to 1e-12 anywhere; the wrong class or
     a dict that is not a result's is a ProblemError."""
-    from fishocp.results import Result
+    from fishocp.results.records import Result
 
     sim = fishocp.simulate(PROBLEMS / "paper_fig3.yaml")
     inv = _inverse(100)

@@ -183,7 +183,7 @@ def test_a_good_document_gets_the_verdict_of_fishocp_check(server, tmp_path):
 
 
 def test_the_yaml_download_reads_back_as_the_same_problem(server, tmp_path):
-    from fishocp.problem import load_problem
+    from fishocp.spec.problem import load_problem
 
     doc = yaml.safe_load((ROOT / "problems" / "circle.yaml").read_text())
     req = urllib.request.Request(server + "api/yaml", data=json.dumps(doc).encode(),
@@ -227,7 +227,7 @@ def _chromium() -> str | None:
 @contextlib.contextmanager
 def _no_address_space_cap():
     """Chromium reserves far more address space than it uses (its JavaScript heap's cage):
-    under the cap a solve in this process put on it (fishocp.solution.limit_memory, a soft
+    under the cap a solve in this process put on it (fishocp.runtime.memory.limit_memory, a soft
     RLIMIT_AS, inherited by the browser playwright starts) it dies at launch.  The soft
     limit is lifted to the hard one meanwhile."""
     import resource
@@ -277,7 +277,7 @@ def test_the_page_in_a_headless_browser(server, tmp_path):
         with page.expect_download() as dl:
             page.get_by_test_id("download-yaml").click()
         dl.value.save_as(tmp_path / "circle_downloaded.yaml")
-        from fishocp.problem import load_problem
+        from fishocp.spec.problem import load_problem
 
         assert load_problem(tmp_path / "circle_downloaded.yaml").raw == load_problem(circle).raw
 

@@ -12,7 +12,8 @@ import pytest
 
 from conftest import write_problem
 from fishocp.errors import ProblemError
-from fishocp.problem import SCHEMA, load_problem
+from fishocp.spec.problem import load_problem
+from fishocp.spec.schema import SCHEMA
 
 BASE = "horizon_s: 4\n"
 SIN = "law: {type: sinusoid, offset_deg: -9.5, amplitude_deg: 15.5, frequency_hz: 1}"
@@ -435,7 +436,7 @@ def test_a_misspelt_required_key_is_named_with_its_misspelling(tmp_path, run_cli
 
 def test_version(capsys):
     from fishocp import __version__
-    from fishocp.cli import main
+    from fishocp.cli.main import main
     with pytest.raises(SystemExit) as e:
         main(["--version"])
     assert e.value.code == 0 and capsys.readouterr().out.strip() == f"fishocp {__version__}"

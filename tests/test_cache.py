@@ -1,4 +1,4 @@
-"""A search kept for the next command on the same problem (fishocp.cache): `check` then
+"""A search kept for the next command on the same problem (fishocp.runtime.cache): `check` then
 `solve` runs the search once, and the solve that continues from it gives the result of a
 solve that searched again; anything the search depends on is in the fingerprint."""
 import json
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from conftest import PROBLEMS, write_problem
-from fishocp import cache
-from fishocp.problem import load_problem
+from fishocp.runtime import cache
+from fishocp.spec.problem import load_problem
 
 
 @pytest.fixture

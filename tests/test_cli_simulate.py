@@ -120,12 +120,12 @@ def test_help_explains_every_option(run_cli, capsys):
 
 def test_help_lists_every_exit_code(run_cli, capsys):
     """`fishocp --help` names every exit code the CLI can return: its constants, the live
-    loop's silent camera and the two signals' codes (fishocp.interrupt.EXIT_CODES)."""
+    loop's silent camera and the two signals' codes (fishocp.runtime.interrupt.EXIT_CODES)."""
     import re
 
-    from fishocp import cli
-    from fishocp.interrupt import EXIT_CODES
-    from fishocp.live import EXIT_CAMERA_SILENT
+    from fishocp.cli import main as cli
+    from fishocp.runtime.interrupt import EXIT_CODES
+    from fishocp.control.live import EXIT_CAMERA_SILENT
 
     with pytest.raises(SystemExit):
         run_cli("--help")

@@ -1,4 +1,4 @@
-"""The closed loop (fishocp.control): re-planning from the camera on a true fish that differs
+"""The closed loop (fishocp.control.closed_loop): re-planning from the camera on a true fish that differs
 from the model, checked against independent computations: the executed frames re-simulated by
 scipy's DOP853 through a not-a-knot spline (not the tool's integrator), the same fish open
 loop, the model fish (where the plan is exact), and the join conditions evaluated on the
@@ -13,7 +13,11 @@ import numpy as np
 import pytest
 
 from fishocp.api import load_result
-from fishocp.control import Camera, Controller, closed_loop, true_fish, write_closed_loop
+from fishocp.control.closed_loop import closed_loop
+from fishocp.control.controller import Controller
+from fishocp.control.record import write_closed_loop
+from fishocp.control.plant import true_fish
+from fishocp.control.camera import Camera
 from tests.conftest import ROOT
 
 PLAN = ROOT / "results" / "circle"          # the README's main job: from rest, 3 s run-up
@@ -53,7 +57,7 @@ def test_servo_executed_reproduces_the_closed_loop(paper_case, tmp_path):
     from scipy.integrate import solve_ivp
     from scipy.interpolate import CubicSpline
 
-    from fishocp.model import FishModel
+    from fishocp.model.fish import FishModel
 
     out = write_closed_loop(paper_case, tmp_path / "cl", plots=False)
     frames = np.loadtxt(out / "servo_executed.csv", delimiter=",", skiprows=1)
@@ -122,8 +126,8 @@ def test_new_frames_join_the_running_ones_c2():
     frames before the join are untouched."""
     result = load_result(PLAN)
     true = true_fish(result.problem.fish, PAPER_FISH)
-    from fishocp.model import FishModel
-    from fishocp.simulate import simulate
+    from fishocp.model.fish import FishModel
+    from fishocp.sim.simulate import simulate
 
     ctrl = Controller(result, camera=Camera(noise_m=0.0, noise_psi_rad=0.0))
     cmd0 = ctrl.initial_command()
@@ -228,8 +232,8 @@ def test_the_closed_loop_samples_and_round_trips_as_every_result(paper_case):
     grid (exactly the record there: closed_loop.csv's numbers), its largest deviation the
     summary's, and to_dict()/from_dict() through strict JSON giving back the same samples
     anywhere (between records too: the splines are rebuilt from the same record)."""
-    from fishocp.control import ClosedLoopResult
-    from fishocp.results import STATE_SAMPLES
+    from fishocp.control.record import ClosedLoopResult
+    from fishocp.results.records import STATE_SAMPLES
 
     cl = paper_case
     assert set(STATE_SAMPLES) <= set(cl.names)
@@ -255,7 +259,7 @@ def test_the_in_place_evaluator_gives_what_an_ordinary_call_gives():
     reused), and a sparse output refused."""
     import casadi as ca
 
-    from fishocp.control import _Evaluator
+    from fishocp.control.replan import _Evaluator
 
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
     y = ca.vertcat(ca.sin(x[0]) * p[0], x[1] ** 2 + p[1], x[2] * x[0])

@@ -1,10 +1,10 @@
 """The README's problem-file reference is the one the code validates against."""
 from conftest import ROOT
-from fishocp.problem import schema_markdown
+from fishocp.spec.schema import schema_markdown
 
 
 def test_readme_reference_matches_code():
-    from fishocp.runs import columns_markdown
+    from fishocp.results.runs import columns_markdown
 
     text = (ROOT / "README.md").read_text(encoding="utf-8")
     assert schema_markdown() in text and columns_markdown() in text
@@ -20,24 +20,21 @@ def test_check_path_does_not_import_matplotlib():
     import subprocess
     import sys
 
-    code = ("import sys; from fishocp.cli import main; import fishocp.solution, fishocp.export; "
+    code = ("import sys; from fishocp.cli.main import main; import fishocp.search.pipeline, fishocp.results.export; "
             "print('matplotlib' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
 
 def test_the_public_functions_have_numpydoc_sections():
-    """Every public function of ``fishocp`` (its API names, and the methods named like their
-    modules) says its Parameters, Returns and Raises in numpydoc sections (keys, which takes
+    """Every public function of ``fishocp`` (its API names) says its Parameters, Returns and Raises in numpydoc sections (keys, which takes
     nothing and cannot fail, only Returns)."""
     import inspect
 
     import fishocp
-    from fishocp import api
 
     names = [n for n in fishocp._API if inspect.isfunction(getattr(fishocp, n))]
     funcs = {n: getattr(fishocp, n) for n in names}
-    funcs.update({n: getattr(api, n) for n in fishocp._CALLABLE_MODULES})
     missing = []
     for name, f in funcs.items():
         doc = inspect.getdoc(f) or ""

@@ -10,14 +10,14 @@ import pytest
 
 from conftest import paper_circle, write_problem
 from fishocp.errors import ProblemError
-from fishocp.export import export_servo, pulse_map
+from fishocp.results.export import export_servo, pulse_map
 
 PROBLEM = paper_circle(6)
 
 
 @pytest.fixture(scope="module")
 def solved(tmp_path_factory):
-    from fishocp.cli import main
+    from fishocp.cli.main import main
 
     d = tmp_path_factory.mktemp("solve")
     f = write_problem(d, PROBLEM)
@@ -140,7 +140,7 @@ def test_report_when_the_closed_form_cross_check_failed(tmp_path, run_cli):
 
 
 def test_a_table_calibration_is_inverted_within_a_micro_degree():
-    from fishocp.servo import theta_of_pulses
+    from fishocp.model.servo import theta_of_pulses
 
     cal = {"type": "table", "theta_deg": [-30, -10, 0, 12, 30],
            "pulse_us": [2010, 1710, 1480, 1300, 1000], "min_us": 1000, "max_us": 2010}
@@ -151,7 +151,7 @@ def test_a_table_calibration_is_inverted_within_a_micro_degree():
 def _calibrated(tmp_path, us_per_deg, resolution_us):
     """A 6 s paper circle exported through a linear calibration of ``us_per_deg`` whose
     firmware sends pulses in steps of ``resolution_us``: (exit code, result folder)."""
-    from fishocp.cli import main
+    from fishocp.cli.main import main
 
     extra = (f"export: {{calibration: {{center_us: 1500, us_per_deg: {us_per_deg}, "
              f"min_us: 500, max_us: 2500, resolution_us: {resolution_us}}}}}\n"
@@ -217,7 +217,7 @@ def test_report_md_puts_the_servo_export_in_its_table_with_each_distance_named(t
     import shutil
 
     from conftest import ROOT
-    from fishocp.report import write_report
+    from fishocp.results.report import write_report
 
     d = tmp_path / "circle"
     shutil.copytree(ROOT / "results" / "circle", d)
@@ -231,7 +231,7 @@ def test_report_md_puts_the_servo_export_in_its_table_with_each_distance_named(t
 
 
 def test_every_registered_servo_format_is_the_schemas_the_clis_and_the_folders(tmp_path):
-    """The output-format registry (fishocp.formats) is the one list: export.format's choices,
+    """The output-format registry (fishocp.io.formats) is the one list: export.format's choices,
     --format's, the files a result folder may hold; an export in every format writes each
     format's file, and the C header's frames are servo.csv's."""
     import argparse
@@ -241,10 +241,10 @@ def test_every_registered_servo_format_is_the_schemas_the_clis_and_the_folders(t
 
     from conftest import ROOT
     import fishocp
-    from fishocp.cli import build_parser
-    from fishocp.folders import EXPORT_OUTPUTS
-    from fishocp.formats import META_FILE, SERVO_FORMATS
-    from fishocp.problem import SCHEMA
+    from fishocp.cli.parser import build_parser
+    from fishocp.io.folders import EXPORT_OUTPUTS
+    from fishocp.io.formats import META_FILE, SERVO_FORMATS
+    from fishocp.spec.schema import SCHEMA
 
     assert SCHEMA["export.format"].choices == tuple(SERVO_FORMATS)
     assert EXPORT_OUTPUTS == {f.filename for f in SERVO_FORMATS.values()} | {META_FILE}

@@ -12,7 +12,8 @@ import casadi as ca
 import pytest
 
 from conftest import ROOT, write_problem
-from fishocp import ocp as OCP
+from fishocp.transcribe import ocp as OCP
+from fishocp.transcribe.nlp import IPOPT_SUCCESS
 
 SHORT = """
 name: short
@@ -53,7 +54,7 @@ def test_nan_in_the_model_is_undecided_exit_3(tmp_path, run_cli, monkeypatch):
     assert code == 3, (stdout, err)
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "undecided" and s["feasible"] is False
-    assert s["solver"]["status"] not in OCP.IPOPT_SUCCESS
+    assert s["solver"]["status"] not in IPOPT_SUCCESS
     assert "Traceback" not in err
     assert not (out / "servo.csv").exists()        # nothing exported from an undecided solve
     code, stdout, _ = run_cli("check", f)
@@ -144,9 +145,9 @@ def test_an_expanded_solver_that_runs_out_of_memory_is_built_unexpanded(tmp_path
     """The verdict search's further starts expand their solvers to SX (faster evaluations);
     if that allocation fails, the same NLP is solved unexpanded rather than the search
     ending undecided."""
-    from fishocp import feasibility
-    from fishocp.problem import load_problem
-    from fishocp.solution import build_ocp, grid_for
+    from fishocp.search import feasibility
+    from fishocp.spec.problem import load_problem
+    from fishocp.search.pipeline import build_ocp, grid_for
     from test_solve import search_for
 
     prob = load_problem(write_problem(tmp_path, SHORT.format(horizon=4, extra="")))

@@ -63,7 +63,7 @@ def test_path_png_says_the_verdicts_numbers_and_its_title_follows_the_verdict():
 
     from conftest import ROOT
     from fishocp.api import load_result
-    from fishocp.plots import SOLUTION_TITLES, solution_figures
+    from fishocp.results.plots import SOLUTION_TITLES, solution_figures
 
     for name in ("circle", "tight_circle", "corner"):
         r = load_result(ROOT / "results" / name)
@@ -92,7 +92,8 @@ def test_a_small_largest_deviation_gets_an_inset_and_a_large_one_none():
 
     from conftest import ROOT
     from fishocp.api import load_result
-    from fishocp.plots import INSET_BELOW_FRACTION, solution_figures
+    from fishocp.results.plots import solution_figures
+    from fishocp.results.plots import INSET_BELOW_FRACTION
 
     r = load_result(ROOT / "results" / "circle")
     fig = solution_figures(r)["path"]
@@ -117,7 +118,7 @@ def test_robust_png_has_the_tolerance_band_and_a_label_on_every_case():
     import matplotlib.pyplot as plt
     from types import SimpleNamespace
 
-    from fishocp.plots import robust_figure
+    from fishocp.results.study_figures import robust_figure
 
     a = np.linspace(0, np.pi, 50)
     plan = SimpleNamespace(X_desired=np.cos(a), Y_desired=np.sin(a))
@@ -136,8 +137,8 @@ def test_robust_png_has_the_tolerance_band_and_a_label_on_every_case():
 
 
 def test_the_fish_outline_is_a_body_and_a_forked_fin_where_the_model_puts_them():
-    from fishocp.plots import fish_outline
-    from fishocp.spec import NOSE_AHEAD_M
+    from fishocp.results.plots import fish_outline
+    from fishocp.model.parts import NOSE_AHEAD_M
 
     (bx, by), (tx, ty) = fish_outline(0.0, 0.0, 0.0, 0.0, l1=0.07, l2=0.05)
     assert np.isclose(bx.max(), NOSE_AHEAD_M) and np.isclose(bx.min(), -0.07)   # nose, joint
@@ -154,8 +155,8 @@ def test_overlaid_tracks_sit_beside_the_data_and_are_told_apart(tmp_path, run_cl
     import matplotlib.pyplot as plt
 
     import fishocp
-    from fishocp.identify import Track
-    from fishocp.plots import figures
+    from fishocp.identification.track import Track
+    from fishocp.results.plots import figures
 
     f = write_problem(tmp_path, SIM)
     r = fishocp.simulate(f)
@@ -189,7 +190,7 @@ def test_a_tracked_fish_has_one_deviation_in_caption_report_summary_and_verdict(
 
     from conftest import PROBLEMS
     from fishocp.api import load_result
-    from fishocp.plots import solution_figures
+    from fishocp.results.plots import solution_figures
 
     out = tmp_path / "tracked"
     code, stdout, err = run_cli("solve", PROBLEMS / "tracked.yaml", "--out", out, "--quiet")

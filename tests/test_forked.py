@@ -1,4 +1,4 @@
-"""Work on the other cores (fishocp.forked): a function run in a forked child gives its value
+"""Work on the other cores (fishocp.runtime.forked): a function run in a forked child gives its value
 and the CPU it spent; a failure is an exception of the parent's, never a hang; a child not
 wanted is killed; and the search's starts run two at a time give the verdict and tail of the
 starts run one after another."""
@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from fishocp.forked import ChildFailed, ForkExecutor, Forked, cores
+from fishocp.runtime.forked import ChildFailed, ForkExecutor, Forked, cores
 
 
 def _spin(seconds):

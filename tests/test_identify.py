@@ -10,9 +10,9 @@ import yaml
 
 import fishocp
 from conftest import PROBLEMS, write_problem
-from fishocp.model import FishModel
-from fishocp.params import FishParams
-from fishocp.simulate import simulate
+from fishocp.model.fish import FishModel
+from fishocp.model.params import FishParams
+from fishocp.sim.simulate import simulate
 
 FIG3 = PROBLEMS / "paper_fig3.yaml"          # the paper's tail law (6), the fish from rest
 NOISE_M = 1e-3                                # camera accuracy: 1 mm (720p over a 5 m tank)
@@ -168,7 +168,7 @@ def test_the_screen_finds_a_glitch_and_the_noise_of_a_track():
     of the 1 mm that was added, over 600 samples: the median's spread is ~5 %), and a
     (100, 100) glitch and a 2 cm one named by time and left out; a clean track loses
     nothing."""
-    from fishocp.identify import Track, screen
+    from fishocp.identification.track import Track, screen
 
     rng = np.random.default_rng(3)
     t = np.arange(600) / 30.0
@@ -247,7 +247,8 @@ def test_a_signal_during_the_fit_is_honoured(tmp_path, sig, code):
 
 def test_a_track_too_long_to_fit_is_refused_before_anything_is_built():
     """A 10^6-row track reached 4.4 GB; now it is refused by its size, before the NLP."""
-    from fishocp.identify import MAX_TRACK_SAMPLES, Track
+    from fishocp.identification.fit import MAX_TRACK_SAMPLES
+    from fishocp.identification.track import Track
 
     n = MAX_TRACK_SAMPLES + 1
     t = np.arange(n) / 30.0

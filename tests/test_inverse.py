@@ -7,12 +7,12 @@ import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from conftest import write_problem
-from fishocp.inverse import closed_form_inverse
-from fishocp.model import FishModel
-from fishocp.params import FishParams
-from fishocp.paths import Circle, SplinePath
-from fishocp.simulate import output_grid, simulate
-from fishocp.tail import Sinusoid
+from fishocp.sim.inverse import closed_form_inverse
+from fishocp.model.fish import FishModel
+from fishocp.model.params import FishParams
+from fishocp.model.paths import Circle, SplinePath
+from fishocp.sim.simulate import output_grid, simulate
+from fishocp.model.tail import Sinusoid
 
 HORIZON, RATE = 4.0, 100.0
 WIDE = (-math.radians(80), math.radians(80))
@@ -123,7 +123,7 @@ def test_a_straight_line_at_constant_speed_puts_the_tail_at_90_degrees():
     """No lateral force (g2 = 0) and the drag to overcome (g1 < 0): (17)-(18) give cos θ = 0,
     θ = -90° and θ̈ = the drag 0.5 rho S_A C_D v^2 (by hand) over the coefficient c3,
     not the 0 of a 0/0; the stall check then says the line is not swimmable this way."""
-    from fishocp.paths import Line
+    from fishocp.model.paths import Line
 
     params = FishParams()
     model = FishModel(params)

@@ -39,8 +39,8 @@ class Tank(threading.Thread):
                  duration_s=40.0, bad=None, silent_after_s=None, seed=1):
         super().__init__(daemon=True)
         from fishocp.api import load_result
-        from fishocp.model import FishModel
-        from fishocp.params import FishParams
+        from fishocp.model.fish import FishModel
+        from fishocp.model.params import FishParams
 
         plan = load_result(PLAN)
         self.x = np.asarray(plan.initial_state, float)

@@ -4,7 +4,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from fishocp.errors import ProblemError
-from fishocp.problem import Problem, parse_problem
+from fishocp.spec.problem import Problem, parse_problem
 
 KEYS = ["name", "horizon_s", "initial_state", "fish", "tail", "path", "tolerance_m", "method",
         "solver", "export", "output", "forward_only", "bogus", "stall_deg", "law", "type",

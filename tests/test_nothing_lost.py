@@ -130,19 +130,20 @@ RUNNER = textwrap.dedent("""
     import os, signal, sys
     stage, sig = sys.argv[1], getattr(signal, sys.argv[2])
     fire = lambda: os.kill(os.getpid(), sig)
-    import fishocp.ocp as O, fishocp.feasibility as F, fishocp.runs as R
+    import fishocp.transcribe.ocp as O, fishocp.transcribe.nlp as N, fishocp.search.feasibility as F
+    import fishocp.results.runs as R
     if stage == "building":
         real_tr = O.Transcription.__init__
         def tr(self, *a, **k):
             fire(); real_tr(self, *a, **k)
         O.Transcription.__init__ = tr
     elif stage == "ipopt":
-        real_eval = O.Monitor.eval
+        real_eval = N.Monitor.eval
         def ev(self, arg):
             if self.iterations == 3:
                 fire()
             return real_eval(self, arg)
-        O.Monitor.eval = ev
+        N.Monitor.eval = ev
     elif stage == "resimulation":
         real_cert = F.certify
         def cert(*a, **k):
@@ -154,7 +155,7 @@ RUNNER = textwrap.dedent("""
             real_csv(*a, **k); fire()
         R.write_csv = wcsv
     elif stage == "minimax":               # inside Ipopt, 3 iterations into the minimax solve
-        real_mm, real_eval = F.Search.minimax_from, O.Monitor.eval
+        real_mm, real_eval = F.Search.minimax_from, N.Monitor.eval
         armed = {"on": False}
         def mm(self, c):
             armed["on"] = True
@@ -163,14 +164,14 @@ RUNNER = textwrap.dedent("""
             if armed["on"] and self.iterations == 3:
                 fire()
             return real_eval(self, arg)
-        F.Search.minimax_from, O.Monitor.eval = mm, ev
+        F.Search.minimax_from, N.Monitor.eval = mm, ev
     elif stage == "export":                # inside the servo export (its re-simulation)
-        import fishocp.export as E
+        import fishocp.results.export as E
         real_cert = E.certify
         def ecert(*a, **k):
             fire(); return real_cert(*a, **k)
         E.certify = ecert
-    from fishocp.cli import main
+    from fishocp.cli.main import main
     sys.exit(main(sys.argv[3:]))
 """)
 
@@ -389,9 +390,9 @@ def test_out_on_a_read_only_file_system_is_refused_before_any_work(tmp_path, ear
 
 HANG = textwrap.dedent("""
     import sys, time
-    import fishocp.ocp as O, fishocp.supervise as S
+    import fishocp.transcribe.nlp as N, fishocp.cli.supervise as S
     S.GRACE_S, S.BUDGET_GRACE_S = float(sys.argv[1]), float(sys.argv[2])
-    real_eval = O.Monitor.eval
+    real_eval = N.Monitor.eval
     def ev(self, arg):
         if self.iterations == 3:            # a solve stuck in C code, spinning as the
             print("fishocp: HANG", file=sys.stderr, flush=True)   # allocator does: no
@@ -402,8 +403,8 @@ HANG = textwrap.dedent("""
                 except BaseException:
                     pass
         return real_eval(self, arg)
-    O.Monitor.eval = ev
-    from fishocp.cli import main
+    N.Monitor.eval = ev
+    from fishocp.cli.main import main
     sys.exit(main(sys.argv[3:], supervise=True))
 """)
 
@@ -677,7 +678,7 @@ def _search_record(tmp_path, name, budget, burners=0):
             b.kill()
             b.wait()
     assert code in (0, 1, 3) and "Traceback" not in err, err
-    from fishocp.folders import read_summary
+    from fishocp.io.folders import read_summary
 
     s = read_summary(tmp_path / name)          # with its timings (run.json)
     return s["status"], s["search"]

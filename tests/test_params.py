@@ -3,7 +3,7 @@ import dataclasses
 
 import pytest
 
-from fishocp.params import TABLE_I, FishParams
+from fishocp.model.params import TABLE_I, FishParams
 
 
 def test_coefficients_by_hand():

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import make_smoothing_spline
 
-from fishocp.paths import EVEN_SPACING, SplinePath, gcv_lambda
+from fishocp.model.paths import EVEN_SPACING, SplinePath, gcv_lambda
 
 
 def _swim(t):

@@ -64,8 +64,8 @@ def test_the_tail_out_is_scored_where_the_last_stroke_is_free_and_the_path_goes_
     horizon; a constant sinusoid (its last stroke is every stroke), a timed track (its
     continuation is unknown) or a run-up probe (the path's first seconds: no end): not;
     method.tail_out_s: 0 turns it off."""
-    from fishocp.problem import load_problem
-    from fishocp.solution import build_ocp
+    from fishocp.spec.problem import load_problem
+    from fishocp.search.pipeline import build_ocp
 
     circle = "path: {type: circle, radius: 0.3, speed: 0.02}\n"
     free, sin = "tail: {law: {type: free}}\n", ("tail: {law: {type: sinusoid, amplitude_deg: "
@@ -91,9 +91,9 @@ def test_the_walls_and_obstacles_hold_over_the_plan_not_its_tail_out(tmp_path):
     """The tail-out asks nothing of the fish: the tank's walls and an obstacle bound the
     plan's points (as the certificate checks them), none after the horizon — a path that ends
     facing a wall is not made harder by where its continuation would go."""
-    from fishocp.ocp import NX, Transcription
-    from fishocp.problem import load_problem
-    from fishocp.solution import build_ocp, grid_for
+    from fishocp.transcribe.ocp import NX, Transcription
+    from fishocp.spec.problem import load_problem
+    from fishocp.search.pipeline import build_ocp, grid_for
 
     p = load_problem(write_problem(tmp_path, """
         horizon_s: 4
@@ -172,7 +172,7 @@ def test_end_rest_with_a_law_that_cannot_stop_is_refused_by_name(tmp_path, run_c
 
 
 def test_end_rest_is_accepted_with_a_varying_amplitude_and_swim_is_the_default():
-    from fishocp.problem import load_problem
+    from fishocp.spec.problem import load_problem
 
     base = {"horizon_s": 4, "path": {"type": "line", "speed": 0.02}}
     law = {"type": "sinusoid", "offset_deg": 0, "amplitude_deg": "varying", "frequency_hz": 1}

@@ -34,7 +34,7 @@ def test_a_solve_run_again_writes_the_same_summary_and_report(tmp_path, run_cli)
     summary.json and report.md byte for byte as they were; the result read back has them."""
     from conftest import paper_circle, write_problem
     from fishocp.api import load_result
-    from fishocp.folders import read_summary
+    from fishocp.io.folders import read_summary
 
     f = write_problem(tmp_path, paper_circle(2.0, "name: again\nmethod: {starts: 1}"))
     for d in ("a", "b"):

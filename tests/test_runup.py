@@ -8,12 +8,12 @@ from scipy.integrate import quad
 from scipy.interpolate import CubicSpline
 
 from conftest import write_problem
-from fishocp.paths import CircleGeometry, Delayed, DrawnGeometry, LineGeometry, TimedGeometry
-from fishocp.paths import Circle
-from fishocp.problem import ProblemError, load_problem
-from fishocp.simulate import simulate
-from fishocp.model import FishModel
-from fishocp.tail import (Joined, PiecewiseCubic, Sinusoid, bspline_derivative_matrix,
+from fishocp.model.paths import CircleGeometry, Delayed, DrawnGeometry, LineGeometry, TimedGeometry
+from fishocp.model.paths import Circle
+from fishocp.spec.problem import ProblemError, load_problem
+from fishocp.sim.simulate import simulate
+from fishocp.model.fish import FishModel
+from fishocp.model.tail import (Joined, PiecewiseCubic, Sinusoid, bspline_derivative_matrix,
                           bspline_design, fade_in)
 
 

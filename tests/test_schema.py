@@ -16,7 +16,8 @@ import pytest
 import yaml
 
 from fishocp.errors import ProblemError
-from fishocp.problem import REQUIRED, SCHEMA, Key, parse_problem
+from fishocp.spec.problem import parse_problem
+from fishocp.spec.schema import REQUIRED, SCHEMA, Key
 
 CIRCLE = {"type": "circle", "radius": 0.3, "speed": 0.02}
 SIN = {"type": "sinusoid", "amplitude_deg": 0, "frequency_hz": 1}

@@ -9,12 +9,14 @@ import pytest
 
 import fishocp
 from conftest import PROBLEMS, write_problem
-from fishocp.feasibility import FAR_STARTS, Search, strokes
-from fishocp.model import FishModel
-from fishocp.params import FishParams
-from fishocp.problem import load_problem
-from fishocp.simulate import output_grid, simulate
-from fishocp.solution import build_ocp, export_rate, fits_in_memory, grid_for
+from fishocp.search.feasibility import Search
+from fishocp.search.candidates import strokes
+from fishocp.search.defaults import FAR_STARTS
+from fishocp.model.fish import FishModel
+from fishocp.model.params import FishParams
+from fishocp.spec.problem import load_problem
+from fishocp.sim.simulate import output_grid, simulate
+from fishocp.search.pipeline import build_ocp, export_rate, fits_in_memory, grid_for
 
 
 def search_of(f, **kw):
@@ -101,7 +103,7 @@ def test_the_starts_on_two_workers_give_the_verdict_and_tail_of_the_search_in_pr
         tmp_path):
     """A search of four starts, in process and on a LocalCluster of 2 workers: the same
     verdict, starts, deviations and tail (the results taken in the starts' order)."""
-    from fishocp.studies import client
+    from fishocp.studies.cluster import client
     f = write_problem(tmp_path, """
         horizon_s: 4
         initial_state: free

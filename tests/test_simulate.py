@@ -4,10 +4,10 @@ import math
 import numpy as np
 
 from conftest import FIG3_LAW
-from fishocp.model import FishModel
-from fishocp.params import FishParams
-from fishocp.simulate import output_grid, simulate
-from fishocp.tail import PiecewiseCubic, Sinusoid
+from fishocp.model.fish import FishModel
+from fishocp.model.params import FishParams
+from fishocp.sim.simulate import output_grid, simulate
+from fishocp.model.tail import PiecewiseCubic, Sinusoid
 
 MODEL = FishModel()
 STILL = Sinusoid(math.radians(5.0), 0.0, 1.0)   # theta_ddot = 0

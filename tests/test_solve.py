@@ -7,12 +7,13 @@ import numpy as np
 import pytest
 
 from conftest import PROBLEMS, read_servo, write_problem
-from fishocp.model import FishModel
-from fishocp.ocp import Grid, Transcription
-from fishocp.problem import load_problem
-from fishocp.simulate import output_grid, simulate
-from fishocp.solution import build_ocp, export_rate, fits_in_memory, grid_for, solve_problem
-from fishocp.tail import PiecewiseCubic, Sinusoid
+from fishocp.model.fish import FishModel
+from fishocp.transcribe.ocp import Transcription
+from fishocp.transcribe.grids import Grid
+from fishocp.spec.problem import load_problem
+from fishocp.sim.simulate import output_grid, simulate
+from fishocp.search.pipeline import build_ocp, export_rate, fits_in_memory, grid_for, solve_problem
+from fishocp.model.tail import PiecewiseCubic, Sinusoid
 
 FIG3 = Sinusoid(math.radians(-9.5), math.radians(15.5), 1.0)
 # a state on the Fig. 3 limit cycle (t = 30 s of the simulation from rest)
@@ -95,7 +96,7 @@ def _transcription_on_simulation(ips, horizon=4.0):
     ocp = build_ocp(prob)
     import dataclasses
 
-    from fishocp.problem import LawSpec
+    from fishocp.spec.problem import LawSpec
     ocp = dataclasses.replace(ocp, horizon=horizon, lead_in=0.0, initial="free",
                               law=LawSpec("free"), rest_start=False, score_from=0.0)
     tr = Transcription(ocp, Grid(int(horizon * ips)))
@@ -149,7 +150,7 @@ def test_round_trip_recovers_the_tail_law(tmp_path, law_yaml):
 
 def search_for(prob, ocp):
     """The feasibility study of ``prob`` with the problem variant ``ocp``, silent."""
-    from fishocp.feasibility import Search
+    from fishocp.search.feasibility import Search
 
     t = output_grid(prob.horizon_s, prob.rate_hz)
     return Search(ocp, t, ocp.path(t), method=prob.method, options=prob.solver,
@@ -164,7 +165,7 @@ def test_free_form_is_never_worse_than_the_sinusoid(tmp_path):
     c_s = search_for(prob, ocp).solve_start(grid)
     import dataclasses
 
-    from fishocp.problem import LawSpec
+    from fishocp.spec.problem import LawSpec
     c_f = search_for(prob, dataclasses.replace(ocp, law=LawSpec("free"))).solve_start(grid,
                                                                                       warm=c_s)
     assert c_s.sol.success and c_f.sol.success
@@ -260,7 +261,7 @@ def test_modulated_sinusoid_is_c2_and_its_symbolic_form_matches():
     truncation ~ 1e-10 relative), and the piecewise form the simulator integrates gives the same
     θ, θ̈ to rounding; equal B-spline coefficients give (6) exactly."""
     import casadi as ca
-    from fishocp.tail import ModulatedSinusoid
+    from fishocp.model.tail import ModulatedSinusoid
     knots = np.linspace(-2.0, 10.0, 5)
     off = np.radians([-12.0, -6.0, 3.0, 9.0, 1.0, -4.0, 0.0])
     amp = np.radians([14.0, 16.0, 15.0, 12.0, 17.0, 15.0, 15.0])
@@ -284,7 +285,7 @@ def test_round_trip_recovers_a_varying_offset(tmp_path):
     """Simulate a stroke whose offset swings from -10 deg to +8 deg (a B-spline on 2 s knots,
     the fish turning one way and then the other); solving on that path with the offset
     'varying' on the same knots recovers the offset and the stroke, deviation ~ 0."""
-    from fishocp.tail import ModulatedSinusoid
+    from fishocp.model.tail import ModulatedSinusoid
     horizon = 8.0
     knots = np.linspace(0.0, horizon, 5)
     off = np.radians([-10.0, -10.0, -6.0, 4.0, 8.0, 8.0, 8.0])
@@ -312,7 +313,7 @@ def test_figure_eight_path_derivatives_and_symbolic_form():
     differences on a 1 ms grid, truncation ~1e-9 m/s, ~1e-7 m/s^2), away from the crossing where
     the curvature flips; the CasADi form gives the numpy values."""
     import casadi as ca
-    from fishocp.paths import FigureEight
+    from fishocp.model.paths import FigureEight
     p = FigureEight((0.1, -0.2), 0.3, 0.022)
     lap = 2 * math.pi * 0.3 / 0.022
     t = np.arange(0.0, 2 * lap, 1e-3)

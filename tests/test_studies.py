@@ -14,7 +14,7 @@ import pytest
 
 import fishocp
 from conftest import ROOT, paper_circle, write_problem
-from fishocp.studies import Vary
+from fishocp.studies.cases import Vary
 from test_verdicts import independent_deviation
 
 BASE = "name: ring\n" + paper_circle(3, "method: {starts: 1}")
@@ -272,7 +272,7 @@ def test_a_robust_study_of_a_plan_solved_again_replaces_the_earlier_one(tmp_path
 def test_a_second_study_into_a_folder_being_written_is_refused(tmp_path):
     """Two studies into one folder at once mixed their rows; the second is now refused by the
     folder's lock before anything runs, and nothing of it is written."""
-    from fishocp.folders import FolderLock
+    from fishocp.io.folders import FolderLock
 
     f = write_problem(tmp_path, BASE)
     out = tmp_path / "s"
@@ -339,7 +339,7 @@ def test_a_two_key_boundary_is_the_outline_in_both_keys():
     """A region known in closed form — feasible where radius >= 10 x speed, with a hole at
     one case — gives, in either order of the keys, each key's feasible runs and the
     neighbouring values the verdict changes between, at every value of the other key."""
-    from fishocp.studies import _boundary
+    from fishocp.studies.findings import _boundary
 
     radii = [0.05, 0.1, 0.15, 0.2, 0.25]
     speeds = [0.01, 0.015, 0.02]
@@ -378,8 +378,8 @@ def test_a_new_kind_of_study_is_one_registered_studykind(tmp_path):
     order, its JSON with its findings, its figure, resumable by the same call."""
     import matplotlib.pyplot as plt
 
-    from fishocp.studies import (STUDIES, StudyCases, StudyFolder, StudyKind, fingerprint,
-                                 register_study, run_study)
+    from fishocp.studies.core import STUDIES, StudyCases, StudyKind, register_study, run_study
+    from fishocp.studies.folder import StudyFolder, fingerprint
 
     def figure(keys, values, rows, tolerance, plan):
         fig, ax = plt.subplots()

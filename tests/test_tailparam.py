@@ -1,4 +1,4 @@
-"""The tail-law protocol (fishocp.tailparam): each parametrisation's symbolic θ, θ̇, θ̈ (what
+"""The tail-law protocol (fishocp.transcribe.tailparam): each parametrisation's symbolic θ, θ̇, θ̈ (what
 the NLP's equations (17)-(18) and (26) take) are its law's (what the servo executes and the
 certificate re-simulates), at random values of the NLP's tail variables; the file form reads
 back to the same law; the problem's law picks its class."""
@@ -8,12 +8,14 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from fishocp.model import FishModel
-from fishocp.ocp import Grid, OcpProblem, Transcription
-from fishocp.paths import Circle
-from fishocp.spec import FREE, VARYING, LawSpec
-from fishocp.tail import law_from_dict
-from fishocp.tailparam import (PARAMETRISATIONS, ConstantSinusoid, FreeSpline, VaryingSinusoid,
+from fishocp.model.fish import FishModel
+from fishocp.transcribe.ocp import Transcription
+from fishocp.transcribe.ocpproblem import OcpProblem
+from fishocp.transcribe.grids import Grid
+from fishocp.model.paths import Circle
+from fishocp.model.parts import FREE, VARYING, LawSpec
+from fishocp.model.tail import law_from_dict
+from fishocp.transcribe.tailparam import (PARAMETRISATIONS, ConstantSinusoid, FreeSpline, VaryingSinusoid,
                                parametrisation)
 
 LAWS = {
@@ -83,8 +85,8 @@ def test_the_search_and_its_guesses_ask_the_parametrisation(cls):
     tail: within the B-spline fit of a sinusoid, 4 samples per 0.1 s knot interval, 0.05 deg
     with room); a guess given a sinusoid law has that law (a sinusoid's free offset,
     amplitude and phase recovered by least squares of an exact sinusoid: to rounding)."""
-    from fishocp.guess import from_tail, path_following_guess
-    from fishocp.tail import Sinusoid
+    from fishocp.transcribe.guess import from_tail, path_following_guess
+    from fishocp.model.tail import Sinusoid
 
     tr = transcription(LAWS[cls])
     param = tr.param

@@ -9,8 +9,8 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
 from conftest import write_problem
-from fishocp.model import FishModel
-from fishocp.params import FishParams
+from fishocp.model.fish import FishModel
+from fishocp.model.params import FishParams
 from test_verdicts import read_servo
 
 ALONG_WALL = """
@@ -139,8 +139,8 @@ def test_a_start_exactly_on_the_margin_is_not_refused_over_rounding():
     """0.1 + 0.02 is not 0.12 in floating point: a start exactly on the allowed region's edge
     (X = x_min + margin written as the user would) is inside, in every wall check (one slack,
     spec.TANK_EDGE_SLACK_M), while a start a micrometre outside is not."""
-    from fishocp.constraints import violations
-    from fishocp.spec import TANK_EDGE_SLACK_M, TankSpec
+    from fishocp.spec.constraints import violations
+    from fishocp.model.parts import TANK_EDGE_SLACK_M, TankSpec
 
     tank = TankSpec((0.1, 2.0), (0.1, 1.0), 0.02)
     assert tank.allowed[0] != 0.12                        # the rounding this is about
@@ -150,17 +150,19 @@ def test_a_start_exactly_on_the_margin_is_not_refused_over_rounding():
 
 
 def test_the_walls_are_constraints_stated_as_the_nlps_box_bounds():
-    """The tank's four walls are constraints (fishocp.constraints.Wall) like its obstacles:
+    """The tank's four walls are constraints (fishocp.spec.constraints.Wall) like its obstacles:
     of_tank gives them first, each names its key, and the transcription's box bounds on X, Y
     at the plan's points are the allowed region less the back-off — what the walls' state
     bounds say, and nothing else bounds X, Y there (computed here from the tank itself)."""
     import math
 
-    from fishocp.constraints import CircularObstacle, Wall, of_tank
-    from fishocp.model import FishModel
-    from fishocp.ocp import WALL_BACKOFF_M, Grid, OcpProblem, Transcription
-    from fishocp.paths import Line
-    from fishocp.spec import FREE, LawSpec, TankSpec
+    from fishocp.spec.constraints import CircularObstacle, Wall, of_tank
+    from fishocp.model.fish import FishModel
+    from fishocp.transcribe.ocp import Transcription
+    from fishocp.transcribe.ocpproblem import WALL_BACKOFF_M, OcpProblem
+    from fishocp.transcribe.grids import Grid
+    from fishocp.model.paths import Line
+    from fishocp.model.parts import FREE, LawSpec, TankSpec
 
     tank = TankSpec((0.0, 2.0), (0.0, 1.0), 0.1, obstacles=(((1.0, 0.5), 0.05),))
     cs = of_tank(tank)

@@ -88,7 +88,7 @@ def test_the_inverse_line_gives_the_fitted_stroke(tmp_path, run_cli):
 def test_progress_lines_while_ipopt_runs_and_none_with_quiet(tmp_path, run_cli, monkeypatch):
     """Not a terminal: a plain line every PROGRESS_EVERY_S (here every iteration) naming the
     grid, the objective and Ipopt's iteration; --quiet: the verdict and warnings only."""
-    import fishocp.feasibility as feas
+    import fishocp.search.feasibility as feas
 
     monkeypatch.setattr(feas, "PROGRESS_EVERY_S", 0.0)
     f = write_problem(tmp_path, paper_circle(3, "method: {starts: 1}"))
@@ -120,7 +120,7 @@ def test_casadi_nan_lines_are_counted_not_printed(capfd):
 
     import casadi as ca
 
-    from fishocp.ocp import counted_eval_warnings
+    from fishocp.transcribe.nlp import counted_eval_warnings
 
     x = ca.SX.sym("x")
     s = ca.nlpsol("s", "ipopt", {"x": x, "f": ca.sqrt(x) - x},
@@ -158,8 +158,8 @@ def test_active_lists_every_limit_the_frames_come_within_the_threshold_of(tmp_pa
     close is listed, whatever the plan's nodes did; a lead-in is not a limit."""
     import json
 
-    from fishocp.ocp import LIMIT_BACKOFF
-    from fishocp.solution import ACTIVE_FRACTION
+    from fishocp.transcribe.ocpproblem import LIMIT_BACKOFF
+    from fishocp.search.summary import ACTIVE_FRACTION
 
     # a faster circle than the paper's with a 25 deg stall: the stroke rides the lower bound
     f = write_problem(tmp_path, paper_circle(4.0, "name: act\nmethod: {starts: 1}").replace(

@@ -15,7 +15,7 @@ import pytest
 from scipy.interpolate import CubicSpline
 
 from conftest import independent_run, read_servo, write_problem
-from fishocp.problem import load_problem
+from fishocp.spec.problem import load_problem
 
 SMALL_CIRCLE = """
 horizon_s: 5
@@ -156,7 +156,7 @@ def test_refinement_keeps_the_tail_and_only_buys_accuracy(tmp_path):
     body filters fast tail motion), so the tail is not asserted to converge to a point; the
     bounds below are 3x the measured values."""
     from test_solve import search_for
-    from fishocp.solution import build_ocp, grid_for
+    from fishocp.search.pipeline import build_ocp, grid_for
     f = write_problem(tmp_path, """
         horizon_s: 8
         initial_state: free
@@ -189,8 +189,8 @@ def test_a_refinement_that_cannot_help_is_not_made(tmp_path):
     warm-started, as the study would) leaves the error above a tenth of the tolerance: the
     study was right not to."""
     from test_solve import search_for
-    from fishocp.feasibility import REFINE_FRACTION
-    from fishocp.solution import build_ocp, grid_for
+    from fishocp.search.defaults import REFINE_FRACTION
+    from fishocp.search.pipeline import build_ocp, grid_for
     f = write_problem(tmp_path, """
         horizon_s: 20
         initial_state: free
@@ -224,8 +224,8 @@ def test_tail_limits_hold_at_every_instant_of_a_plan(tmp_path):
     exact extremes of the planned free tail (roots of its derivatives) on the fast line, where
     the stall and rate limits are active, are inside the limits (the first version exceeded
     the stall bound by 0.091 deg between points)."""
-    from fishocp.servo import extremes
-    from fishocp.solution import solve_problem
+    from fishocp.model.servo import extremes
+    from fishocp.search.pipeline import solve_problem
     f = write_problem(tmp_path, """
         horizon_s: 4
         runup_s: 0
@@ -247,7 +247,7 @@ def test_tail_limits_hold_at_every_instant_of_a_plan(tmp_path):
 def test_bernstein_coefficients_bound_a_cubic_spline_between_the_points():
     """The sufficient condition of the NLP's limits, on random splines: the Bernstein
     coefficients of every piece bound the spline sampled 200 times per piece."""
-    from fishocp.tail import bernstein_points, bspline_design
+    from fishocp.model.tail import bernstein_points, bspline_design
     rng = np.random.default_rng(7)
     for _ in range(20):
         knots = np.cumsum(np.r_[0.0, rng.uniform(0.05, 0.5, 12)])
@@ -263,7 +263,7 @@ def test_bernstein_coefficients_bound_a_cubic_spline_between_the_points():
 
 def test_bspline_design_matrix_is_the_spline_and_its_derivatives():
     from scipy.interpolate import BSpline
-    from fishocp.tail import bspline_design, clamped_knots
+    from fishocp.model.tail import bspline_design, clamped_knots
     knots = np.array([-2.0, -1.3, -0.2, 0.0, 0.7, 1.9])
     c = np.random.default_rng(3).normal(size=len(knots) + 2)
     sp = BSpline(clamped_knots(knots), c, 3)
@@ -293,7 +293,7 @@ def _stub_search(candidates, tol=0.01):
 
 
 def _candidate(success, certified, dev, executed, objective="mean-square"):
-    from fishocp.feasibility import Candidate
+    from fishocp.search.candidates import Candidate
     sol = types.SimpleNamespace(success=success, status="Solve_Succeeded" if success
                                 else "Maximum_Iterations_Exceeded", iterations=5, time_s=0.1)
     cert = types.SimpleNamespace(ok=certified, max_deviation_m=executed, quantisation_deg=0.0,
@@ -302,7 +302,7 @@ def _candidate(success, certified, dev, executed, objective="mean-square"):
 
 
 def test_a_certified_answer_is_never_thrown_away_and_a_failed_solve_never_decides():
-    from fishocp.feasibility import decide
+    from fishocp.search.feasibility import decide
     good = _candidate(True, True, 0.004, 0.0043)
     failed_refinement = _candidate(False, False, 0.02, 0.03)
     assert decide(_stub_search([good, failed_refinement])).status == "feasible"

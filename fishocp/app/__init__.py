@@ -1,0 +1,1 @@
+"""The planner in a browser: a page and an HTTP API over the public API."""

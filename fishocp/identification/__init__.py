@@ -1,0 +1,1 @@
+"""The fish's parameters identified from a camera track."""

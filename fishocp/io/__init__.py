@@ -1,0 +1,1 @@
+"""Tables and folders: CSV files, servo file formats, atomic result folders."""

@@ -1,0 +1,143 @@
+"""The problem's parts that the numerical layers take: the tail law and the tail limits.
+
+These are what :mod:`fishocp.transcribe.ocp`, :mod:`fishocp.transcribe.guess` and the study take from a problem; the
+YAML layer (:mod:`fishocp.spec.problem`) builds them and is never imported by those layers.  Angles
+in rad, frequencies in Hz, times in s.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path as FsPath
+
+#: two times closer than this [s] are the same instant (t = k / rate rounds): used where a grid
+#: must reach the horizon or a table must cover it
+TIME_EPS_S = 1e-9
+#: relative rounding allowed when a count is a ratio that should be a whole number (intervals,
+#: frames, knots: ceil(H / s - ROUND_EPS))
+ROUND_EPS = 1e-9
+#: a limit counts as kept when a value exceeds it by at most this fraction of the limit (rounding
+#: of the root finding and of degree/radian conversions; 1e-9 of 30 deg is 3e-8 deg)
+LIMIT_SLACK = 1e-9
+#: the stall bounds when a problem gives none: ±30° (the paper's) [deg]
+DEFAULT_STALL_DEG = 30.0
+#: the closed-form inverse's consistency test passes when RMS(d²θ/dt² − θ̈) is at most this
+#: fraction of RMS(θ̈)
+DEFAULT_CONSISTENCY_REL_TOL = 0.05
+#: a sinusoid parameter the solver chooses (constant over the horizon)
+FREE = "free"
+#: a sinusoid offset/amplitude that changes slowly with time (a B-spline the solver chooses)
+VARYING = "varying"
+#: the default time between the breakpoints of a varying offset's or amplitude's B-spline [s]
+DEFAULT_ENVELOPE_KNOT_S = 2.0
+
+
+@dataclass
+class LawSpec:
+    """``tail.law``: type sinusoid (each parameter a number in SI/rad or FREE; offset and
+    amplitude may be VARYING, B-splines with breakpoints every ``knot_spacing`` s), table or
+    free."""
+
+    type: str
+    offset: float | str = 0.0      # rad
+    amplitude: float | str = 0.0   # rad
+    frequency: float | str = 1.0   # Hz
+    phase: float | str = 0.0       # rad
+    file: FsPath | None = None
+    table: dict | None = None
+    knot_spacing: float | None = DEFAULT_ENVELOPE_KNOT_S   # s; free law: None = from the servo rate
+
+    @property
+    def varying(self) -> tuple[str, ...]:
+        """Names of the sinusoid parameters that vary with time ('offset', 'amplitude')."""
+        return tuple(n for n in ("offset", "amplitude") if getattr(self, n) == VARYING)
+
+    @property
+    def is_fixed(self) -> bool:
+        if self.type == "table":
+            return True
+        vals = (self.offset, self.amplitude, self.frequency, self.phase)
+        return self.type == "sinusoid" and FREE not in vals and VARYING not in vals
+
+
+@dataclass
+class TailSpec:
+    stall_min: float          # rad
+    stall_max: float          # rad
+    max_rate: float | None    # rad/s
+    max_accel: float | None   # rad/s²
+    law: LawSpec | None
+    frequency: float | None   # Hz, for the inverse's sign rule and guesses
+    phase: float              # rad
+
+
+
+
+#: the figure formats fishocp writes (`--figures`)
+FIGURE_FORMATS = ("png", "pdf", "svg")
+#: the points of the fish a tank's walls apply to: its centre of mass, or its outline
+TANK_POINTS = ("center", "outline")
+#: the physical range of the body velocities: |v_cx|, |v_cy| [m/s] and |omega_z| [rad/s] (a
+#: given initial_state, and the bounds of identification's fit)
+MAX_BODY_SPEED_M_S = 1.0
+MAX_YAW_RATE_RAD_S = 20.0
+#: the least room a tank must leave the centre of mass in each direction [m]
+TANK_MIN_ROOM_M = 0.01
+#: how far the nose is ahead of the centre of mass [m] (the 30 cm fish of section IV.B)
+NOSE_AHEAD_M = 0.13
+#: the closed loop's defaults (fishocp.control.closed_loop, `fishocp closed-loop`): the paper's overhead
+#: camera (30 fps, its latency [s], its noise of X and Y [m], the heading's noise per metre of
+#: it [rad/m]: two markers 10 cm apart), re-plans per second [Hz] and each re-plan's horizon [s]
+CAMERA_RATE_HZ = 30.0
+CAMERA_LATENCY_S = 0.1
+CAMERA_NOISE_M = 1e-3
+CAMERA_HEADING_NOISE_PER_M = 10.0
+REPLAN_HZ = 2.0
+REPLAN_HORIZON_S = 3.0
+#: a point this close outside the tank's allowed region counts as on its edge [m] (rounding of
+#: the margin's arithmetic: 0.1 + 0.02 is not 0.12); every wall check uses it
+TANK_EDGE_SLACK_M = 1e-9
+
+
+@dataclass(frozen=True)
+class TankSpec:
+    """``tank:``: the walls x = x[0], x[1] and y = y[0], y[1] [m] of the tank, and the margin
+    [m] the chosen points of the fish keep from them (``points``: "center" — the centre of
+    mass — or "outline" — the nose and the tail tip as well); ``obstacles``: discs
+    ((x, y), r) [m] in the tank, which the same points keep the margin from
+    (:class:`fishocp.spec.constraints.CircularObstacle`)."""
+
+    x: tuple[float, float]
+    y: tuple[float, float]
+    margin: float
+    points: str = "center"
+    reach: float = 0.0         # m: the farthest point of the outline from the centre of mass
+    obstacles: tuple = ()      # ((x, y), radius) [m]
+
+    @property
+    def inset(self) -> float:
+        """How far inside the walls the centre of mass must stay [m]."""
+        return self.margin + (self.reach if self.points == "outline" else 0.0)
+
+    @property
+    def allowed(self) -> tuple[float, float, float, float]:
+        """The region the centre of mass must stay in: (x_min, x_max, y_min, y_max) [m], the
+        walls less the margin and, for "outline", less the fish's reach as well — sufficient
+        for every point of the outline (nose, tail tip), whatever the heading and θ."""
+        m = self.inset
+        return self.x[0] + m, self.x[1] - m, self.y[0] + m, self.y[1] - m
+
+    def summary(self) -> dict:
+        """What summary.json's ``tank`` holds (and :meth:`from_summary` reads back)."""
+        return {"x_m": list(self.x), "y_m": list(self.y), "margin_m": self.margin,
+                "points": self.points, "reach_m": self.reach, "allowed_m": list(self.allowed),
+                "obstacles": [{"center_m": list(c), "radius_m": r, "key": f"tank.obstacles[{i}]"}
+                              for i, (c, r) in enumerate(self.obstacles)]}
+
+    @classmethod
+    def from_summary(cls, s: dict | None) -> "TankSpec | None":
+        if not s:
+            return None
+        return cls(tuple(s["x_m"]), tuple(s["y_m"]), float(s["margin_m"]), s["points"],
+                   float(s.get("reach_m", 0.0)),
+                   tuple((tuple(o["center_m"]), float(o["radius_m"]))
+                         for o in s.get("obstacles") or ()))

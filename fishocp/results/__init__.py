@@ -1,0 +1,1 @@
+"""Result objects, servo export, reports, figures and result folders."""

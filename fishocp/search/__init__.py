@@ -1,0 +1,1 @@
+"""Deciding a problem: the search, the certificate, the run-up, the suggestion, the pipeline."""

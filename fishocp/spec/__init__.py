@@ -1,0 +1,1 @@
+"""The problem: its typed form, its YAML loader and schema, the tank's constraints."""

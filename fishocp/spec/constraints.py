@@ -1,0 +1,201 @@
+"""Path constraints: what the fish's centre of mass must keep to, one class per kind.
+
+A constraint is the extension point for anything the plan must respect along the path (see
+CONTRIBUTING.md, "Adding a constraint").  Each carries, in one class:
+
+* ``key`` — its problem key (``tank.obstacles[0]``), which the active list, the verdict and
+  the certificate's violations name;
+* :meth:`~Constraint.nlp_rows` — its rows of the collocation NLP on the centre of mass at
+  every node and collocation point (:class:`fishocp.transcribe.ocp.Transcription` appends them), backed
+  off by :data:`fishocp.transcribe.ocpproblem.WALL_BACKOFF_M` so that the re-simulated fish between the points
+  keeps them too;
+* :meth:`~Constraint.violations` — its check in the certificate, on the re-simulated fish;
+* :meth:`~Constraint.active` — whether a plan touches it;
+* :meth:`~Constraint.draw` — its overlay on the path figure.
+
+* :meth:`~Constraint.state_bounds` — for a constraint that is a bound of one state (a wall),
+  the box bound the transcription puts on that state instead of rows (Ipopt keeps a box bound
+  exactly at every iterate);
+* :meth:`~Constraint.refusal` — why a start that breaks it is refused.
+
+:func:`of_tank` builds a problem's constraints from its ``tank:`` section: its four walls
+(:class:`Wall`), then its obstacles (:class:`CircularObstacle`).  The tail limits are rows
+of their own (:meth:`fishocp.transcribe.ocp.Transcription.limit_rows`).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fishocp.model.parts import TANK_EDGE_SLACK_M
+
+
+class Constraint:
+    """The protocol of a path constraint (module docstring)."""
+
+    key: str = ""
+
+    #: what the re-simulated fish does when it breaks it (the certificate's words)
+    breach: str = "crosses it"
+
+    def nlp_rows(self, X, Y, backoff: float):
+        """(rows, lower, upper): CasADi rows on the centre of mass X, Y [m] (row vectors over
+        the NLP's points), scaled to order one, and their bounds, ``backoff`` [m] inside;
+        None for a constraint stated as :meth:`state_bounds`."""
+        return None
+
+    def state_bounds(self, backoff: float) -> list:
+        """[(state index, lower, upper)]: box bounds [m] on the NLP's states at every point of
+        the plan, ``backoff`` [m] inside (empty: stated as rows)."""
+        return []
+
+    def refusal(self) -> str:
+        """Why a start that breaks it is refused (after "the fish starts at (X, Y) m, ")."""
+        raise NotImplementedError
+
+    def violations(self, t, X, Y, slack: float = TANK_EDGE_SLACK_M) -> list[dict]:
+        """Where the points (X, Y) [m] at times ``t`` [s] break it by more than ``slack``
+        [m]: ``[{"wall": key, "by_m", "at_s", "first_s", "where_m"}]`` (empty: kept)."""
+        raise NotImplementedError
+
+    def active(self, X, Y, within: float) -> bool:
+        """Whether the points come within ``within`` [m] of the constraint's bound."""
+        raise NotImplementedError
+
+    def draw(self, ax) -> None:
+        """Its overlay on a path figure."""
+
+    def summary(self) -> dict:
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class Wall(Constraint):
+    """One wall of the tank: the centre of mass keeps to its side of ``bound`` [m], the wall
+    less the tank's inset (:attr:`~fishocp.model.parts.TankSpec.allowed`), on ``axis`` (0: X, 1: Y);
+    ``side`` "min" (X >= bound) or "max" (X <= bound).  A box bound of that state in the NLP."""
+
+    axis: int
+    side: str
+    bound: float
+
+    @property
+    def key(self) -> str:
+        return f"tank.{'xy'[self.axis]} ({self.side} wall)"
+
+    def beyond(self, X, Y) -> np.ndarray:
+        """How far [m] the points are beyond the bound (negative: inside)."""
+        v = np.asarray((X, Y)[self.axis], float)
+        return self.bound - v if self.side == "min" else v - self.bound
+
+    def state_bounds(self, backoff: float) -> list:
+        if self.side == "min":
+            return [(self.axis, self.bound + backoff, math.inf)]
+        return [(self.axis, -math.inf, self.bound - backoff)]
+
+    def violations(self, t, X, Y, slack: float = TANK_EDGE_SLACK_M) -> list[dict]:
+        return _worst(self.key, t, X, Y, self.beyond(X, Y), slack)
+
+    def active(self, X, Y, within: float) -> bool:
+        return bool(np.any(self.beyond(X, Y) >= -within))
+
+    def draw(self, ax) -> None:
+        """Nothing: the tank's figure draws its walls and the allowed region together
+        (:func:`fishocp.results.plots.draw_tank`)."""
+
+    def refusal(self) -> str:
+        name = "XY"[self.axis]
+        return (f"outside the tank's allowed region ({self.key}: {name} "
+                f"{'>=' if self.side == 'min' else '<='} {self.bound:g} m, the wall less "
+                "tank.margin_m); give a start inside it")
+
+    def summary(self) -> dict:
+        return {"key": self.key, "bound_m": self.bound}
+
+
+def _worst(key, t, X, Y, over, slack) -> list[dict]:
+    """A constraint's violation record: the farthest point beyond it by more than ``slack``
+    [m] (``over`` [m] how far each point is beyond), and when it first was."""
+    bad = np.flatnonzero(over > slack)
+    if not bad.size:
+        return []
+    i = bad[np.argmax(over[bad])]
+    return [{"wall": key, "by_m": float(over[i]), "at_s": float(np.asarray(t)[i]),
+             "first_s": float(np.asarray(t)[bad[0]]),
+             "where_m": [float(np.asarray(X)[i]), float(np.asarray(Y)[i])]}]
+
+
+@dataclass(frozen=True)
+class CircularObstacle(Constraint):
+    """An obstacle in the tank, a disc of ``radius`` [m] at ``center`` [m]: the centre of mass
+    keeps ``margin`` [m] from its edge (the tank's, :attr:`~fishocp.model.parts.TankSpec.inset`: as
+    from a wall, the fish's reach added for ``points: outline``)."""
+
+    center: tuple[float, float]
+    radius: float
+    margin: float
+    index: int = 0
+
+    @property
+    def key(self) -> str:
+        return f"tank.obstacles[{self.index}]"
+
+    @property
+    def clearance(self) -> float:
+        """The distance [m] the centre of mass keeps from the obstacle's centre."""
+        return self.radius + self.margin
+
+    def distance(self, X, Y) -> np.ndarray:
+        """How far [m] the points are outside the clearance (negative: inside)."""
+        return np.hypot(np.asarray(X, float) - self.center[0],
+                        np.asarray(Y, float) - self.center[1]) - self.clearance
+
+    def nlp_rows(self, X, Y, backoff: float):
+        c = self.clearance
+        rows = ((X - self.center[0]) ** 2 + (Y - self.center[1]) ** 2) / c ** 2
+        return rows, ((c + backoff) / c) ** 2, math.inf
+
+    breach = "comes inside its margin"
+
+    def violations(self, t, X, Y, slack: float = TANK_EDGE_SLACK_M) -> list[dict]:
+        return _worst(self.key, t, X, Y, -self.distance(X, Y), slack)
+
+    def refusal(self) -> str:
+        return (f"inside {self.key}'s margin (within {self.clearance:g} m of its centre "
+                f"{list(self.center)}); give a start outside it")
+
+    def active(self, X, Y, within: float) -> bool:
+        return bool(np.any(self.distance(X, Y) <= within))
+
+    def draw(self, ax) -> None:
+        from matplotlib.patches import Circle
+
+        first = self.index == 0
+        ax.add_patch(Circle(self.center, self.radius, facecolor="0.6", edgecolor="0.2",
+                            lw=0.8, zorder=1, label="obstacle" if first else None))
+        ax.add_patch(Circle(self.center, self.clearance, fill=False, ls="--", lw=0.7,
+                            edgecolor="0.35", zorder=1,
+                            label=f"obstacle less the margin ({self.margin:g} m)"
+                            if first else None))
+
+    def summary(self) -> dict:
+        return {"key": self.key, "center_m": list(self.center), "radius_m": self.radius,
+                "margin_m": self.margin, "clearance_m": self.clearance}
+
+
+def of_tank(tank) -> list[Constraint]:
+    """The constraints of a problem's ``tank:`` (:class:`~fishocp.model.parts.TankSpec`; None: none):
+    its walls (X min, X max, Y min, Y max), then its obstacles."""
+    if tank is None:
+        return []
+    x0, x1, y0, y1 = tank.allowed
+    walls = [Wall(0, "min", x0), Wall(0, "max", x1), Wall(1, "min", y0), Wall(1, "max", y1)]
+    return walls + [CircularObstacle(tuple(c), float(r), tank.inset, i)
+                    for i, (c, r) in enumerate(tank.obstacles)]
+
+
+def violations(tank, t, X, Y) -> list[dict]:
+    """Every constraint of ``tank`` (walls, obstacles) the points (X, Y) at ``t`` break."""
+    return [v for c in of_tank(tank) for v in c.violations(t, X, Y)]

@@ -1,0 +1,1 @@
+"""Sweeps and robustness studies on a Dask cluster."""

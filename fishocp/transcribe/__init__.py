@@ -1,0 +1,1 @@
+"""The collocation NLP: bases, the transcription, the tail parametrisations, the guesses."""
