@@ -395,6 +395,10 @@ VALID = {
     "tank.y": "tank: {x: [0, 5], y: [-0.5, 0.5]}\n",
     "tank.margin_m": "tank: {x: [0, 5], y: [0, 1], margin_m: 0}\n",
     "tank.points": "tank: {x: [0, 5], y: [0, 1], points: outline}\n",
+    "tank.keep_out": "tank: {x: [0, 5], y: [0, 1], keep_out: [{polygon: [[1, 0.4], [1.2, 0.4], "
+                     "[1.1, 0.6]]}, {polygon: [[2, 0.1], [2.1, 0.1], [2.1, 0.2], [2, 0.2]]}]}\n",
+    "tank.keep_out[].polygon": "tank: {x: [0, 5], y: [0, 1], keep_out: [{polygon: [[1, 0.4], "
+                               "[1.1, 0.6], [1.2, 0.4]]}]}\n",
     "tank.obstacles": "tank: {x: [0, 5], y: [0, 1], obstacles: [{center: [1, 0.5], "
                       "radius: 0.05}, {center: [2, 0.3], radius: 0.1}]}\n",
     "runup_s": "runup_s: 2.5\n",

@@ -55,7 +55,8 @@ CONTEXTS = {
 SECTIONS = {"tail.law": {"tail": {"law": dict(SIN)}}, "tank": {"tank": dict(TANK)},
             "path": {"path": dict(CIRCLE)}, "export.calibration": {"export": {"calibration": {}}}}
 #: text keys (structured: their parts are keys of their own) and file names
-NOT_PROBED = {"initial_state", "tank.obstacles", "path.points", "export.calibration",
+NOT_PROBED = {"initial_state", "tank.obstacles", "tank.keep_out", "tank.keep_out[].polygon",
+              "path.points", "export.calibration",
               "path.file", "tail.law.file"}
 
 

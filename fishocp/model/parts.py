@@ -104,7 +104,9 @@ class TankSpec:
     [m] the chosen points of the fish keep from them (``points``: "center" — the centre of
     mass — or "outline" — the nose and the tail tip as well); ``obstacles``: discs
     ((x, y), r) [m] in the tank, which the same points keep the margin from
-    (:class:`fishocp.spec.constraints.CircularObstacle`)."""
+    (:class:`fishocp.spec.constraints.CircularObstacle`); ``keep_out``: convex polygons
+    (fixtures) they keep the margin from as well
+    (:class:`fishocp.spec.constraints.PolygonKeepOut`)."""
 
     x: tuple[float, float]
     y: tuple[float, float]
@@ -112,6 +114,7 @@ class TankSpec:
     points: str = "center"
     reach: float = 0.0         # m: the farthest point of the outline from the centre of mass
     obstacles: tuple = ()      # ((x, y), radius) [m]
+    keep_out: tuple = ()       # convex polygons, each ((x, y), ...) [m] counter-clockwise
 
     @property
     def inset(self) -> float:
@@ -131,7 +134,11 @@ class TankSpec:
         return {"x_m": list(self.x), "y_m": list(self.y), "margin_m": self.margin,
                 "points": self.points, "reach_m": self.reach, "allowed_m": list(self.allowed),
                 "obstacles": [{"center_m": list(c), "radius_m": r, "key": f"tank.obstacles[{i}]"}
-                              for i, (c, r) in enumerate(self.obstacles)]}
+                              for i, (c, r) in enumerate(self.obstacles)],
+                **({"keep_out": [{"vertices_m": [list(v) for v in poly],
+                                  "key": f"tank.keep_out[{i}]"}
+                                 for i, poly in enumerate(self.keep_out)]}
+                   if self.keep_out else {})}
 
     @classmethod
     def from_summary(cls, s: dict | None) -> "TankSpec | None":
@@ -140,4 +147,6 @@ class TankSpec:
         return cls(tuple(s["x_m"]), tuple(s["y_m"]), float(s["margin_m"]), s["points"],
                    float(s.get("reach_m", 0.0)),
                    tuple((tuple(o["center_m"]), float(o["radius_m"]))
-                         for o in s.get("obstacles") or ()))
+                         for o in s.get("obstacles") or ()),
+                   tuple(tuple(tuple(float(c) for c in v) for v in k["vertices_m"])
+                         for k in s.get("keep_out") or ()))

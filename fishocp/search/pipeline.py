@@ -434,10 +434,11 @@ def geometric_facts(problem: Problem) -> str:
     for v in constraint_violations(problem.tank, t, X, Y):
         if v["by_m"] <= problem.tolerance_m:
             continue                         # the fish may keep out within the tolerance
-        kind = ("margin" if "obstacles" in v["wall"] else "allowed region (the wall less the "
-                "tank's margin)")
-        fix = ("move the path, the obstacle, or shrink tank.margin_m" if
-               "obstacles" in v["wall"] else "move the path, or the tank's walls")
+        inside = "obstacles" in v["wall"] or "keep_out" in v["wall"]
+        kind = "margin" if inside else "allowed region (the wall less the tank's margin)"
+        what = "the obstacle" if "obstacles" in v["wall"] else "the keep-out zone"
+        fix = (f"move the path, {what}, or shrink tank.margin_m" if inside else
+               "move the path, or the tank's walls")
         facts.append(f"the desired path passes {v['by_m'] * 1e3:.3g} mm inside {v['wall']}'s "
                      f"{kind} ({where.format(v['at_s'])}), more than the tolerance "
                      f"{problem.tolerance_m * 1e3:g} mm: {fix}")

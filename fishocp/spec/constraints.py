@@ -19,7 +19,8 @@ CONTRIBUTING.md, "Adding a constraint").  Each carries, in one class:
 * :meth:`~Constraint.refusal` — why a start that breaks it is refused.
 
 :func:`of_tank` builds a problem's constraints from its ``tank:`` section: its four walls
-(:class:`Wall`), then its obstacles (:class:`CircularObstacle`).  The tail limits are rows
+(:class:`Wall`), then its obstacles (:class:`CircularObstacle`), then its keep-out zones
+(:class:`PolygonKeepOut`).  The tail limits are rows
 of their own (:meth:`fishocp.transcribe.ocp.Transcription.limit_rows`).
 """
 from __future__ import annotations
@@ -30,6 +31,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from fishocp.model.parts import TANK_EDGE_SLACK_M
+
+#: the keep-out polygon's rows in the NLP: the largest of its edges' signed distances, made
+#: smooth as a log-sum-exp of this length scale [m].  The log-sum-exp exceeds the largest by at
+#: most this × ln(number of edges) (0.69 mm for a square), which the rows add to the
+#: clearance, so that a plan that keeps them keeps the exact distance: the NLP keeps up to
+#: that much more room than the margin, never less.  Measured on a line past a square zone
+#: whose margin is 2 mm below the line (its stroke's wiggle reaches 4 mm): 2 mm made the
+#: closest path 10.1 mm off (infeasible), where the same wiggle past a disc is certified
+KEEP_OUT_SMOOTHING_M = 0.0005
 
 
 class Constraint:
@@ -185,15 +195,122 @@ class CircularObstacle(Constraint):
                 "margin_m": self.margin, "clearance_m": self.clearance}
 
 
+@dataclass(frozen=True)
+class PolygonKeepOut(Constraint):
+    """A keep-out zone in the tank, a convex polygon (a fixture): the centre of mass keeps
+    ``margin`` [m] (the tank's :attr:`~fishocp.model.parts.TankSpec.inset`, as from a wall) from
+    it.  ``vertices`` [m] are counter-clockwise (the loader orders them).
+
+    In the NLP its row is the largest of the edges' signed distances (outward normals: the
+    point is outside exactly where one of them is positive), smoothed as a log-sum-exp of
+    :data:`KEEP_OUT_SMOOTHING_M`; the certificate checks the exact Euclidean distance from
+    the re-simulated fish to the polygon, which is never less than that largest one.
+    """
+
+    vertices: tuple
+    margin: float
+    index: int = 0
+
+    @property
+    def key(self) -> str:
+        return f"tank.keep_out[{self.index}]"
+
+    breach = "comes inside its margin"
+
+    def _edges(self):
+        """(starts, ends, outward unit normals, offsets): edge i from vertex i to i + 1, the
+        point p outside it where n_i · p > d_i."""
+        P = np.asarray(self.vertices, float)
+        Q = np.roll(P, -1, axis=0)
+        e = Q - P
+        n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
+        return P, Q, n, np.einsum("ij,ij->i", n, P)
+
+    def signed_distance(self, X, Y) -> np.ndarray:
+        """The Euclidean distance [m] of the points from the polygon: outside positive, inside
+        the negative distance to its boundary."""
+        X, Y = np.asarray(X, float), np.asarray(Y, float)
+        P, Q, n, d = self._edges()
+        px, py = X[..., None], Y[..., None]
+        ex, ey = (Q - P)[:, 0], (Q - P)[:, 1]
+        u = np.clip(((px - P[:, 0]) * ex + (py - P[:, 1]) * ey) / (ex ** 2 + ey ** 2), 0.0, 1.0)
+        to_edge = np.hypot(px - (P[:, 0] + u * ex), py - (P[:, 1] + u * ey)).min(axis=-1)
+        inside = np.all(px * n[:, 0] + py * n[:, 1] - d <= 0.0, axis=-1)
+        return np.where(inside, -to_edge, to_edge)
+
+    def distance(self, X, Y) -> np.ndarray:
+        """How far [m] the points are outside the margin (negative: inside it)."""
+        return self.signed_distance(X, Y) - self.margin
+
+    def nlp_rows(self, X, Y, backoff: float):
+        import casadi as ca
+
+        _, _, n, d = self._edges()
+        s = [(n[i, 0] * X + n[i, 1] * Y - d[i]) for i in range(len(d))]
+        top = s[0]
+        for si in s[1:]:
+            top = ca.fmax(top, si)
+        k = KEEP_OUT_SMOOTHING_M
+        lse = top + k * ca.log(sum(ca.exp((si - top) / k) for si in s))
+        scale = max(self.margin, 0.01)
+        need = self.margin + backoff + k * math.log(len(d))
+        return lse / scale, need / scale, math.inf
+
+    def violations(self, t, X, Y, slack: float = TANK_EDGE_SLACK_M) -> list[dict]:
+        return _worst(self.key, t, X, Y, -self.distance(X, Y), slack)
+
+    def refusal(self) -> str:
+        return (f"inside {self.key}'s margin (within {self.margin:g} m of the polygon "
+                f"{[list(v) for v in self.vertices]}); give a start outside it")
+
+    def active(self, X, Y, within: float) -> bool:
+        """Within ``within`` [m] of the bound the NLP states (the margin plus the
+        log-sum-exp's allowance, :data:`KEEP_OUT_SMOOTHING_M`)."""
+        extra = KEEP_OUT_SMOOTHING_M * math.log(len(self.vertices))
+        return bool(np.any(self.distance(X, Y) <= within + extra))
+
+    def margin_outline(self, per_corner: int = 12) -> np.ndarray:
+        """The boundary [m] of what the centre of mass keeps out of: the polygon grown by the
+        margin (its edges moved out, its corners rounded), counter-clockwise."""
+        P, _, n, _ = self._edges()
+        out = []
+        for i in range(len(P)):
+            a0 = math.atan2(*n[i - 1][::-1])
+            a1 = math.atan2(*n[i][::-1])
+            if a1 < a0:
+                a1 += 2 * math.pi
+            for a in np.linspace(a0, a1, per_corner):
+                out.append(P[i] + self.margin * np.array([math.cos(a), math.sin(a)]))
+        return np.array(out)
+
+    def draw(self, ax) -> None:
+        from matplotlib.patches import Polygon
+
+        first = self.index == 0
+        ax.add_patch(Polygon(np.asarray(self.vertices, float), closed=True, facecolor="0.6",
+                             edgecolor="0.2", lw=0.8, zorder=1,
+                             label="keep-out zone" if first else None))
+        ax.add_patch(Polygon(self.margin_outline(), closed=True, fill=False, ls="--", lw=0.7,
+                             edgecolor="0.35", zorder=1,
+                             label=f"keep-out zone and its margin ({self.margin:g} m)"
+                             if first else None))
+
+    def summary(self) -> dict:
+        return {"key": self.key, "vertices_m": [list(v) for v in self.vertices],
+                "margin_m": self.margin}
+
+
 def of_tank(tank) -> list[Constraint]:
     """The constraints of a problem's ``tank:`` (:class:`~fishocp.model.parts.TankSpec`; None: none):
-    its walls (X min, X max, Y min, Y max), then its obstacles."""
+    its walls (X min, X max, Y min, Y max), then its obstacles, then its keep-out zones."""
     if tank is None:
         return []
     x0, x1, y0, y1 = tank.allowed
     walls = [Wall(0, "min", x0), Wall(0, "max", x1), Wall(1, "min", y0), Wall(1, "max", y1)]
     return walls + [CircularObstacle(tuple(c), float(r), tank.inset, i)
-                    for i, (c, r) in enumerate(tank.obstacles)]
+                    for i, (c, r) in enumerate(tank.obstacles)] + \
+        [PolygonKeepOut(tuple(tuple(v) for v in poly), tank.inset, i)
+         for i, poly in enumerate(tank.keep_out)]
 
 
 def violations(tank, t, X, Y) -> list[dict]:

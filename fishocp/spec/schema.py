@@ -142,6 +142,8 @@ _FISH_FIELDS = tuple(dataclasses.fields(FishParams))
 #: the shortest horizon [s]: a tenth of a second holds five 50 Hz servo frames and several
 #: collocation intervals; shorter horizons (1e-9 s) say nothing about a path and broke the grid
 MIN_HORIZON_S = 0.1
+#: the fewest and the most corners a keep-out polygon may have
+KEEP_OUT_VERTICES = (3, 64)
 #: The single reference of the problem format: key path -> :class:`Key` (what is allowed, the
 #: default, the meaning with units).  The loader reads the typed keys' defaults and ranges from
 #: here (:meth:`_Section.get`); the README's table and `fishocp keys` are generated from it.
@@ -258,6 +260,16 @@ SCHEMA: dict[str, Key] = {
                                    meaning="an obstacle's centre, inside the tank [m]"),
     'tank.obstacles[].radius': Key(kind='number', default=REQUIRED, lo=0, lo_open=True, hi=10,
                                    meaning="an obstacle's radius [m]"),
+    'tank.keep_out': Key(allowed='[{polygon: [[x, y], ...]}, ...]', default_text='none',
+                         meaning='keep-out zones in the tank, convex polygons (a fixture) [m]: the'
+                                 ' centre of mass keeps margin_m (and the reach, for points: '
+                                 'outline) from each, at every collocation point, in the '
+                                 "certificate and in the closed loop's re-plan"),
+    'tank.keep_out[].polygon': Key(default=REQUIRED, default_text='required',
+                                   allowed=f'[[x, y], ...]: {KEEP_OUT_VERTICES[0]} to '
+                                           f'{KEEP_OUT_VERTICES[1]} vertices, convex, inside '
+                                           'the tank, in either order',
+                                   meaning="a keep-out zone's corners [m]"),
     'tank.points': Key(kind='choice', default='center', choices=TANK_POINTS,
                        meaning='which points keep the margin: the centre of mass, or the whole '
                                "outline (the centre of mass then keeps margin_m plus the fish's "

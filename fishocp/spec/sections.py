@@ -17,7 +17,8 @@ from fishocp.model.parts import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_ENVELOPE_K
                    TANK_MIN_ROOM_M, TANK_POINTS, TIME_EPS_S, VARYING, LawSpec, TailSpec,
                    TankSpec)
 from fishocp.model.servo import pulse_map
-from fishocp.spec.schema import CALIBRATION_KEYS, DEFAULT_SPEED_RANGE, IPOPT_OPTIONS, METHOD_KEYS, SCHEMA, _FISH_FIELDS
+from fishocp.spec.schema import (CALIBRATION_KEYS, DEFAULT_SPEED_RANGE, IPOPT_OPTIONS, KEEP_OUT_VERTICES,
+                                 METHOD_KEYS, SCHEMA, _FISH_FIELDS)
 from fishocp.spec.yamlfile import MAX_SMOOTH_ROWS, _Section, _did_you_mean, _is_finite_number, _show
 
 
@@ -51,9 +52,10 @@ def _tank(sec: _Section, fish: FishParams) -> TankSpec:
         margin = fish.l1 + fish.l2
     points = sec.get("points")
     obstacles = _obstacles(sec, x, y)
+    keep_out = _keep_out(sec, x, y)
     sec.finish()
     tank = TankSpec(x, y, margin, points, reach=max(NOSE_AHEAD_M, fish.l1 + fish.l2),
-                    obstacles=obstacles)
+                    obstacles=obstacles, keep_out=keep_out)
     x0, x1, y0, y1 = tank.allowed
     if x1 - x0 < TANK_MIN_ROOM_M or y1 - y0 < TANK_MIN_ROOM_M:
         what = " plus the fish's reach" if points == "outline" else ""
@@ -81,6 +83,49 @@ def _obstacles(sec: _Section, x, y) -> tuple:
             raise o_sec.error("center", f"({c[0]:g}, {c[1]:g}) m is outside the tank "
                               f"x {list(x)}, y {list(y)}")
         out.append(((float(c[0]), float(c[1])), float(r)))
+    return tuple(out)
+
+
+def _keep_out(sec: _Section, x, y) -> tuple:
+    """``tank.keep_out``: a list of convex polygons ``{polygon: [[x, y], ...]}`` [m] inside
+    the tank, each returned counter-clockwise."""
+    v = sec.raw("keep_out", [])
+    if not isinstance(v, list):
+        raise sec.error("keep_out", f"must be a list of {{polygon: [[x, y], ...]}}, got "
+                        f"{_show(v)}")
+    lo, hi = KEEP_OUT_VERTICES
+    out = []
+    for i, o in enumerate(v):
+        key = f"keep_out[{i}]"
+        if not isinstance(o, dict):
+            raise sec.error(key, f"must be {{polygon: [[x, y], ...]}} [m], got {_show(o)}")
+        o_sec = _Section(o, sec.path(key), sec.file)
+        pts = o_sec.raw("polygon", None)
+        if pts is None:
+            raise o_sec.missing("polygon", ": the zone's corners [[x, y], ...] [m]")
+        what = f"{lo} to {hi} corners [[x, y], ...] [m], convex"
+        if not isinstance(pts, list) or not lo <= len(pts) <= hi or not all(
+                isinstance(p, list) and len(p) == 2 and all(_is_finite_number(c) for c in p)
+                for p in pts):
+            raise o_sec.error("polygon", f"must be {what}, got {_show(pts)}")
+        o_sec.finish()
+        V = np.array(pts, float)
+        if not all(x[0] < px < x[1] and y[0] < py < y[1] for px, py in V):
+            raise o_sec.error("polygon", f"has a corner outside the tank x {list(x)}, y "
+                              f"{list(y)}")
+        e = np.roll(V, -1, axis=0) - V
+        if np.any(np.hypot(e[:, 0], e[:, 1]) <= 1e-9):
+            raise o_sec.error("polygon", "has two corners at the same point")
+        cross = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+        area = 0.5 * float(np.sum(V[:, 0] * np.roll(V[:, 1], -1) - np.roll(V[:, 0], -1) * V[:, 1]))
+        scale = float(np.max(np.hypot(e[:, 0], e[:, 1]))) ** 2
+        if abs(area) <= 1e-9 * scale or not (np.all(cross >= -1e-12 * scale) or
+                                             np.all(cross <= 1e-12 * scale)):
+            raise o_sec.error("polygon", "must be convex, its corners in order around it (a "
+                              "zone that is not convex: give it as several convex ones)")
+        if area < 0:
+            V = V[::-1]                     # counter-clockwise
+        out.append(tuple((float(a), float(b)) for a, b in V))
     return tuple(out)
 
 
