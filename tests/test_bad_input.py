@@ -395,6 +395,7 @@ VALID = {
     "tank.y": "tank: {x: [0, 5], y: [-0.5, 0.5]}\n",
     "tank.margin_m": "tank: {x: [0, 5], y: [0, 1], margin_m: 0}\n",
     "tank.points": "tank: {x: [0, 5], y: [0, 1], points: outline}\n",
+    "limits.max_speed_m_s": "limits: {max_speed_m_s: 0.05}\n",
     "tank.keep_out": "tank: {x: [0, 5], y: [0, 1], keep_out: [{polygon: [[1, 0.4], [1.2, 0.4], "
                      "[1.1, 0.6]]}, {polygon: [[2, 0.1], [2.1, 0.1], [2.1, 0.2], [2, 0.2]]}]}\n",
     "tank.keep_out[].polygon": "tank: {x: [0, 5], y: [0, 1], keep_out: [{polygon: [[1, 0.4], "

@@ -86,10 +86,11 @@ class Controller:
         self.adapt = tuple(adapt)
         self.tolerance = self.problem.tolerance_m
         self.tank = self.problem.tank
-        from fishocp.spec.constraints import of_tank
-        # the constraints stated as rows (the obstacles); the walls, box bounds in the plan's
-        # NLP, are the re-plan's rows on X, Y below, from the same allowed region
-        self._constraints = [c for c in of_tank(self.tank) if not c.state_bounds(0.0)]
+        from fishocp.spec.constraints import of_problem
+        # the constraints stated as rows (the obstacles, the keep-out zones, the limits); the
+        # walls, box bounds in the plan's NLP, are the re-plan's rows on X, Y below, from the
+        # same allowed region
+        self._constraints = [c for c in of_problem(self.problem) if not c.state_bounds(0.0)]
         # the reference: the plan's own motion (within the tolerance of the path where it is
         # scored, and the model's own motion before): on the model fish the plan's tail
         # tracks it exactly, so the re-plan corrects only what the model gets wrong
@@ -258,11 +259,11 @@ class Controller:
                 g += [x[0], x[1]]
                 lbg += [a0, b0]
                 ubg += [a1, b1]
-                for c in self._constraints:       # the obstacles (fishocp.spec.constraints)
-                    row, lo, hi = c.nlp_rows(x[0], x[1], 0.0)
-                    g.append(row)
-                    lbg.append(lo)
-                    ubg.append(hi)
+            for c in self._constraints:           # fishocp.spec.constraints, on the state
+                row, lo, hi = c.rows(x, 0.0)
+                g.append(row)
+                lbg.append(lo)
+                ubg.append(hi)
         # the limits at every frame of the horizon and between them
         fth, fthd, fthdd = tail(self._limit_tau, PF, zb, za)
         nfr = len(self._limit_tau)

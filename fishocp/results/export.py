@@ -38,6 +38,7 @@ from fishocp.io.jsonio import write_json
 from fishocp.model.servo import (DEFAULT_EXPORT, DEFAULT_RATE_HZ, MAX_FRAMES, SERVO_MODEL, SIGN_CONVENTION,  # noqa: F401
                     pulse_map, DEFAULT_RESOLUTION_US)
 from fishocp.model.tail import PiecewiseCubic, law_from_dict
+from fishocp.spec.constraints import of_limits, of_tank
 
 
 
@@ -99,6 +100,13 @@ def check_export_target(target: Path, result_dir: Path) -> None:
                                          "is not an export's folder") +
                        f": its servo files are its own; export {result_dir} into that result "
                        "folder itself (no --out) or into a new or empty one")
+
+
+def constraints_of(summary: dict) -> list:
+    """A written result's constraints, as its solve kept them: its tank's and its limits'
+    (:func:`fishocp.spec.constraints.of_problem`), from summary.json."""
+    return of_tank(TankSpec.from_summary(summary.get("tank"))) + \
+        of_limits((summary.get("limits") or {}).get("max_speed_m_s"))
 
 
 def law_from_summary(summary: dict, cols: dict):
@@ -185,7 +193,7 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
                               max_rate=rad(lim.get("max_rate_deg_s")),
                               max_accel=rad(lim.get("max_accel_deg_s2")), rate_hz=rate_hz,
                               tank=TankSpec.from_summary(summary.get("tank")),
-                              calibration=calibration)
+                              calibration=calibration, constraints=constraints_of(summary))
     t = certificate.t_frames
     theta, pulses, clipped, warnings = check_frames(
         t, np.degrees(certificate.theta_frames), stall_deg=lim["stall_deg"],

@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fishocp.spec.constraints import of_tank
-from fishocp.spec.constraints import violations as constraint_violations
 from fishocp.model.parts import LIMIT_SLACK
 from fishocp.model.fish import FishModel
 from fishocp.model.params import FishParams
@@ -95,7 +94,8 @@ class Certificate:
 
 def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
             stall: tuple[float, float], max_rate: float | None, max_accel: float | None,
-            rate_hz: float, tank=None, end=None, calibration: dict | None = None) -> Certificate:
+            rate_hz: float, tank=None, end=None, calibration: dict | None = None,
+            constraints=None) -> Certificate:
     """Certify the tail law ``law`` from the state ``x0`` at t = 0 (where the servo frames
     start: the fish at rest before a run-up) against the desired path sampled at ``t`` (a
     :class:`~fishocp.model.paths.PathSample` whose X, Y are NaN where nothing is scored: a run-up,
@@ -105,7 +105,9 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
     not leave at any sample; ``end`` (X, Y) [m] a point the re-simulated fish must come
     within the tolerance of by the last sample (the end of a free timing's curve);
     ``calibration`` (``export.calibration``) the servo's pulse map: the frames are certified
-    as the servo receives them (quantised to its resolution, :func:`fishocp.model.servo.received`)."""
+    as the servo receives them (quantised to its resolution, :func:`fishocp.model.servo.received`);
+    ``constraints`` the problem's list (:func:`fishocp.spec.constraints.of_problem`; None: the
+    tank's), each checked on the re-simulated states."""
     t = np.asarray(t, float)
     tf, planned = frames(law, float(t[-1]), rate_hz)
     thf = received(calibration, planned)
@@ -136,10 +138,10 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
     dev = np.hypot(sim.x[:, 0] - np.asarray(desired.X, float),
                    sim.x[:, 1] - np.asarray(desired.Y, float))
     dev = np.where(np.isnan(dev), 0.0, dev)          # unscored samples
-    walls = constraint_violations(tank, t, sim.x[:, 0], sim.x[:, 1])   # walls, obstacles
-    breach = {c.key: c.breach for c in of_tank(tank)}
-    violations += [f"{w['wall']}: the re-simulated fish {breach[w['wall']]} "
-                   f"by {w['by_m'] * 1e3:.3g} mm at t = {w['at_s']:.2f} s" for w in walls]
+    cons = {c.key: c for c in (of_tank(tank) if constraints is None else constraints)}
+    walls = [v for c in cons.values() for v in c.check(t, sim.x.T)]   # walls, obstacles, ...
+    violations += [f"{w['wall']}: the re-simulated fish {cons[w['wall']].breach} "
+                   f"{cons[w['wall']].breach_text(w)} at t = {w['at_s']:.2f} s" for w in walls]
     end_gap = None
     if end is not None:
         end_gap = float(np.min(np.hypot(sim.x[:, 0] - end[0], sim.x[:, 1] - end[1])))
@@ -160,8 +162,10 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         msg = (f"certified: {frames_txt} stay within {mx * 1e3:.3g} mm of the path (tolerance "
                f"{tolerance * 1e3:g} mm) and inside every tail limit (closest: {key}, "
                f"{margins[key]:.3g} {unit[key]} inside)" +
-               ((" and the tank's walls" + (" and obstacles" if tank.obstacles else ""))
-                if tank is not None else ""))
+               ((" and the tank's walls" + (" and obstacles" if tank.obstacles else "") +
+                 (" and keep-out zones" if tank.keep_out else ""))
+                if tank is not None else "") +
+               "".join(f" and {k}" for k in cons if k.startswith("limits.")))
     else:
         why = []
         if mx > tolerance:

@@ -33,7 +33,7 @@ from fishocp.search.feasibility import Search
 from fishocp.search.summary import SolveReport
 from fishocp.search.summary import _summary, crosscheck
 from fishocp.sim.simulate import output_grid
-from fishocp.spec.constraints import of_tank
+from fishocp.spec.constraints import of_problem
 from fishocp.spec.constraints import violations as constraint_violations
 from fishocp.spec.problem import Problem
 from fishocp.spec.schema import RUNUP_STEP_S
@@ -102,12 +102,12 @@ def build_ocp(problem: Problem, runup: float | None = None,
     lead = max(2.0, 2.0 / f) if free_init else 0.0
     spacing = law.knot_spacing if law.type == "free" and law.knot_spacing else \
         free_knot_spacing(export_rate(problem))
-    if problem.tank is not None and not free_init:
-        X0, Y0 = problem.x0()[:2]
-        for c in of_tank(problem.tank):                # the walls, then the obstacles
-            if c.violations([0.0], [X0], [Y0]):
+    if not free_init:
+        x0 = problem.x0()
+        for c in of_problem(problem):                  # the walls, the obstacles, the limits
+            if c.check([0.0], [[v] for v in x0]):
                 raise ProblemError(problem.file, "initial_state", f"the fish starts at "
-                                   f"({X0:g}, {Y0:g}) m, {c.refusal()}")
+                                   f"({x0[0]:g}, {x0[1]:g}) m, {c.refusal()}")
     if runup is None:
         runup = problem.runup if problem.runup != "auto" else first_runup(problem)
     runup = float(runup)
@@ -123,7 +123,7 @@ def build_ocp(problem: Problem, runup: float | None = None,
                      problem.initial_state, (problem.tail.stall_min, problem.tail.stall_max),
                      problem.tail.max_rate, problem.tail.max_accel, law, problem.forward_only,
                      f, lead_in=lead, knot_spacing=spacing, tank=problem.tank,
-                     constraints=tuple(of_tank(problem.tank)),
+                     constraints=tuple(of_problem(problem)),
                      score_from=runup, rest_start=rest_start, geometry=problem.geometry,
                      speed_range=problem.speed_range, reach_end=reach_end,
                      tail_out=tail_out(problem, law, path) if reach_end else 0.0,
@@ -418,9 +418,11 @@ def geometric_facts(problem: Problem) -> str:
     """What the tank makes impossible before any solve (empty: nothing): a desired path
     that passes more than the tolerance inside an obstacle's margin or beyond a wall's — the
     fish's centre of mass must keep out, so it leaves the path there by at least as much —
-    named by its key, with what would fix it.  A fact of geometry, not of a search."""
+    named by its key, with what would fix it; and a path that runs away from a fish held to
+    ``limits.max_speed_m_s`` (:func:`_speed_fact`).  A fact of geometry, not of a search."""
+    speed = _speed_fact(problem)
     if problem.tank is None:
-        return ""
+        return speed
     if problem.free_timing:
         s = np.linspace(0.0, problem.geometry.length, 2001)
         X, Y = problem.geometry.point(s)
@@ -442,7 +444,39 @@ def geometric_facts(problem: Problem) -> str:
         facts.append(f"the desired path passes {v['by_m'] * 1e3:.3g} mm inside {v['wall']}'s "
                      f"{kind} ({where.format(v['at_s'])}), more than the tolerance "
                      f"{problem.tolerance_m * 1e3:g} mm: {fix}")
-    return "; ".join(facts)
+    return "; ".join(facts + ([speed] if speed else []))
+
+
+#: the path's samples the speed fact compares, per second [Hz]
+SPEED_FACT_RATE_HZ = 10.0
+
+
+def _speed_fact(problem: Problem) -> str:
+    """A fixed-timing path that no fish held to ``limits.max_speed_m_s`` can follow within
+    the tolerance: two of its points, dt apart, farther apart than the fish can swim in dt
+    plus twice the tolerance (the fish within the tolerance of both).  Empty: none found."""
+    v = problem.max_speed
+    if v is None or problem.free_timing or problem.path is None:
+        return ""
+    t = output_grid(problem.horizon_s, SPEED_FACT_RATE_HZ)
+    ps = problem.path(t)
+    X, Y = np.asarray(ps.X, float), np.asarray(ps.Y, float)
+    worst, at = 0.0, None
+    for k in range(1, len(t)):
+        gap = np.hypot(X[k:] - X[:-k], Y[k:] - Y[:-k]) - v * (t[k:] - t[:-k]) \
+            - 2 * problem.tolerance_m
+        i = int(np.argmax(gap))
+        if gap[i] > worst:
+            worst, at = float(gap[i]), (i, i + k)
+    if at is None:
+        return ""
+    i, j = at
+    need = (np.hypot(X[j] - X[i], Y[j] - Y[i]) - 2 * problem.tolerance_m) / (t[j] - t[i])
+    at = (float(t[i]), float(t[j]))
+    return (f"the desired path runs from t = {at[0]:.1f} s to {at[1]:.1f} s farther than a fish "
+            f"held to limits.max_speed_m_s ({v:g} m/s) can swim, by {worst * 1e3:.3g} mm more "
+            f"than twice the tolerance: raise the limit to at least {need:.3g} m/s, or slow "
+            "the path")
 
 
 def _sayer(progress):

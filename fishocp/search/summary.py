@@ -51,7 +51,7 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     XP = XS[:, tr.in_plan]                             # the plan's points, not its tail-out
     near = WALL_BACKOFF_M + ACTIVE_FRACTION * problem.tolerance_m   # the NLP's wall bound
     for c in ocp.constraints:                          # the walls, the obstacles
-        if c.active(XP[0], XP[1], near):
+        if c.touches(XP, near):
             out.append(c.key)
     box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
     if np.any(np.abs(XS[3:6, 1:]) >= (1 - ACTIVE_FRACTION) * box[:, 1:]):
@@ -221,6 +221,13 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
             "closest_path_outside": (rep.certificate.walls if rep.certificate is not None
                                      else None)},
     })
+    if problem.max_speed is not None:                  # limits: only where a problem has one
+        speed = np.hypot(s["x"][:, 3], s["x"][:, 4])
+        out["limits"]["max_speed_m_s"] = problem.max_speed
+        cert = rep.certificate
+        executed = (float(np.hypot(cert.resim.x[:, 3], cert.resim.x[:, 4]).max())
+                    if cert is not None and cert.resim.success else None)
+        out["body_speed"] = {"plan_max_m_s": float(speed.max()), "executed_max_m_s": executed}
     return out
 
 

@@ -18,6 +18,12 @@ CONTRIBUTING.md, "Adding a constraint").  Each carries, in one class:
   exactly at every iterate);
 * :meth:`~Constraint.refusal` — why a start that breaks it is refused.
 
+The transcription, the certificate, the active list and the closed loop's re-plan call each
+constraint on the whole state x = (X, Y, ψ, v_cx, v_cy, ω_z) [m, m, rad, m/s, m/s, rad/s]:
+:meth:`~Constraint.rows`, :meth:`~Constraint.check` and :meth:`~Constraint.touches`, which a
+constraint of the centre of mass takes from its X, Y methods above, and a constraint of the
+velocities (:class:`SpeedLimit`) states itself.  :func:`of_problem` is a problem's one list.
+
 :func:`of_tank` builds a problem's constraints from its ``tank:`` section: its four walls
 (:class:`Wall`), then its obstacles (:class:`CircularObstacle`), then its keep-out zones
 (:class:`PolygonKeepOut`).  The tail limits are rows
@@ -30,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fishocp.model.parts import TANK_EDGE_SLACK_M
+from fishocp.model.parts import LIMIT_SLACK, TANK_EDGE_SLACK_M
 
 #: the keep-out polygon's rows in the NLP: the largest of its edges' signed distances, made
 #: smooth as a log-sum-exp of this length scale [m].  The log-sum-exp exceeds the largest by at
@@ -79,6 +85,26 @@ class Constraint:
 
     def summary(self) -> dict:
         raise NotImplementedError
+
+    # ------------------------------------------------ on the whole state (what callers use)
+    def rows(self, x, backoff: float):
+        """(rows, lower, upper) on the state ``x`` (its six rows, CasADi, in SI units): by
+        default :meth:`nlp_rows` on its centre of mass."""
+        return self.nlp_rows(x[0], x[1], backoff)
+
+    def check(self, t, x, slack: float = TANK_EDGE_SLACK_M) -> list[dict]:
+        """Where the states ``x`` (a sequence of its rows: X, Y [m] first, then ψ and the
+        velocities where known) at ``t`` [s] break it: by default :meth:`violations`."""
+        return self.violations(t, x[0], x[1], slack)
+
+    def touches(self, x, within: float) -> bool:
+        """Whether the states ``x`` come within ``within`` of its bound: by default
+        :meth:`active` on the centre of mass."""
+        return self.active(x[0], x[1], within)
+
+    def breach_text(self, v: dict) -> str:
+        """How far a violation record ``v`` of :meth:`check` goes, in words."""
+        return f"by {v['by_m'] * 1e3:.3g} mm"
 
 
 @dataclass(frozen=True)
@@ -298,6 +324,67 @@ class PolygonKeepOut(Constraint):
     def summary(self) -> dict:
         return {"key": self.key, "vertices_m": [list(v) for v in self.vertices],
                 "margin_m": self.margin}
+
+
+#: a speed limit in the NLP and the closed loop's re-plan is this fraction below the limit, so
+#: that the re-simulated fish between the collocation points keeps it too
+SPEED_BACKOFF = 0.01
+
+
+@dataclass(frozen=True)
+class SpeedLimit(Constraint):
+    """``limits.max_speed_m_s``: the body's speed ‖v_c‖ = √(v_cx² + v_cy²) [m/s] stays at or
+    below ``max_speed`` at every collocation point (:data:`SPEED_BACKOFF` below it), in the
+    certificate's re-simulation and in the closed loop's re-plan."""
+
+    max_speed: float
+    key = "limits.max_speed_m_s"
+    breach = "swims faster than it"
+
+    def rows(self, x, backoff: float):
+        return ((x[3] ** 2 + x[4] ** 2) / self.max_speed ** 2, -math.inf,
+                (1.0 - SPEED_BACKOFF) ** 2)
+
+    def speed(self, x) -> np.ndarray:
+        return np.hypot(np.asarray(x[3], float), np.asarray(x[4], float))
+
+    def check(self, t, x, slack: float = TANK_EDGE_SLACK_M) -> list[dict]:
+        if len(x) < 5:                    # a desired path's points: no velocities to check
+            return []
+        over = self.speed(x) - self.max_speed
+        return _worst(self.key, t, x[0], x[1], over, LIMIT_SLACK * self.max_speed)
+
+    def touches(self, x, within: float) -> bool:
+        if len(x) < 5:
+            return False
+        return bool(np.any(self.speed(x) >= (1.0 - SPEED_BACKOFF - 1e-3) * self.max_speed))
+
+    def violations(self, t, X, Y, slack: float = TANK_EDGE_SLACK_M) -> list[dict]:
+        return []                         # not a place: see check()
+
+    def active(self, X, Y, within: float) -> bool:
+        return False
+
+    def breach_text(self, v: dict) -> str:
+        return f"by {v['by_m'] * 1e3:.3g} mm/s"
+
+    def refusal(self) -> str:
+        return (f"swimming faster than {self.key} ({self.max_speed:g} m/s); give a start "
+                "within it")
+
+    def summary(self) -> dict:
+        return {"key": self.key, "max_speed_m_s": self.max_speed}
+
+
+def of_problem(problem) -> list[Constraint]:
+    """A problem's constraints, the one list the transcription, the certificate, the active
+    list and the closed loop iterate: its tank's (:func:`of_tank`), then its limits."""
+    return of_tank(problem.tank) + of_limits(getattr(problem, "max_speed", None))
+
+
+def of_limits(max_speed: float | None) -> list[Constraint]:
+    """The constraints of a problem's ``limits:`` (``max_speed_m_s`` [m/s]; None: none)."""
+    return [SpeedLimit(float(max_speed))] if max_speed is not None else []
 
 
 def of_tank(tank) -> list[Constraint]:

@@ -38,7 +38,7 @@ class Problem:
     initial_state: str | np.ndarray   # 'rest', 'free' or 6 numbers (SI, rad)
     tail: TailSpec
     rate_hz: float
-    path: P.Path | None
+    path: P.DesiredPath | None
     tolerance_m: float
     forward_only: bool
     method: dict
@@ -51,6 +51,7 @@ class Problem:
     speed_range: tuple = DEFAULT_SPEED_RANGE
     time_scale: float = 1.0
     end: str = "swim"                 # 'swim' or 'rest': the tail at rest at horizon_s
+    max_speed: float | None = None    # m/s: limits.max_speed_m_s (None: no limit)
 
     @property
     def starts_at_rest(self) -> bool:
@@ -86,7 +87,7 @@ class Problem:
                                   source=str(law.file))
         return Sinusoid(law.offset, law.amplitude, law.frequency, law.phase)
 
-    def require_path(self) -> P.Path:
+    def require_path(self) -> P.DesiredPath:
         if self.path is None:
             if self.geometry is not None:
                 raise ProblemError(self.file, "path.timing", "free: this command needs a "
@@ -201,9 +202,15 @@ def problem_from_document(doc, file) -> Problem:
     export = _export(top.sub("export"))
     tank_sec = top.sub("tank")
     tank = _tank(tank_sec, fish) if tank_sec is not None else None
+    limits = top.sub("limits")
+    max_speed = None
+    if limits is not None:
+        max_speed = limits.get("max_speed_m_s")
+        limits.finish()
     top.finish()
     if export is not None and export["calibration"] is not None:
         _check_calibration_covers_stall(export["calibration"], tail, file)
     return Problem(file, name, description, fish, horizon, init, tail, rate, path, tol, forward,
                    method, solver, export, tank=tank, raw=doc, runup=runup, geometry=geometry,
-                   speed_range=speed_range, time_scale=time_scale, end=end)
+                   speed_range=speed_range, time_scale=time_scale, end=end,
+                   max_speed=max_speed)

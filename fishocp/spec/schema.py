@@ -270,6 +270,11 @@ SCHEMA: dict[str, Key] = {
                                            f'{KEEP_OUT_VERTICES[1]} vertices, convex, inside '
                                            'the tank, in either order',
                                    meaning="a keep-out zone's corners [m]"),
+    'limits.max_speed_m_s': Key(kind='number', default=None, lo=0, lo_open=True, hi=10,
+                                default_text='none',
+                                meaning="the body's largest speed, the norm of (v_cx, v_cy) "
+                                        '[m/s], kept at every collocation point, in the '
+                                        "certificate and in the closed loop's re-plan"),
     'tank.points': Key(kind='choice', default='center', choices=TANK_POINTS,
                        meaning='which points keep the margin: the centre of mass, or the whole '
                                "outline (the centre of mass then keeps margin_m plus the fish's "

@@ -416,8 +416,8 @@ class Transcription:
         self.constraint_blocks = []       # (constraint, slice of g)
         pts, n_in = self.in_plan, len(self.in_plan)
         for c in ocp.constraints:          # at every node and collocation point, backed off
-            stated = c.nlp_rows(XS[0, pts] * ocp.scales["x"][0],
-                                XS[1, pts] * ocp.scales["x"][1], WALL_BACKOFF_M)
+            stated = c.rows([XS[i, pts] * ocp.scales["x"][i] for i in range(6)],
+                            WALL_BACKOFF_M)
             if stated is None:             # a box bound of a state (a wall): in _bounds
                 continue
             rows, lo, hi = stated
