@@ -373,7 +373,7 @@ def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), 
     rate_hz : float, optional
         The frame rate [Hz] (default 50).
     formats : str or sequence of str
-        "csv" (servo.csv), "json" (servo.json), "c" (servo.h), or several.
+        "csv" (servo.csv), "json" (servo.json), "c" (servo.h), or several (a sequence, or one string, comma-separated: "csv,json").
     clip : bool
         Clip frames past a limit (and report them) instead of refusing.
     out : path-like, optional
@@ -400,13 +400,14 @@ def export_servo(result_dir, *, rate_hz: float | None = None, formats=("csv",), 
             MIN_RATE_HZ <= rate <= MAX_RATE_HZ:
         raise ProblemError(result_dir, "rate_hz", f"must be a number in [{MIN_RATE_HZ:g}, "
                            f"{MAX_RATE_HZ:g}] Hz, got {rate!r}")
-    formats = [formats] if isinstance(formats, str) else list(formats)
+    items = [formats] if isinstance(formats, str) else list(formats)
+    formats = [p.strip() for f in items for p in str(f).split(",") if p.strip()]
     from fishocp.io.formats import SERVO_FORMATS
 
     bad = [f for f in formats if f not in SERVO_FORMATS]
     if bad or not formats:
         raise ProblemError(result_dir, "formats", f"must be {', '.join(SERVO_FORMATS)} (or "
-                           f"several), got {bad[0] if bad else 'none'!r}")
+                           f"several, comma-separated), got {bad[0] if bad else 'none'!r}")
     if out is not None:
         check_target(Path(out))
     # a result only in memory is written into out, and exported there (in its own folder)

@@ -250,7 +250,7 @@ def test_every_registered_servo_format_is_the_schemas_the_clis_and_the_folders(t
     assert EXPORT_OUTPUTS == {f.filename for f in SERVO_FORMATS.values()} | {META_FILE}
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     fmt = next(a for a in sub.choices["export"]._actions if a.dest == "format")
-    assert tuple(fmt.choices) == tuple(SERVO_FORMATS)
+    assert all(n in fmt.help for n in SERVO_FORMATS)       # the registry's names, in its help
     d = tmp_path / "circle"
     shutil.copytree(ROOT / "results" / "circle", d)
     fishocp.export_servo(d, out=tmp_path / "x", formats=list(SERVO_FORMATS))
@@ -260,3 +260,21 @@ def test_every_registered_servo_format_is_the_schemas_the_clis_and_the_folders(t
     body = (tmp_path / "x" / "servo.h").read_text().split("{\n")[1].split("\n}")[0]
     centi = np.array([int(v) for v in body.replace("\n", "").split(",")])
     assert np.array_equal(centi, np.rint(th * 100).astype(int))
+
+
+def test_export_formats_take_a_comma_separated_list_and_a_bad_one_is_named(tmp_path, run_cli):
+    """`--format csv,json` as `--figures png,pdf` does (and the flag repeated); a name that is
+    no format: exit 2 naming --format and the formats allowed, nothing written."""
+    import shutil
+
+    from conftest import ROOT
+
+    d = tmp_path / "circle"
+    shutil.copytree(ROOT / "results" / "circle", d)
+    code, _, err = run_cli("export", d, "--format", "csv,json", "--format", "c", "--out",
+                           tmp_path / "x")
+    assert code == 0, err
+    assert {"servo.csv", "servo.json", "servo.h"} <= {p.name for p in (tmp_path / "x").iterdir()}
+    code, _, err = run_cli("export", d, "--format", "csv,hex", "--out", tmp_path / "y")
+    assert code == 2 and "--format" in err and "'hex'" in err and "csv, json, c" in err
+    assert not (tmp_path / "y").exists() and "Traceback" not in err

@@ -196,3 +196,8 @@ def test_the_closed_loop_keeps_the_zone(tmp_path):
     for seed in (1, 2, 3):
         cl = fishocp.closed_loop(result, fish={"C_D": 2.074}, camera=Camera(seed=seed))
         assert rect_distance(cl.x[:, 0], cl.x[:, 1]).min() >= MARGIN - 1e-6, seed
+        # the result's own figure is the record's largest distance from the desired path
+        Xd, Yd = cl.desired
+        assert cl.max_deviation_m == pytest.approx(
+            np.nanmax(np.hypot(cl.x[:, 0] - Xd, cl.x[:, 1] - Yd)), rel=1e-9)
+        assert cl.open_loop_max_deviation_m > 0

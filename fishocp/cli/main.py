@@ -80,9 +80,10 @@ def _dispatch(args, supervise: bool = False) -> int:
             meta = api.export_servo(args.result_dir, rate_hz=args.rate,
                                     formats=args.format or ["csv"], clip=args.clip, out=args.out)
         except ProblemError as exc:                 # the API's argument is the CLI's option
-            if exc.key != "rate_hz":
+            if exc.key not in ("rate_hz", "formats"):
                 raise
-            raise ProblemError(exc.file, "--rate", exc.message) from None
+            raise ProblemError(exc.file, {"rate_hz": "--rate", "formats": "--format"}[exc.key],
+                               exc.message) from None
         _print_export(meta, args.out or args.result_dir)
         return EXIT_OK if meta.get("certified") else EXIT_UNDECIDED   # written, not certified
 

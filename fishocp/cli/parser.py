@@ -131,8 +131,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
                    help=f"servo frame rate [Hz] (default {DEFAULT_RATE_HZ:g})")
-    p.add_argument("--format", action="append", choices=tuple(SERVO_FORMATS),
-                   help="file format; repeat for several (default csv)")
+    p.add_argument("--format", action="append", metavar="FORMATS",
+                   help="file formats, comma-separated or the flag repeated: " +
+                        ", ".join(SERVO_FORMATS) + " (default csv)")
     p.add_argument("--out", type=Path, default=None, help="folder to write to (default: the "
                    "result folder, whose summary.json then records the export)")
     p.add_argument("--clip", action="store_true", help="clip frames to the limits and report "

@@ -48,6 +48,17 @@ class ClosedLoopResult(Sampled):
     def feasible(self) -> bool:
         return self.status == "within_tolerance"
 
+    @property
+    def max_deviation_m(self) -> float | None:
+        """The true fish's largest deviation [m] from the desired path closed loop, where it
+        is scored (None: the loop failed before it ran)."""
+        return self.summary.get("max_deviation_m")
+
+    @property
+    def open_loop_max_deviation_m(self) -> float | None:
+        """The same fish's largest deviation [m] open loop, on the same frames."""
+        return self.summary.get("open_loop_max_deviation_m")
+
     def _sample(self, t, extrapolate):
         from scipy.interpolate import CubicSpline
 
