@@ -51,3 +51,25 @@ def test_a_solve_run_again_writes_the_same_summary_and_report(tmp_path, run_cli)
     assert full["search"]["candidates"][0]["time_s"] == run["search.candidates[0].time_s"]
     assert load_result(tmp_path / "a").summary["solver"]["time_s"] == run["solver.time_s"]
     assert "CPU s" in (tmp_path / "a" / "report.md").read_text()
+
+
+def test_a_loaded_results_certificate_is_the_one_an_export_recomputes(tmp_path):
+    """`load_result(folder).certificate` (summary.json's record, the README tour's
+    `result.certificate.max_deviation_m`) against the export's own re-simulation of the
+    folder's frames at the same rate (servo_meta.json): the same figure, since the frames and
+    the integrator are the same (to 1e-9 m); the record holds no re-simulation (resim None)."""
+    import json
+    import shutil
+
+    import fishocp
+    from conftest import ROOT
+
+    d = tmp_path / "circle"
+    shutil.copytree(ROOT / "results" / "circle", d)
+    cert = fishocp.load_result(d).certificate
+    assert cert.ok and cert.within_tolerance and cert.within_limits and cert.resim is None
+    assert cert.rate_hz == 50.0 and cert.frames > 0
+    fishocp.export_servo(d, out=tmp_path / "x")
+    meta = json.loads((tmp_path / "x" / "servo_meta.json").read_text())
+    assert abs(cert.max_deviation_m - meta["max_deviation_from_path_m"]) <= 1e-9
+    assert cert.max_deviation_m <= cert.tolerance_m

@@ -180,7 +180,7 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
         raise ProblemError(result_dir, "--rate", f"{rate_hz:g} Hz over {horizon:g} s is "
                            f"{horizon * rate_hz:.3g} frames, more than {MAX_FRAMES:,}")
     lim = summary["limits"]
-    if certificate is None or certificate.rate_hz != rate_hz or \
+    if getattr(certificate, "t_frames", None) is None or certificate.rate_hz != rate_hz or \
             certificate.calibration != calibration:
         law = law_from_summary(summary, cols)
         desired = SimpleNamespace(X=cols["X_desired"], Y=cols["Y_desired"]) \

@@ -385,7 +385,7 @@ def solution_figures(result) -> dict:
     tol = problem.tolerance_m
     extra = []
     cert = result.certificate
-    if cert is not None and cert.resim.success:
+    if cert is not None and cert.resim is not None and cert.resim.success:
         extra.append((cert.resim.x[:, 0], cert.resim.x[:, 1], "servo frames, re-simulated",
                       "C2:"))
     fig = path_figure(t, x, s["theta"], desired=(s["X_desired"], s["Y_desired"]),

@@ -228,6 +228,44 @@ class Result(Sampled):
         return out
 
 
+@dataclass(frozen=True)
+class CertificateRecord:
+    """A certificate as a result folder keeps it (summary.json's ``certificate``): what
+    :func:`fishocp.load_result` gives as ``certificate``, with the figures of the in-memory
+    :class:`fishocp.search.certificate.Certificate` — whether it holds, why, the frame rate
+    [Hz], the re-simulated largest deviation [m] and when [s], the tolerance [m], the
+    margins to each tail limit (deg, deg/s, deg/s²) and the violations — but not the
+    re-simulation itself (``resim`` is None: run :func:`fishocp.export_servo` to redo it)."""
+
+    ok: bool
+    message: str
+    rate_hz: float
+    frames: int
+    max_deviation_m: float
+    time_of_max_deviation_s: float
+    tolerance_m: float
+    margins: dict
+    violations: list
+    resim: None = None
+
+    @property
+    def within_tolerance(self) -> bool:
+        return bool(self.max_deviation_m <= self.tolerance_m)
+
+    @property
+    def within_limits(self) -> bool:
+        return not self.violations
+
+    @classmethod
+    def from_summary(cls, c: dict | None) -> "CertificateRecord | None":
+        if not c:
+            return None
+        return cls(bool(c["certified"]), str(c["message"]), float(c["frame_rate_hz"]),
+                   int(c["frames"]), _number(c.get("max_deviation_resimulated_m")),
+                   _number(c.get("time_of_max_deviation_s")), float(c["tolerance_m"]),
+                   dict(c.get("limit_margins") or {}), list(c.get("violations") or []))
+
+
 @dataclass
 class SolveResult(Result):
     """The verdict of :func:`solve` and the plan behind it.
@@ -244,7 +282,7 @@ class SolveResult(Result):
     tail: object = None
     initial_state: np.ndarray | None = None
     states: object = None                   # fishocp.transcribe.ocp.CollocatedStates
-    certificate: object = None              # fishocp.search.certificate.Certificate
+    certificate: object = None              # a Certificate; loaded: a CertificateRecord
     runup_s: float = 0.0                    # the path starts here [s] (servo clock)
     progress: object = None                 # free timing: s(t) [m] (a PiecewiseCubic)
     #: the result folder it was written to (:func:`fishocp.write_results`) or read from
@@ -304,7 +342,8 @@ class SolveResult(Result):
         return cls(data["status"], data["message"], problem, summary,
                    max_deviation_m=_number(summary.get("max_deviation_m")),
                    rms_deviation_m=_number(summary.get("rms_deviation_m")), tail=tail,
-                   initial_state=x0, states=states, certificate=None,
+                   initial_state=x0, states=states,
+                   certificate=CertificateRecord.from_summary(summary.get("certificate")),
                    runup_s=float(summary.get("runup_s") or 0.0), progress=progress)
 
     def _sample(self, t, extrapolate):
