@@ -73,6 +73,9 @@ def _closed_loop(args) -> int:
     """`fishocp closed-loop` (fishocp.control.closed_loop; with --sample, fishocp.studies.core)."""
     from fishocp import api
     from fishocp.control import closed_loop as control
+    from fishocp.control.camera import Camera
+    from fishocp.control.controller import Controller
+    from fishocp.control.plant import true_fish
     from fishocp.control.record import write_closed_loop
     from fishocp.studies import core as studies
     from fishocp.studies.cluster import MAX_WORKERS
@@ -100,10 +103,10 @@ def _closed_loop(args) -> int:
         raise ProblemError(None, "--workers" if args.workers is not None else "--scheduler",
                            "runs a study's cases (--sample); one closed loop runs here")
     try:
-        control.Controller.check_options(replan_hz=args.replan_hz, horizon_s=args.horizon_s)
+        Controller.check_options(replan_hz=args.replan_hz, horizon_s=args.horizon_s)
     except ProblemError as exc:                 # the API's argument is the CLI's option
         raise ProblemError(None, "--" + exc.key.replace("_", "-"), exc.message) from None
-    camera = control.Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
+    camera = Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
                             noise_m=args.noise_m, seed=args.seed)
     figures = api.check_figures(args.figures)
     if args.sample:
@@ -125,7 +128,7 @@ def _closed_loop(args) -> int:
         return EXIT_OK
     fish = _fish_changes(args.fish)
     result = api.load_result(args.result_dir)
-    control.true_fish(result.problem.fish, fish)          # bad keys before any work
+    true_fish(result.problem.fish, fish)          # bad keys before any work
     out = args.out or Path(f"{args.result_dir}-closed-loop")
     check_target(out, command="closed-loop")
     print(f"fishocp: closed loop of {args.result_dir} over {result.plan_s:g} s "
@@ -181,7 +184,8 @@ def _tank_sim(args) -> int:
     import numpy as np
 
     from fishocp import api
-    from fishocp.control import closed_loop as control
+    from fishocp.control.camera import Camera
+    from fishocp.control.plant import true_fish
     from fishocp.control import live
     from fishocp.io.csvio import write_csv
     from fishocp.runtime.interrupt import Interrupted
@@ -193,10 +197,10 @@ def _tank_sim(args) -> int:
                                f"{v:g}")
     result = api.load_result(args.result_dir)
     fish = _fish_changes(args.fish)
-    control.true_fish(result.problem.fish, fish)
+    true_fish(result.problem.fish, fish)
     if args.out is not None:
         check_target(args.out, command="tank-sim")
-    cam = control.Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
+    cam = Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
                          noise_m=args.noise_m, seed=args.seed)
     sim = live.TankSim(result, camera=args.camera, servo=args.servo, fish=fish, cam=cam,
                        duration_s=args.duration_s)

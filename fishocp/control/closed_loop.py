@@ -43,9 +43,9 @@ import numpy as np
 from fishocp.control.camera import Camera
 from fishocp.control.controller import Controller
 from fishocp.control.defaults import LEAD_S
-from fishocp.control.plant import _integrate, _rk4_step, true_fish
+from fishocp.control.plant import Tank
 from fishocp.control.record import ClosedLoopResult, _version
-from fishocp.model.fish import NX, FishModel
+from fishocp.model.fish import NX
 from fishocp.model.parts import REPLAN_HORIZON_S as HORIZON_S, REPLAN_HZ
 from fishocp.model.servo import servo_law
 
@@ -94,14 +94,12 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     res = ctrl.result
     problem = res.problem
     base = problem.fish
-    true = true_fish(base, fish)
-    model = FishModel(true)
-    step = _rk4_step(model)
+    x0 = np.asarray(res.initial_state, float)
+    tank = Tank(base, fish, x0, cam)             # the true fish and the camera that sees it
+    true, model = tank.fish, tank.model
     T = ctrl.plan_s
-    rng = np.random.default_rng(cam.seed)
     t_cam = np.arange(0.0, T + 1e-9, 1.0 / cam.rate_hz)
     deliver = t_cam + cam.latency_s
-    x0 = np.asarray(res.initial_state, float)
     record_t = np.arange(0.0, T + 1e-9, 1.0 / max(record_hz, 50.0))
     cmd0 = ctrl.initial_command()
     # events: camera exposures and deliveries; between them the true fish is integrated
@@ -109,12 +107,12 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     events = sorted([(tc, 0, i) for i, tc in enumerate(t_cam)] +
                     [(td, 1, i) for i, td in enumerate(deliver) if td <= T] +
                     [(tr, 2, i) for i, tr in enumerate(record_t)])
-    x, t_now = x0.copy(), 0.0
+    x, t_now = tank.x, 0.0
     xr = np.zeros((len(record_t), NX))
     true_at, meas = {}, []
     for te, kind, i in events:
         if te > t_now:
-            x = _integrate(step, ctrl.buffer.law, x, t_now, te)
+            x = tank.advance(ctrl.buffer.law, te)
             t_now = te
             if not np.all(np.isfinite(x)):
                 return ClosedLoopResult("failed", "the true fish could not be simulated (not "
@@ -126,8 +124,7 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
             true_at[i] = x.copy()
         else:
             s_ = true_at[i]
-            z = (s_[0] + rng.normal(0, cam.noise_m), s_[1] + rng.normal(0, cam.noise_m),
-                 s_[2] + rng.normal(0, cam.psi_noise))
+            z = tank.measure(s_)
             meas.append((t_cam[i], *z, te))
             ctrl.update(t_cam[i], *z, now=te)       # a re-plan's frames go into the buffer
     # open loop: the plan's frames on the same fish

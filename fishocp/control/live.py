@@ -443,19 +443,18 @@ class TankSim:
     def __init__(self, result, *, camera: str, servo: str, fish=None, cam=None,
                  duration_s: float = 600.0):
         from fishocp.api import load_result
-        from fishocp.control.plant import _rk4_step, true_fish
         from fishocp.control.camera import Camera
-        from fishocp.model.fish import FishModel
+        from fishocp.control.plant import Tank
 
         if not hasattr(result, "sample"):
             result = load_result(result)
         self.result = result
         self.cam_addr = parse_address(camera, "--camera")
         self.servo_addr = parse_address(servo, "--servo")
-        self.fish = true_fish(result.problem.fish, fish)
         self.cam = cam or Camera()
-        self.step = _rk4_step(FishModel(self.fish))
-        self.x = np.asarray(result.initial_state, float).copy()
+        # the one simulated tank (fishocp.control.plant), the closed loop's
+        self.tank = Tank(result.problem.fish, fish, result.initial_state, self.cam)
+        self.fish = self.tank.fish
         self.duration_s = float(duration_s)
         self.buffer = None                   # the frames the servo holds, from grid0 on
         self.grid0 = None                    # the tank's time of its first frame [s]
@@ -478,6 +477,21 @@ class TankSim:
         elif t0 >= self.grid0 - 1e-9:
             self.buffer.apply(Command(int(d.get("seq", 0)), t0 - self.grid0, rate, th))
 
+    @property
+    def servo(self):
+        """The tail the servo executes, as the tank's fish takes it (``theta``,
+        ``theta_ddot`` at tank times; :meth:`_theta`)."""
+        sim = self
+
+        class _Servo:
+            def theta(self, t):
+                return sim._theta(t)[0]
+
+            def theta_ddot(self, t):
+                return sim._theta(t)[1]
+
+        return _Servo()
+
     def _theta(self, t):
         """θ, θ̈ of the servo at tank times ``t`` (at rest before the first frame, the last
         frame held after the end)."""
@@ -499,7 +513,7 @@ class TankSim:
         rx.bind(self.servo_addr)
         rx.setblocking(False)
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        rng = np.random.default_rng(self.cam.seed)
+        servo = self.servo
         start = time.monotonic()
         t_sim, next_cam, pending = 0.0, 0.0, []
         try:
@@ -519,17 +533,13 @@ class TankSim:
                 # the fish up to now, in RK4 steps; the camera's exposures on the way
                 while t_sim < now - 1e-12:
                     t1 = min(t_sim + RECORD_STEP_S, max(next_cam, t_sim + 1e-9), now)
-                    tt = np.array([t_sim, 0.5 * (t_sim + t1), t1])
-                    th, thdd = self._theta(tt)
-                    self.x = np.array(self.step(self.x, th, thdd, t1 - t_sim)).ravel()
+                    x = self.tank.advance(servo, t1)
                     t_sim = t1
                     if t_sim >= next_cam - 1e-12:
-                        z = {"t": round(next_cam, 6),
-                             "X": float(self.x[0] + rng.normal(0, self.cam.noise_m)),
-                             "Y": float(self.x[1] + rng.normal(0, self.cam.noise_m)),
-                             "psi": float(self.x[2] + rng.normal(0, self.cam.psi_noise))}
+                        X, Y, psi = self.tank.measure()
+                        z = {"t": round(next_cam, 6), "X": X, "Y": Y, "psi": psi}
                         pending.append((next_cam + self.cam.latency_s, z))
-                        self.truth.append((next_cam, *self.x[:3]))
+                        self.truth.append((next_cam, *x[:3]))
                         next_cam += 1.0 / self.cam.rate_hz
                 now = time.monotonic() - start
                 while pending and pending[0][0] <= now:

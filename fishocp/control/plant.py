@@ -1,5 +1,7 @@
-"""The closed loop's plant: the true fish (the plan's fish with its parameters changed) and
-its RK4 integration under the frames the servo holds at each moment."""
+"""The simulated tank (:class:`Tank`): the true fish (the plan's fish with its parameters
+changed) moved by RK4 under the tail the servo executes, and the camera that sees it.  The one
+tank of the closed loop (:func:`fishocp.control.closed_loop.closed_loop`) and of
+``fishocp tank-sim`` (:class:`fishocp.control.live.TankSim`)."""
 from __future__ import annotations
 
 import math
@@ -71,3 +73,48 @@ def _integrate(step, law, x, t0: float, t1: float) -> np.ndarray:
 
 #: the true fish's integration step [s]: RK4's error at 2 ms on this motion is below 1e-9 m
 RECORD_STEP_S = 0.002
+
+
+class Tank:
+    """The true fish at time ``t`` [s] in state ``x`` (X, Y, ψ, v_cx, v_cy, ω_z [SI]) and the
+    camera that sees it.
+
+    Parameters
+    ----------
+    base : FishParams
+        The plan's fish.
+    fish : FishParams or mapping or None
+        What is true of the fish instead (:func:`true_fish`: ``{"C_D": 2.074}``).
+    x0 : array_like
+        Its state at t = 0.
+    camera : fishocp.control.camera.Camera
+        Its noise [m, rad] and seed; measurements draw X, Y, ψ in that order from one
+        generator seeded with ``camera.seed``.
+    """
+
+    def __init__(self, base: FishParams, fish, x0, camera):
+        self.fish = true_fish(base, fish)
+        self.model = FishModel(self.fish)
+        self._step = _rk4_step(self.model)
+        self.x = np.asarray(x0, float).copy()
+        self.t = 0.0
+        self.camera = camera
+        self._rng = np.random.default_rng(camera.seed)
+
+    def advance(self, law, t1: float) -> np.ndarray:
+        """The fish moved to ``t1`` [s] under the tail ``law`` (its ``theta`` and
+        ``theta_ddot`` [rad, rad/s²] at the tank's times), in RK4 steps of at most
+        :data:`RECORD_STEP_S`; returns the state (not finite: the true fish blew up)."""
+        if t1 > self.t:
+            self.x = _integrate(self._step, law, self.x, self.t, t1)
+            self.t = float(t1)
+        return self.x
+
+    def measure(self, x=None) -> tuple[float, float, float]:
+        """What the camera sees of the state ``x`` (default: now): X, Y [m] and ψ [rad] with
+        its noise."""
+        x = self.x if x is None else x
+        cam = self.camera
+        return (float(x[0] + self._rng.normal(0, cam.noise_m)),
+                float(x[1] + self._rng.normal(0, cam.noise_m)),
+                float(x[2] + self._rng.normal(0, cam.psi_noise)))
