@@ -50,14 +50,14 @@ def test_executed_tail_inside_the_limits(paper_case):
 
 @pytest.mark.slow
 def test_servo_executed_reproduces_the_closed_loop(paper_case, tmp_path):
-    """servo_executed.csv, re-simulated with the true fish from rest at the pose by an
-    integrator that is not the tool's (DOP853, rtol 1e-10, through scipy's not-a-knot spline
-    of the frames), gives closed_loop.csv's path: within 1 mm (the issue's bar); the tool's
-    RK4 at 2 ms is ~1e-9 m off, the servo spline's dependence on later frames ~1e-6 m."""
-    from scipy.integrate import solve_ivp
-    from scipy.interpolate import CubicSpline
-
-    from fishocp.model.fish import FishModel
+    """servo_executed.csv, executed by the true fish from rest at the pose in the reference
+    model (tests/reference_model.py: the paper's equations in scipy alone, DOP853 at rtol
+    1e-10, through scipy's not-a-knot spline of the frames), gives closed_loop.csv's path,
+    which the tool's one simulated tank (fishocp.control.plant.Tank) wrote: within 1 mm (the
+    issue's bar); the tank's RK4 at 2 ms is ~1e-9 m off, the servo spline's dependence on
+    later frames ~1e-6 m, the reference's exact ‖v_c‖ at rest against the model's smoothed
+    one far less than the bar."""
+    import reference_model as ref
 
     out = write_closed_loop(paper_case, tmp_path / "cl", plots=False)
     frames = np.loadtxt(out / "servo_executed.csv", delimiter=",", skiprows=1)
@@ -68,18 +68,11 @@ def test_servo_executed_reproduces_the_closed_loop(paper_case, tmp_path):
     assert "replan_time_s" not in s and run["timings"]["replan_time_s"]["median"] > 0
     assert "ms" not in s["message"] and "compute_s" not in (out / "replans.csv").read_text()
     assert len(run["replans_compute_s"]) == s["replans"]
-    sp = CubicSpline(frames[:, 0], np.radians(frames[:, 1]), bc_type="not-a-knot")
-    f = FishModel(true_fish(load_result(PLAN).problem.fish, PAPER_FISH)).f
     assert s["true_fish"]["C_D"] == 2.074
-
-    def rhs(t, x):
-        return np.array(f(x, sp(t), sp(t, 2))).ravel()
-
-    x0 = load_result(PLAN).initial_state
-    sol = solve_ivp(rhs, (0.0, rec["t"][-1]), x0, method="DOP853", t_eval=rec["t"],
-                    rtol=1e-10, atol=1e-12, max_step=frames[1, 0] - frames[0, 0])
-    assert sol.success
-    err = np.hypot(sol.y[0] - rec["X"], sol.y[1] - rec["Y"])
+    true = true_fish(load_result(PLAN).problem.fish, PAPER_FISH).as_dict()
+    x = ref.simulate(ref.servo_spline(frames[:, 0], frames[:, 1]),
+                     load_result(PLAN).initial_state, rec["t"], true)
+    err = np.hypot(x[0] - rec["X"], x[1] - rec["Y"])
     assert err.max() < 1e-3
     # the deviation column is the distance from the desired path where it is scored
     scored = np.isfinite(rec["X_desired"])
