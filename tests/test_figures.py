@@ -219,3 +219,34 @@ def test_a_tracked_fish_has_one_deviation_in_caption_report_summary_and_verdict(
             for v in re.findall(r"([0-9.]+) mm", v)]
     assert any(abs(n - plan_mm) < 0.005 for n in nums), rows
     assert any(abs(n - frames_mm) < 0.005 for n in nums), rows
+
+
+def test_in_a_tank_the_fish_outlines_are_to_scale():
+    """A short path in a tank (the outlines would be shrunk to fit a small path): drawn at
+    full size, so that the clearance to the walls is the figure's; the outline's nose lies
+    NOSE_AHEAD_M ahead of the centre of mass in the figure's own metres.  Without a tank the
+    same path's outlines are shrunk and the caption says by how much."""
+    from matplotlib.patches import Polygon as Patch
+
+    from fishocp.model.params import FishParams
+    from fishocp.model.parts import NOSE_AHEAD_M, TankSpec
+    from fishocp.results.plots import path_figure
+
+    t = np.linspace(0.0, 4.0, 401)
+    x = np.zeros((t.size, 6))
+    x[:, 0] = 0.5 + 0.02 * t
+    x[:, 1] = 0.5
+    tank = TankSpec((0.0, 2.0), (0.0, 1.0), 0.12)
+    for with_tank in (True, False):
+        fig = path_figure(t, x, np.zeros_like(t), params=FishParams(), title="a line",
+                          tank=tank if with_tank else None)
+        caption = " ".join(txt.get_text() for txt in fig.texts)
+        noses = [p.get_xy()[:, 0].max() - xc for p in fig.axes[0].patches
+                 if isinstance(p, Patch) for xc in [x[0, 0]] if abs(p.get_xy()[:, 1].mean() - 0.5) < 0.05]
+        if with_tank:
+            assert "drawn at" not in caption
+            assert noses and np.isclose(noses[0], NOSE_AHEAD_M, atol=1e-9)
+        else:
+            assert "drawn at 0.08 x their size" in caption
+        import matplotlib.pyplot as plt
+        plt.close(fig)

@@ -106,7 +106,9 @@ def path_figure(t, x, theta, *, title, desired=None, extra=(), params=None, ever
     for X, Y, label, style in extra:
         ax.plot(X, Y, style, lw=1.0, label=label)
     extent = float(max(np.ptp(x[:, 0]), np.ptp(x[:, 1]), 1e-9))
-    scale = min(1.0, extent / OUTLINE_EXTENT_BODIES / FISH_LENGTH_M)
+    # in a tank the outlines are to scale: the clearance to a wall or an obstacle is what
+    # the figure shows (a smaller outline would make it look larger than it is)
+    scale = 1.0 if tank is not None else min(1.0, extent / OUTLINE_EXTENT_BODIES / FISH_LENGTH_M)
     if every_s is None:                 # about 12 outlines, none on top of the one before
         length = float(np.sum(np.hypot(np.diff(x[:, 0]), np.diff(x[:, 1]))))
         apart = OUTLINE_SPACING_BODIES * FISH_LENGTH_M * scale * (t[-1] - t[0]) / max(
