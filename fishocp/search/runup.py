@@ -42,6 +42,7 @@ from fishocp.transcribe import guess as G
 from fishocp.runtime.forked import ChildFailed, Forked, ForkExecutor
 from fishocp.spec.problem import Problem, problem_from_document
 from fishocp.spec.schema import RUNUP_MAX_AUTO_S, RUNUP_STEP_S
+from fishocp.model.parts import TIME_EPS_S
 
 #: the first stage's tail is faded in over this last part of the run-up [s]
 FADE_S = 1.0
@@ -497,6 +498,13 @@ def _whole(problem, T, swim, probe, ctx):
                 f"a run-up of {T:g} s, then ")
         seed = (what + "the plan on the path as if already swimming",
                 lambda tr: G.onto_path(tr, swim.tr, swim.sol.w, T, FADE_S, head=head))
+    if swim is not None and swim.tr.ocp.grid_end < problem.horizon_s - TIME_EPS_S:
+        # the plan as if already swimming covers only the path's first SWIM_MAX_S: a seed
+        # stitched from it jumps at its end to the tool's guess, a start Ipopt was not seen
+        # to recover from.  Measured on figure_eight (171 s, the swim window 32 s): seeded,
+        # 229-255 iterations and not converged in the 600 CPU s budget, three times; from
+        # the tool's guess with the probed run-up, 90 iterations, certified 7.19 mm
+        seed = None
     return ctx.run_search(problem, ocp, ctx.deadline,
                          method={"starts": 2, "seed_pair": True}, seed=seed,
                          **ctx.parallel, **ctx.kw), ocp
