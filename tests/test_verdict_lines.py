@@ -180,3 +180,23 @@ def test_active_lists_every_limit_the_frames_come_within_the_threshold_of(tmp_pa
         assert k in listed, (k, margins[k], listed)
     assert "tail.stall_deg (max)" not in listed and margins["tail.stall_deg (max)"] > 1.0
     assert "active: " + ", ".join(listed) in out
+
+
+def test_the_shipped_s_curves_timing_says_0_not_a_solvers_rounding():
+    """results/s_curve's summary.json holds min_speed_m_s 4.1e-10 m/s (the fish at rest at
+    the curve's start, to the solver's rounding): the verdict line says 0 ... and keeps three
+    digits of the others (the mean and the largest as summary.json gives them)."""
+    import json
+
+    from conftest import ROOT
+    from fishocp.results.report import verdict_line
+
+    s = json.loads((ROOT / "results" / "s_curve" / "summary.json").read_text())
+    # the run's timings live in the git-ignored run.json: any numbers do for this line
+    s["search"].update(ipopt_time_s=1.0, elapsed_s=2.0)
+    assert 0 < s["timing"]["min_speed_m_s"] < 1e-6
+    line = verdict_line("s_curve", s)
+    t = s["timing"]
+    assert (f"at {t['mean_speed_m_s']:.3g} m/s mean (0 ... {t['max_speed_m_s']:.3g} m/s)"
+            in line)
+    assert "e-10" not in line

@@ -211,6 +211,16 @@ def _search_text(search: dict | None) -> str:
 MAX_SPANS = 3
 
 
+#: a progression speed below this [m/s] is shown as 0: the solver's rounding of a stop (a free
+#: timing's fish at rest at the curve's start leaves 4e-10 m/s), a micrometre a second
+SHOWN_SPEED_FLOOR_M_S = 1e-6
+
+
+def _speed(v) -> str:
+    """A speed [m/s] for a verdict line: three digits, 0 below :data:`SHOWN_SPEED_FLOOR_M_S`."""
+    return "0" if v is None or abs(v) < SHOWN_SPEED_FLOOR_M_S else f"{v:.3g}"
+
+
 def verdict_line(name: str, s: dict) -> str:
     """The one-line verdict of a solve's summary ``s`` (of the problem ``name``), as `fishocp
     check` prints it and the app shows it: the verdict, the largest deviation and the spans
@@ -240,8 +250,9 @@ def verdict_line(name: str, s: dict) -> str:
     timing = s.get("timing")
     if timing:
         parts.append(f"the fish takes {timing['duration_s']:.1f} s along the path at "
-                     f"{timing['mean_speed_m_s']:.3g} m/s mean ({timing['min_speed_m_s']:.3g}"
-                     f" ... {timing['max_speed_m_s']:.3g} m/s)")
+                     f"{_speed(timing['mean_speed_m_s'])} m/s mean "
+                     f"({_speed(timing['min_speed_m_s'])} ... {_speed(timing['max_speed_m_s'])} "
+                     "m/s)")
     law = s["tail"]["law"]
     if law["type"] == "sinusoid" and (law["free"] or law.get("varying")):
         parts.append(f"tail {law_text(law)}")
