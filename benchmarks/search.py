@@ -98,16 +98,19 @@ def main(argv=None) -> int:
                             out = tmp / f"out-{who}"
                             shutil.rmtree(out, ignore_errors=True)
                             extra = ["--out", out, "--no-plots"] if cmd == "solve" else []
+                            # from a folder of its own: `python -m fishocp` run inside
+                            # the checkout would import the checkout's package whatever
+                            # PYTHONPATH says, and "before" would time the code of now
                             got[who].append(run(code, [cmd, file, *extra],
-                                                {"FISHOCP_CACHE": "off"}, ROOT))
+                                                {"FISHOCP_CACHE": "off"}, tmp))
                     rows.append((name, cmd, got))
                     print(_row(name, cmd, got), flush=True)
                 kept = tmp / "kept"
                 shutil.rmtree(kept, ignore_errors=True)
                 env = {"FISHOCP_CACHE": str(kept)}
-                c = run(ROOT, ["check", file], env, ROOT)
+                c = run(ROOT, ["check", file], env, tmp)
                 s = run(ROOT, ["solve", file, "--out", tmp / "out-kept", "--no-plots"], env,
-                        ROOT)
+                        tmp)
                 rows.append((name, "check then solve", {"now": [c, s], "before": []}))
                 print(f"| {name} | check then solve | check {c['wall_s']:.1f} s, solve "
                       f"{s['wall_s']:.1f} s: {s['wall_s'] / max(c['wall_s'], 1e-9):.2f} |",
