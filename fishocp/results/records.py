@@ -26,6 +26,7 @@ from typing import ClassVar
 import numpy as np
 
 from fishocp.spec.problem import Problem
+from fishocp.search.certificate import Verdicts
 
 #: the statuses that are not a success, whatever the method
 FAILED_STATUSES = ("undecided", "failed")
@@ -229,7 +230,7 @@ class Result(Sampled):
 
 
 @dataclass(frozen=True)
-class CertificateRecord:
+class CertificateRecord(Verdicts):
     """A certificate as a result folder keeps it (summary.json's ``certificate``): what
     :func:`fishocp.load_result` gives as ``certificate``, with the figures of the in-memory
     :class:`fishocp.search.certificate.Certificate` — whether it holds, why, the frame rate
@@ -247,14 +248,6 @@ class CertificateRecord:
     margins: dict
     violations: list
     resim: None = None
-
-    @property
-    def within_tolerance(self) -> bool:
-        return bool(self.max_deviation_m <= self.tolerance_m)
-
-    @property
-    def within_limits(self) -> bool:
-        return not self.violations
 
     @classmethod
     def from_summary(cls, c: dict | None) -> "CertificateRecord | None":

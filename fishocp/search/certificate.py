@@ -35,8 +35,22 @@ from fishocp.sim.simulate import Trajectory, simulate
 
 
 
+class Verdicts:
+    """What a certificate's figures say, for the in-memory :class:`Certificate` and the one
+    a result folder keeps (:class:`fishocp.results.records.CertificateRecord`): both have
+    ``max_deviation_m``, ``tolerance_m`` [m] and ``violations``."""
+
+    @property
+    def within_tolerance(self) -> bool:
+        return bool(self.max_deviation_m <= self.tolerance_m)
+
+    @property
+    def within_limits(self) -> bool:
+        return not self.violations
+
+
 @dataclass
-class Certificate:
+class Certificate(Verdicts):
     """Outcome of :func:`certify`.  ``ok``: within the tolerance and every limit."""
 
     ok: bool
@@ -56,14 +70,6 @@ class Certificate:
     end_gap_m: float | None = None                 # closest approach to the end to reach [m]
     calibration: dict | None = None                # the frames quantised through it (None: not)
     quantisation_deg: float = 0.0                  # largest |received - planned| frame [deg]
-
-    @property
-    def within_tolerance(self) -> bool:
-        return bool(self.max_deviation_m <= self.tolerance_m)
-
-    @property
-    def within_limits(self) -> bool:
-        return not self.violations
 
     def summary(self) -> dict:
         """What summary.json's ``certificate`` holds."""
