@@ -6,6 +6,7 @@ commands, datagrams logged, exit codes), with margins; timings are reported, not
 from __future__ import annotations
 
 import json
+import re
 import signal
 import socket
 import subprocess
@@ -143,7 +144,7 @@ class Tank(threading.Thread):
                 self.sent += 1
                 try:
                     self.sent_t.append(json.loads(data)["t"])
-                except (ValueError, KeyError, TypeError):
+                except (ValueError, KeyError, TypeError, RecursionError):
                     pass
             time.sleep(0.002)
         self.rx.close()
@@ -318,6 +319,11 @@ def test_sigkill_keeps_the_log_up_to_the_last_second(tmp_path):
 @pytest.mark.parametrize("args, key", [
     (["--camera", "nohost", "--servo", "127.0.0.1:9"], "--camera"),
     (["--camera", "127.0.0.1:9", "--servo", "127.0.0.1:0"], "--servo"),
+    # a name that cannot resolve (RFC 6761's .invalid): refused before listening, not at the
+    # first camera datagram
+    (["--camera", "127.0.0.1:9", "--servo", "nosuch-host.invalid:9000"], "--servo"),
+    (["--camera", "127.0.0.1:9", "--servo", "127.0.0.1:10", "--camera-from",
+      "nosuch-host.invalid"], "--camera-from"),
     (["--camera", "127.0.0.1:9", "--servo", "127.0.0.1:10", "--replan-hz", "0"],
      "--replan-hz"),
 ])
@@ -361,3 +367,136 @@ def test_a_rehearsal_with_fishocp_tank_sim(tmp_path):
     x0 = json.loads((PLAN / "summary.json").read_text())["initial_state"]
     assert truth["X"][0] == pytest.approx(x0[0]) and truth["Y"][0] == pytest.approx(x0[1])
     assert np.hypot(truth["X"][-1] - x0[0], truth["Y"][-1] - x0[1]) > 0.01
+
+
+def test_stray_datagrams_are_refused_and_counted_and_the_run_ends_on_time(tmp_path):
+    """The adversarial datagrams that once hung or crashed the loop, each refused and counted,
+    the run ending at its duration with the stop sent: a measurement stamped 1e6 s ahead of
+    the tank's clock (once stepped the estimator 3e7 times), one 30 s ahead (once ended the
+    run at once), 60000 '[' (once a RecursionError), a datagram longer than a measurement
+    takes, and measurements from another sender (once taken as the camera's)."""
+    cp, sp_ = ports()
+    proc = live(cp, sp_, tmp_path / "run", "--duration-s", "3")
+    head = started(proc)
+
+    def measurement(t, dx=0.0):
+        return json.dumps({"t": t, "X": dx, "Y": 0.0, "psi": 0.0}).encode()
+
+    bad = {20: measurement(1e6), 30: measurement(30 / 30.0 + 30.0), 40: b"[" * 60000,
+           50: b" " * 2000 + measurement(50 / 30.0)}
+    tank = Tank(cp, sp_, bad=bad)
+    tank.start()
+    # another sender, after the camera was found: plausible stamps, the fish 1 m away
+    wait_rows(tmp_path / "run" / "camera.csv", 5)
+    def plausible():                      # the stamps of the tank's own camera (its run: ~4 s)
+        return [t for t in tank.sent_t if t < 20.0]
+
+    stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    for _ in range(10):
+        stranger.sendto(measurement(plausible()[-1], 1.0), ("127.0.0.1", cp))
+        time.sleep(0.05)
+    stranger.close()
+    out, err = finish(proc, head)
+    tank.join(timeout=10)
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    s = json.loads((tmp_path / "run" / "live.json").read_text())
+    c = s["counts"]
+    assert s["end_reason"] == "duration"
+    assert c["ahead"] == 2 and c["malformed"] == 2 and c["foreign"] == 10, c
+    assert tank.stop_msg == {"stop": True, "theta_deg": 0.0}
+    # none of them reached the log of what was used, nor moved the tank's clock: every
+    # measurement logged is the camera's, its stamp within the clock's bounded skew
+    cam = np.genfromtxt(tmp_path / "run" / "camera.csv", delimiter=",", names=True)
+    assert np.all(np.abs(cam["X"]) < 0.5)
+    assert np.all(cam["t_tank"] <= max(plausible()) + 1e-6)
+    assert "stamped ahead of the clock" in err and "from another sender" in err
+
+
+def test_a_camera_from_another_host_is_never_taken(tmp_path):
+    """--camera-from pins the camera's sender: the tank's datagrams, from 127.0.0.1, are all
+    refused when 127.0.0.2 is the camera, so the run never starts and ends on SIGINT."""
+    cp, sp_ = ports()
+    proc = live(cp, sp_, tmp_path / "run", "--camera-from", "127.0.0.2")
+    head = started(proc)
+    tank = Tank(cp, sp_, duration_s=3.0)
+    tank.start()
+    tank.join(timeout=20)
+    proc.send_signal(signal.SIGINT)
+    out, err = finish(proc, head, timeout=30)
+    assert proc.returncode == 130, err
+    s = json.loads((tmp_path / "run" / "live.json").read_text())
+    assert not s["started"] and s["counts"]["used"] == 0
+    assert s["counts"]["foreign"] == s["counts"]["measurements"] >= 30
+    # events.txt is bounded: at most EVENT_LINES_PER_KIND lines of a kind, then one a second
+    from fishocp.control.live import EVENT_LINES_PER_KIND
+
+    lines = (tmp_path / "run" / "events.txt").read_text().splitlines()
+    assert sum(" foreign: " in ln for ln in lines) <= EVENT_LINES_PER_KIND + 10
+
+
+@pytest.mark.parametrize("datagram, why", [
+    (b"[1]", "not a JSON object"), (b'"stop"', "not a JSON object"),
+    (b"[" * 60000, "not a JSON object"),
+    (b'{"seq": 1, "t0": 0.5, "rate_hz": 50, "theta_deg": []}', "'theta_deg'"),
+    (b'{"seq": 1, "t0": 0.5, "rate_hz": 0, "theta_deg": [1.0]}', "'rate_hz'"),
+    (b'{"seq": 1, "t0": 0.5, "rate_hz": 50, "theta_deg": [1.0, NaN]}', "'theta_deg'"),
+    (b'{"seq": 1, "t0": NaN, "rate_hz": 50, "theta_deg": [1.0]}', "'t0'"),
+    (b'{"seq": 1, "t0": 0.5, "rate_hz": 25, "theta_deg": [1.0]}', "held are at 50 Hz"),
+    (b'{"seq": 1, "t0": 1e12, "rate_hz": 50, "theta_deg": [1.0]}', "from the first frame"),
+    (b'{"seq": true, "t0": 0.5, "rate_hz": 50, "theta_deg": [1.0]}', "'seq'"),
+])
+def test_tank_sim_refuses_a_malformed_servo_datagram(datagram, why):
+    """A datagram tank-sim cannot execute raises ValueError naming what is wrong, and leaves
+    the frames it holds as they were (once: an AttributeError or a ZeroDivisionError that
+    killed the tank)."""
+    from fishocp.control.live import TankSim
+
+    sim = TankSim(PLAN, camera="127.0.0.1:9", servo="127.0.0.1:9")
+    sim._apply(json.dumps({"seq": 0, "t0": 0.0, "rate_hz": 50,
+                           "theta_deg": [0.0, 1.0, 2.0]}).encode(), 0.0)
+    before = sim.buffer.theta.copy()
+    with pytest.raises(ValueError, match=re.escape(why)):
+        sim._apply(datagram, 0.1)
+    assert np.array_equal(sim.buffer.theta, before) and len(sim.received) == 1
+    th, _ = sim._theta(np.array([0.02]))
+    assert np.isfinite(th).all()
+
+
+def test_tank_sim_keeps_running_through_malformed_servo_datagrams(tmp_path):
+    """Bad datagrams to a running tank-sim are counted and said once a second; it runs on,
+    and ends on the stop datagram with exit 0."""
+    cp, sp_ = ports()
+    tank = subprocess.Popen([sys.executable, "-m", "fishocp", "tank-sim", str(PLAN), "--camera",
+                             f"127.0.0.1:{cp}", "--servo", f"127.0.0.1:{sp_}", "--duration-s",
+                             "60"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    cam = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    cam.bind(("127.0.0.1", cp))
+    cam.settimeout(30)
+    cam.recvfrom(65536)                   # the tank runs: its camera sends
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    bad = [b"[1]", b'"stop"', b'{"t0": 0, "rate_hz": 50, "theta_deg": []}',
+           b'{"t0": 0, "rate_hz": 0, "theta_deg": [1]}',
+           b'{"t0": 0, "rate_hz": 50, "theta_deg": [NaN]}', b"[" * 60000]
+    for d in bad:
+        tx.sendto(d, ("127.0.0.1", sp_))
+    time.sleep(0.5)
+    tx.sendto(json.dumps({"stop": True, "theta_deg": 0.0}).encode(), ("127.0.0.1", sp_))
+    out, err = tank.communicate(timeout=30)
+    tx.close()
+    cam.close()
+    assert tank.returncode == 0, err
+    assert "Traceback" not in err and "stopped by fishocp" in err
+    assert f"0 datagrams of frames, {len(bad)} refused" in err
+    assert err.count("servo datagram refused") == 1          # said once a second
+
+
+def test_a_closed_loop_whose_true_fish_diverges_ends_with_one_line(run_cli, tmp_path):
+    """fish.C_D = 1e5: RK4 at 2 ms cannot carry that fish (once a TypeError traceback while
+    writing the folder); one line, exit 3, nothing written."""
+    code, out, err = run_cli("closed-loop", PLAN, "--fish", "fish.C_D=1e5", "--out",
+                             tmp_path / "cl")
+    assert code == 3, err
+    assert err.strip().splitlines()[-1].startswith("fishocp: circle: closed loop not scored")
+    assert "fish.C_D = 100000" in err and "Traceback" not in err
+    assert not (tmp_path / "cl").exists()

@@ -6,7 +6,7 @@ import math
 import sys
 from pathlib import Path
 
-from fishocp.cli.exits import EXIT_INFEASIBLE, EXIT_OK
+from fishocp.cli.exits import EXIT_INFEASIBLE, EXIT_OK, EXIT_UNDECIDED
 from fishocp.errors import ProblemError
 from fishocp.io.folders import check_target
 
@@ -135,6 +135,10 @@ def _closed_loop(args) -> int:
           f"(re-plans at {args.replan_hz:g} Hz) ...", file=sys.stderr, flush=True)
     cl = control.closed_loop(result, fish=fish, camera=camera, replan_hz=args.replan_hz,
                              horizon_s=args.horizon_s)
+    if cl.status == "failed":                   # nothing to score or write
+        print(f"fishocp: {result.problem.name}: closed loop not scored: {cl.message}; nothing "
+              f"written", file=sys.stderr)
+        return EXIT_UNDECIDED
     write_closed_loop(cl, out, plots=not args.no_plots, figures=figures)
     rt = cl.summary["replan_time_s"]                # this machine's (run.json, not the result)
     print(f"{result.problem.name}: {cl.message}; re-plans took {rt['median'] * 1e3:.0f} ms "
@@ -163,8 +167,10 @@ def _live(args) -> int:
     from fishocp import api
     from fishocp.control import live
 
-    live.parse_address(args.camera, "--camera")
-    live.parse_address(args.servo, "--servo")
+    live.resolve_address(args.camera, "--camera")
+    live.resolve_address(args.servo, "--servo")
+    if args.camera_from is not None:
+        live.parse_sender(args.camera_from)
     if not (math.isfinite(args.replan_hz) and args.replan_hz > 0):
         raise ProblemError(None, "--replan-hz", f"must be a number > 0, got {args.replan_hz:g}")
     result = api.load_result(args.result_dir)
@@ -175,7 +181,8 @@ def _live(args) -> int:
     r = live.run_live(result, camera=args.camera, servo=args.servo, out=out,
                       replan_hz=args.replan_hz, duration_s=args.duration_s,
                       latency_s=args.latency_s,
-                      silence_s=live.SILENCE_S if args.silence_s is None else args.silence_s)
+                      silence_s=live.SILENCE_S if args.silence_s is None else args.silence_s,
+                      camera_from=args.camera_from)
     return r.exit_code
 
 
@@ -190,6 +197,8 @@ def _tank_sim(args) -> int:
     from fishocp.io.csvio import write_csv
     from fishocp.runtime.interrupt import Interrupted
 
+    live.resolve_address(args.camera, "--camera")
+    live.resolve_address(args.servo, "--servo")
     for key, v, lo in (("--camera-hz", args.camera_hz, 0), ("--latency-s", args.latency_s, -1),
                        ("--noise-m", args.noise_m, -1), ("--duration-s", args.duration_s, 0)):
         if not (math.isfinite(v) and (v > lo if lo == 0 else v >= 0)):
@@ -211,8 +220,12 @@ def _tank_sim(args) -> int:
         out = sim.run()
     except Interrupted as exc:
         out, code = {"truth": np.array(sim.truth), "stopped": False}, exc.exit_code
-    print(f"fishocp tank-sim: {'stopped by fishocp' if out['stopped'] else 'ended'}; "
-          f"{len(sim.received)} datagrams of frames", file=sys.stderr, flush=True)
+    how = ("stopped by fishocp" if out["stopped"] else "ended" if out.get("diverged_s") is None
+           else f"ended: the true fish diverged at t = {out['diverged_s']:.3f} s")
+    print(f"fishocp tank-sim: {how}; {len(sim.received)} datagrams of frames, "
+          f"{sim.malformed} refused", file=sys.stderr, flush=True)
+    if out.get("diverged_s") is not None and code == EXIT_OK:
+        code = EXIT_UNDECIDED
     if args.out is not None and len(out["truth"]):
         from fishocp.io.folders import staged_dir
 

@@ -217,6 +217,9 @@ def build_parser() -> argparse.ArgumentParser:
                    f"latency, exposure to delivery [s] (default {sp.CAMERA_LATENCY_S:g})")
     p.add_argument("--silence-s", type=float, default=None, help="end (exit 5) when the camera "
                    "is silent this long [s] (default 1)")
+    p.add_argument("--camera-from", metavar="HOST[:PORT]", default=None, help="take the "
+                   "camera's datagrams only from this sender (default: the sender of the first "
+                   "well-formed measurement); the others are refused and counted")
     p.add_argument("--out", type=Path, default=None, help="the log folder, new or empty "
                    "(default RESULT_DIR-live-YYYYmmdd-HHMMSS)")
     p = sub.add_parser("tank-sim", help="a simulated tank that speaks the live protocol in "

@@ -43,7 +43,7 @@ import numpy as np
 from fishocp.control.camera import Camera
 from fishocp.control.controller import Controller
 from fishocp.control.defaults import LEAD_S
-from fishocp.control.plant import Tank
+from fishocp.control.plant import RECORD_STEP_S, Tank
 from fishocp.control.record import ClosedLoopResult, _version
 from fishocp.model.fish import NX
 from fishocp.model.parts import REPLAN_HORIZON_S as HORIZON_S, REPLAN_HZ
@@ -115,9 +115,14 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
             x = tank.advance(ctrl.buffer.law, te)
             t_now = te
             if not np.all(np.isfinite(x)):
-                return ClosedLoopResult("failed", "the true fish could not be simulated (not "
-                                        "finite)", {}, record_t, None, None, None, None, None,
-                                        None, None)
+                changed = ", ".join(f"fish.{k} = {v:g}" for k, v in true.as_dict().items()
+                                    if v != base.as_dict().get(k)) or "the plan's fish"
+                return ClosedLoopResult(
+                    "failed", f"the true fish ({changed}) could not be "
+                    f"simulated past t = {te:.3f} s: its state is not finite (RK4 steps of "
+                    f"{RECORD_STEP_S * 1e3:g} ms); a fish so far from the model is outside what "
+                    "it can simulate", {"status": "failed", "failed_at_s": float(te)},
+                    record_t, None, None, None, None, None, None, None)
         if kind == 2:
             xr[i] = x
         elif kind == 0:

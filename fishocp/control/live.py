@@ -19,6 +19,12 @@ SIGINT/SIGTERM (130/143) or when the camera is silent for ``silence_s`` (exit
 as the run goes, each line flushed and the files synced at least every second, so that a crash
 or SIGKILL keeps what was logged.
 
+Only the camera steers the loop: datagrams are taken from one sender (``camera_from``, default
+the sender of the first well-formed measurement), a measurement stamped more than
+:data:`CLOCK_SKEW_S` ahead of the tank's clock is refused, every parse error is counted, at
+most :data:`DRAIN_MAX` datagrams are read between two looks at the run's end, and events.txt
+is bounded (:data:`EVENT_LINES_PER_KIND`).
+
 :class:`TankSim` (``fishocp tank-sim``) is a simulated tank that speaks the same protocol in
 real time: a true fish, a camera and the servo model, for a rehearsal before the tank.
 """
@@ -56,6 +62,23 @@ NETWORK_S = 0.1
 SYNC_S = 1.0
 #: one line per kind of bad datagram at most this often [s] (the rest are counted)
 MESSAGE_EVERY_S = 1.0
+#: events.txt keeps the first this many lines of each kind, then one per MESSAGE_EVERY_S (the
+#: rest are counted in live.json): a flood of bad datagrams cannot fill the disk
+EVENT_LINES_PER_KIND = 50
+#: the longest camera datagram parsed [bytes]: a measurement is about 80 B; a longer one is
+#: refused unparsed
+MAX_CAMERA_DATAGRAM = 1024
+#: a measurement may be stamped at most this far ahead of the tank's clock [s], and that clock
+#: (set by the first measurement, refined by the fastest deliveries after it) may move at most
+#: this far in all: a stamp a second or more off is a wrong clock, not a faster delivery
+CLOCK_SKEW_S = 0.5
+#: at most this many datagrams are read between two looks at the run's end and the camera's
+#: silence, so that a flood cannot keep the run from ending on time
+DRAIN_MAX = 64
+#: the servo's frame rates tank-sim takes [Hz]
+MAX_SERVO_RATE_HZ = 10_000.0
+#: tank-sim takes frames at most this far after its first frame [s]
+MAX_FRAMES_AHEAD_S = 3600.0
 
 
 def parse_address(text: str, key: str) -> tuple[str, int]:
@@ -71,21 +94,87 @@ def parse_address(text: str, key: str) -> tuple[str, int]:
     return host, p
 
 
-def parse_measurement(data: bytes) -> tuple[float, float, float, float]:
-    """A camera datagram -> (t, X, Y, psi); ValueError saying what is wrong."""
+def resolve_address(text: str, key: str) -> tuple[str, int]:
+    """``HOST:PORT`` -> (IPv4 address, port), the host name looked up now, before any work;
+    ProblemError naming ``key`` otherwise."""
+    host, port = parse_address(text, key)
+    try:
+        infos = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+    except (OSError, UnicodeError) as exc:
+        raise ProblemError(None, key, f"cannot resolve host {host!r} of {text!r} "
+                           f"({getattr(exc, 'strerror', None) or exc}): give an IPv4 address "
+                           "or a name this machine resolves") from None
+    return infos[0][4][0], port
+
+
+def parse_sender(text: str, key: str = "--camera-from") -> tuple[str, int | None]:
+    """``HOST`` or ``HOST:PORT`` -> (IPv4 address, port or None: any port of that host);
+    ProblemError naming ``key`` otherwise."""
+    host, sep, port = str(text).rpartition(":")
+    if sep:
+        return resolve_address(text, key)
+    return resolve_address(f"{text}:1", key)[0], None
+
+
+def _json_object(data: bytes, limit: int | None = None) -> dict:
+    """A datagram -> its JSON object; ValueError saying what is wrong (never another
+    exception: a nesting too deep for the parser is "not a JSON object" too)."""
+    if limit is not None and len(data) > limit:
+        raise ValueError(f"{len(data)} bytes, longer than the {limit} B a message takes")
     try:
         d = json.loads(data.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError):
+    except (UnicodeDecodeError, ValueError, RecursionError):
         raise ValueError("not a JSON object") from None
     if not isinstance(d, dict):
         raise ValueError("not a JSON object")
+    return d
+
+
+def _finite(v) -> bool:
+    return not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def parse_measurement(data: bytes) -> tuple[float, float, float, float]:
+    """A camera datagram -> (t, X, Y, psi); ValueError saying what is wrong."""
+    d = _json_object(data, MAX_CAMERA_DATAGRAM)
     out = []
     for k in ("t", "X", "Y", "psi"):
         v = d.get(k)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if not _finite(v):
             raise ValueError(f"{k!r} must be a finite number, got {v!r}")
         out.append(float(v))
     return tuple(out)
+
+
+def _short(v) -> str:
+    """``repr(v)``, cut to 40 characters (a bad value in a message, not the datagram)."""
+    r = repr(v)
+    return r if len(r) <= 40 else r[:37] + "..."
+
+
+def parse_command(data: bytes) -> dict:
+    """A servo datagram (the module docstring's protocol) -> ``{"stop": True}`` or ``{"seq",
+    "t0" [s], "rate_hz" [Hz], "theta_deg" (array) [deg]}``; ValueError saying what is wrong:
+    not a JSON object, a t0 that is not a finite number, a rate outside (0,
+    :data:`MAX_SERVO_RATE_HZ`], frames that are not 1 ... :data:`MAX_FRAMES_PER_DATAGRAM`
+    finite numbers, a seq that is not a whole number."""
+    d = _json_object(data)
+    if d.get("stop") is True:
+        return {"stop": True}
+    t0, rate, th, seq = d.get("t0"), d.get("rate_hz"), d.get("theta_deg"), d.get("seq", 0)
+    if not _finite(t0):
+        raise ValueError(f"'t0' must be a finite number, got {_short(t0)}")
+    if not (_finite(rate) and 0 < rate <= MAX_SERVO_RATE_HZ):
+        raise ValueError(f"'rate_hz' must be a number in (0, {MAX_SERVO_RATE_HZ:g}], got "
+                         f"{_short(rate)}")
+    if not (isinstance(th, list) and 0 < len(th) <= MAX_FRAMES_PER_DATAGRAM and
+            all(_finite(v) for v in th)):
+        raise ValueError(f"'theta_deg' must be a list of 1 ... {MAX_FRAMES_PER_DATAGRAM} finite "
+                         f"numbers, got {_short(th)}")
+    if isinstance(seq, bool) or not isinstance(seq, int):
+        raise ValueError(f"'seq' must be a whole number, got {_short(seq)}")
+    return {"seq": seq, "t0": float(t0), "rate_hz": float(rate),
+            "theta_deg": np.asarray(th, float)}
 
 
 class LiveLog:
@@ -173,7 +262,8 @@ class LiveResult:
 
 def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = None,
              duration_s: float | None = None, latency_s: float | None = None,
-             silence_s: float = SILENCE_S, say=None) -> LiveResult:
+             silence_s: float = SILENCE_S, camera_from: str | None = None,
+             say=None) -> LiveResult:
     """The live loop (module docstring).
 
     Parameters
@@ -192,6 +282,10 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
         The camera's latency, exposure to delivery [s] (default the camera default).
     silence_s : float
         End when no measurement came for this long [s].
+    camera_from : str, optional
+        ``HOST`` or ``HOST:PORT``: the only sender whose datagrams are the camera's (default
+        the sender of the first well-formed measurement).  Datagrams from any other sender
+        are refused and counted (``foreign``).
     say : callable, optional
         Where the run's lines go (default stderr).
 
@@ -206,8 +300,9 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
     from fishocp.runtime.interrupt import Interrupted
 
     say = say or (lambda text: print(f"fishocp live: {text}", file=sys.stderr, flush=True))
-    cam_addr = parse_address(camera, "--camera")
-    servo_addr = parse_address(servo, "--servo")
+    cam_addr = resolve_address(camera, "--camera")
+    servo_addr = resolve_address(servo, "--servo")
+    sender = None if camera_from is None else parse_sender(camera_from)
     for key, v in (("--duration-s", duration_s), ("--silence-s", silence_s),
                    ("--latency-s", latency_s)):
         if v is not None and not (math.isfinite(v) and v > 0 or key == "--latency-s" and
@@ -239,20 +334,38 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
         tx.close()
         raise
     counts = {"measurements": 0, "used": 0, "malformed": 0, "duplicated": 0, "out_of_order": 0,
-              "late": 0, "before_start": 0, "commands": 0, "datagrams": 0, "commands_late": 0}
+              "late": 0, "before_start": 0, "foreign": 0, "ahead": 0,
+              "commands": 0, "datagrams": 0, "commands_late": 0, "send_errors": 0}
     last_said: dict = {}
-    state = {"offset": None, "T0": None, "last_t": None, "last_rx": None, "first_t": None}
+    told: dict = {}
+    state = {"offset": None, "offset0": None, "T0": None, "last_t": None, "last_rx": None,
+             "first_t": None, "sender": sender}
     sent = []                                            # (seq, t0 tank, frames deg)
 
     def tank_now() -> float:
         return time.monotonic() - state["offset"]
 
     def tell(kind: str, text: str) -> None:
-        log.line("events", f"{time.monotonic():.6f} {kind}: {text}")
+        """``text`` into events.txt (the first :data:`EVENT_LINES_PER_KIND` of a kind, then
+        with the lines said) and said at most once a :data:`MESSAGE_EVERY_S` per kind."""
         now = time.monotonic()
-        if now - last_said.get(kind, -math.inf) >= MESSAGE_EVERY_S:
+        told[kind] = told.get(kind, 0) + 1
+        due = now - last_said.get(kind, -math.inf) >= MESSAGE_EVERY_S
+        if told[kind] <= EVENT_LINES_PER_KIND or due:
+            log.line("events", f"{now:.6f} {kind}: {text}")
+        if due:
             last_said[kind] = now
             say(text)
+
+    def sendto(data: bytes) -> bool:
+        try:
+            tx.sendto(data, servo_addr)
+            return True
+        except OSError as exc:
+            counts["send_errors"] += 1
+            tell("send_error", f"cannot send to the servo at {servo} "
+                 f"({exc.strerror or exc}); the fish keeps the frames it has")
+            return False
 
     def send(cmd) -> None:
         t0_tank = state["T0"] + cmd.t0
@@ -264,8 +377,8 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
             if cal is not None:
                 d["pulse_us"] = [int(v) if float(v).is_integer() else float(v)
                                  for v in pulses_sent(cal, chunk)]
-            tx.sendto(json.dumps(d).encode(), servo_addr)
-            counts["datagrams"] += 1
+            if sendto(json.dumps(d).encode()):
+                counts["datagrams"] += 1
         now = tank_now()
         counts["commands"] += 1
         if now > t0_tank:
@@ -306,22 +419,43 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
             ready, _, _ = select.select([rx], [], [], wait)
             if not ready:
                 continue
-            while True:
+            for _ in range(DRAIN_MAX):
                 try:
-                    data, _ = rx.recvfrom(65536)
+                    data, addr = rx.recvfrom(65536)
                 except BlockingIOError:
                     break
                 recv = time.monotonic()
                 counts["measurements"] += 1
+                known = state["sender"]
+                if known is not None and (addr[0] != known[0] or
+                                          known[1] is not None and addr[1] != known[1]):
+                    counts["foreign"] += 1
+                    tell("foreign", f"datagram from {addr[0]}:{addr[1]}, not the camera "
+                         f"({known[0]}:{known[1] or '*'}); refused")
+                    continue
                 try:
                     t, X, Y, psi = parse_measurement(data)
                 except ValueError as exc:
                     counts["malformed"] += 1
                     tell("malformed", f"malformed camera datagram ({exc}); ignored")
                     continue
+                if known is None:
+                    state["sender"] = (addr[0], addr[1])
+                    say(f"the camera is {addr[0]}:{addr[1]}; datagrams from any other sender "
+                        "are refused")
                 delay = recv - t                  # the clock offset plus the delivery delay
                 off = delay - cam.latency_s
-                state["offset"] = off if state["offset"] is None else min(state["offset"], off)
+                if state["offset"] is not None:
+                    ahead = state["offset"] - off     # how far ahead of the tank's clock [s]
+                    if off < state["offset0"] - CLOCK_SKEW_S:
+                        counts["ahead"] += 1
+                        tell("ahead", f"camera measurement stamped t = {t:.6g} s, {ahead:.3g} s "
+                             f"ahead of the tank's clock (at most {CLOCK_SKEW_S:g} s): a wrong "
+                             "clock; ignored")
+                        continue
+                    state["offset"] = min(state["offset"], off)
+                else:
+                    state["offset"] = state["offset0"] = off
                 if state["last_t"] is not None and t == state["last_t"]:
                     counts["duplicated"] += 1
                     tell("duplicated", f"duplicated camera measurement at t = {t:.3f} s; "
@@ -372,7 +506,8 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
         reason, code = f"interrupted ({exc})", exc.exit_code
     finally:
         try:
-            tx.sendto(json.dumps({"stop": True, "theta_deg": 0.0}).encode(), servo_addr)
+            if not sendto(json.dumps({"stop": True, "theta_deg": 0.0}).encode()):
+                say("the stop datagram could not be sent: stop the fish by hand")
         finally:
             rx.close()
             tx.close()
@@ -394,7 +529,10 @@ def st_text(s: dict) -> str:
     return (f"{c['commands']} commands ({c['commands_late']} sent after their t0), "
             f"{s['replans']} re-plans (median {s['replan_time_s']['median'] * 1e3:.0f} ms), "
             f"{s['deadline_misses']} deadline misses; {c['malformed']} malformed, "
-            f"{c['duplicated']} duplicated, {c['out_of_order']} out of order, {c['late']} late")
+            f"{c['duplicated']} duplicated, {c['out_of_order']} out of order, {c['late']} late"
+            + "".join(f", {c[k]} {name}" for k, name in (
+                ("foreign", "from another sender"), ("ahead", "stamped ahead of the clock"),
+                ("send_errors", "not sent to the servo")) if c.get(k)))
 
 
 def _write_executed(folder: Path, ctrl, sent, first_t) -> None:
@@ -441,7 +579,7 @@ class TankSim:
     tank's clock starts with it."""
 
     def __init__(self, result, *, camera: str, servo: str, fish=None, cam=None,
-                 duration_s: float = 600.0):
+                 duration_s: float = 600.0, say=None):
         from fishocp.api import load_result
         from fishocp.control.camera import Camera
         from fishocp.control.plant import Tank
@@ -449,8 +587,8 @@ class TankSim:
         if not hasattr(result, "sample"):
             result = load_result(result)
         self.result = result
-        self.cam_addr = parse_address(camera, "--camera")
-        self.servo_addr = parse_address(servo, "--servo")
+        self.cam_addr = resolve_address(camera, "--camera")
+        self.servo_addr = resolve_address(servo, "--servo")
         self.cam = cam or Camera()
         # the one simulated tank (fishocp.control.plant), the closed loop's
         self.tank = Tank(result.problem.fish, fish, result.initial_state, self.cam)
@@ -461,21 +599,44 @@ class TankSim:
         self.truth = []
         self.received = []                   # (arrival, t0, n)
         self.stopped = False
+        self.malformed = 0                   # servo datagrams refused (parse_command)
+        self.diverged_s = None               # when the true fish's state stopped being finite
+        self.say = say or (lambda text: print(f"fishocp tank-sim: {text}", file=sys.stderr,
+                                              flush=True))
+        self._said = -math.inf
 
-    def _apply(self, d: dict, now: float) -> None:
-        """A datagram from fishocp: the stop, or frames into the servo's buffer (the
-        controller's :class:`~fishocp.control.camera.FrameBuffer`, on a grid from the first t0)."""
+    def _tell(self, text: str) -> None:
+        """``text`` said at most once a :data:`MESSAGE_EVERY_S` (the rest are counted)."""
+        now = time.monotonic()
+        if now - self._said >= MESSAGE_EVERY_S:
+            self._said = now
+            self.say(text)
+
+    def _apply(self, data: bytes, now: float) -> None:
+        """A datagram from fishocp (:func:`parse_command`): the stop, or frames into the
+        servo's buffer (the controller's :class:`~fishocp.control.camera.FrameBuffer`, on a
+        grid from the first t0).  ValueError, the buffer untouched, for a datagram that is
+        malformed, changes the frame rate, or starts before the first frame or more than
+        :data:`MAX_FRAMES_AHEAD_S` after it."""
         from fishocp.control.camera import Command, FrameBuffer
 
+        d = parse_command(data)
         if d.get("stop"):
             self.stopped = True
             return
-        t0, rate, th = float(d["t0"]), float(d["rate_hz"]), np.asarray(d["theta_deg"], float)
+        t0, rate, th = d["t0"], d["rate_hz"], d["theta_deg"]
+        if self.buffer is not None:
+            if rate != self.buffer.rate:
+                raise ValueError(f"'rate_hz' {rate:g} Hz, but the frames held are at "
+                                 f"{self.buffer.rate:g} Hz")
+            if not -1e-9 <= t0 - self.grid0 <= MAX_FRAMES_AHEAD_S:
+                raise ValueError(f"'t0' {t0:.6g} s is {t0 - self.grid0:+.6g} s from the first "
+                                 f"frame (allowed 0 ... {MAX_FRAMES_AHEAD_S:g} s)")
         self.received.append((now, t0, len(th)))
         if self.buffer is None:           # before the first frames the fish is at rest
             self.grid0, self.buffer = t0, FrameBuffer(np.radians(th), rate)
-        elif t0 >= self.grid0 - 1e-9:
-            self.buffer.apply(Command(int(d.get("seq", 0)), t0 - self.grid0, rate, th))
+        else:
+            self.buffer.apply(Command(d["seq"], t0 - self.grid0, rate, th))
 
     @property
     def servo(self):
@@ -510,7 +671,12 @@ class TankSim:
         from fishocp.control.plant import RECORD_STEP_S
 
         rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        rx.bind(self.servo_addr)
+        try:
+            rx.bind(self.servo_addr)
+        except OSError as exc:
+            rx.close()
+            raise ProblemError(None, "--servo", f"cannot listen on {self.servo_addr[0]}:"
+                               f"{self.servo_addr[1]}: {exc.strerror or exc}") from None
         rx.setblocking(False)
         tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         servo = self.servo
@@ -521,20 +687,26 @@ class TankSim:
                 now = time.monotonic() - start
                 if now >= self.duration_s:
                     break
-                while True:
+                for _ in range(DRAIN_MAX):
                     try:
                         data, _ = rx.recvfrom(65536)
                     except BlockingIOError:
                         break
                     try:
-                        self._apply(json.loads(data.decode()), time.monotonic() - start)
-                    except (ValueError, KeyError, TypeError):
-                        pass
+                        self._apply(data, time.monotonic() - start)
+                    except ValueError as exc:
+                        self.malformed += 1
+                        self._tell(f"servo datagram refused ({exc}); ignored")
                 # the fish up to now, in RK4 steps; the camera's exposures on the way
                 while t_sim < now - 1e-12:
                     t1 = min(t_sim + RECORD_STEP_S, max(next_cam, t_sim + 1e-9), now)
                     x = self.tank.advance(servo, t1)
                     t_sim = t1
+                    if not np.all(np.isfinite(x)):
+                        self.diverged_s = t_sim
+                        self.say(f"the true fish could not be simulated past t = {t_sim:.3f} s "
+                                 "(its state is not finite): the tank stops")
+                        return self._out()
                     if t_sim >= next_cam - 1e-12:
                         X, Y, psi = self.tank.measure()
                         z = {"t": round(next_cam, 6), "X": X, "Y": Y, "psi": psi}
@@ -548,5 +720,9 @@ class TankSim:
         finally:
             rx.close()
             tx.close()
+        return self._out()
+
+    def _out(self) -> dict:
         return {"truth": np.array(self.truth), "received": self.received,
-                "stopped": self.stopped}
+                "stopped": self.stopped, "malformed": self.malformed,
+                "diverged_s": self.diverged_s}
