@@ -162,6 +162,5 @@ def test_an_expanded_solver_that_runs_out_of_memory_is_built_unexpanded(tmp_path
         return real(tr, opts, verbose=verbose, expand=expand)
 
     monkeypatch.setattr(feasibility, "build_solver", build)
-    s.repeated = True
     c = s.solve_start(grid_for(ocp, prob.method))
     assert calls[:2] == [True, False] and c.sol.success

@@ -99,7 +99,6 @@ class Search(_Refinement, _Starts):
         self.agreed = None         # (smallest, largest) deviation of the starts that agreed
         self._transcriptions: dict = {}
         self._solvers: dict = {}
-        self.repeated = False      # further starts: solvers expanded (see solver())
         self.probe = bool(method.get("probe", False))
         self.seed = seed
         self.executor, self.workers = executor, workers
@@ -133,11 +132,10 @@ class Search(_Refinement, _Starts):
 
     def solver(self, ocp: OcpProblem, grid: Grid, warm: bool):
         """Its Ipopt solver, built once; a warm start's options (WARM_IPOPT) are built into a
-        solver of their own.  Once the search makes further starts (many solves of the same
-        NLPs) solvers are built expanded to SX where the NLP is small enough
-        (:data:`~fishocp.transcribe.nlp.EXPAND_MAX_VARIABLES`)."""
+        solver of their own.  Solvers are built expanded to SX where the NLP is small enough
+        (:data:`~fishocp.transcribe.nlp.EXPAND_MAX_VARIABLES`), from the first solve on."""
         tr = self.transcription(ocp, grid)
-        expand = self.repeated and tr.nw <= EXPAND_MAX_VARIABLES
+        expand = tr.nw <= EXPAND_MAX_VARIABLES
         key = (warm, ocp.law.type, str(ocp.law), ocp.minimax, grid, expand)
         if key not in self._solvers:
             opts = {**({} if ocp.minimax else ACCEPTABLE_IPOPT),
@@ -327,7 +325,6 @@ def run_start_remote(state, start: Start, grid: Grid, index: int, remaining_s: f
         search = _REMOTE_SEARCHES.get(key)
         if search is None:
             search = Search(**kwargs, progress=False)
-            search.repeated = True
             _REMOTE_SEARCHES.clear()          # one problem at a time per worker
             _REMOTE_SEARCHES[key] = search
         c0 = time.process_time()

@@ -336,7 +336,6 @@ def closest_plan(problem: Problem, study, deadline: float, **kw):
     ocp = dataclasses.replace(c.tr.ocp, minimax=False)
     search = _search_of(problem, ocp, deadline, **kw)
     search.keep(c.tr)
-    search.repeated = True        # its several solves share one expanded solver
     best = search.closest(c)
     study.closest = list(search.candidates)
     if best is not None and best.certified and best.sol.success and \

@@ -303,10 +303,6 @@ class _Starts:
             self.say(f"{label}, {grid.intervals} intervals")
         before = len(self.candidates)
         self.start_index = index
-        # from the second start on, the same NLPs are solved again and again: their solvers
-        # are expanded (solver()); by the start's place in the plan, not by the process it
-        # runs in, so that the search is the same one at a time and two at a time
-        self.repeated = index >= 2
         c = None
         if start.first:
             c = self.solve_start(grid, seed=self.seed[1] if self.seed else None, label=label)

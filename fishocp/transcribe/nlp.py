@@ -24,10 +24,14 @@ DEFAULT_IPOPT = {"tol": 1e-8, "constr_viol_tol": 1e-8, "max_iter": 1000,
                  "mu_strategy": "adaptive", "print_level": 0,
                  "fixed_variable_treatment": "relax_bounds"}
 IPOPT_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-#: the largest NLP whose solver is expanded to SX for repeated solves (the verdict search's
-#: further starts): ~20 kB per variable to build (800 MB here), against ~7 ms per interval of
-#: build time saved many times over (corner.yaml, 1,240 intervals, 882 iterations: 0.19 s per
-#: iteration expanded, 0.28 s not)
+#: the largest NLP whose solver the search builds expanded to SX, from its first solve on:
+#: ~20 kB per variable to build (800 MB here), ~7 ms per interval of build time, against
+#: evaluations several times faster.  A search's solves take tens to hundreds of iterations
+#: (corner.yaml, 1,240 intervals, 882 iterations: 0.19 s per iteration expanded, 0.28 s not;
+#: s_curve's first solve, 8,796 variables: 4.3 s to build and 15.7 s for 143 iterations
+#: expanded, 0.5 s and 39 s for 221 unexpanded).  `fishocp check`, whole processes, three
+#: runs each side by side, expanded from the first solve against from the second start on:
+#: s_curve 48 s against 58 s, fast_circle 37 s against 43 s, circle 12.3 s against 10.4 s
 EXPAND_MAX_VARIABLES = 40_000
 
 
