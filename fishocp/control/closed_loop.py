@@ -23,8 +23,11 @@ solved plan.  It takes the camera's measurements of X, Y and ψ as they come
    tolerance of the path where it is scored, and during the run-up what brings the fish
    onto the path), the heading and, at the horizon's end, the velocities, by
    the model with the estimated errors, single shooting with RK4 steps of ``step_s``.  The
-   stall, rate and acceleration limits hold at every frame of the horizon and after it, the
-   tank's walls at the shooting nodes.  It is solved by a Gauss-Newton method (a qpOASES QP
+   stall, rate and acceleration limits hold at every frame of the horizon and after it; the
+   tank's walls and the obstacles' margins are soft rows at the shooting nodes, inside the
+   walls and the obstacles themselves (a re-plan from an estimate past a margin line steers
+   back at a cost, :data:`~fishocp.control.defaults.SOFT_PENALTY`, instead of finding no
+   step).  It is solved by a Gauss-Newton method (a qpOASES QP
    per step), warm-started from the running correction;
 4. **returns** the frames from the join on (:class:`Command`).  The solver stops at the
    deadline (``lead_s`` less a frame period): a re-plan that is not ready in time returns
@@ -161,6 +164,13 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
            f"({'within' if within else 'outside'} the {tol * 1e3:g} mm tolerance), open loop "
            f"{mo * 1e3:.3g} mm; {st['replans']} re-plans, {st['deadline_misses']} deadline "
            f"misses")
+    if st["breaches"]:          # re-plans that steered back across a margin
+        wb = st["largest_breach"]
+        worst = "; ".join(f"{k} by {v * 1e3:.2g} mm" if k == "walls" else
+                          f"{k} by {math.degrees(v):.2g} deg{'/s' if k == 'rate' else ''}"
+                          if k in ("stall", "rate") else f"{k}" for k, v in wb.items())
+        msg += (f", {st['breaches']} re-plans steered back across a margin the estimate "
+                f"had crossed (at most: {worst})")
     if st["failures"]:          # re-plans that were made but not sent: say how many
         msg += (f", {st['failures']} not sent (their constraints, the tail's limits or the "
                 "tank's walls, could not be kept from the estimated state)")

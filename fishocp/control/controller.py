@@ -10,7 +10,7 @@ import casadi as ca
 import numpy as np
 
 from fishocp.control.camera import Camera, Command, FrameBuffer
-from fishocp.control.defaults import ADAPT, CORRECTION_WEIGHT, DISTURBANCE_NOISE, DISTURBANCE_PRIOR, GAIN_RANGE, HEADING_ARM_M, KNOT_S, LEAD_S, MIN_KNOT_S, ND, PARAMETER_NOISE, PARAMETER_PRIOR, PARAMETER_RANGE, PEAK_FACTOR, PROCESS_NOISE, REFERENCE_STEP_S, STEP_S, TERMINAL_S
+from fishocp.control.defaults import ADAPT, CORRECTION_WEIGHT, DISTURBANCE_NOISE, DISTURBANCE_PRIOR, GAIN_RANGE, HEADING_ARM_M, KNOT_S, LEAD_S, MIN_KNOT_S, ND, PARAMETER_NOISE, PARAMETER_PRIOR, PARAMETER_RANGE, PEAK_FACTOR, PROCESS_NOISE, REFERENCE_STEP_S, SOFT_PENALTY, SOFT_UNIT, STEP_S, TERMINAL_S
 from fishocp.control.plant import _rk4
 from fishocp.control.replan import GaussNewton, _Evaluator
 from fishocp.model.fish import NX, FishModel
@@ -111,6 +111,7 @@ class Controller:
         self.replans = 0
         self.deadline_misses = 0
         self.failures = 0
+        self.breaches = 0           # re-plans that broke a soft row (a margin) to steer back
         self.replan_times: list[float] = []
         self.log: list[dict] = []
         self.next_replan = None
@@ -245,9 +246,38 @@ class Controller:
             return th_, thd, thdd_
 
         thv, _, thddv = tail(tt, P, zb, za)
+        # every row with its kind (-1 hard; else soft, a slack bound and a penalty per kind:
+        # GaussNewton): the walls' margin line soft inside the wall itself, each
+        # constraint's margin soft inside its own outline; the tail's limits hard
+        g, lbg, ubg, kind = [], [], [], []
+        slack_max, penalty = [], []
+
+        def new_kind(s_max: float, unit: float) -> int:
+            if not s_max > 0:
+                return -1
+            slack_max.append(s_max)
+            penalty.append(SOFT_PENALTY / unit)
+            return len(slack_max) - 1
+
+        def add(row, lo, hi, k):
+            n_ = row.numel() if hasattr(row, "numel") else 1
+            g.append(row)
+            lbg.extend(np.broadcast_to(np.asarray(lo, float), (n_,)).tolist())
+            ubg.extend(np.broadcast_to(np.asarray(hi, float), (n_,)).tolist())
+            kind.extend([k] * n_)
+
+        unit_m = SOFT_UNIT * self.tolerance
+        wall = new_kind(self.tank.margin, unit_m) if self.tank is not None else -1
+        ckinds = []
+        for c in self._constraints:
+            _, lo0, hi0 = c.rows(ca.SX.zeros(NX), 0.0)
+            _, lo1, hi1 = c.rows(ca.SX.zeros(NX), -self.tank.margin if self.tank else 0.0)
+            _, lot, hit = c.rows(ca.SX.zeros(NX), unit_m)
+            gap = abs(lo0 - lo1) if math.isfinite(lo0) else abs(hi0 - hi1)
+            unit = abs(lot - lo0) if math.isfinite(lo0) else abs(hit - hi0)
+            ckinds.append(new_kind(gap, unit) if unit > 0 else -1)
         x = x0
         res, positions = [], []
-        g, lbg, ubg = [], [], []
         for k in range(n):
             x = self._rk4(x, thv[3 * k:3 * k + 3], thddv[3 * k:3 * k + 3], h, dist)
             positions.append(x[:2])
@@ -256,44 +286,33 @@ class Controller:
                     (x[2] - ref[2, k]) * HEADING_ARM_M * sc]
             if self.tank is not None:
                 a0, a1, b0, b1 = self.tank.allowed
-                g += [x[0], x[1]]
-                lbg += [a0, b0]
-                ubg += [a1, b1]
-            for c in self._constraints:           # fishocp.spec.constraints, on the state
+                add(x[0], a0, a1, wall)
+                add(x[1], b0, b1, wall)
+            for c, ck in zip(self._constraints, ckinds):   # fishocp.spec.constraints
                 row, lo, hi = c.rows(x, 0.0)
-                g.append(row)
-                lbg.append(lo)
-                ubg.append(hi)
-        # the limits at every frame of the horizon and between them
+                add(row, lo, hi, ck)
+        # the limits at every frame of the horizon and between them (hard: a plan that
+        # uses the whole limit leaves the re-plan no room; the plan is what must be backed
+        # off)
         fth, fthd, fthdd = tail(self._limit_tau, PF, zb, za)
-        nfr = len(self._limit_tau)
-        g.append(fth)
-        lbg += [self.stall[0]] * nfr
-        ubg += [self.stall[1]] * nfr
+        add(fth, self.stall[0], self.stall[1], -1)
         if self.max_rate is not None:
-            g.append(fthd)
-            lbg += [-self.max_rate] * nfr
-            ubg += [self.max_rate] * nfr
+            add(fthd, -self.max_rate, self.max_rate, -1)
         if self.max_accel is not None:
-            g.append(fthdd)
-            lbg += [-self.max_accel] * nfr
-            ubg += [self.max_accel] * nfr
+            add(fthdd, -self.max_accel, self.max_accel, -1)
         # the frames after the horizon (the plan's tail with the correction held: what runs
         # if the next re-plans miss) inside the limits too: with ext = [max θ_p, min θ_p,
         # max |θ̇_p|, max |θ̈_p|] over the rest of the plan, linear in the held coefficients
         ext = ca.SX.sym("ext", 4)
         be, ae = zb[nf - 1], za[nf - 1]
-        g += [(1 + ae) * ext[0] + be, (1 + ae) * ext[1] + be]
-        lbg += [-ca.inf, self.stall[0]]
-        ubg += [self.stall[1], ca.inf]
+        add((1 + ae) * ext[0] + be, -ca.inf, self.stall[1], -1)
+        add((1 + ae) * ext[1] + be, self.stall[0], ca.inf, -1)
         if self.max_rate is not None:
-            g.append((1 + ae) * ext[2])
-            lbg.append(-ca.inf)
-            ubg.append(self.max_rate)
+            add((1 + ae) * ext[2], -ca.inf, self.max_rate, -1)
         if self.max_accel is not None:
-            g.append((1 + ae) * ext[3])
-            lbg.append(-ca.inf)
-            ubg.append(self.max_accel)
+            add((1 + ae) * ext[3], -ca.inf, self.max_accel, -1)
+        self._soft_kinds = {"walls": wall,
+                            **{c.key: ck for c, ck in zip(self._constraints, ckinds)}}
         half = 0.5 * (self.stall[1] - self.stall[0])
         w = ca.vertcat(zb, za)
         # the terminal state's velocities (the motion the next re-plan inherits)
@@ -309,7 +328,7 @@ class Controller:
                                                [ca.densify(ca.horzcat(*positions))]))
         self.budget_s = max(self.lead_s - 1.0 / self.rate_hz, 0.01) if self._budget is None \
             else self._budget
-        self._solver = GaussNewton(w, p, r, gg)
+        self._solver = GaussNewton(w, p, r, gg, kind, slack_max, penalty)
         self._lbg, self._ubg = np.array(lbg, float), np.array(ubg, float)
         half = 0.5 * (self.stall[1] - self.stall[0])
         self._lbx = np.concatenate([np.full(nf, -half), np.full(nf, -GAIN_RANGE)])
@@ -444,6 +463,11 @@ class Controller:
         record = {"t": now, "t0": t0, "compute_s": elapsed, "status": status,
                   "iterations": iterations, "state": x0.tolist(),
                   "fish": self.fish_estimate, "disturbance": self.disturbance.tolist()}
+        breach = {k: float(self._solver.breach[i]) for k, i in self._soft_kinds.items()
+                  if i >= 0 and self._solver.breach[i] > 0}
+        if breach:                  # soft rows broken to steer back (row units)
+            record["breach"] = breach
+            self.breaches += 1
         if elapsed > budget or status == "deadline":
             self.deadline_misses += 1
             record["missed"] = True
@@ -539,9 +563,17 @@ class Controller:
         return float(np.max(np.hypot(xy[0] - ref[0], xy[1] - ref[1])))
 
     def stats(self) -> dict:
-        """Re-plans, their compute time [s] (median, p95, max), deadline misses, failures."""
+        """Re-plans, their compute time [s] (median, p95, max), deadline misses, failures
+        (made, not sent), breaches (re-plans that broke a soft row to steer back) and the
+        largest breach of each kind ("walls" [m], "stall" [rad], "rate" [rad/s], a
+        constraint's key: its row's units)."""
         rt = np.array(self.replan_times) if self.replan_times else np.zeros(1)
+        worst: dict = {}
+        for rec in self.log:
+            for k, v in (rec.get("breach") or {}).items():
+                worst[k] = max(worst.get(k, 0.0), v)
         return {"replans": self.replans, "deadline_misses": self.deadline_misses,
-                "failures": self.failures,
+                "failures": self.failures, "breaches": self.breaches,
+                "largest_breach": worst,
                 "replan_time_s": {"median": float(np.median(rt)),
                                   "p95": float(np.percentile(rt, 95)), "max": float(rt.max())}}

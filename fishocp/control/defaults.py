@@ -57,3 +57,14 @@ PEAK_FACTOR = 3.0
 #: a re-plan's constraints count as kept to this (rad, rad/s, rad/s², m: the QP's accuracy
 #: and far below what a servo resolves); else its frames are not sent
 GN_FEASIBILITY = 1e-8
+#: the re-plan's soft rows (GaussNewton: the walls' and the obstacles' margins): a breach of
+#: SOFT_UNIT of the tolerance (0.1 mm at 10 mm) costs SOFT_PENALTY in the tracking cost's
+#: units, so 1 mm past the margin line costs five times as much as tracking the plan 1 mm off
+#: over the whole horizon.  Not an exact penalty: the camera's noise puts the estimate a
+#: millimetre or two past a line the plan rides, and a price that forbids any breach made the
+#: re-plan give up tracking to buy back fractions of a millimetre.  On results/tank_wall, the
+#: C_D 2.074 fish, camera seeds 0-19 (the fish's largest deviation; how far past the margin
+#: line it went): 0.005 gave 18 of 20 within the tolerance, at most 3.1 mm past; 0.02, 17 and
+#: 5.5 mm; 0.1, 17 and 97 mm; 1.0, 18 and 93 mm (the two it lost, lost far)
+SOFT_PENALTY = 0.005
+SOFT_UNIT = 0.01

@@ -17,52 +17,102 @@ class GaussNewton:
     residuals and constraints, with Levenberg damping and a backtracking line search; the
     residual's Jacobian by CasADi's forward mode (the variables are few).  Tracking problems
     converge in a few steps from the last solution, where an interior point method needs tens
-    of iterations."""
+    of iterations.
 
-    def __init__(self, w, p, r, g):
+    Rows may be **soft** (``kind[i] >= 0``): a row of kind k may be broken by up to
+    ``slack_max[k]`` (its hard outer limit lies that far beyond) at a cost of ``penalty[k]``
+    per unit of the largest breach of its kind, an exact ℓ∞ penalty (one slack variable per
+    kind, relaxing each row on the side it is nearest).  A re-plan from an estimate past a
+    margin then steers back at the least breach instead of finding no step at all."""
+
+    def __init__(self, w, p, r, g, kind=None, slack_max=(), penalty=()):
         self.nw, self.ng = w.numel(), g.numel()
+        self.kind = np.full(self.ng, -1) if kind is None else np.asarray(kind, int)
+        self.slack_max = np.asarray(slack_max, float)
+        self.penalty = np.asarray(penalty, float)
+        self.nk = len(self.slack_max)
+        if len(self.kind) != self.ng or len(self.penalty) != self.nk or \
+                (self.nk and self.kind.max() >= self.nk):
+            raise ValueError("one kind per row, and a slack bound and a penalty per kind")
         # evaluated in place (_Evaluator): dense outputs, no conversions to and from DM
         dense = ca.densify
-        self.fJ = _Evaluator(ca.Function("gn_rJ", [w, p], [dense(r), dense(ca.jacobian(r, w))]))
-        self.fG = _Evaluator(ca.Function("gn_gG", [w, p], [dense(g), dense(ca.jacobian(g, w))]))
+        fJ = _Evaluator(ca.Function("gn_rJ", [w, p], [dense(r), dense(ca.jacobian(r, w))]))
+        fG = _Evaluator(ca.Function("gn_gG", [w, p], [dense(g), dense(ca.jacobian(g, w))]))
+        nw, ng = self.nw, self.ng
+        # values and Jacobians as vectors and matrices whatever their sizes (one variable:
+        # a column)
+        self.fJ = lambda w_, p_: (lambda v: (v[0], v[1].reshape(len(v[0]), nw)))(fJ(w_, p_))
+        self.fG = lambda w_, p_: (lambda v: (v[0], v[1].reshape(ng, nw)))(fG(w_, p_))
         self.fr = _Evaluator(ca.Function("gn_r", [w, p], [dense(r)]))
         self.fg = _Evaluator(ca.Function("gn_g", [w, p], [dense(g)]))
         # constraints linear in w (the tail's limits; not the walls): their Jacobian is
         # evaluated once a solve and g follows the steps exactly
         self.linear = not ca.depends_on(ca.jacobian(g, w), w)
-        H = ca.Sparsity.dense(self.nw, self.nw)
-        A = ca.Sparsity.dense(self.ng, self.nw)
+        n = self.nw + self.nk
+        H = ca.Sparsity.dense(n, n)
+        A = ca.Sparsity.dense(self.ng, n)
         with _silenced_stdout(True):      # qpOASES prints its banner when it is made
             self.qp = ca.conic("gn_qp", "qpoases", {"h": H, "a": A},
                                {"printLevel": "none", "error_on_fail": False,
                                 "verbose": False, "sparse": False})
+        #: the largest breach of each soft kind at the last solve's answer (row units)
+        self.breach = np.zeros(self.nk)
+
+    def _breaches(self, g_, lbg, ubg):
+        """(largest breach of the hard rows, of each soft kind) at the row values ``g_``."""
+        v = np.maximum(np.maximum(lbg - g_, g_ - ubg), 0.0)
+        hard = float(np.max(v[self.kind < 0], initial=0.0))
+        soft = np.zeros(self.nk)
+        if self.nk:
+            np.maximum.at(soft, self.kind[self.kind >= 0], v[self.kind >= 0])
+        return hard, soft
 
     def solve(self, w, p, lbx, ubx, lbg, ubg, deadline: float):
-        """(w, status, steps): status "converged", "max_iterations" (both with every
-        constraint kept, to :data:`GN_FEASIBILITY`), "deadline", "infeasible" (no step
-        found that keeps the constraints: the frames must not be sent) or "failed"."""
+        """(w, status, steps): status "converged", "max_iterations" (both with every hard
+        constraint kept, and every soft one within its outer limit, to
+        :data:`GN_FEASIBILITY`), "deadline", "infeasible" (no step found that keeps them:
+        the frames must not be sent) or "failed".  :attr:`breach` holds the soft kinds'
+        breaches at the answer."""
         def violation(w_, g_):
-            return max(0.0, float(np.max(lbg - g_, initial=0.0)),
-                       float(np.max(g_ - ubg, initial=0.0)), float(np.max(lbx - w_)),
-                       float(np.max(w_ - ubx)))
+            hard, soft = self._breaches(g_, lbg, ubg)
+            return max(hard, float(np.max(soft - self.slack_max, initial=0.0)),
+                       float(np.max(lbx - w_)), float(np.max(w_ - ubx)))
 
+        def merit(r_, g_):
+            return 0.5 * float(r_ @ r_) + float(self.penalty @ self._breaches(g_, lbg, ubg)[1])
+
+        nk = self.nk
         w = np.asarray(w, float).copy()
         lam = 1e-6
         r, J = self.fJ(w, p)
         g, G = self.fG(w, p)
-        phi = float(r @ r)
+        phi = merit(r, g)
         status, steps = "max_iterations", GN_MAX_STEPS
+        soft_rows = self.kind >= 0
         for k in range(GN_MAX_STEPS):
             if time.perf_counter() > deadline:
                 return w, "deadline", k
-            Hm = J.T @ J + lam * np.eye(self.nw)
-            q = J.T @ r
-            sol = self.qp(h=Hm, g=q, a=G, lba=lbg - g, uba=ubg - g, lbx=lbx - w, ubx=ubx - w)
+            Hm = np.zeros((self.nw + nk, self.nw + nk))
+            Hm[:self.nw, :self.nw] = J.T @ J + lam * np.eye(self.nw)
+            # the slacks in units of their bounds (0 ... 1), so that the QP is as well
+            # scaled in them as in the coefficients
+            Hm[self.nw:, self.nw:] = 1e-6 * np.eye(nk)
+            q = np.concatenate([J.T @ r, self.penalty * self.slack_max])
+            A = np.zeros((self.ng, self.nw + nk))
+            A[:, :self.nw] = G
+            if nk:               # each soft row relaxed on the side it is nearest
+                side = np.where(g - lbg <= ubg - g, 1.0, -1.0)
+                k_ = self.kind[soft_rows]
+                A[np.flatnonzero(soft_rows), self.nw + k_] = side[soft_rows] * self.slack_max[k_]
+            sol = self.qp(h=Hm, g=q, a=A, lba=lbg - g, uba=ubg - g,
+                          lbx=np.concatenate([lbx - w, np.zeros(nk)]),
+                          ubx=np.concatenate([ubx - w, np.ones(nk)]))
             if not self.qp.stats().get("success", False):
                 lam *= 100
                 continue
-            d = np.array(sol["x"]).ravel()
+            d = np.array(sol["x"]).ravel()[:self.nw]
             step = 1.0
+
             if violation(w, g) > GN_FEASIBILITY:
                 # from a point that breaks a constraint (the warm start after a new join)
                 # the full step restores the linear ones: no line search
@@ -72,7 +122,12 @@ class GaussNewton:
                 while step > 1e-3:
                     wn = w + step * d
                     rn = self.fr(wn, p)[0]
-                    if float(rn @ rn) < phi * (1 - 1e-4 * step) or float(rn @ rn) <= phi:
+                    if nk:
+                        gn = g + G @ (wn - w) if self.linear else self.fg(wn, p)[0]
+                        mn = merit(rn, gn)
+                    else:
+                        mn = 0.5 * float(rn @ rn)
+                    if mn < phi * (1 - 1e-4 * step) or mn <= phi:
                         break
                     step *= 0.5
                 else:
@@ -83,14 +138,16 @@ class GaussNewton:
             else:
                 g, G = self.fG(wn, p)
             w = wn
-            new = float(rn @ rn)
-            done = phi - new <= GN_RTOL * max(phi, 1e-12)
             r, J = self.fJ(w, p)
-            phi = float(r @ r)
+            new = merit(r, g)
+            done = phi - new <= GN_RTOL * max(phi, 1e-12)
+            phi = new
             if done:
                 status, steps = "converged", k + 1
                 break
-        if violation(w, self.fg(w, p)[0]) > GN_FEASIBILITY:     # as evaluated
+        g_end = self.fg(w, p)[0]
+        self.breach = self._breaches(g_end, lbg, ubg)[1]
+        if violation(w, g_end) > GN_FEASIBILITY:     # as evaluated
             return w, "infeasible", steps
         return w, status, steps
 
