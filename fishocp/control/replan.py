@@ -48,13 +48,7 @@ class GaussNewton:
         # constraints linear in w (the tail's limits; not the walls): their Jacobian is
         # evaluated once a solve and g follows the steps exactly
         self.linear = not ca.depends_on(ca.jacobian(g, w), w)
-        n = self.nw + self.nk
-        H = ca.Sparsity.dense(n, n)
-        A = ca.Sparsity.dense(self.ng, n)
-        with _silenced_stdout(True):      # qpOASES prints its banner when it is made
-            self.qp = ca.conic("gn_qp", "qpoases", {"h": H, "a": A},
-                               {"printLevel": "none", "error_on_fail": False,
-                                "verbose": False, "sparse": False})
+        self.qp = _DenseQP(self.nw + self.nk, self.ng)
         #: the largest breach of each soft kind at the last solve's answer (row units)
         self.breach = np.zeros(self.nk)
 
@@ -104,13 +98,13 @@ class GaussNewton:
                 side = np.where(g - lbg <= ubg - g, 1.0, -1.0)
                 k_ = self.kind[soft_rows]
                 A[np.flatnonzero(soft_rows), self.nw + k_] = side[soft_rows] * self.slack_max[k_]
-            sol = self.qp(h=Hm, g=q, a=A, lba=lbg - g, uba=ubg - g,
-                          lbx=np.concatenate([lbx - w, np.zeros(nk)]),
-                          ubx=np.concatenate([ubx - w, np.ones(nk)]))
-            if not self.qp.stats().get("success", False):
+            x_qp, ok = self.qp(h=Hm, g=q, a=A, lba=lbg - g, uba=ubg - g,
+                               lbx=np.concatenate([lbx - w, np.zeros(nk)]),
+                               ubx=np.concatenate([ubx - w, np.ones(nk)]))
+            if not ok:
                 lam *= 100
                 continue
-            d = np.array(sol["x"]).ravel()[:self.nw]
+            d = x_qp[:self.nw]
             step = 1.0
 
             if violation(w, g) > GN_FEASIBILITY:
@@ -137,11 +131,12 @@ class GaussNewton:
                 g = g + G @ (wn - w)
             else:
                 g, G = self.fG(wn, p)
-            w = wn
-            r, J = self.fJ(w, p)
+            w, r = wn, rn
             new = merit(r, g)
             done = phi - new <= GN_RTOL * max(phi, 1e-12)
             phi = new
+            if not done and k + 1 < GN_MAX_STEPS:   # the Jacobian only for a next step
+                r, J = self.fJ(w, p)
             if done:
                 status, steps = "converged", k + 1
                 break
@@ -150,6 +145,33 @@ class GaussNewton:
         if violation(w, g_end) > GN_FEASIBILITY:     # as evaluated
             return w, "infeasible", steps
         return w, status, steps
+
+
+class _DenseQP:
+    """The Gauss-Newton step's QP, dense (qpOASES through CasADi's conic interface), evaluated
+    in place (:class:`_Evaluator`): the conversions of the numpy arrays to ``DM`` in an
+    ordinary call took 1.1 ms of its 1.4 ms (605 rows, 26 variables).  A call takes the
+    conic's inputs by name (h, g, a, lba, uba, lbx, ubx; the rest zero) and returns (x,
+    success)."""
+
+    def __init__(self, n: int, m: int):
+        with _silenced_stdout(True):      # qpOASES prints its banner when it is made
+            f = ca.conic("gn_qp", "qpoases", {"h": ca.Sparsity.dense(n, n),
+                                              "a": ca.Sparsity.dense(m, n)},
+                         {"printLevel": "none", "error_on_fail": False, "verbose": False,
+                          "sparse": False})
+        self.function = f
+        self._eval = _Evaluator(f)
+        self._zeros = [np.zeros(f.nnz_in(k)) for k in range(f.n_in())]
+        self._index = {name: k for k, name in enumerate(f.name_in())}
+        self._x = f.name_out().index("x")
+
+    def __call__(self, **inputs):
+        args = list(self._zeros)
+        for name, v in inputs.items():
+            args[self._index[name]] = v
+        out = self._eval(*args)
+        return out[self._x].ravel(), bool(self._eval.stats().get("success", False))
 
 
 class _Evaluator:
@@ -186,6 +208,10 @@ class _Evaluator:
             self._buf.set_arg(k, memoryview(a))
         for k, a in enumerate(self._res):
             self._buf.set_res(k, memoryview(a))
+
+    def stats(self) -> dict:
+        """The last evaluation's statistics (a solver's ``success``, ...)."""
+        return self._buf.stats()
 
     def __call__(self, *args):
         for a, v in zip(self._args, args, strict=True):
