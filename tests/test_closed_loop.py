@@ -302,3 +302,57 @@ def test_a_plan_along_a_wall_holds_closed_loop_with_soft_margins():
             assert all(0 < v <= plan.problem.tank.margin
                        for v in s["largest_breach"].values())
     assert within >= 8 and sent >= 8, (within, sent)
+
+
+def test_a_free_timing_is_scored_from_its_curve():
+    """results/s_curve's timing is free: the closed loop cannot re-time the plan's s(t), so
+    it is scored from the curve.  Checked against a brute-force nearest point of the curve
+    (every 0.1 mm of it, no window: the S does not cross itself): the grid's 0.5 mm moves a
+    distance by at most (0.25 mm)² / (2 · distance), 1e-5 m from 3 mm on; the timed
+    deviation, which includes the along-track lag, is at least as large."""
+    from fishocp.api import load_result
+
+    plan = load_result(ROOT / "results" / "s_curve")
+    cl = closed_loop(plan, fish=PAPER_FISH, camera=Camera(seed=0))
+    s = cl.summary
+    assert s["scored"] == "from the curve (free timing)" and "from the curve" in s["message"]
+    g = plan.problem.geometry
+    px, py = g.point(np.arange(0.0, g.length, 1e-4))
+    Xd, _ = plan.desired(cl.t)
+    scored = np.isfinite(Xd)
+    X, Y = cl.x[scored, 0], cl.x[scored, 1]
+    brute = np.sqrt(np.min((X[:, None] - px[None, :]) ** 2 + (Y[:, None] - py[None, :]) ** 2,
+                           axis=1))
+    dev = cl.sample(cl.t)["deviation_m"][scored]
+    far = brute > 3e-3
+    assert np.max(np.abs(dev[far] - brute[far])) < 1e-5
+    assert s["max_deviation_m"] == pytest.approx(float(np.max(dev)), abs=1e-12)
+    assert s["max_deviation_timed_m"] >= s["max_deviation_m"]
+
+
+def test_a_robustness_study_scores_a_free_timing_from_its_curve():
+    """The study's case on a free timing: the perturbed fish scored from the curve the plan's
+    desired samples trace, checked against the brute-force nearest sample."""
+    from fishocp.model.params import FishParams
+    from fishocp.studies.cases import Plan, resimulate_case
+
+    plan = Plan.from_folder(ROOT / "results" / "s_curve")
+    assert plan.free_timing
+    fish = {**plan.fish, "C_D": 2.074}
+    row = resimulate_case(fish, plan, keep_path=False)
+    from fishocp.model.fish import FishModel
+    from fishocp.model.servo import servo_law
+    from fishocp.sim.simulate import simulate
+
+    sim = simulate(FishModel(FishParams(**fish)), servo_law(plan.t, np.radians(plan.theta_deg)),
+                   plan.x0, plan.t_out)
+    ok = np.isfinite(plan.X_desired)
+    px, py = plan.X_desired[ok], plan.Y_desired[ok]
+    X, Y = sim.x[ok, 0], sim.x[ok, 1]
+    brute = np.sqrt(np.min((X[:, None] - px[None, :]) ** 2 + (Y[:, None] - py[None, :]) ** 2,
+                           axis=1))
+    # the window of arc length (0.1 m) holds the brute-force nearest sample unless the fish
+    # lags more than that along the curve
+    assert row["max_deviation_m"] == pytest.approx(float(np.max(brute)), abs=1e-9)
+    timed = np.hypot(X - px, Y - py)
+    assert row["max_deviation_m"] <= float(np.max(timed))

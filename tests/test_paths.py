@@ -55,3 +55,42 @@ def test_unequal_spacing_falls_back_to_scipys_gcv():
     assert gcv_lambda(t, y) is None
     p = SplinePath(t, y, y, fit="smooth", kind="csv")
     assert np.all(np.isfinite(p(np.linspace(0.0, 10.0, 50)).X))
+
+
+def test_the_nearest_point_of_a_circle_is_its_radial_projection():
+    """Geometry.nearest on a circle of radius 0.2 m against the analytic nearest point, the
+    radial projection: points 5-20 mm off the circle, searched around a planned arc length
+    up to 40 mm wrong.  On a 0.5 mm grid the nearest grid point is at most 0.25 mm along
+    the arc from the true one, which moves the distance by at most (0.25 mm)² / (2 · 5 mm)
+    = 6.3e-6 m: 1e-5 m."""
+    from fishocp.model.paths import CircleGeometry
+
+    R, c = 0.2, (0.1, -0.3)
+    g = CircleGeometry(c, R, 1, 0.0, 1.0)
+    rng = np.random.default_rng(3)
+    phi = rng.uniform(0.2, 2 * np.pi - 0.2, 50)
+    off = rng.uniform(0.005, 0.02, 50) * rng.choice([-1, 1], 50)
+    X, Y = c[0] + (R + off) * np.cos(phi), c[1] + (R + off) * np.sin(phi)
+    s_near = R * phi + rng.uniform(-0.04, 0.04, 50)
+    Xn, Yn = g.nearest(s_near, X, Y, 0.1)
+    assert np.max(np.abs(np.hypot(X - Xn, Y - Yn) - np.abs(off))) < 1e-5
+    assert np.max(np.abs(np.hypot(Xn - c[0], Yn - c[1]) - R)) < 1e-9
+
+
+def test_a_curve_that_crosses_itself_is_matched_on_its_own_branch():
+    """A path along y = 0 to x = 1, then back along the diagonal through (0.5, 0): a fish at
+    (0.5, 0.004) planned on the second branch is 0.004 / sqrt(2) from it and 0.004 from the
+    first; the window keeps it on its own."""
+    from fishocp.model.paths import nearest_on_curve
+
+    a = np.linspace(0.0, 1.0, 2001)
+    px = np.concatenate([a, 1.0 - a[1:]])                # out along y = 0, back along ...
+    py = np.concatenate([np.zeros(2001), 0.5 - a[1:]])   # ... the diagonal y = x - 0.5
+    s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))])
+    k_first, k_second = 1000, 2001 + 1000                 # (0.5, 0) on each branch
+    Xn, Yn = nearest_on_curve(s, px, py, [s[k_first], s[k_second]], [0.5, 0.5],
+                              [0.004, 0.004], 0.1)
+    # on the first branch: (0.5, 0); on the second: the foot on y = x - 0.5
+    assert (Xn[0], Yn[0]) == pytest.approx((0.5, 0.0), abs=1e-9)
+    assert Yn[1] == pytest.approx(Xn[1] - 0.5, abs=1e-9)
+    assert np.hypot(0.5 - Xn[1], 0.004 - Yn[1]) == pytest.approx(0.004 / np.sqrt(2), abs=5e-4)

@@ -49,6 +49,7 @@ from fishocp.control.defaults import LEAD_S
 from fishocp.control.plant import RECORD_STEP_S, Tank
 from fishocp.control.record import ClosedLoopResult, _version
 from fishocp.model.fish import NX
+from fishocp.model.paths import CURVE_WINDOW_M
 from fishocp.model.parts import REPLAN_HORIZON_S as HORIZON_S, REPLAN_HZ
 from fishocp.model.servo import servo_law
 
@@ -139,8 +140,20 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     open_ = simulate(model, servo_law(np.arange(len(cmd0.theta_deg)) / ctrl.rate_hz,
                                       np.radians(cmd0.theta_deg)), x0, record_t)
     Xd, Yd = res.desired(record_t)
+    Xo, Yo = Xd, Yd
+    timed = None
+    if res.progress is not None:
+        # a free timing: the path is the curve, its timing the plan's choice, which the
+        # re-plan does not re-time; scored from the nearest point of the curve (within
+        # CURVE_WINDOW_M of arc length of where the plan is at that time)
+        timed = float(np.nanmax(np.hypot(xr[:, 0] - Xd, xr[:, 1] - Yd)))
+        g = problem.geometry
+        sv = np.where(np.isfinite(Xd), res.progress.theta(record_t), np.nan)
+        Xd, Yd = g.nearest(sv, xr[:, 0], xr[:, 1], CURVE_WINDOW_M)
+        if open_.success:
+            Xo, Yo = g.nearest(sv, open_.x[:, 0], open_.x[:, 1], CURVE_WINDOW_M)
     dev = np.hypot(xr[:, 0] - Xd, xr[:, 1] - Yd)
-    dev_open = np.hypot(open_.x[:, 0] - Xd, open_.x[:, 1] - Yd) if open_.success else \
+    dev_open = np.hypot(open_.x[:, 0] - Xo, open_.x[:, 1] - Yo) if open_.success else \
         np.full(len(record_t), np.nan)
     scored = np.isfinite(dev)
     mx = float(np.max(dev[scored])) if scored.any() else 0.0
@@ -158,12 +171,19 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
         **st, "replan_hz": ctrl.replan_hz, "horizon_s": ctrl.horizon_s, "lead_s": ctrl.lead_s,
         "camera": cam.to_dict(), "true_fish": true.as_dict(), "model_fish": base.as_dict(),
         "frames": int(len(ctrl.buffer.theta)), "frame_rate_hz": ctrl.rate_hz,
-        "runup_s": res.runup_s, "plan_s": T}
+        "runup_s": res.runup_s, "plan_s": T,
+        "scored": "from the curve (free timing)" if timed is not None else
+                  "against the plan's timing",
+        **({"max_deviation_timed_m": timed} if timed is not None else {})}
     status = "within_tolerance" if within else "outside_tolerance"
-    msg = (f"closed loop: largest deviation {mx * 1e3:.3g} mm "
+    msg = (f"closed loop: largest deviation {mx * 1e3:.3g} mm"
+           f"{' from the curve' if timed is not None else ''} "
            f"({'within' if within else 'outside'} the {tol * 1e3:g} mm tolerance), open loop "
            f"{mo * 1e3:.3g} mm; {st['replans']} re-plans, {st['deadline_misses']} deadline "
            f"misses")
+    if timed is not None:
+        msg += (f" (free timing: {timed * 1e3:.3g} mm against the plan's own timing, which the "
+                "re-plan does not re-time)")
     if st["breaches"]:          # re-plans that steered back across a margin
         wb = st["largest_breach"]
         worst = "; ".join(f"{k} by {v * 1e3:.2g} mm" if k == "walls" else
@@ -191,4 +211,4 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     theta = law.theta(record_t)
     return ClosedLoopResult(status, msg, summary, record_t, xr, open_.x, (Xd, Yd), theta,
                             ctrl.buffer.t, np.degrees(ctrl.buffer.theta), np.array(meas),
-                            ctrl.log)
+                            ctrl.log, desired_open=None if timed is None else (Xo, Yo))

@@ -31,12 +31,16 @@ class ClosedLoopResult(Sampled):
     t: np.ndarray                       # [s] the record's times (>= 50 Hz)
     x: np.ndarray                       # true fish closed loop (len(t), 6)
     x_open: np.ndarray                  # the same fish open loop
-    desired: tuple                      # (X, Y) desired at t (NaN where unscored)
+    desired: tuple                      # (X, Y) desired at t (NaN where unscored; a free
+    #                                     timing: the nearest point of the curve)
     theta: np.ndarray                   # executed servo angle at t [rad]
     frames_t: np.ndarray
     frames_theta_deg: np.ndarray
     camera: np.ndarray                  # (n, 5): t, X, Y, psi, delivered at
     replans: list = field(default_factory=list)
+    #: the open loop's desired points where they differ from the closed loop's (a free
+    #: timing: the nearest points of the curve to each fish); None: ``desired``
+    desired_open: tuple | None = None
 
     names = STATE_SAMPLES + ("X_open", "Y_open", "X_desired", "Y_desired", "deviation_m")
 
@@ -99,6 +103,8 @@ class ClosedLoopResult(Sampled):
             "result": "ClosedLoopResult", "status": self.status, "message": self.message,
             "summary": self.summary, "t": self.t, "x": self.x, "x_open": self.x_open,
             "desired": None if self.desired is None else [list(d) for d in self.desired],
+            "desired_open": None if self.desired_open is None else
+            [list(d) for d in self.desired_open],
             "theta": self.theta, "frames_t": self.frames_t,
             "frames_theta_deg": self.frames_theta_deg,
             "camera": None if self.camera is None else np.asarray(self.camera).tolist(),
@@ -123,7 +129,9 @@ class ClosedLoopResult(Sampled):
                    arr(data["x"]), arr(data["x_open"]),
                    None if desired is None else (arr(desired[0]), arr(desired[1])),
                    arr(data["theta"]), arr(data["frames_t"]), arr(data["frames_theta_deg"]),
-                   arr(data["camera"]), list(data.get("replans") or []))
+                   arr(data["camera"]), list(data.get("replans") or []),
+                   None if data.get("desired_open") is None else
+                   (arr(data["desired_open"][0]), arr(data["desired_open"][1])))
 
 
 def _version() -> str:
@@ -145,8 +153,9 @@ def write_closed_loop(cl: ClosedLoopResult, out, *, plots: bool = True,
     out = Path(out)
     with staged_dir(out, command="closed-loop") as tmp:
         Xd, Yd = cl.desired
+        Xo, Yo = cl.desired_open if cl.desired_open is not None else cl.desired
         dev = np.hypot(cl.x[:, 0] - Xd, cl.x[:, 1] - Yd)
-        dev_o = np.hypot(cl.x_open[:, 0] - Xd, cl.x_open[:, 1] - Yd)
+        dev_o = np.hypot(cl.x_open[:, 0] - Xo, cl.x_open[:, 1] - Yo)
         write_csv(tmp / "closed_loop.csv", list(CLOSED_LOOP_COLUMNS),
                   [cl.t, cl.x[:, 0], cl.x[:, 1], cl.x[:, 2], Xd, Yd, dev,
                    np.degrees(cl.theta), cl.x_open[:, 0], cl.x_open[:, 1], dev_o])

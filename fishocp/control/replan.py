@@ -155,13 +155,13 @@ class _DenseQP:
     success)."""
 
     def __init__(self, n: int, m: int):
-        with _silenced_stdout(True):      # qpOASES prints its banner when it is made
+        with _silenced_stdout(True):      # qpOASES prints its banner when its memory is made
             f = ca.conic("gn_qp", "qpoases", {"h": ca.Sparsity.dense(n, n),
                                               "a": ca.Sparsity.dense(m, n)},
                          {"printLevel": "none", "error_on_fail": False, "verbose": False,
                           "sparse": False})
+            self._eval = _Evaluator(f)
         self.function = f
-        self._eval = _Evaluator(f)
         self._zeros = [np.zeros(f.nnz_in(k)) for k in range(f.n_in())]
         self._index = {name: k for k, name in enumerate(f.name_in())}
         self._x = f.name_out().index("x")

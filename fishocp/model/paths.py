@@ -337,6 +337,33 @@ class Delayed(DesiredPath):
 
 
 # ============================================================================ free timing
+#: a free timing is scored from the nearest point of the curve within this much arc length [m]
+#: of where the plan is at that time (the closed loop, a robustness study): ten tolerances of
+#: along-track lag, and a curve that crosses itself is matched on its own branch
+CURVE_WINDOW_M = 0.1
+
+
+def nearest_on_curve(s_grid, px, py, s_near, X, Y, window_m: float):
+    """The points of a curve, given as points (``px``, ``py``) [m] at increasing arc lengths
+    ``s_grid`` [m], nearest to the points (X, Y) [m], each searched only within ``window_m``
+    [m] of arc length of ``s_near`` [m], where that point is planned: a curve that crosses
+    itself (a figure-eight) is matched on its own branch.  The scoring of a free timing, whose
+    path is the curve and whose timing is the plan's choice.  Returns (X, Y) of the nearest
+    points; NaN where ``s_near`` or the point is not finite."""
+    s_grid, px, py = (np.asarray(v, float) for v in (s_grid, px, py))
+    s_near, X, Y = (np.atleast_1d(np.asarray(v, float)) for v in (s_near, X, Y))
+    Xn, Yn = np.full(len(s_near), np.nan), np.full(len(s_near), np.nan)
+    ok = np.flatnonzero(np.isfinite(s_near) & np.isfinite(X) & np.isfinite(Y))
+    lo = np.searchsorted(s_grid, s_near[ok] - window_m)
+    hi = np.searchsorted(s_grid, s_near[ok] + window_m, side="right")
+    for i, a, b in zip(ok, lo, hi):
+        a = min(a, len(s_grid) - 1)
+        b = max(b, a + 1)
+        k = a + int(np.argmin((px[a:b] - X[i]) ** 2 + (py[a:b] - Y[i]) ** 2))
+        Xn[i], Yn[i] = px[k], py[k]
+    return Xn, Yn
+
+
 class Geometry:
     """A path drawn without its timing: the curve (X(s), Y(s)) by its arc length s in
     [0, ``length``] [m].  ``point(s)`` evaluates it with numpy, ``symbolic(s)`` as CasADi
@@ -355,6 +382,14 @@ class Geometry:
 
     def symbolic(self, s):
         return self.function()(s)
+
+    def nearest(self, s_near, X, Y, window_m: float, step_m: float = 5e-4):
+        """The points of the curve nearest to (X, Y) [m], each searched within ``window_m``
+        [m] of arc length of ``s_near`` [m] (where that point is planned), on a grid of
+        ``step_m`` [m] (:func:`nearest_on_curve`)."""
+        sg = np.linspace(0.0, self.length, max(2, int(math.ceil(self.length / step_m)) + 1))
+        px, py = self.point(sg)
+        return nearest_on_curve(sg, px, py, s_near, X, Y, window_m)
 
     def function(self) -> ca.Function:
         """(X, Y) [m] of s [m] as a CasADi Function (row vectors in, 2 rows out)."""

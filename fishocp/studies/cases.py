@@ -223,7 +223,8 @@ SWEEP_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "offset_deg", "
 class Plan:
     """What a robustness study re-simulates: a solve's servo frames (``t`` [s],
     ``theta_deg``), the state at the first frame, the fish, the desired path sampled at
-    ``t_out`` and the tolerance [m]."""
+    ``t_out``, the tolerance [m], and whether the timing is free (then a fish is scored
+    from the nearest point of the curve, not from the plan's point at that time)."""
 
     source: str
     t: np.ndarray
@@ -234,6 +235,23 @@ class Plan:
     X_desired: np.ndarray
     Y_desired: np.ndarray
     tolerance_m: float
+    free_timing: bool = False
+
+    def deviation(self, X, Y) -> np.ndarray:
+        """The distance [m] of the points (X, Y) at ``t_out`` from the desired path (NaN
+        where it is not scored).  A free timing: from the nearest point of the curve the
+        desired samples trace, within :data:`fishocp.model.paths.CURVE_WINDOW_M` of arc
+        length of the plan's point (:func:`fishocp.model.paths.nearest_on_curve`)."""
+        Xd, Yd = self.X_desired, self.Y_desired
+        if self.free_timing:
+            from fishocp.model.paths import CURVE_WINDOW_M, nearest_on_curve
+
+            ok = np.isfinite(Xd) & np.isfinite(Yd)
+            s = np.full(len(Xd), np.nan)
+            s[ok] = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(Xd[ok]),
+                                                              np.diff(Yd[ok])))])
+            Xd, Yd = nearest_on_curve(s[ok], Xd[ok], Yd[ok], s, X, Y, CURVE_WINDOW_M)
+        return np.hypot(np.asarray(X) - Xd, np.asarray(Y) - Yd)
 
     @classmethod
     def from_folder(cls, result_dir) -> "Plan":
@@ -254,8 +272,10 @@ class Plan:
                                "numbers of the state at the first frame") from None
         if "X_desired" not in cols:
             raise ProblemError(result_dir / "solution.csv", "X_desired", "missing")
+        free = (summary.get("path") or {}).get("timing") == "free"
         return cls(str(result_dir), t_frames, theta_deg, x0, dict(summary["fish"]),
-                   cols["t"], cols["X_desired"], cols["Y_desired"], float(summary["tolerance_m"]))
+                   cols["t"], cols["X_desired"], cols["Y_desired"], float(summary["tolerance_m"]),
+                   free)
 
 
 def plan_of(result, what: str, out) -> tuple[Plan, object]:
@@ -280,7 +300,8 @@ def plan_of(result, what: str, out) -> tuple[Plan, object]:
     s = result.sample(["X_desired", "Y_desired"])
     plan = Plan(f"{result.problem.file} (solved in memory)", frames.t, frames.theta_deg,
                 np.asarray(result.initial_state, float), result.problem.fish.as_dict(),
-                s["t"], s["X_desired"], s["Y_desired"], float(result.problem.tolerance_m))
+                s["t"], s["X_desired"], s["Y_desired"], float(result.problem.tolerance_m),
+                result.problem.free_timing)
     return plan, result
 
 
@@ -322,7 +343,7 @@ def resimulate_case(fish: dict, plan: Plan, keep_path: bool = True) -> dict:
     row = {"status": "done" if sim.success else "failed"}
     if sim.success:
         # scored where the path is (not during a run-up, whose desired path is empty)
-        dev = np.hypot(sim.x[:, 0] - plan.X_desired, sim.x[:, 1] - plan.Y_desired)
+        dev = plan.deviation(sim.x[:, 0], sim.x[:, 1])
         scored = np.isfinite(dev)
         i = int(np.argmax(np.where(scored, dev, -np.inf)))
         row.update(max_deviation_m=float(dev[i]), time_of_max_deviation_s=float(plan.t_out[i]),
