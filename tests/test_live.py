@@ -367,6 +367,23 @@ def test_a_rehearsal_with_fishocp_tank_sim(tmp_path):
     x0 = json.loads((PLAN / "summary.json").read_text())["initial_state"]
     assert truth["X"][0] == pytest.approx(x0[0]) and truth["Y"][0] == pytest.approx(x0[1])
     assert np.hypot(truth["X"][-1] - x0[0], truth["Y"][-1] - x0[1]) > 0.01
+    # how the fish did: live scores what its camera saw, tank-sim the truth, each checked
+    # here from the logged files (camera.csv's t to 1e-6 s moves a point 2e-8 m at 0.02 m/s)
+    from fishocp.api import load_result
+
+    plan = load_result(PLAN)
+    cam = np.genfromtxt(tmp_path / "run" / "camera.csv", delimiter=",", names=True)
+    m = (cam["t"] >= 0) & (cam["t"] <= s["end_s"])
+    Xd, Yd = plan.desired(cam["t"][m])
+    dev = np.hypot(cam["X"][m] - Xd, cam["Y"][m] - Yd)
+    dv = s["camera_deviation"]
+    assert dv["measurements"] == np.isfinite(dev).sum() > 0
+    assert dv["max_m"] == pytest.approx(np.nanmax(dev), abs=1e-6)
+    assert f"the camera saw the fish at most {dv['max_m'] * 1e3:.3g} mm" in err
+    Xt, Yt = plan.desired(truth["t"] - s["plan_start_tank_s"])
+    true_dev = np.nanmax(np.hypot(truth["X"] - Xt, truth["Y"] - Yt))
+    said = float(re.search(r"the true fish was at most ([0-9.e+-]+) mm", t_err).group(1))
+    assert said == pytest.approx(true_dev * 1e3, rel=5e-3)
 
 
 def test_stray_datagrams_are_refused_and_counted_and_the_run_ends_on_time(tmp_path):

@@ -226,6 +226,16 @@ def _tank_sim(args) -> int:
           f"{sim.malformed} refused", file=sys.stderr, flush=True)
     if out.get("diverged_s") is not None and code == EXIT_OK:
         code = EXIT_UNDECIDED
+    tr = out["truth"]
+    if sim.grid0 is not None and len(tr):       # the truth on the plan's clock, scored
+        tp = tr[:, 0] - sim.grid0
+        Xd, Yd = result.scored_desired(tp, tr[:, 1], tr[:, 2])
+        dev = np.hypot(tr[:, 1] - Xd, tr[:, 2] - Yd)
+        if np.isfinite(dev).any():
+            mx, tol = float(np.nanmax(dev)), result.problem.tolerance_m
+            print(f"fishocp tank-sim: the true fish was at most {mx * 1e3:.3g} mm from the path "
+                  f"({'within' if mx <= tol else 'outside'} the {tol * 1e3:g} mm tolerance), "
+                  f"at its camera's exposures", file=sys.stderr, flush=True)
     if args.out is not None and len(out["truth"]):
         from fishocp.io.folders import staged_dir
 

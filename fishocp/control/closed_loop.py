@@ -49,7 +49,6 @@ from fishocp.control.defaults import LEAD_S
 from fishocp.control.plant import RECORD_STEP_S, Tank
 from fishocp.control.record import ClosedLoopResult, _version
 from fishocp.model.fish import NX
-from fishocp.model.paths import CURVE_WINDOW_M
 from fishocp.model.parts import REPLAN_HORIZON_S as HORIZON_S, REPLAN_HZ
 from fishocp.model.servo import servo_law
 
@@ -139,19 +138,15 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     # open loop: the plan's frames on the same fish
     open_ = simulate(model, servo_law(np.arange(len(cmd0.theta_deg)) / ctrl.rate_hz,
                                       np.radians(cmd0.theta_deg)), x0, record_t)
-    Xd, Yd = res.desired(record_t)
-    Xo, Yo = Xd, Yd
+    # a free timing: the path is the curve, its timing the plan's choice, which the re-plan
+    # does not re-time; scored from the nearest point of the curve (SolveResult.scored_desired)
+    Xd, Yd = res.scored_desired(record_t, xr[:, 0], xr[:, 1])
+    Xo, Yo = res.scored_desired(record_t, open_.x[:, 0], open_.x[:, 1]) if open_.success \
+        else (Xd, Yd)
     timed = None
     if res.progress is not None:
-        # a free timing: the path is the curve, its timing the plan's choice, which the
-        # re-plan does not re-time; scored from the nearest point of the curve (within
-        # CURVE_WINDOW_M of arc length of where the plan is at that time)
-        timed = float(np.nanmax(np.hypot(xr[:, 0] - Xd, xr[:, 1] - Yd)))
-        g = problem.geometry
-        sv = np.where(np.isfinite(Xd), res.progress.theta(record_t), np.nan)
-        Xd, Yd = g.nearest(sv, xr[:, 0], xr[:, 1], CURVE_WINDOW_M)
-        if open_.success:
-            Xo, Yo = g.nearest(sv, open_.x[:, 0], open_.x[:, 1], CURVE_WINDOW_M)
+        Xt, Yt = res.desired(record_t)
+        timed = float(np.nanmax(np.hypot(xr[:, 0] - Xt, xr[:, 1] - Yt)))
     dev = np.hypot(xr[:, 0] - Xd, xr[:, 1] - Yd)
     dev_open = np.hypot(open_.x[:, 0] - Xo, open_.x[:, 1] - Yo) if open_.success else \
         np.full(len(record_t), np.nan)

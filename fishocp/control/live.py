@@ -341,6 +341,7 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
     state = {"offset": None, "offset0": None, "T0": None, "last_t": None, "last_rx": None,
              "first_t": None, "sender": sender}
     sent = []                                            # (seq, t0 tank, frames deg)
+    seen = []                                            # (t plan, X, Y) of those used
 
     def tank_now() -> float:
         return time.monotonic() - state["offset"]
@@ -486,6 +487,7 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
                     counts["before_start"] += 1
                     continue
                 counts["used"] += 1
+                seen.append((tp, X, Y))
                 n_before = len(ctrl.log)
                 cmd = ctrl.update(tp, X, Y, psi, now=tank_now() - state["T0"])
                 interrupt.check()        # a signal a C library swallowed during the re-plan
@@ -512,6 +514,7 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
             rx.close()
             tx.close()
     s = summary(reason)
+    s["camera_deviation"] = camera_deviation(ctrl.result, seen, end_s)
     log.write_json("live.json", s)
     _write_executed(log.dir, ctrl, sent, state["first_t"])
     log.close()
@@ -520,8 +523,38 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
             _figure(log.dir, ctrl)
         except Exception as exc:                  # noqa: BLE001 - the log is what matters
             say(f"live.png not drawn ({exc})")
-    say(f"{reason}: {counts['used']} measurements used, {st_text(s)} -> {log.dir}")
+    dv = s["camera_deviation"]
+    how = ("no measurement on the path to score" if dv["max_m"] is None else
+           f"the camera saw the fish at most {dv['max_m'] * 1e3:.3g} mm from the path "
+           f"({'within' if dv['within_tolerance'] else 'outside'} the "
+           f"{dv['tolerance_m'] * 1e3:g} mm tolerance; its noise included)")
+    say(f"{reason}: {counts['used']} measurements used, {st_text(s)}; {how} -> {log.dir}")
     return LiveResult(reason, code, s)
+
+
+def camera_deviation(result, seen, end_s: float) -> dict:
+    """How far from the path the camera saw the fish: the measurements ``seen`` [(t on the
+    plan's clock [s], X, Y [m])] up to ``end_s``, scored as a plan is
+    (:meth:`~fishocp.results.records.SolveResult.scored_desired`: after the run-up, a free
+    timing from its curve).  The camera's noise is in it.  ``max_m`` None: none scored."""
+    tol = result.problem.tolerance_m
+    out = {"max_m": None, "rms_m": None, "at_s": None, "tolerance_m": tol,
+           "within_tolerance": None, "measurements": 0}
+    if not seen:
+        return out
+    t, X, Y = (np.array(c, float) for c in zip(*seen))
+    keep = t <= end_s + 1e-9
+    t, X, Y = t[keep], X[keep], Y[keep]
+    Xd, Yd = result.scored_desired(t, X, Y)
+    dev = np.hypot(X - Xd, Y - Yd)
+    ok = np.isfinite(dev)
+    if not ok.any():
+        return out
+    i = int(np.argmax(np.where(ok, dev, -np.inf)))
+    out.update(max_m=float(dev[i]), rms_m=float(np.sqrt(np.mean(dev[ok] ** 2))),
+               at_s=float(t[i]), within_tolerance=bool(dev[i] <= tol),
+               measurements=int(ok.sum()))
+    return out
 
 
 def st_text(s: dict) -> str:
@@ -552,6 +585,7 @@ def _write_executed(folder: Path, ctrl, sent, first_t) -> None:
 
 def _figure(folder: Path, ctrl) -> None:
     from fishocp.results import plots as pl
+    from fishocp.results.study_figures import tolerance_band
     import matplotlib.pyplot as plt
 
     cols = np.genfromtxt(folder / "camera.csv", delimiter=",", names=True)
@@ -560,6 +594,9 @@ def _figure(folder: Path, ctrl) -> None:
     t = np.linspace(0.0, ctrl.plan_s, 2000)
     Xd, Yd = ctrl.result.desired(t)
     ax.plot(Xd, Yd, "k--", lw=1.2, label="desired path")
+    tol = ctrl.problem.tolerance_m
+    tolerance_band(ax, Xd, Yd, tol, color="0.85", zorder=0,
+                   label=f"within {tol * 1e3:g} mm")
     ax.plot(cols["X"], cols["Y"], ".", ms=2, color="tab:blue", label="camera")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("X [m]")

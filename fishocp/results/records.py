@@ -304,6 +304,22 @@ class SolveResult(Result):
         X[early], Y[early] = np.nan, np.nan
         return X, Y
 
+    def scored_desired(self, t, X, Y) -> tuple[np.ndarray, np.ndarray]:
+        """The desired points (X, Y) [m] that a fish at (X, Y) [m] at the times ``t`` [s] of
+        the servo clock is scored against: :meth:`desired` at ``t``, or for a free timing
+        (whose path is the curve, its timing the plan's choice) the nearest point of the
+        curve within :data:`fishocp.model.paths.CURVE_WINDOW_M` of arc length of it
+        (:meth:`fishocp.model.paths.Geometry.nearest`).  NaN where nothing is scored."""
+        from fishocp.model.paths import CURVE_WINDOW_M
+
+        t = np.atleast_1d(np.asarray(t, float))
+        Xd, Yd = self.desired(t)
+        if self.progress is None:
+            return Xd, Yd
+        sv = np.where(np.isfinite(Xd), self.progress.theta(np.maximum(t, self.runup_s)),
+                      np.nan)
+        return self.problem.geometry.nearest(sv, X, Y, CURVE_WINDOW_M)
+
     names = STATE_SAMPLES + ("X_desired", "Y_desired", "residual_26", "s_m", "speed_m_s")
 
     @property
