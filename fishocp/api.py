@@ -119,6 +119,14 @@ def solve(problem, *, progress=None, verbose: bool = False,
                             cache=cache)
     except NotSolved as exc:
         return SolveResult(exc.summary["status"], exc.summary["message"], problem, exc.summary)
+    result = _solve_result(problem, rep)
+    if rep.suggested is not None:
+        result.suggested = _solve_result(*rep.suggested)
+    return result
+
+
+def _solve_result(problem, rep) -> SolveResult:
+    """The SolveResult of a search's report (its plan's tail, states and certificate)."""
     tr, w = rep.tr, rep.nlp.w
     progress = None
     if tr.ocp.free_timing:

@@ -278,3 +278,41 @@ def test_export_formats_take_a_comma_separated_list_and_a_bad_one_is_named(tmp_p
     code, _, err = run_cli("export", d, "--format", "csv,hex", "--out", tmp_path / "y")
     assert code == 2 and "--format" in err and "'hex'" in err and "csv, json, c" in err
     assert not (tmp_path / "y").exists() and "Traceback" not in err
+
+
+def test_an_infeasible_path_gets_the_plan_certified_at_the_suggested_speed(tmp_path, run_cli):
+    """A 4 s line at 0.05 m/s, faster than the fullest 1 Hz stroke can swim: infeasible,
+    swimmable at a slower speed.  The plan the search certified there is not thrown away: it
+    is a result folder of its own, suggested/, with its servo file, which an independent
+    re-simulation (scipy's DOP853 through the frames' not-a-knot spline, conftest) keeps
+    within the tolerance of the slower line; load_result, export and the rest take it."""
+    import json
+
+    import numpy as np
+
+    from conftest import independent_run, write_problem
+    from fishocp.api import load_result
+
+    prob = write_problem(tmp_path, "horizon_s: 4\ninitial_state: free\npath: {type: line, "
+                         "speed: 0.05}\ntail:\n  max_rate_deg_s: 200\n  law: {type: sinusoid, "
+                         "offset_deg: free, amplitude_deg: free, frequency_hz: 1.0, phase_deg: "
+                         "free}\nmethod: {starts: 1}\n")
+    out = tmp_path / "r"
+    code, stdout, err = run_cli("solve", prob, "--out", out, "--no-plots")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "infeasible" and s["suggestion"]["confirmed"], stdout
+    v = s["suggestion"]["value"]
+    assert f"the plan certified at path.speed {v:g} m/s" in stdout and str(out / "suggested") \
+        in stdout
+    sub = out / "suggested"
+    r = load_result(sub)
+    assert r.status == "feasible" and r.problem.path.speed == pytest.approx(v)
+    assert "suggested" in json.loads((out / ".fishocp-result.json").read_text())["files"]
+    sol = np.genfromtxt(sub / "solution.csv", delimiter=",", names=True)
+    x = independent_run(sub, r.initial_state, sol["t"])
+    on = np.isfinite(sol["X_desired"])
+    dev = np.hypot(x[0][on] - sol["X_desired"][on], x[1][on] - sol["Y_desired"][on])
+    # the certificate's own figure, reproduced by the independent integrator to 0.1 mm
+    assert dev.max() <= r.problem.tolerance_m
+    assert dev.max() == pytest.approx(s["suggestion"]["certified_max_deviation_m"], abs=1e-4)
+    assert run_cli("export", sub, "--out", tmp_path / "e")[0] == 0

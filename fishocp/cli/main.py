@@ -241,6 +241,13 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
     moving = _print_warnings(result.summary)
     if meta is not None:
         _print_export(meta, out, moving_said=moving)
+    if result.suggested is not None:
+        from fishocp.results.runs import SUGGESTED_DIR
+        from fishocp.search.suggestion import shown_keys
+
+        sug = result.summary.get("suggestion") or {}
+        print(f"the plan certified at {shown_keys(sug.get('keys') or {})}, with its servo file, "
+              f"in a result folder of its own -> {Path(out) / SUGGESTED_DIR}")
     return codes[result.status] if result.status == "undecided" else EXIT_OK
 
 

@@ -366,6 +366,17 @@ def clean_stale(parent: Path) -> None:
             shutil.rmtree(p, ignore_errors=True)
 
 
+def mark_folder(folder: Path) -> None:
+    """Mark ``folder`` (inside a staged result folder) as fishocp's own result folder,
+    listing the files in it, as :func:`staged_dir` marks the folder it moves into place."""
+    from fishocp._version import __version__
+
+    written = sorted(p.name for p in Path(folder).iterdir() if p.name != MARKER)
+    (Path(folder) / MARKER).write_text(json.dumps({"fishocp_version": __version__,
+                                                   "files": written}, indent=1) + "\n",
+                                       encoding="utf-8")
+
+
 @contextlib.contextmanager
 def staged_dir(target: Path, *, update: bool = False, command: str | None = None):
     """Yield a temporary folder; on success it replaces ``target`` (module docstring).

@@ -281,6 +281,9 @@ class SolveResult(Result):
     #: the result folder it was written to (:func:`fishocp.write_results`) or read from
     #: (:func:`fishocp.load_result`); None for a result only in memory
     folder: object = field(default=None, compare=False)
+    #: an infeasible path's certified plan at the suggested speed (a SolveResult of the
+    #: slower problem; written to the folder's ``suggested/``), None otherwise
+    suggested: object = field(default=None, compare=False)
 
     @property
     def plan_s(self) -> float:

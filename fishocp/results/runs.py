@@ -218,29 +218,50 @@ def write_solution(result, out: Path, *, plots: bool = True, figures=("png",),
     """`fishocp solve`'s folder: solution.csv, summary.json, figures and, unless undecided, the
     servo export (``export:`` or CSV at 50 Hz) of the certified frames, all moved into place
     together.  Returns the export summary (None when nothing was exported)."""
+    with _result_dir(out, "solve") as tmp:
+        meta = _solution_files(result, tmp, plots, figures, tracks)
+        if result.suggested is not None:
+            # the certified plan at the suggested speed: a result folder of its own, inside
+            from fishocp.io.folders import mark_folder
+            from fishocp.results.report import write_report
+
+            sub = tmp / SUGGESTED_DIR
+            sub.mkdir()
+            _solution_files(result.suggested, sub, plots, figures, ())
+            write_report(sub)
+            mark_folder(sub)
+    return meta
+
+
+#: the sub-folder of an infeasible path's result folder that holds the certified plan at the
+#: suggested speed (its own solution.csv, summary.json, servo file and figures)
+SUGGESTED_DIR = "suggested"
+
+
+def _solution_files(result, tmp: Path, plots: bool, figures, tracks) -> dict | None:
+    """A solve's files written into the folder ``tmp``; the export summary (None: none)."""
     from fishocp.model.servo import DEFAULT_EXPORT
     from fishocp.results.export import write_export
 
     problem = result.problem
-    with _result_dir(out, "solve") as tmp:
-        meta = None
-        if result.states is not None:
-            s = result.sample()                     # on the plan's output grid, result.t
-            header = SOLUTION_HEADER + (TIMING_COLUMNS if result.progress is not None else [])
-            write_csv(tmp / "solution.csv", header, [s[k] for k in header])
-        write_summary(tmp, _with_tracks(
-            result.summary, result, tracks if result.states is not None else ()))
-        if result.states is not None:
-            if plots and result.status != "undecided":
-                from fishocp.results import plots as pl
+    meta = None
+    if result.states is not None:
+        s = result.sample()                     # on the plan's output grid, result.t
+        header = SOLUTION_HEADER + (TIMING_COLUMNS if result.progress is not None else [])
+        write_csv(tmp / "solution.csv", header, [s[k] for k in header])
+    write_summary(tmp, _with_tracks(
+        result.summary, result, tracks if result.states is not None else ()))
+    if result.states is not None:
+        if plots and result.status != "undecided":
+            from fishocp.results import plots as pl
 
-                for name, fig in pl.figures(result, tracks).items():
-                    pl.save(fig, tmp / name, figures)
-            if result.status != "undecided":
-                e = problem.export or DEFAULT_EXPORT
-                meta = write_export(tmp, tmp, record=True, rate_hz=e["rate_hz"],
-                                    formats=e["format"], calibration=e["calibration"],
-                                    clip=e["clip"], strict=False, certificate=result.certificate)
+            for name, fig in pl.figures(result, tracks).items():
+                pl.save(fig, tmp / name, figures)
+        if result.status != "undecided":
+            e = problem.export or DEFAULT_EXPORT
+            meta = write_export(tmp, tmp, record=True, rate_hz=e["rate_hz"],
+                                formats=e["format"], calibration=e["calibration"],
+                                clip=e["clip"], strict=False, certificate=result.certificate)
     return meta
 
 

@@ -223,12 +223,14 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
         _not_solved(problem, geometry, "Not_Run_Geometry", verdict="infeasible")
     key = C.fingerprint(problem, suggestion=with_suggestion) if cache else None
     kept = _restore(problem, C.load(key)) if key else None
+    plan = None                # a suggestion's certified plan: (its problem, its search)
     if kept is not None:
         say("the search of this problem was made before (its verdict kept): continuing from it")
         study, ocp, runup_search, finer, suggestion = kept
     else:
         study, ocp, runup_search, finer, suggestion = _search(
             problem, deadline, say, par, kw, with_suggestion and not geometry)
+        plan = (suggestion or {}).pop("_plan", None)
         if (key and study.status in ("feasible", "infeasible") and study.chosen is not None
                 and not study.budget_exhausted and B.now() < deadline
                 and not interrupt.pending()):        # a search made to its end, only
@@ -240,6 +242,17 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
         study.message = geometry + "; " + study.message
     study.elapsed_s = time.monotonic() - t_wall
     study.cpu_s = min(B.now(), deadline) - cpu0
+    rep = _report(problem, study, ocp, runup_search, finer, suggestion, with_crosscheck)
+    if plan is not None:                    # the certified plan at the suggested speed, kept
+        variant, (v_study, v_ocp, v_runup, v_finer, _) = plan
+        rep.suggested = (variant, _report(variant, v_study, v_ocp, v_runup, v_finer, None,
+                                          False))
+    return rep
+
+
+def _report(problem: Problem, study, ocp, runup_search, finer, suggestion,
+            with_crosscheck: bool) -> SolveReport:
+    """The search's verdict and its chosen plan as a :class:`SolveReport` (its summary)."""
     c = study.chosen
     t = output_grid(ocp.horizon, problem.rate_hz)
     desired = c.desired
@@ -266,6 +279,7 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     if c.sol.success and with_crosscheck:
         rep.crosscheck = crosscheck(rep, problem)
     rep.summary = _summary(rep, problem)
+    rep.suggested = None
     return rep
 
 
@@ -312,7 +326,7 @@ def _search(problem: Problem, deadline: float, say, par: dict, kw: dict,
                              method={"starts": SUGGEST_STARTS}, **quiet)
 
         def search(variant):
-            return _search(variant, deadline, lambda msg: None, par, quiet, False)[0]
+            return _search(variant, deadline, lambda msg: None, par, quiet, False)
 
         stages = [(runup_search or {}).get(k) or {} for k in ("swimming", "swimming_fine")]
         devs = [r["max_deviation_resimulated_m"] for r in stages

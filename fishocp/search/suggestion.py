@@ -75,7 +75,8 @@ def slower_problem(problem: Problem, fraction: float) -> tuple[Problem, dict]:
     return problem_from_document(doc, problem.file), keys
 
 
-def _shown(keys: dict) -> str:
+def shown_keys(keys: dict) -> str:
+    """A suggestion's keys as its lines say them ("path.speed 0.0277 m/s")."""
     unit = {"path.speed": " m/s", "horizon_s": " s"}
     return ", ".join(f"{k} {v:g}{unit.get(k, '')}" for k, v in keys.items())
 
@@ -84,11 +85,12 @@ def suggest(problem: Problem, deadline: float, say, *, swim, search,
             swim_is_search: bool = False, own_dev: float | None = None) -> dict:
     """The fastest slower version of the path that is certified (module docstring), within
     ``deadline`` (work clock): ``swim(variant)`` its first stage (a study), ``search(variant)``
-    the whole search of a variant (a study; ``swim_is_search``: the first stage is that search
-    already, a fish that is not put at rest); ``own_dev`` [m] the first stage's deviation at
-    the path's own speed, where known.  Returns summary.json's ``suggestion``: the key
-    and value, the certified deviation, the fastest value found not certified, every value
-    tried and its message."""
+    the whole search of a variant (a tuple, its study first; ``swim_is_search``: the first
+    stage is that search already, a fish that is not put at rest); ``own_dev`` [m] the first
+    stage's deviation at the path's own speed, where known.  Returns summary.json's
+    ``suggestion``: the key and value, the certified deviation, the fastest value found not
+    certified, every value tried and its message; and under ``_plan`` the certified variant
+    and what ``search`` returned for it (taken out before the summary is written)."""
     key = suggestion_key(problem)
     tried = []
 
@@ -116,7 +118,7 @@ def suggest(problem: Problem, deadline: float, say, *, swim, search,
             for fut in futures:
                 fut.cancel()
         for r in out:
-            say(f"suggestion: {_shown(r['keys'])}, on the path as if already swimming: "
+            say(f"suggestion: {shown_keys(r['keys'])}, on the path as if already swimming: "
                 + _said(r["status"], r["dev"]))
             tried.append(_public(r))
         return out
@@ -140,7 +142,7 @@ def suggest(problem: Problem, deadline: float, say, *, swim, search,
         out.update(value=None, message=(
             "no slower speed is swimmable" +
             (f" even as if the fish were already swimming, down to "
-             f"{_shown(_keys(slowest))}" if slowest else "") + " (local search): the speed is "
+             f"{shown_keys(_keys(slowest))}" if slowest else "") + " (local search): the speed is "
             "not what keeps the fish from the path"))
         return out
     lo = good["fraction"]
@@ -167,29 +169,41 @@ def suggest(problem: Problem, deadline: float, say, *, swim, search,
         if B.now() >= deadline:
             break
         variant, keys = slower_problem(problem, f)
-        study = search(variant)
+        found = search(variant)
+        study = found[0]
         dev = _executed(study)
         r = {"fraction": f, "keys": keys, "status": study.status, "dev": dev,
              "stage": "as asked"}
-        say(f"suggestion: {_shown(keys)}, as asked: {_said(study.status, dev)}")
+        say(f"suggestion: {shown_keys(keys)}, as asked: {_said(study.status, dev)}")
         tried.append(_public(r))
         if study.status == "feasible":
-            confirmed = (r, study)
+            confirmed = (r, (variant, found))
             break
         bad = r
         f = f * (1 - SUGGEST_RESOLUTION)
     if confirmed is None:
         out.update(value=None, message=(
-            f"swimmable as if the fish were already swimming at {_shown(good['keys'])}, but "
+            f"swimmable as if the fish were already swimming at {shown_keys(good['keys'])}, but "
             "not certified from where it is put at that speed (local search)"))
         return out
+    if confirmed[1] is None and B.now() < deadline:
+        # the first stage was the search: its plan stayed where the probe ran (perhaps a
+        # forked child); the same search again, here, keeps it
+        variant, _ = slower_problem(problem, confirmed[0]["fraction"])
+        found = search(variant)
+        if found[0].status == "feasible":
+            confirmed = (confirmed[0], (variant, found))
     r = confirmed[0]
     out.update(value=r["keys"][key], keys=r["keys"], certified_max_deviation_m=r["dev"],
                confirmed=True)
-    msg = f"swimmable at {_shown(r['keys'])} (certified {r['dev'] * 1e3:.3g} mm)"
+    if confirmed[1] is not None:
+        # the certified plan itself (the variant problem and its search), for the result's
+        # suggested/ folder; taken out of the summary by the pipeline
+        out["_plan"] = confirmed[1]
+    msg = f"swimmable at {shown_keys(r['keys'])} (certified {r['dev'] * 1e3:.3g} mm)"
     if bad is not None and bad["keys"]:
         b = {k: v for k, v in bad["keys"].items() if k != "horizon_s"}
-        msg += "; not at " + _shown(b)
+        msg += "; not at " + shown_keys(b)
         out["not_certified_at"] = bad["keys"]
     else:
         original = problem.path.speed if key == "path.speed" else problem.time_scale

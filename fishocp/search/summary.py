@@ -401,6 +401,8 @@ class SolveReport:
     runup_search: dict | None = None
     suggestion: dict | None = None
     finer_tail: dict | None = None      # the search again with finer breakpoints (finer_tail)
+    #: an infeasible path's certified plan at the suggested speed: (its problem, its report)
+    suggested: tuple | None = None
 
     @property
     def feasible(self) -> bool:
