@@ -200,3 +200,40 @@ def test_the_shipped_s_curves_timing_says_0_not_a_solvers_rounding():
     assert (f"at {t['mean_speed_m_s']:.3g} m/s mean (0 ... {t['max_speed_m_s']:.3g} m/s)"
             in line)
     assert "e-10" not in line
+
+
+def test_limits_that_bind_only_in_the_run_up_are_said_apart(tmp_path, run_cli):
+    """The paper's circle from rest 0.1 m behind its start (problems/circle.yaml, 8 s): the
+    run-up from rest drives the tail to its limits, the path itself does not (about ±15°,
+    100 °/s).  The verdict's "active" list is the path's; the run-up's are said apart.
+    Checked on the servo file itself (scipy's not-a-knot spline through its frames, on a
+    1 ms grid): every limit named active on the path comes within 0.1 % of its scale (the
+    ACTIVE_FRACTION, plus the NLP's back-off of the stall, 2e-5 of its half range, and of
+    the rate, 0.1 %) after the run-up, and none named for the run-up only does."""
+    import json
+
+    import numpy as np
+    from scipy.interpolate import CubicSpline
+
+    from conftest import read_servo
+
+    text = (PROBLEMS / "circle.yaml").read_text().replace("horizon_s: 20", "horizon_s: 8")
+    out = tmp_path / "r"
+    code, stdout, _ = run_cli("solve", write_problem(tmp_path, text), "--out", out,
+                              "--no-plots")
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "feasible" and s["runup_s"] > 0
+    assert s["active_in_runup"], s["active_in_runup"]
+    assert "active in the run-up only: " + ", ".join(s["active_in_runup"]) in stdout
+    t, th = read_servo(out)
+    sp = CubicSpline(t, np.radians(th), bc_type="not-a-knot")
+    tt = np.arange(s["runup_s"], t[-1], 1e-3)
+    theta, rate = np.degrees(sp(tt)), np.degrees(np.abs(sp(tt, 1)))
+    near = {"tail.stall_deg (max)": 30 - theta.max() <= 1.2e-3 * 30,
+            "tail.stall_deg (min)": theta.min() + 30 <= 1.2e-3 * 30,
+            "tail.max_rate_deg_s": 200 - rate.max() <= 2.1e-3 * 200}
+    for name, close in near.items():
+        if name in s["active_constraints"]:
+            assert close, (name, theta.min(), theta.max(), rate.max())
+        if name in s["active_in_runup"]:
+            assert not close, (name, theta.min(), theta.max(), rate.max())

@@ -75,7 +75,9 @@ def _lines(result_dir: Path, s: dict) -> list[str]:
                   _row("forward_only (v_cx >= 0)", "yes" if lim.get("forward_only") else "no"),
                   _row("tail range", f"{s['tail']['range_deg'][0]:.2f} ... {s['tail']['range_deg'][1]:.2f}", "deg"),
                   _row("largest tail rate", f"{s['tail']['max_rate_deg_s']:.1f}", "deg/s"),
-                  _row("active limits", ", ".join(s["active_constraints"]) or "none")]
+                  _row("active limits", ", ".join(s["active_constraints"]) or "none"),
+                  _row("active in the run-up only",
+                       ", ".join(s.get("active_in_runup") or []) or "none")]
         lines.append(_row("tail law", law_text(law)))
         if s.get("export"):                  # in the table, each distance named
             e = s["export"]
@@ -239,6 +241,8 @@ def verdict_line(name: str, s: dict) -> str:
         parts.append(f"outside the tolerance during {shown}{more}")
     if s.get("active_constraints"):
         parts.append("active: " + ", ".join(s["active_constraints"]))
+    if s.get("active_in_runup"):
+        parts.append("active in the run-up only: " + ", ".join(s["active_in_runup"]))
     if s.get("tail_starts_at_rest"):
         x0 = s["initial_state"]
         parts.append(f"from rest at ({x0[0]:.3f}, {x0[1]:.3f}) m, heading "

@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fishocp.model.fish import FishModel
+from fishocp.model.servo import extremes, servo_law
 from fishocp.model.paths import SplinePath
 from fishocp.search.candidates import SearchRecord
 from fishocp.search.certificate import Certificate
@@ -32,32 +33,45 @@ from fishocp.transcribe.tailparam import parametrisation
 ACTIVE_FRACTION = 1e-3
 
 
-def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
+def active_constraints(rep: SolveReport, problem: Problem, part: str = "path") -> list[str]:
     """The limits that bind, by their problem keys: the plan or its servo frames come within
     :data:`ACTIVE_FRACTION` of the limit's scale of the bound the NLP keeps (a lead-in of an
-    ``initial_state: free`` is not a limit: :func:`lead_in_at_envelope`)."""
+    ``initial_state: free`` is not a limit: :func:`lead_in_at_envelope`).  ``part``: "path"
+    (where the path is scored, the run-up's end on) or "runup" (the limits that bind during
+    the run-up only, not on the path)."""
     tr, s = rep.tr, rep.sample
     ocp = tr.ocp
-    out = tr.active_limits(rep.nlp.w, ACTIVE_FRACTION)
+    T = ocp.score_from
+    if part == "runup":
+        if T <= 0:
+            return []
+        on_path = set(active_constraints(rep, problem, "path"))
+        span = (-math.inf, T)
+    else:
+        span = (T, math.inf)
+    out = tr.active_limits(rep.nlp.w, ACTIVE_FRACTION, *span)
     cert = rep.certificate
     if cert is not None and cert.margins:          # the frames the servo executes
         scale = ocp.limit_scales()
-        for name, margin in cert.margins.items():
+        law = servo_law(cert.t_frames, cert.theta_frames)
+        t0, t1 = max(span[0], 0.0), min(span[1], float(cert.t_frames[-1]))
+        for name, margin in _margins(ocp, extremes(law, t0, t1)).items():
             if name in scale and margin - scale[name][1] <= ACTIVE_FRACTION * scale[name][0]:
                 out.append(name)
-    if ocp.forward_only and s["x"][:, 3].min() <= ACTIVE_FRACTION * ocp.scales["x"][3]:
+    t = rep.t
+    inside = (t >= span[0] - 1e-9) & (t <= span[1] + 1e-9)
+    if ocp.forward_only and inside.any() and \
+            s["x"][inside, 3].min() <= ACTIVE_FRACTION * ocp.scales["x"][3]:
         out.append("forward_only (v_cx >= 0)")
     XS = tr.split(rep.nlp.w)[0]
-    XP = XS[:, tr.in_plan]                             # the plan's points, not its tail-out
+    tp = tr.t_points[tr.in_plan]                       # the plan's points, not its tail-out
+    XP = XS[:, tr.in_plan[(tp >= span[0] - 1e-9) & (tp <= span[1] + 1e-9)]]
     near = WALL_BACKOFF_M + ACTIVE_FRACTION * problem.tolerance_m   # the NLP's wall bound
     for c in ocp.constraints:                          # the walls, the obstacles
-        if c.touches(XP, near):
+        if XP.shape[1] and c.touches(XP, near):
             out.append(c.key)
-    box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
-    if np.any(np.abs(XS[3:6, 1:]) >= (1 - ACTIVE_FRACTION) * box[:, 1:]):
-        out.append("velocity box (2 x the full-stroke swimming speeds)")
     p = tr.param.stroke(tr, rep.nlp.w)
-    if p is not None:                                  # the stroke's parameter bounds
+    if p is not None and part == "path":               # the stroke's parameter bounds
         plo, phi = tr.sinusoid_bounds()
         names = ("offset_deg", "amplitude_deg", "frequency_hz", "phase_deg")
         for i, name in enumerate(names):
@@ -76,7 +90,32 @@ def active_constraints(rep: SolveReport, problem: Problem) -> list[str]:
     order = ("tail.stall_deg (max)", "tail.stall_deg (min)", "tail.max_rate_deg_s",
              "tail.max_accel_deg_s2")                  # the tail's limits first, in one order
     out = list(dict.fromkeys(out))
+    if part == "runup":
+        out = [k for k in out if k not in on_path]
     return sorted(out, key=lambda k: order.index(k) if k in order else len(order))
+
+
+def _margins(ocp: OcpProblem, ex) -> dict:
+    """How far inside each stated tail limit the extremes ``ex`` stay [deg, deg/s, deg/s²],
+    as the certificate counts them."""
+    lo, hi = ocp.stall
+    out = {"tail.stall_deg (max)": math.degrees(hi - ex.theta_max),
+           "tail.stall_deg (min)": math.degrees(ex.theta_min - lo)}
+    if ocp.max_rate is not None:
+        out["tail.max_rate_deg_s"] = math.degrees(ocp.max_rate - ex.max_abs_rate)
+    if ocp.max_accel is not None:
+        out["tail.max_accel_deg_s2"] = math.degrees(ocp.max_accel - ex.max_abs_accel)
+    return out
+
+
+def velocity_box_reached(rep: SolveReport) -> bool:
+    """Whether the plan reached the NLP's own velocity box (2 x the full-stroke swimming
+    speeds), a bound of the transcription, not of the fish."""
+    tr = rep.tr
+    ocp = tr.ocp
+    XS = tr.split(rep.nlp.w)[0]
+    box = tr.ubx[tr.slices["x"]].reshape(6, -1, order="F")[3:6] * ocp.scales["x"][3:6, None]
+    return bool(np.any(np.abs(XS[3:6, 1:]) >= (1 - ACTIVE_FRACTION) * box[:, 1:]))
 
 
 def lead_in_at_envelope(rep: SolveReport) -> bool | None:
@@ -211,6 +250,7 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
                 "speed_m_s": float(np.hypot(s["x"][-1, 3], s["x"][-1, 4]))},
         "max_abs_residual_26_rad_s2": float(np.abs(s["residual_26"]).max()),
         "active_constraints": active_constraints(rep, problem) if sol.success else [],
+        "active_in_runup": active_constraints(rep, problem, "runup") if sol.success else [],
         "lead_in_at_envelope": lead_in_at_envelope(rep) if sol.success else None,
         "crosscheck": rep.crosscheck,
         "warnings": _warnings(rep, problem),
@@ -245,6 +285,10 @@ def _warnings(rep: SolveReport, problem: Problem) -> list[str]:
             not by_design or any(k.startswith("acceptable") for k in problem.solver)):
         out.append("the answer's Ipopt solve stopped at its acceptable level, not its "
                    "tolerance (solver.acceptable_tol)")
+    if sol.success and velocity_box_reached(rep):
+        out.append("the plan reached the NLP's velocity box (2 x the full-stroke swimming "
+                   "speeds), a bound of the transcription, not a limit of the fish: a plan "
+                   "that needs faster motion is outside what it searches")
     failed = sum(c.sol.failed_evaluations for c in rep.study.candidates) if rep.study else 0
     if failed:
         out.append(f"Ipopt met {failed} trial points where the model is NaN or Inf (CasADi's "

@@ -281,16 +281,19 @@ class Transcription:
             return spline_limit_rows(spline_rows(Q, t, knots), bounds)
         return self.param.limit_rows(self, P, Q, t, bounds)
 
-    def active_limits(self, w, rel: float) -> list[str]:
-        """Names of the tail limits whose constraints (at some instant) are within ``rel`` of
-        the NLP's bound, relative to the limit's scale (the half stall range, the rate or
-        acceleration limit)."""
+    def active_limits(self, w, rel: float, t_from: float = -math.inf,
+                      t_to: float = math.inf) -> list[str]:
+        """Names of the tail limits whose constraints (at some instant from ``t_from`` to
+        ``t_to`` [s]) are within ``rel`` of the NLP's bound, relative to the limit's scale
+        (the half stall range, the rate or acceleration limit)."""
         g = np.array(self.g_fun(w)).ravel()
         out = []
-        for name, sl, scale in self.limit_blocks:
+        for name, sl, scale, times in self.limit_blocks:
             gi, lo, hi = g[sl], self.lbg[sl], self.ubg[sl]
-            at_lo = np.isfinite(lo) & (gi <= lo + rel * scale)
-            at_hi = np.isfinite(hi) & (gi >= hi - rel * scale)
+            when = np.ones(len(gi), bool) if times is None else \
+                (times >= t_from - 1e-9) & (times <= t_to + 1e-9)
+            at_lo = when & np.isfinite(lo) & (gi <= lo + rel * scale)
+            at_hi = when & np.isfinite(hi) & (gi >= hi - rel * scale)
             if name == "tail.stall_deg":           # one row, both bounds
                 out += ["tail.stall_deg (max)"] * bool(at_hi.any())
                 out += ["tail.stall_deg (min)"] * bool(at_lo.any())
@@ -391,7 +394,7 @@ class Transcription:
             g.append(self.tail_rows(P, Q, R, np.array([ocp.horizon])) / ca.DM(z))
         self.n_eq = sum(gi.shape[0] for gi in g)
         lbg, ubg = [np.zeros(self.n_eq)], [np.zeros(self.n_eq)]
-        self.limit_blocks = []            # (limit name, slice of g, scale)
+        self.limit_blocks = []            # (limit name, slice of g, scale, times [s] or None)
         # each limit's own scale, for when it counts as active (solution.ACTIVE_FRACTION)
         scale = {"tail.stall_deg": 0.5 * (ocp.stall[1] - ocp.stall[0]),
                  "tail.max_rate_deg_s": ocp.max_rate or z[1],
@@ -411,7 +414,7 @@ class Transcription:
                 lbg.append(np.full(len(tb_), lo))
                 ubg.append(np.full(len(tb_), hi))
                 self.limit_blocks.append((name, slice(at, at + len(tb_)),
-                                          scale.get(name, z[0])))
+                                          scale.get(name, z[0]), np.asarray(tb_, float)))
                 at += len(tb_)
         self.constraint_blocks = []       # (constraint, slice of g)
         pts, n_in = self.in_plan, len(self.in_plan)
@@ -433,7 +436,7 @@ class Transcription:
             lbg.append(np.full(D.shape[0], lo_v))
             ubg.append(np.full(D.shape[0], hi_v))
             self.limit_blocks.append(("path.speed_range", slice(at, at + D.shape[0]),
-                                      max(hi_v, 1e-3)))
+                                      max(hi_v, 1e-3), None))
             at += D.shape[0]
         span = max(ocp.horizon - ocp.score_from + TAIL_OUT_WEIGHT * ocp.tail_out,
                    TIME_EPS_S)                       # the scored duration, the tail-out weighted
