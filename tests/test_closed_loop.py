@@ -295,6 +295,15 @@ def test_a_plan_along_a_wall_holds_closed_loop_with_soft_margins():
         past = max(float(np.max(b0 - cl.x[:, 1])), float(np.max(cl.x[:, 1] - b1)),
                    float(np.max(a0 - cl.x[:, 0])), float(np.max(cl.x[:, 0] - a1)))
         assert past <= 5e-3, (seed, past)
+        # the closed loop's own check of the problem's constraints says the same
+        from fishocp.spec.constraints import TANK_EDGE_SLACK_M
+
+        if s["constraints_kept"]:
+            assert past <= TANK_EDGE_SLACK_M
+        else:
+            assert max(v["by_m"] for v in s["constraint_breaches"]) == pytest.approx(past)
+            assert "the true fish broke" in s["message"]
+        assert s["executed_tail"]["within_limits"]
         within += s["within_tolerance"]
         sent += s["failures"] <= 0.05 * s["replans"]
         if s["breaches"]:

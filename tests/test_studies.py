@@ -441,3 +441,18 @@ def test_a_studys_tracked_files_hold_no_timings_or_machine_facts(tmp_path):
     before = (tmp_path / "b" / "sweep.csv").read_text()
     again = fishocp.sweep(f, [SPEEDS], out=tmp_path / "b", workers=1, plots=False)
     assert again.summary["resumed"] == 2 and (tmp_path / "b" / "sweep.csv").read_text() == before
+
+
+def test_the_fraction_within_tolerance_has_its_exact_confidence_interval():
+    """Clopper-Pearson against its closed forms at the ends: all n within, the lower bound
+    is (α/2)^(1/n) (16 of 16: 0.794); none, the upper bound 1 - (α/2)^(1/n); and between,
+    the interval holds the fraction and narrows as n grows."""
+    from fishocp.studies.findings import clopper_pearson
+
+    lo, hi = clopper_pearson(16, 16)
+    assert hi == 1.0 and lo == pytest.approx(0.025 ** (1 / 16), rel=1e-9)
+    lo, hi = clopper_pearson(0, 10)
+    assert lo == 0.0 and hi == pytest.approx(1 - 0.025 ** (1 / 10), rel=1e-9)
+    a = clopper_pearson(9, 10)
+    b = clopper_pearson(90, 100)
+    assert a[0] < 0.9 < a[1] and b[0] < 0.9 < b[1] and b[1] - b[0] < a[1] - a[0]

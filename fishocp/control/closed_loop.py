@@ -170,6 +170,14 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
         "scored": "from the curve (free timing)" if timed is not None else
                   "against the plan's timing",
         **({"max_deviation_timed_m": timed} if timed is not None else {})}
+    # the true fish against the problem's own constraint list (the walls' and the obstacles'
+    # margins, the keep-out zones, the speed limit), as the certificate checks a plan
+    from fishocp.spec.constraints import of_problem
+
+    breaches = [v for c in of_problem(problem)
+                for v in c.check(record_t, [xr[:, i] for i in range(NX)])]
+    summary["constraint_breaches"] = breaches
+    summary["constraints_kept"] = not breaches
     status = "within_tolerance" if within else "outside_tolerance"
     msg = (f"closed loop: largest deviation {mx * 1e3:.3g} mm"
            f"{' from the curve' if timed is not None else ''} "
@@ -186,6 +194,10 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
                           if k in ("stall", "rate") else f"{k}" for k, v in wb.items())
         msg += (f", {st['breaches']} re-plans steered back across a margin the estimate "
                 f"had crossed (at most: {worst})")
+    if breaches:
+        w = max(breaches, key=lambda v: v["by_m"])
+        msg += (f"; the true fish broke {len(breaches)} constraint(s), worst {w['wall']} by "
+                f"{w['by_m'] * 1e3:.3g} mm at t = {w['at_s']:.2f} s")
     if st["failures"]:          # re-plans that were made but not sent: say how many
         msg += (f", {st['failures']} not sent (their constraints, the tail's limits or the "
                 "tank's walls, could not be kept from the estimated state)")
@@ -203,6 +215,13 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
                    "max_accel_deg_s2": None if tail.max_accel is None else
                    math.degrees(tail.max_accel)},
         "margins_kept": ctrl.limit_margins}
+    et = summary["executed_tail"]
+    et["within_limits"] = bool(
+        et["max_abs_theta_deg"] <= max(map(abs, et["limits"]["stall_deg"])) + 1e-6 and
+        (tail.max_rate is None or et["max_abs_theta_dot_deg_s"] <=
+         math.degrees(tail.max_rate) * (1 + 1e-6)) and
+        (tail.max_accel is None or et["max_abs_theta_ddot_deg_s2"] <=
+         math.degrees(tail.max_accel) * (1 + 1e-6)))
     theta = law.theta(record_t)
     return ClosedLoopResult(status, msg, summary, record_t, xr, open_.x, (Xd, Yd), theta,
                             ctrl.buffer.t, np.degrees(ctrl.buffer.theta), np.array(meas),

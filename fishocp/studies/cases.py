@@ -365,7 +365,7 @@ ROBUST_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "time_of_max_d
 CLOSED_LOOP_COLUMNS = ("status", "max_deviation_m", "rms_deviation_m", "time_of_max_deviation_s",
                        "within_tolerance", "open_loop_max_deviation_m",
                        "open_loop_within_tolerance", "replans", "deadline_misses",
-                       "error")
+                       "constraints_kept", "tail_within_limits", "error")
 
 
 def closed_loop_case(fish: dict, result_dir, camera: dict, options: dict) -> dict:
@@ -388,6 +388,8 @@ def closed_loop_case(fish: dict, result_dir, camera: dict, options: dict) -> dic
                    open_loop_max_deviation_m=s["open_loop_max_deviation_m"],
                    open_loop_within_tolerance=bool(s["open_loop_max_deviation_m"] <= tol),
                    replans=s["replans"], deadline_misses=s["deadline_misses"],
+                   constraints_kept=bool(s["constraints_kept"]),
+                   tail_within_limits=bool(s["executed_tail"]["within_limits"]),
                    replan_time_median_s=s["replan_time_s"]["median"],
                    replan_time_p95_s=s["replan_time_s"]["p95"])
         step = max(1, len(cl.t) // 400)                      # enough for the fan figure

@@ -26,9 +26,22 @@ def _robust_findings(keys, values, rows, tolerance) -> dict:
         worst = max(ok, key=lambda r: r["max_deviation_m"])
         out["worst_case"] = {"values": worst["values"],
                              "max_deviation_m": worst["max_deviation_m"]}
-        out["fraction_within_tolerance"] = sum(r["within_tolerance"] for r in ok) / len(ok)
+        k = sum(bool(r["within_tolerance"]) for r in ok)
+        out["fraction_within_tolerance"] = k / len(ok)
+        out["fraction_within_tolerance_ci95"] = clopper_pearson(k, len(ok))
         out["matters_most"] = _matters_most(keys, ok)
     return out
+
+
+def clopper_pearson(k: int, n: int, level: float = 0.95) -> list[float]:
+    """The exact (Clopper-Pearson) ``level`` confidence interval of a fraction, ``k`` cases
+    of ``n``: the cases are a sample of the fish (and cameras) the study draws from."""
+    from scipy.stats import beta
+
+    a = 1.0 - level
+    lo = 0.0 if k == 0 else float(beta.ppf(a / 2, k, n - k + 1))
+    hi = 1.0 if k == n else float(beta.ppf(1 - a / 2, k + 1, n - k))
+    return [lo, hi]
 
 
 def _closed_loop_findings(keys, values, rows, tolerance) -> dict:
@@ -42,6 +55,9 @@ def _closed_loop_findings(keys, values, rows, tolerance) -> dict:
         out["open_loop_worst_max_deviation_m"] = max(r["open_loop_max_deviation_m"]
                                                      for r in ok)
         out["deadline_misses"] = int(sum(r["deadline_misses"] for r in ok))
+        out["constraints_kept"] = int(sum(bool(r.get("constraints_kept", True)) for r in ok))
+        out["tail_within_limits"] = int(sum(bool(r.get("tail_within_limits", True))
+                                            for r in ok))
         # this machine's (run.json): a clone's resumed cases have none
         times = [r["replan_time_p95_s"] for r in ok if r.get("replan_time_p95_s") is not None]
         out["replan_time_p95_s"] = max(times) if times else None
@@ -148,9 +164,11 @@ def _sweep_message(s: dict) -> str:
 def _worst_text(s: dict) -> str:
     w = s["worst_case"]
     shown = ", ".join(f"{k}={v:g}" for k, v in w["values"].items())
+    ci = s.get("fraction_within_tolerance_ci95")
     return (f"; worst max deviation {w['max_deviation_m'] * 1e3:.3g} mm at {shown}; "
             f"{s['fraction_within_tolerance']:.0%} within tolerance "
-            f"{s['tolerance_m'] * 1e3:.3g} mm")
+            f"{s['tolerance_m'] * 1e3:.3g} mm" +
+            (f" (95 % confidence {ci[0]:.0%} ... {ci[1]:.0%} of such cases)" if ci else ""))
 
 
 def _matters_text(s: dict) -> str:
@@ -172,5 +190,9 @@ def _closed_loop_message(s: dict) -> str:
         head += (_worst_text(s) + f" closed loop; open loop "
                  f"{s['open_loop_fraction_within_tolerance']:.0%} (worst "
                  f"{s['open_loop_worst_max_deviation_m'] * 1e3:.3g} mm); "
-                 f"{s['deadline_misses']} deadline misses" + _matters_text(s))
+                 f"{s['deadline_misses']} deadline misses" +
+                 (f"; every constraint kept in {s['constraints_kept']} of the "
+                  f"{s['counts'].get('done', 0)} cases, the executed tail within its limits in "
+                  f"{s['tail_within_limits']}" if "constraints_kept" in s else "") +
+                 _matters_text(s))
     return head
