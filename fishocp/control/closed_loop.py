@@ -167,6 +167,7 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
         "camera": cam.to_dict(), "true_fish": true.as_dict(), "model_fish": base.as_dict(),
         "frames": int(len(ctrl.buffer.theta)), "frame_rate_hz": ctrl.rate_hz,
         "runup_s": res.runup_s, "plan_s": T,
+        "tank": problem.tank.summary() if problem.tank is not None else None,
         "scored": "from the curve (free timing)" if timed is not None else
                   "against the plan's timing",
         **({"max_deviation_timed_m": timed} if timed is not None else {})}

@@ -173,14 +173,23 @@ def closed_loop_figure(cl):
     a.plot(cl.x[:, 0], cl.x[:, 1], "-", color="tab:blue", lw=1.2,
            label=f"closed loop ({cl.summary['max_deviation_m'] * 1e3:.3g} mm)")
     a.plot(cl.x[0, 0], cl.x[0, 1], "o", mfc="none", color="k", label="put at rest")
+    if cl.summary.get("tank"):             # the walls, margins and obstacles in view
+        from fishocp.model.parts import TankSpec
+        from fishocp.results.plots import draw_tank
+
+        xl, yl = a.get_xlim(), a.get_ylim()
+        draw_tank(a, TankSpec.from_summary(cl.summary["tank"]))
+        a.set_xlim(xl)
+        a.set_ylim(yl)
     a.set_aspect("equal", adjustable="datalim")
     a.set_xlabel("X [m]")
     a.set_ylabel("Y [m]")
     a.legend(fontsize=8, loc="best")
     a.grid(alpha=0.3)
     a.set_title("The true fish, closed and open loop")
+    Xo, Yo = cl.desired_open if cl.desired_open is not None else (Xd, Yd)
     dev = np.hypot(cl.x[:, 0] - Xd, cl.x[:, 1] - Yd) * 1e3
-    dev_o = np.hypot(cl.x_open[:, 0] - Xd, cl.x_open[:, 1] - Yd) * 1e3
+    dev_o = np.hypot(cl.x_open[:, 0] - Xo, cl.x_open[:, 1] - Yo) * 1e3
     b.plot(cl.t, dev_o, color="tab:red", lw=1.0, label="open loop")
     b.plot(cl.t, dev, color="tab:blue", lw=1.2, label="closed loop")
     b.axhline(tol * 1e3, color="k", ls=":", lw=1.0, label=f"tolerance {tol * 1e3:g} mm")
