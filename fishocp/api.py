@@ -119,26 +119,10 @@ def solve(problem, *, progress=None, verbose: bool = False,
                             cache=cache)
     except NotSolved as exc:
         return SolveResult(exc.summary["status"], exc.summary["message"], problem, exc.summary)
-    result = _solve_result(problem, rep)
+    result = SolveResult.from_report(problem, rep)
     if rep.suggested is not None:
-        result.suggested = _solve_result(*rep.suggested)
+        result.suggested = SolveResult.from_report(*rep.suggested)
     return result
-
-
-def _solve_result(problem, rep) -> SolveResult:
-    """The SolveResult of a search's report (its plan's tail, states and certificate)."""
-    tr, w = rep.tr, rep.nlp.w
-    progress = None
-    if tr.ocp.free_timing:
-        from fishocp.model.tail import PiecewiseCubic
-        progress = PiecewiseCubic.from_bspline(tr.progress_knots, tr.progress_coefs(w),
-                                               "progress")
-    return SolveResult(rep.status, rep.message, problem, rep.summary,
-                       max_deviation_m=rep.summary["max_deviation_m"],
-                       rms_deviation_m=rep.summary["rms_deviation_m"], tail=tr.tail_law(w),
-                       initial_state=tr.initial_state(w), states=tr.states(w),
-                       certificate=rep.certificate, runup_s=tr.ocp.score_from,
-                       progress=progress)
 
 
 def load_result(folder) -> Result:

@@ -467,7 +467,7 @@ def test_tank_sim_refuses_a_malformed_servo_datagram(datagram, why):
     """A datagram tank-sim cannot execute raises ValueError naming what is wrong, and leaves
     the frames it holds as they were (once: an AttributeError or a ZeroDivisionError that
     killed the tank)."""
-    from fishocp.control.live import TankSim
+    from fishocp.control.tanksim import TankSim
 
     sim = TankSim(PLAN, camera="127.0.0.1:9", servo="127.0.0.1:9")
     sim._apply(json.dumps({"seq": 0, "t0": 0.0, "rate_hz": 50,

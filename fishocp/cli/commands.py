@@ -187,13 +187,13 @@ def _live(args) -> int:
 
 
 def _tank_sim(args) -> int:
-    """`fishocp tank-sim` (fishocp.control.live.TankSim)."""
+    """`fishocp tank-sim` (fishocp.control.tanksim.TankSim)."""
     import numpy as np
 
     from fishocp import api
     from fishocp.control.camera import Camera
     from fishocp.control.plant import true_fish
-    from fishocp.control import live
+    from fishocp.control import live, tanksim
     from fishocp.io.csvio import write_csv
     from fishocp.runtime.interrupt import Interrupted
 
@@ -211,7 +211,7 @@ def _tank_sim(args) -> int:
         check_target(args.out, command="tank-sim")
     cam = Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
                          noise_m=args.noise_m, seed=args.seed)
-    sim = live.TankSim(result, camera=args.camera, servo=args.servo, fish=fish, cam=cam,
+    sim = tanksim.TankSim(result, camera=args.camera, servo=args.servo, fish=fish, cam=cam,
                        duration_s=args.duration_s)
     print(f"fishocp tank-sim: the fish at rest at the plan's pose; camera -> {args.camera}, "
           f"servo frames <- {args.servo}", file=sys.stderr, flush=True)

@@ -25,8 +25,9 @@ the sender of the first well-formed measurement), a measurement stamped more tha
 most :data:`DRAIN_MAX` datagrams are read between two looks at the run's end, and events.txt
 is bounded (:data:`EVENT_LINES_PER_KIND`).
 
-:class:`TankSim` (``fishocp tank-sim``) is a simulated tank that speaks the same protocol in
-real time: a true fish, a camera and the servo model, for a rehearsal before the tank.
+:class:`fishocp.control.tanksim.TankSim` (``fishocp tank-sim``) is a simulated tank that
+speaks the same protocol in real time: a true fish, a camera and the servo model, for a
+rehearsal before the tank.
 """
 from __future__ import annotations
 
@@ -44,41 +45,60 @@ import numpy as np
 
 from fishocp.errors import ProblemError
 
+
 #: exit code of a run the camera's silence ended
 EXIT_CAMERA_SILENT = 5
+
+
 #: the camera may be silent this long [s] before the run ends
 SILENCE_S = 1.0
+
+
 #: how far ahead of the first measurement's delivery the plan starts [s]
 START_LEAD_S = 0.3
+
+
 #: a measurement delivered later than the camera's latency plus this [s] is reported late
 LATE_S = 0.1
+
+
 #: at most this many frames in one datagram (a UDP datagram holds ~64 kB; a frame is ~10 B)
 MAX_FRAMES_PER_DATAGRAM = 4000
+
+
 #: the time allowed for a command to reach the fish [s]: the re-plan starts its frames this
 #: much later than in simulation (control.LEAD_S) and keeps its compute budget (LEAD_S less
 #: 20 ms), so that a command sent at the budget's end still arrives before its t0
 NETWORK_S = 0.1
+
+
 #: the log's files are synced to disk at least this often [s]
 SYNC_S = 1.0
+
+
 #: one line per kind of bad datagram at most this often [s] (the rest are counted)
 MESSAGE_EVERY_S = 1.0
+
+
 #: events.txt keeps the first this many lines of each kind, then one per MESSAGE_EVERY_S (the
 #: rest are counted in live.json): a flood of bad datagrams cannot fill the disk
 EVENT_LINES_PER_KIND = 50
+
+
 #: the longest camera datagram parsed [bytes]: a measurement is about 80 B; a longer one is
 #: refused unparsed
 MAX_CAMERA_DATAGRAM = 1024
+
+
 #: a measurement may be stamped at most this far ahead of the tank's clock [s], and that clock
 #: (set by the first measurement, refined by the fastest deliveries after it) may move at most
 #: this far in all: a stamp a second or more off is a wrong clock, not a faster delivery
 CLOCK_SKEW_S = 0.5
+
+
 #: at most this many datagrams are read between two looks at the run's end and the camera's
 #: silence, so that a flood cannot keep the run from ending on time
 DRAIN_MAX = 64
-#: the servo's frame rates tank-sim takes [Hz]
-MAX_SERVO_RATE_HZ = 10_000.0
-#: tank-sim takes frames at most this far after its first frame [s]
-MAX_FRAMES_AHEAD_S = 3600.0
 
 
 def parse_address(text: str, key: str) -> tuple[str, int]:
@@ -144,37 +164,6 @@ def parse_measurement(data: bytes) -> tuple[float, float, float, float]:
             raise ValueError(f"{k!r} must be a finite number, got {v!r}")
         out.append(float(v))
     return tuple(out)
-
-
-def _short(v) -> str:
-    """``repr(v)``, cut to 40 characters (a bad value in a message, not the datagram)."""
-    r = repr(v)
-    return r if len(r) <= 40 else r[:37] + "..."
-
-
-def parse_command(data: bytes) -> dict:
-    """A servo datagram (the module docstring's protocol) -> ``{"stop": True}`` or ``{"seq",
-    "t0" [s], "rate_hz" [Hz], "theta_deg" (array) [deg]}``; ValueError saying what is wrong:
-    not a JSON object, a t0 that is not a finite number, a rate outside (0,
-    :data:`MAX_SERVO_RATE_HZ`], frames that are not 1 ... :data:`MAX_FRAMES_PER_DATAGRAM`
-    finite numbers, a seq that is not a whole number."""
-    d = _json_object(data)
-    if d.get("stop") is True:
-        return {"stop": True}
-    t0, rate, th, seq = d.get("t0"), d.get("rate_hz"), d.get("theta_deg"), d.get("seq", 0)
-    if not _finite(t0):
-        raise ValueError(f"'t0' must be a finite number, got {_short(t0)}")
-    if not (_finite(rate) and 0 < rate <= MAX_SERVO_RATE_HZ):
-        raise ValueError(f"'rate_hz' must be a number in (0, {MAX_SERVO_RATE_HZ:g}], got "
-                         f"{_short(rate)}")
-    if not (isinstance(th, list) and 0 < len(th) <= MAX_FRAMES_PER_DATAGRAM and
-            all(_finite(v) for v in th)):
-        raise ValueError(f"'theta_deg' must be a list of 1 ... {MAX_FRAMES_PER_DATAGRAM} finite "
-                         f"numbers, got {_short(th)}")
-    if isinstance(seq, bool) or not isinstance(seq, int):
-        raise ValueError(f"'seq' must be a whole number, got {_short(seq)}")
-    return {"seq": seq, "t0": float(t0), "rate_hz": float(rate),
-            "theta_deg": np.asarray(th, float)}
 
 
 class LiveLog:
@@ -605,161 +594,3 @@ def _figure(folder: Path, ctrl) -> None:
     ax.legend(fontsize=8)
     ax.set_title(f"Live run of {ctrl.problem.name}")
     pl.save(fig, folder / "live.png")
-
-
-# ============================================================================ the tank
-class TankSim:
-    """A simulated tank that speaks the live protocol in real time: the true fish (the
-    plan's fish with ``fish`` changed) put at the plan's pose, driven by the servo model
-    through the frames it receives on ``servo`` (HOST:PORT it listens on), seen by a camera
-    whose measurements it sends to ``camera`` (HOST:PORT) with the camera's latency.  The
-    tank's clock starts with it."""
-
-    def __init__(self, result, *, camera: str, servo: str, fish=None, cam=None,
-                 duration_s: float = 600.0, say=None):
-        from fishocp.api import load_result
-        from fishocp.control.camera import Camera
-        from fishocp.control.plant import Tank
-
-        if not hasattr(result, "sample"):
-            result = load_result(result)
-        self.result = result
-        self.cam_addr = resolve_address(camera, "--camera")
-        self.servo_addr = resolve_address(servo, "--servo")
-        self.cam = cam or Camera()
-        # the one simulated tank (fishocp.control.plant), the closed loop's
-        self.tank = Tank(result.problem.fish, fish, result.initial_state, self.cam)
-        self.fish = self.tank.fish
-        self.duration_s = float(duration_s)
-        self.buffer = None                   # the frames the servo holds, from grid0 on
-        self.grid0 = None                    # the tank's time of its first frame [s]
-        self.truth = []
-        self.received = []                   # (arrival, t0, n)
-        self.stopped = False
-        self.malformed = 0                   # servo datagrams refused (parse_command)
-        self.diverged_s = None               # when the true fish's state stopped being finite
-        self.say = say or (lambda text: print(f"fishocp tank-sim: {text}", file=sys.stderr,
-                                              flush=True))
-        self._said = -math.inf
-
-    def _tell(self, text: str) -> None:
-        """``text`` said at most once a :data:`MESSAGE_EVERY_S` (the rest are counted)."""
-        now = time.monotonic()
-        if now - self._said >= MESSAGE_EVERY_S:
-            self._said = now
-            self.say(text)
-
-    def _apply(self, data: bytes, now: float) -> None:
-        """A datagram from fishocp (:func:`parse_command`): the stop, or frames into the
-        servo's buffer (the controller's :class:`~fishocp.control.camera.FrameBuffer`, on a
-        grid from the first t0).  ValueError, the buffer untouched, for a datagram that is
-        malformed, changes the frame rate, or starts before the first frame or more than
-        :data:`MAX_FRAMES_AHEAD_S` after it."""
-        from fishocp.control.camera import Command, FrameBuffer
-
-        d = parse_command(data)
-        if d.get("stop"):
-            self.stopped = True
-            return
-        t0, rate, th = d["t0"], d["rate_hz"], d["theta_deg"]
-        if self.buffer is not None:
-            if rate != self.buffer.rate:
-                raise ValueError(f"'rate_hz' {rate:g} Hz, but the frames held are at "
-                                 f"{self.buffer.rate:g} Hz")
-            if not -1e-9 <= t0 - self.grid0 <= MAX_FRAMES_AHEAD_S:
-                raise ValueError(f"'t0' {t0:.6g} s is {t0 - self.grid0:+.6g} s from the first "
-                                 f"frame (allowed 0 ... {MAX_FRAMES_AHEAD_S:g} s)")
-        self.received.append((now, t0, len(th)))
-        if self.buffer is None:           # before the first frames the fish is at rest
-            self.grid0, self.buffer = t0, FrameBuffer(np.radians(th), rate)
-        else:
-            self.buffer.apply(Command(d["seq"], t0 - self.grid0, rate, th))
-
-    @property
-    def servo(self):
-        """The tail the servo executes, as the tank's fish takes it (``theta``,
-        ``theta_ddot`` at tank times; :meth:`_theta`)."""
-        sim = self
-
-        class _Servo:
-            def theta(self, t):
-                return sim._theta(t)[0]
-
-            def theta_ddot(self, t):
-                return sim._theta(t)[1]
-
-        return _Servo()
-
-    def _theta(self, t):
-        """θ, θ̈ of the servo at tank times ``t`` (at rest before the first frame, the last
-        frame held after the end)."""
-        t = np.asarray(t, float)
-        if self.buffer is None:
-            return np.zeros_like(t), np.zeros_like(t)
-        law, span = self.buffer.law, self.buffer.t[-1]
-        tau = t - self.grid0
-        tc = np.clip(tau, 0.0, span)
-        th = np.where(tau < 0, 0.0, law.theta(tc))
-        thdd = np.where((tau >= 0) & (tau <= span), law.theta_ddot(tc), 0.0)
-        return th, thdd
-
-    def run(self) -> dict:
-        """Until the stop datagram, ``duration_s`` or an interrupt; the truth at 100 Hz."""
-        from fishocp.control.plant import RECORD_STEP_S
-
-        rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            rx.bind(self.servo_addr)
-        except OSError as exc:
-            rx.close()
-            raise ProblemError(None, "--servo", f"cannot listen on {self.servo_addr[0]}:"
-                               f"{self.servo_addr[1]}: {exc.strerror or exc}") from None
-        rx.setblocking(False)
-        tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        servo = self.servo
-        start = time.monotonic()
-        t_sim, next_cam, pending = 0.0, 0.0, []
-        try:
-            while not self.stopped:
-                now = time.monotonic() - start
-                if now >= self.duration_s:
-                    break
-                for _ in range(DRAIN_MAX):
-                    try:
-                        data, _ = rx.recvfrom(65536)
-                    except BlockingIOError:
-                        break
-                    try:
-                        self._apply(data, time.monotonic() - start)
-                    except ValueError as exc:
-                        self.malformed += 1
-                        self._tell(f"servo datagram refused ({exc}); ignored")
-                # the fish up to now, in RK4 steps; the camera's exposures on the way
-                while t_sim < now - 1e-12:
-                    t1 = min(t_sim + RECORD_STEP_S, max(next_cam, t_sim + 1e-9), now)
-                    x = self.tank.advance(servo, t1)
-                    t_sim = t1
-                    if not np.all(np.isfinite(x)):
-                        self.diverged_s = t_sim
-                        self.say(f"the true fish could not be simulated past t = {t_sim:.3f} s "
-                                 "(its state is not finite): the tank stops")
-                        return self._out()
-                    if t_sim >= next_cam - 1e-12:
-                        X, Y, psi = self.tank.measure()
-                        z = {"t": round(next_cam, 6), "X": X, "Y": Y, "psi": psi}
-                        pending.append((next_cam + self.cam.latency_s, z))
-                        self.truth.append((next_cam, *x[:3]))
-                        next_cam += 1.0 / self.cam.rate_hz
-                now = time.monotonic() - start
-                while pending and pending[0][0] <= now:
-                    tx.sendto(json.dumps(pending.pop(0)[1]).encode(), self.cam_addr)
-                time.sleep(0.001)
-        finally:
-            rx.close()
-            tx.close()
-        return self._out()
-
-    def _out(self) -> dict:
-        return {"truth": np.array(self.truth), "received": self.received,
-                "stopped": self.stopped, "malformed": self.malformed,
-                "diverged_s": self.diverged_s}

@@ -1,7 +1,7 @@
 """The simulated tank (:class:`Tank`): the true fish (the plan's fish with its parameters
 changed) moved by RK4 under the tail the servo executes, and the camera that sees it.  The one
 tank of the closed loop (:func:`fishocp.control.closed_loop.closed_loop`) and of
-``fishocp tank-sim`` (:class:`fishocp.control.live.TankSim`)."""
+``fishocp tank-sim`` (:class:`fishocp.control.tanksim.TankSim`)."""
 from __future__ import annotations
 
 import math

@@ -285,6 +285,22 @@ class SolveResult(Result):
     #: slower problem; written to the folder's ``suggested/``), None otherwise
     suggested: object = field(default=None, compare=False)
 
+    @classmethod
+    def from_report(cls, problem, rep) -> "SolveResult":
+        """The result of a search's report (:class:`fishocp.search.summary.SolveReport`): its
+        plan's tail, states, certificate and, for a free timing, its progress s(t)."""
+        tr, w = rep.tr, rep.nlp.w
+        progress = None
+        if tr.ocp.free_timing:
+            from fishocp.model.tail import PiecewiseCubic
+            progress = PiecewiseCubic.from_bspline(tr.progress_knots, tr.progress_coefs(w),
+                                                   "progress")
+        return cls(rep.status, rep.message, problem, rep.summary,
+                   max_deviation_m=rep.summary["max_deviation_m"],
+                   rms_deviation_m=rep.summary["rms_deviation_m"], tail=tr.tail_law(w),
+                   initial_state=tr.initial_state(w), states=tr.states(w),
+                   certificate=rep.certificate, runup_s=tr.ocp.score_from, progress=progress)
+
     @property
     def plan_s(self) -> float:
         """How long the plan (and the servo file) runs [s]: the run-up and the path."""
