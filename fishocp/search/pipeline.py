@@ -229,7 +229,7 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
         study, ocp, runup_search, finer, suggestion = kept
     else:
         study, ocp, runup_search, finer, suggestion = _search(
-            problem, deadline, say, par, kw, with_suggestion and not geometry)
+            problem, deadline, say, par, kw, with_suggestion and not geometry, closest)
         plan = (suggestion or {}).pop("_plan", None)
         if (key and study.status in ("feasible", "infeasible") and study.chosen is not None
                 and not study.budget_exhausted and B.now() < deadline
@@ -284,7 +284,7 @@ def _report(problem: Problem, study, ocp, runup_search, finer, suggestion,
 
 
 def _search(problem: Problem, deadline: float, say, par: dict, kw: dict,
-            with_suggestion: bool):
+            with_suggestion: bool, keep_plan: bool = False):
     """The search of a problem (its verdict's study, OcpProblem, run-up record, finer-tail
     record, suggestion); "infeasible" only where the search was made to its end within the
     budget, otherwise "undecided" with the best plan."""
@@ -334,7 +334,8 @@ def _search(problem: Problem, deadline: float, say, par: dict, kw: dict,
         own = min(devs) if devs else None
         suggestion = S.suggest(problem, deadline, say, swim=swim, search=search,
                                swim_is_search=not problem.starts_at_rest,
-                               own_dev=own if own is not None else runup.executed(study))
+                               own_dev=own if own is not None else runup.executed(study),
+                               keep_plan=keep_plan)
         if study.status == "infeasible":
             study.message += "; " + suggestion["message"]
     return study, ocp, runup_search, finer, suggestion

@@ -82,15 +82,17 @@ def shown_keys(keys: dict) -> str:
 
 
 def suggest(problem: Problem, deadline: float, say, *, swim, search,
-            swim_is_search: bool = False, own_dev: float | None = None) -> dict:
+            swim_is_search: bool = False, own_dev: float | None = None,
+            keep_plan: bool = False) -> dict:
     """The fastest slower version of the path that is certified (module docstring), within
     ``deadline`` (work clock): ``swim(variant)`` its first stage (a study), ``search(variant)``
     the whole search of a variant (a tuple, its study first; ``swim_is_search``: the first
     stage is that search already, a fish that is not put at rest); ``own_dev`` [m] the first
     stage's deviation at the path's own speed, where known.  Returns summary.json's
     ``suggestion``: the key and value, the certified deviation, the fastest value found not
-    certified, every value tried and its message; and under ``_plan`` the certified variant
-    and what ``search`` returned for it (taken out before the summary is written)."""
+    certified, every value tried and its message; and, with ``keep_plan`` (a solve, which
+    writes it), under ``_plan`` the certified variant and what ``search`` returned for it
+    (taken out before the summary is written)."""
     key = suggestion_key(problem)
     tried = []
 
@@ -186,7 +188,7 @@ def suggest(problem: Problem, deadline: float, say, *, swim, search,
             f"swimmable as if the fish were already swimming at {shown_keys(good['keys'])}, but "
             "not certified from where it is put at that speed (local search)"))
         return out
-    if confirmed[1] is None and B.now() < deadline:
+    if confirmed[1] is None and keep_plan and B.now() < deadline:
         # the first stage was the search: its plan stayed where the probe ran (perhaps a
         # forked child); the same search again, here, keeps it
         variant, _ = slower_problem(problem, confirmed[0]["fraction"])
@@ -196,7 +198,7 @@ def suggest(problem: Problem, deadline: float, say, *, swim, search,
     r = confirmed[0]
     out.update(value=r["keys"][key], keys=r["keys"], certified_max_deviation_m=r["dev"],
                confirmed=True)
-    if confirmed[1] is not None:
+    if confirmed[1] is not None and keep_plan:
         # the certified plan itself (the variant problem and its search), for the result's
         # suggested/ folder; taken out of the summary by the pipeline
         out["_plan"] = confirmed[1]
