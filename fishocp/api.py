@@ -118,7 +118,7 @@ def solve(problem, *, progress=None, verbose: bool = False,
                             executor=executor, workers=max(1, workers or 1), closest=closest,
                             cache=cache)
     except NotSolved as exc:
-        return SolveResult(exc.summary["status"], exc.summary["message"], problem, exc.summary)
+        return SolveResult.not_solved(problem, exc.summary)
     result = SolveResult.from_report(problem, rep)
     if rep.suggested is not None:
         result.suggested = SolveResult.from_report(*rep.suggested)

@@ -140,9 +140,9 @@ def _closed_loop(args) -> int:
               f"written", file=sys.stderr)
         return EXIT_UNDECIDED
     write_closed_loop(cl, out, plots=not args.no_plots, figures=figures)
-    rt = cl.summary["replan_time_s"]                # this machine's (run.json, not the result)
-    print(f"{result.problem.name}: {cl.message}; re-plans took {rt['median'] * 1e3:.0f} ms "
-          f"median, {rt['p95'] * 1e3:.0f} ms p95 here -> {out}")
+    med, p95 = cl.replan_time_s                   # this machine's (run.json, not the result)
+    print(f"{result.problem.name}: {cl.message}; re-plans took {med * 1e3:.0f} ms "
+          f"median, {p95 * 1e3:.0f} ms p95 here -> {out}")
     return EXIT_OK if cl.feasible else EXIT_INFEASIBLE
 
 

@@ -177,8 +177,7 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
 
     breaches = [v for c in of_problem(problem)
                 for v in c.check(record_t, [xr[:, i] for i in range(NX)])]
-    summary["constraint_breaches"] = breaches
-    summary["constraints_kept"] = not breaches
+    summary.update(constraint_breaches=breaches, constraints_kept=not breaches)
     status = "within_tolerance" if within else "outside_tolerance"
     msg = (f"closed loop: largest deviation {mx * 1e3:.3g} mm"
            f"{' from the curve' if timed is not None else ''} "
@@ -206,23 +205,24 @@ def closed_loop(result, *, fish=None, camera: Camera | None = None,
     law = ctrl.buffer.law
     tt = np.linspace(0.0, T, max(2, int(T * 1000) + 1))
     tail = problem.tail
-    summary["executed_tail"] = {
-        "max_abs_theta_deg": float(np.degrees(np.max(np.abs(law.theta(tt))))),
-        "max_abs_theta_dot_deg_s": float(np.degrees(np.max(np.abs(law.theta_dot(tt))))),
-        "max_abs_theta_ddot_deg_s2": float(np.degrees(np.max(np.abs(law.theta_ddot(tt))))),
+    th, thd, thdd = law.theta(tt), law.theta_dot(tt), law.theta_ddot(tt)
+    rate_ok = tail.max_rate is None or np.max(np.abs(thd)) <= tail.max_rate * (1 + 1e-6)
+    accel_ok = tail.max_accel is None or np.max(np.abs(thdd)) <= tail.max_accel * (1 + 1e-6)
+    summary.update(executed_tail={
+        "max_abs_theta_deg": float(np.degrees(np.max(np.abs(th)))),
+        "range_deg": [float(np.degrees(th.min())), float(np.degrees(th.max()))],
+        "max_abs_theta_dot_deg_s": float(np.degrees(np.max(np.abs(thd)))),
+        "max_abs_theta_ddot_deg_s2": float(np.degrees(np.max(np.abs(thdd)))),
         "limits": {"stall_deg": [math.degrees(tail.stall_min), math.degrees(tail.stall_max)],
                    "max_rate_deg_s": None if tail.max_rate is None else
                    math.degrees(tail.max_rate),
                    "max_accel_deg_s2": None if tail.max_accel is None else
                    math.degrees(tail.max_accel)},
-        "margins_kept": ctrl.limit_margins}
-    et = summary["executed_tail"]
-    et["within_limits"] = bool(
-        et["max_abs_theta_deg"] <= max(map(abs, et["limits"]["stall_deg"])) + 1e-6 and
-        (tail.max_rate is None or et["max_abs_theta_dot_deg_s"] <=
-         math.degrees(tail.max_rate) * (1 + 1e-6)) and
-        (tail.max_accel is None or et["max_abs_theta_ddot_deg_s2"] <=
-         math.degrees(tail.max_accel) * (1 + 1e-6)))
+        "margins_kept": ctrl.limit_margins,
+        # the stall bounds each side (an asymmetric [min, max] too), to a micro-degree
+        "within_limits": bool(th.min() >= tail.stall_min - math.radians(1e-6) and
+                              th.max() <= tail.stall_max + math.radians(1e-6) and
+                              rate_ok and accel_ok)})
     theta = law.theta(record_t)
     return ClosedLoopResult(status, msg, summary, record_t, xr, open_.x, (Xd, Yd), theta,
                             ctrl.buffer.t, np.degrees(ctrl.buffer.theta), np.array(meas),

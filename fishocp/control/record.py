@@ -2,6 +2,7 @@
 re-plans, their timings, and its result folder (closed_loop.json, closed_loop.csv, the figure)."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,6 +63,12 @@ class ClosedLoopResult(Sampled):
     def open_loop_max_deviation_m(self) -> float | None:
         """The same fish's largest deviation [m] open loop, on the same frames."""
         return self.summary.get("open_loop_max_deviation_m")
+
+    @property
+    def replan_time_s(self) -> tuple[float, float]:
+        """The re-plans' compute time on this machine [s]: (median, 95th percentile)."""
+        rt = self.summary.get("replan_time_s") or {}
+        return float(rt.get("median", math.nan)), float(rt.get("p95", math.nan))
 
     def _sample(self, t, extrapolate):
         from scipy.interpolate import CubicSpline

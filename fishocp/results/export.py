@@ -22,6 +22,7 @@ Sign convention: :data:`fishocp.model.servo.SIGN_CONVENTION`.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -65,6 +66,36 @@ def load_solution(result_dir: Path) -> tuple[dict, dict]:
                                 "theta_dot", "theta_ddot", "residual_26", "s_m", "speed_m_s"),
                       nullable=("X_desired", "Y_desired"))
     return summary, cols
+
+
+@dataclass(frozen=True)
+class PlanFiles:
+    """What a study re-simulates of a plan's folder (:func:`load_plan_files`): its state at
+    t = 0 [X, Y, ψ, v_cx, v_cy, ω_z] (SI, rad), its fish's parameters, its tolerance [m],
+    whether its timing is free, and solution.csv's columns."""
+
+    initial_state: np.ndarray
+    fish: dict
+    tolerance_m: float
+    free_timing: bool
+    columns: dict
+
+
+def load_plan_files(result_dir: Path) -> PlanFiles:
+    """A solve's folder read as :class:`PlanFiles` (:func:`load_solution`'s checks, and the
+    initial state's six finite numbers); ProblemError naming the file and key otherwise."""
+    result_dir = Path(result_dir)
+    summary, cols = load_solution(result_dir)
+    try:
+        x0 = np.asarray(summary["initial_state"], float)
+        assert x0.shape == (6,) and np.all(np.isfinite(x0))
+    except (ValueError, TypeError, AssertionError):
+        raise ProblemError(result_dir / "summary.json", "initial_state", "must be the six "
+                           "numbers of the state at the first frame") from None
+    if "X_desired" not in cols:
+        raise ProblemError(result_dir / "solution.csv", "X_desired", "missing")
+    return PlanFiles(x0, dict(summary["fish"]), float(summary["tolerance_m"]),
+                     (summary.get("path") or {}).get("timing") == "free", cols)
 
 
 #: body velocities below this count as rest [m/s, m/s, rad/s]

@@ -286,6 +286,12 @@ class SolveResult(Result):
     suggested: object = field(default=None, compare=False)
 
     @classmethod
+    def not_solved(cls, problem, summary: dict) -> "SolveResult":
+        """The result of a problem refused before or without a plan (its summary says why):
+        no tail, no states."""
+        return cls(summary["status"], summary["message"], problem, summary)
+
+    @classmethod
     def from_report(cls, problem, rep) -> "SolveResult":
         """The result of a search's report (:class:`fishocp.search.summary.SolveReport`): its
         plan's tail, states, certificate and, for a free timing, its progress s(t)."""

@@ -255,27 +255,19 @@ class Plan:
 
     @classmethod
     def from_folder(cls, result_dir) -> "Plan":
-        from fishocp.results.export import load_solution, read_servo
+        from fishocp.results.export import load_plan_files, read_servo
 
         result_dir = Path(result_dir)
-        summary, cols = load_solution(result_dir)
+        plan = load_plan_files(result_dir)
         servo = result_dir / "servo.csv"
         if not servo.is_file():
             raise ProblemError(result_dir, "servo.csv", "missing: run `fishocp export "
                                f"{result_dir}` first (the study re-simulates the servo frames)")
         t_frames, theta_deg = read_servo(servo, key="servo.csv", where=result_dir)
-        try:        # the plan's state at t = 0 [X, Y, psi, v_cx, v_cy, omega_z] (SI, rad)
-            x0 = np.asarray(summary["initial_state"], float)
-            assert x0.shape == (6,) and np.all(np.isfinite(x0))
-        except (ValueError, TypeError, AssertionError):
-            raise ProblemError(result_dir / "summary.json", "initial_state", "must be the six "
-                               "numbers of the state at the first frame") from None
-        if "X_desired" not in cols:
-            raise ProblemError(result_dir / "solution.csv", "X_desired", "missing")
-        free = (summary.get("path") or {}).get("timing") == "free"
-        return cls(str(result_dir), t_frames, theta_deg, x0, dict(summary["fish"]),
-                   cols["t"], cols["X_desired"], cols["Y_desired"], float(summary["tolerance_m"]),
-                   free)
+        cols = plan.columns
+        return cls(str(result_dir), t_frames, theta_deg, plan.initial_state, plan.fish,
+                   cols["t"], cols["X_desired"], cols["Y_desired"], plan.tolerance_m,
+                   plan.free_timing)
 
 
 def plan_of(result, what: str, out) -> tuple[Plan, object]:
