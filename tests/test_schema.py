@@ -53,11 +53,15 @@ CONTEXTS = {
 }
 #: the sections a key's dotted path runs through, and what each needs beside the key
 SECTIONS = {"tail.law": {"tail": {"law": dict(SIN)}}, "tank": {"tank": dict(TANK)},
-            "path": {"path": dict(CIRCLE)}, "export.calibration": {"export": {"calibration": {}}}}
+            "path": {"path": dict(CIRCLE)}, "export.calibration": {"export": {"calibration": {}}},
+            # a tank with room for a 1 m margin, stall bounds wider than 2 x 45 deg, a rate
+            # limit: the margin's own ranges are then the only ones its keys meet
+            "control.margin": {"tank": {"x": [-5, 5], "y": [-5, 5]},
+                               "tail": {"stall_deg": 80, "max_rate_deg_s": 200, "law": dict(SIN)}}}
 #: text keys (structured: their parts are keys of their own) and file names
 NOT_PROBED = {"initial_state", "tank.obstacles", "tank.keep_out", "tank.keep_out[].polygon",
               "path.points", "export.calibration",
-              "path.file", "tail.law.file"}
+              "path.file", "tail.law.file", "control.margin"}
 
 
 def context(key: str):

@@ -6,6 +6,8 @@ in rad, frequencies in Hz, times in s.
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path as FsPath
 
@@ -96,6 +98,63 @@ REPLAN_HORIZON_S = 3.0
 #: a point this close outside the tank's allowed region counts as on its edge [m] (rounding of
 #: the margin's arithmetic: 0.1 + 0.02 is not 0.12); every wall check uses it
 TANK_EDGE_SLACK_M = 1e-9
+
+
+#: ``control.margin: auto``, what a plan reserves for the closed loop's feedback on each
+#: constraint it rides: the walls' and the obstacles' margin by this many of the camera's noise
+#: (the estimate the re-plan keeps them from is that far off, and the fish then needs room to
+#: be steered back) [1]; the stall bounds by this fraction of their half range and the rate
+#: limit by this fraction of itself, which the re-plan's corrections may then use above the
+#: plan's own tail (the controller's own back-offs, for the servo's spline between frames, are
+#: 1-2 % of each: Controller._limits)
+MARGIN_AUTO_CAMERA_SIGMAS = 3.0
+MARGIN_AUTO_TAIL_FRACTION = 0.05
+MARGIN_AUTO_RATE_FRACTION = 0.05
+
+
+@dataclass(frozen=True)
+class ControlMargin:
+    """``control.margin``: how much tighter than the problem's own constraints a plan is held,
+    to leave the closed loop room for feedback: the walls' and the obstacles' margin by
+    ``walls`` [m], the stall bounds by ``tail`` [rad] each side, the rate limit by ``rate``
+    [rad/s].  A plan so held is certified against the tightened constraints, so it keeps the
+    problem's own as well; the closed loop's re-plan keeps the problem's own."""
+
+    walls: float = 0.0    # m
+    tail: float = 0.0     # rad
+    rate: float = 0.0     # rad/s
+    source: str = "set"   # "auto" (sized from the camera and the limits) or "set"
+
+    @classmethod
+    def auto(cls, tail: "TailSpec", camera_noise_m: float = CAMERA_NOISE_M) -> "ControlMargin":
+        """The default margin for ``tail``'s limits and a camera of this noise [m]:
+        :data:`MARGIN_AUTO_CAMERA_SIGMAS`, :data:`MARGIN_AUTO_TAIL_FRACTION`,
+        :data:`MARGIN_AUTO_RATE_FRACTION`."""
+        half = 0.5 * (tail.stall_max - tail.stall_min)
+        return cls(MARGIN_AUTO_CAMERA_SIGMAS * camera_noise_m, MARGIN_AUTO_TAIL_FRACTION * half,
+                   0.0 if tail.max_rate is None else MARGIN_AUTO_RATE_FRACTION * tail.max_rate,
+                   "auto")
+
+    def tightened(self, tail: "TailSpec", tank: "TankSpec | None"):
+        """``(tail, tank)`` held this much inside: the stall bounds and the rate limit
+        narrowed, the tank's margin (its walls', obstacles' and keep-outs') widened."""
+        t = dataclasses.replace(
+            tail, stall_min=tail.stall_min + self.tail, stall_max=tail.stall_max - self.tail,
+            max_rate=None if tail.max_rate is None else tail.max_rate - self.rate)
+        k = None if tank is None else dataclasses.replace(tank, margin=tank.margin + self.walls)
+        return t, k
+
+    def text(self) -> str:
+        """One phrase for the verdict line: "walls 3 mm, tail 1.5 deg, rate 10 deg/s"."""
+        parts = [f"walls {self.walls * 1e3:.3g} mm" if self.walls else "",
+                 f"tail {math.degrees(self.tail):.3g} deg" if self.tail else "",
+                 f"rate {math.degrees(self.rate):.3g} deg/s" if self.rate else ""]
+        return ", ".join(p for p in parts if p) or "none"
+
+    def summary(self) -> dict:
+        """What summary.json's ``control_margin`` holds [m, deg, deg/s]."""
+        return {"source": self.source, "walls_m": self.walls,
+                "tail_deg": math.degrees(self.tail), "rate_deg_s": math.degrees(self.rate)}
 
 
 @dataclass(frozen=True)

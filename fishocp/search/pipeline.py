@@ -208,6 +208,7 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     time-stamped path gets a suggestion, the fastest speed at which it is certified
     (:func:`suggest`), unless ``with_suggestion`` is False.  ``executor`` (a dask Client, or
     anything with ``submit``) runs the whole path's further starts on ``workers`` workers."""
+    problem = problem.planned()            # control.margin: the plan held inside for feedback
     budget = float(problem.method["time_budget_s"])
     B.set_wall_cap(problem.method["wall_budget_s"])
     t_wall, cpu0 = time.monotonic(), B.now()
@@ -240,6 +241,8 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
         study = closest_plan(problem, study, deadline, **kw)
     if geometry and study.status != "feasible":
         study.message = geometry + "; " + study.message
+    if problem.margin is not None:
+        study.message += margin_phrase(problem.margin, study.status)
     study.elapsed_s = time.monotonic() - t_wall
     study.cpu_s = min(B.now(), deadline) - cpu0
     rep = _report(problem, study, ocp, runup_search, finer, suggestion, with_crosscheck)
@@ -248,6 +251,16 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
         rep.suggested = (variant, _report(variant, v_study, v_ocp, v_runup, v_finer, None,
                                           False))
     return rep
+
+
+def margin_phrase(margin, status: str) -> str:
+    """What the verdict line says of a plan held inside by ``control.margin``."""
+    what = f"control.margin {margin.source}: {margin.text()}"
+    if status == "feasible":
+        return (f"; feasible with the closed loop's margin ({what}): the plan keeps that much "
+                "inside the walls', obstacles' and tail's limits, which the closed loop may use")
+    return (f"; searched with the closed loop's margin ({what}); without it (control.margin: "
+            "none) the problem's own limits are searched")
 
 
 def _report(problem: Problem, study, ocp, runup_search, finer, suggestion,

@@ -261,6 +261,8 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
             "closest_path_outside": (rep.certificate.walls if rep.certificate is not None
                                      else None)},
     })
+    if problem.margin is not None:        # the plan held inside the problem's own limits
+        out["control_margin"] = problem.margin.summary()
     if problem.max_speed is not None:                  # limits: only where a problem has one
         speed = np.hypot(s["x"][:, 3], s["x"][:, 4])
         out["limits"]["max_speed_m_s"] = problem.max_speed

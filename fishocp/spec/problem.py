@@ -8,6 +8,7 @@ key is :data:`SCHEMA`, from which the README's table is generated (``fishocp key
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -22,9 +23,9 @@ from fishocp.model.parts import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_ENVELOPE_K
                    DEFAULT_STALL_DEG, FREE,
                    LIMIT_SLACK, MAX_BODY_SPEED_M_S, MAX_YAW_RATE_RAD_S, NOSE_AHEAD_M,
                    TANK_MIN_ROOM_M, TANK_POINTS, TIME_EPS_S, VARYING, LawSpec, TailSpec,
-                   TankSpec)
+                   TankSpec, ControlMargin)
 from fishocp.spec.schema import DEFAULT_SPEED_RANGE, MAX_NAME_BYTES, SCHEMA
-from fishocp.spec.sections import _check_calibration_covers_stall, _check_law_can_stop, _export, _fish, _initial_state, _method, _path, _runup, _solver, _tail, _tank
+from fishocp.spec.sections import _check_calibration_covers_stall, _check_law_can_stop, _control, _export, _fish, _initial_state, _method, _path, _runup, _solver, _tail, _tank
 from fishocp.spec.yamlfile import MAX_OUTPUT_ROWS, _Section, _show, read_document
 
 
@@ -52,6 +53,17 @@ class Problem:
     time_scale: float = 1.0
     end: str = "swim"                 # 'swim' or 'rest': the tail at rest at horizon_s
     max_speed: float | None = None    # m/s: limits.max_speed_m_s (None: no limit)
+    margin: ControlMargin | None = None   # control.margin: what a plan reserves for feedback
+    tightened: bool = False           # tail and tank already held inside by the margin
+
+    def planned(self) -> "Problem":
+        """The problem the planner solves: this one, or with ``control.margin`` its tail
+        limits and tank margin tightened (:meth:`ControlMargin.tightened`); the closed loop
+        keeps this one's own."""
+        if self.margin is None or self.tightened:
+            return self
+        tail, tank = self.margin.tightened(self.tail, self.tank)
+        return dataclasses.replace(self, tail=tail, tank=tank, tightened=True)
 
     @property
     def starts_at_rest(self) -> bool:
@@ -207,10 +219,11 @@ def problem_from_document(doc, file) -> Problem:
     if limits is not None:
         max_speed = limits.get("max_speed_m_s")
         limits.finish()
+    margin = _control(top.sub("control"), tail, tank)
     top.finish()
     if export is not None and export["calibration"] is not None:
         _check_calibration_covers_stall(export["calibration"], tail, file)
     return Problem(file, name, description, fish, horizon, init, tail, rate, path, tol, forward,
                    method, solver, export, tank=tank, raw=doc, runup=runup, geometry=geometry,
                    speed_range=speed_range, time_scale=time_scale, end=end,
-                   max_speed=max_speed)
+                   max_speed=max_speed, margin=margin)

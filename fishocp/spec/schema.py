@@ -8,8 +8,9 @@ from dataclasses import dataclass
 
 from fishocp.io.formats import SERVO_FORMATS
 from fishocp.model.params import FishParams
-from fishocp.model.parts import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_ENVELOPE_KNOT_S,  # noqa: F401
-                   DEFAULT_STALL_DEG, FREE,
+from fishocp.model.parts import (CAMERA_NOISE_M, DEFAULT_CONSISTENCY_REL_TOL,  # noqa: F401
+                   DEFAULT_ENVELOPE_KNOT_S, DEFAULT_STALL_DEG, FREE, MARGIN_AUTO_CAMERA_SIGMAS,
+                   MARGIN_AUTO_RATE_FRACTION, MARGIN_AUTO_TAIL_FRACTION,
                    LIMIT_SLACK, MAX_BODY_SPEED_M_S, MAX_YAW_RATE_RAD_S, NOSE_AHEAD_M,
                    TANK_MIN_ROOM_M, TANK_POINTS, TIME_EPS_S, VARYING, LawSpec, TailSpec,
                    TankSpec)
@@ -275,6 +276,26 @@ SCHEMA: dict[str, Key] = {
                                 meaning="the body's largest speed, the norm of (v_cx, v_cy) "
                                         '[m/s], kept at every collocation point, in the '
                                         "certificate and in the closed loop's re-plan"),
+    'control.margin': Key(allowed='none | auto | map', default_text='none',
+                          meaning="what the plan reserves for the closed loop's feedback on "
+                                  'each constraint: the plan is held that much inside the walls '
+                                  "and obstacles' margin and the tail's stall and rate limits, "
+                                  'and certified so (a verdict of its own: "feasible with the '
+                                  'closed loop\'s margin"); the closed loop then corrects within '
+                                  "the problem's own limits.  auto: walls "
+                                  f'{MARGIN_AUTO_CAMERA_SIGMAS:g} x the camera\'s noise '
+                                  f'({MARGIN_AUTO_CAMERA_SIGMAS * CAMERA_NOISE_M * 1e3:g} mm), '
+                                  f'tail {MARGIN_AUTO_TAIL_FRACTION:.0%} of the stall half range, '
+                                  f'rate {MARGIN_AUTO_RATE_FRACTION:.0%} of tail.max_rate_deg_s; '
+                                  'a map: walls_m, tail_deg, rate_deg_s (missing entries are 0)'),
+    'control.margin.walls_m': Key(kind='number', default=0.0, lo=0, hi=1,
+                                  meaning="added to the walls', obstacles' and keep-outs' "
+                                          'margin for the plan [m]'),
+    'control.margin.tail_deg': Key(kind='number', default=0.0, lo=0, hi=45,
+                                   meaning='taken off each stall bound for the plan [deg]'),
+    'control.margin.rate_deg_s': Key(kind='number', default=0.0, lo=0,
+                                     meaning='taken off tail.max_rate_deg_s for the plan '
+                                             '[deg/s]'),
     'tank.points': Key(kind='choice', default='center', choices=TANK_POINTS,
                        meaning='which points keep the margin: the centre of mass, or the whole '
                                "outline (the centre of mass then keeps margin_m plus the fish's "

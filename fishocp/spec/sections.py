@@ -3,6 +3,7 @@ its obstacles, the initial state and the run-up, the tail law and its limits, th
 the method, the solver and the export (angles in the file in degrees, in the parts in rad)."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ from fishocp.io.csvio import read_table
 from fishocp.model import paths as P
 from fishocp.model.params import FishParams
 from fishocp.model.parts import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_ENVELOPE_KNOT_S,  # noqa: F401
-                   DEFAULT_STALL_DEG, FREE,
+                   DEFAULT_STALL_DEG, FREE, ControlMargin,
                    LIMIT_SLACK, MAX_BODY_SPEED_M_S, MAX_YAW_RATE_RAD_S, NOSE_AHEAD_M,
                    TANK_MIN_ROOM_M, TANK_POINTS, TIME_EPS_S, VARYING, LawSpec, TailSpec,
                    TankSpec)
@@ -191,6 +192,51 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
                     None if rate is None else math.radians(rate),
                     None if acc is None else math.radians(acc), law, freq,
                     math.radians(phase or 0.0))
+
+
+def _control(sec: _Section | None, tail: TailSpec, tank) -> ControlMargin | None:
+    """``control:``: the margin a plan reserves for the closed loop (:class:`ControlMargin`),
+    or None (``control.margin`` absent or none)."""
+    if sec is None:
+        return None
+    if not sec.has("margin"):
+        sec.finish()
+        return None
+    v = sec.raw("margin")
+    if not isinstance(v, (str, dict)) or isinstance(v, str) and v not in ("none", "auto"):
+        hint = _did_you_mean(v, ["none", "auto"]) if isinstance(v, str) else ""
+        raise sec.error("margin", f"must be none, auto or a mapping of walls_m, tail_deg, "
+                        f"rate_deg_s, got {_show(v)}{hint}")
+    if isinstance(v, str):
+        sec.finish()
+        if v == "none":
+            return None
+        m = ControlMargin.auto(tail)
+        return m if tank is not None else dataclasses.replace(m, walls=0.0)
+    msec = _Section(v, "control.margin", sec.file)
+    walls, tail_deg, rate = msec.get("walls_m"), msec.get("tail_deg"), msec.get("rate_deg_s")
+    msec.finish()
+    sec.finish()
+    if walls and tank is None:
+        raise msec.error("walls_m", f"{walls:g} m, but the problem has no tank: there are no "
+                         "walls or obstacles to keep it from")
+    half = math.degrees(0.5 * (tail.stall_max - tail.stall_min))
+    if tail_deg >= half:
+        raise msec.error("tail_deg", f"{tail_deg:g} deg leaves no stall range: it must be less "
+                         f"than half of tail.stall_deg's range ({half:g} deg)")
+    if rate and tail.max_rate is None:
+        raise msec.error("rate_deg_s", f"{rate:g} deg/s, but tail.max_rate_deg_s is not set: "
+                         "there is no rate limit to take it off")
+    if rate and rate >= math.degrees(tail.max_rate):
+        raise msec.error("rate_deg_s", f"{rate:g} deg/s leaves no rate: it must be less than "
+                         f"tail.max_rate_deg_s ({math.degrees(tail.max_rate):g} deg/s)")
+    if walls:
+        x0, x1, y0, y1 = tank.allowed
+        if min(x1 - x0, y1 - y0) - 2 * walls < TANK_MIN_ROOM_M:
+            raise msec.error("walls_m", f"{walls:g} m inside the tank's margin leaves no room "
+                             f"(less than {TANK_MIN_ROOM_M * 100:g} cm) in its allowed region of "
+                             f"{x1 - x0:g} m x {y1 - y0:g} m")
+    return ControlMargin(walls, math.radians(tail_deg), math.radians(rate), "set")
 
 
 def _check_sinusoid_in_stall(law: LawSpec, lo, hi, file):
