@@ -46,7 +46,8 @@ _API = {n: "api" for n in ("InverseResult", "SimulationResult", "SolveResult", "
                            "load_result", "plot", "servo_frames", "simulate", "solve",
                            "write_report", "write_results", "write_identification")}
 _API.update({"ProblemError": "errors", "robust": "studies.core", "sweep": "studies.core",
-             "Controller": "control.controller", "closed_loop": "control.closed_loop"})
+             "Controller": "control.controller", "closed_loop": "control.closed_loop",
+             "closed_loop_verdict": "studies.verdict"})
 __all__ = sorted(set(_API) | {"__version__"})
 
 

@@ -69,17 +69,11 @@ def _study(args) -> int:
     return EXIT_OK
 
 
-def _closed_loop(args) -> int:
-    """`fishocp closed-loop` (fishocp.control.closed_loop; with --sample, fishocp.studies.core)."""
-    from fishocp import api
-    from fishocp.control import closed_loop as control
+def closed_loop_options(args):
+    """The camera and controller flags of `closed-loop` and `check --closed-loop`, checked
+    before any work: the simulated camera (fishocp.control.camera.Camera)."""
     from fishocp.control.camera import Camera
     from fishocp.control.controller import Controller
-    from fishocp.control.plant import true_fish
-    from fishocp.control.record import write_closed_loop
-    from fishocp.studies import core as studies
-    from fishocp.studies.cluster import MAX_WORKERS
-    from fishocp.runtime.interrupt import Interrupted
 
     options = {"--camera-hz": (args.camera_hz, 0.0, False), "--latency-s": (args.latency_s,
                                                                           0.0, True),
@@ -96,18 +90,31 @@ def _closed_loop(args) -> int:
     if not 0 <= args.seed < 2 ** 32:
         raise ProblemError(None, "--seed", f"must be a whole number in [0, 2^32), got "
                            f"{args.seed}")
+    try:
+        Controller.check_options(replan_hz=args.replan_hz, horizon_s=args.horizon_s)
+    except ProblemError as exc:                 # the API's argument is the CLI's option
+        raise ProblemError(None, "--" + exc.key.replace("_", "-"), exc.message) from None
+    return Camera(rate_hz=args.camera_hz, latency_s=args.latency_s, noise_m=args.noise_m,
+                  seed=args.seed)
+
+
+def _closed_loop(args) -> int:
+    """`fishocp closed-loop` (fishocp.control.closed_loop; with --sample, fishocp.studies.core)."""
+    from fishocp import api
+    from fishocp.control import closed_loop as control
+    from fishocp.control.plant import true_fish
+    from fishocp.control.record import write_closed_loop
+    from fishocp.studies import core as studies
+    from fishocp.studies.cluster import MAX_WORKERS
+    from fishocp.runtime.interrupt import Interrupted
+
+    camera = closed_loop_options(args)
     if args.fish and args.sample:
         raise ProblemError(None, "--sample", "give --fish KEY=VALUE (one true fish) or --sample "
                            "KEY=LO:HI (a study), not both")
     if (args.workers is not None or args.scheduler is not None) and not args.sample:
         raise ProblemError(None, "--workers" if args.workers is not None else "--scheduler",
                            "runs a study's cases (--sample); one closed loop runs here")
-    try:
-        Controller.check_options(replan_hz=args.replan_hz, horizon_s=args.horizon_s)
-    except ProblemError as exc:                 # the API's argument is the CLI's option
-        raise ProblemError(None, "--" + exc.key.replace("_", "-"), exc.message) from None
-    camera = Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
-                            noise_m=args.noise_m, seed=args.seed)
     figures = api.check_figures(args.figures)
     if args.sample:
         if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:

@@ -8,6 +8,7 @@ Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``), 2 bad input,
 from __future__ import annotations
 
 import os
+import tempfile
 import sys
 from pathlib import Path
 
@@ -170,16 +171,60 @@ def _dispatch(args, supervise: bool = False) -> int:
               f"-> {out}")
         return EXIT_OK
     if args.command in ("solve", "check"):
-        if supervise:
-            from fishocp.cli import supervise as sv
+        camera = _closed_loop_flags(args, problem)       # before any work
+        with tempfile.TemporaryDirectory(prefix="fishocp-check-") as tmp:
+            # check --closed-loop: the certified plan goes to a folder of its own for the
+            # closed-loop study, which runs here, outside the search's supervised budget
+            args.plan_dir = Path(tmp) / "plan" if camera is not None else None
+            if supervise:
+                from fishocp.cli import supervise as sv
 
-            return sv.run(lambda: _guarded(lambda: _solve_or_check(args, problem, out, plots,
-                                                                   write)),
-                          budget_s=problem.method["time_budget_s"],
-                          wall_budget_s=problem.method["wall_budget_s"],
-                          target=out if args.command == "solve" else None, name=problem.name)
-        return _solve_or_check(args, problem, out, plots, write)
+                code = sv.run(lambda: _guarded(lambda: _solve_or_check(args, problem, out,
+                                                                       plots, write)),
+                              budget_s=problem.method["time_budget_s"],
+                              wall_budget_s=problem.method["wall_budget_s"],
+                              target=out if args.command == "solve" else None,
+                              name=problem.name)
+            else:
+                code = _solve_or_check(args, problem, out, plots, write)
+            if camera is None or code != EXIT_OK or not (args.plan_dir / "servo.csv").is_file():
+                return code
+            return _closed_loop_verdict(args, problem, camera)
     raise SystemExit(f"unknown command {args.command}")
+
+
+def _closed_loop_flags(args, problem):
+    """`check --closed-loop`'s flags checked before any work: its camera
+    (fishocp.control.camera.Camera), or None without --closed-loop (its own flags are then
+    refused)."""
+    if args.command != "check" or not args.closed_loop:
+        if getattr(args, "sample", None):
+            raise ProblemError(None, "--sample", "draws the true fish of --closed-loop; give "
+                               "--closed-loop too")
+        return None
+    from fishocp.cli.commands import closed_loop_options
+    from fishocp.studies.verdict import check_options
+
+    camera = closed_loop_options(args)
+    check_options(problem.fish.as_dict(), args.sample, args.samples, args.seed)
+    return camera
+
+
+def _closed_loop_verdict(args, problem, camera) -> int:
+    """`check --closed-loop`'s second line: the closed-loop verdict of the certified plan in
+    args.plan_dir (fishocp.studies.verdict), exit 0 feasible closed loop, 1 infeasible, 3
+    undecided."""
+    from fishocp.studies.verdict import closed_loop_verdict
+
+    if not args.quiet:
+        print(f"fishocp: closed loop of the certified plan on {args.samples} true fish ...",
+              file=sys.stderr, flush=True)
+    v = closed_loop_verdict(args.plan_dir, sample=args.sample, samples=args.samples,
+                            seed=args.seed, camera=camera, replan_hz=args.replan_hz,
+                            horizon_s=args.horizon_s, scheduler=args.scheduler,
+                            workers=args.workers, progress=None if args.quiet else True)
+    print(f"{problem.name}: {v.message}")
+    return {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE}.get(v.status, EXIT_UNDECIDED)
 
 
 def _print_export(meta, where, *, moving_said=False):
@@ -235,6 +280,8 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
     if check:
         print(verdict_line(problem.name, result.summary))
         _print_warnings(result.summary, files=False)
+        if getattr(args, "plan_dir", None) is not None and result.status == "feasible":
+            write_solution(result, args.plan_dir, plots=False)    # for --closed-loop
         return codes[result.status]
     meta = write_solution(result, out, plots=plots, **(write or {}))
     print(verdict_line(problem.name, result.summary) + f" -> {out}")

@@ -7,6 +7,7 @@ from pathlib import Path
 from fishocp.io.formats import SERVO_FORMATS
 from fishocp.model import parts as sp
 from fishocp.model.servo import DEFAULT_RATE_HZ
+from fishocp.studies.verdict import DEFAULT_SAMPLES, DEFAULT_UNCERTAINTY
 
 
 def _printable(text: str) -> str:
@@ -37,6 +38,14 @@ def _add_study(p, default_out):
     where.add_argument("--workers", type=int, default=None, metavar="N",
                        help="local worker processes (default 2; a LocalCluster)")
     p.add_argument("--no-plots", action="store_true", help="write no figure")
+
+
+def _add_controller(p):
+    """The re-planning controller's options (closed-loop, check --closed-loop)."""
+    p.add_argument("--replan-hz", type=float, default=sp.REPLAN_HZ, help="re-plans per second "
+                   f"[Hz] (default {sp.REPLAN_HZ:g})")
+    p.add_argument("--horizon-s", type=float, default=sp.REPLAN_HORIZON_S, help="each "
+                   f"re-plan's horizon [s] (default {sp.REPLAN_HORIZON_S:g})")
 
 
 def _add_camera(p):
@@ -121,6 +130,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (the "
                    "verdict and warnings only)")
     _add_search_flags(p)
+    cl = p.add_argument_group(
+        "closed loop", "with --closed-loop, a certified plan is also run closed loop on "
+        "--samples true fish (a Latin hypercube over --sample, each with a camera of its own "
+        "seed) and a second line says whether it holds: 'feasible closed loop' (exit 0) when "
+        "every one stays within the tolerance and keeps every constraint and the tail's "
+        "limits, 'infeasible closed loop' (exit 1) otherwise, with the fraction, its 95 %% "
+        "confidence and the worst case; --workers / --scheduler run its cases too")
+    cl.add_argument("--closed-loop", action="store_true", help="the closed-loop verdict too")
+    cl.add_argument("--sample", action="append", default=[], metavar="KEY=LO:HI",
+                    help="a true fish parameter's range (repeat for several; default "
+                         + ", ".join(f"fish.{k} within ±{f * 100:.0f} %% of the plan's"
+                                     for k, f in DEFAULT_UNCERTAINTY.items()) + ")")
+    cl.add_argument("--samples", type=int, default=DEFAULT_SAMPLES,
+                    help=f"true fish (default {DEFAULT_SAMPLES})")
+    _add_camera(cl)
+    _add_controller(cl)
     p = sub.add_parser("export", help="servo frames (CSV/JSON/C header) from a solve result",
                        description="Sample the tail profile of a `fishocp solve` result at the "
                                    "servo rate, check it against the limits, re-simulate it "
@@ -190,10 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=int, default=16, help="true fish of the study (default "
                    "16)")
     _add_camera(p)
-    p.add_argument("--replan-hz", type=float, default=sp.REPLAN_HZ, help="re-plans per second "
-                   f"[Hz] (default {sp.REPLAN_HZ:g})")
-    p.add_argument("--horizon-s", type=float, default=sp.REPLAN_HORIZON_S, help="each "
-                   f"re-plan's horizon [s] (default {sp.REPLAN_HORIZON_S:g})")
+    _add_controller(p)
     _add_study(p, "RESULT_DIR-closed-loop/ (a study: RESULT_DIR-closed-loop-study/)")
     p.add_argument("--figures", default="png", metavar="FORMATS",
                    help="figure formats, comma-separated: png, pdf, svg (default png)")

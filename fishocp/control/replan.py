@@ -223,10 +223,12 @@ class _Evaluator:
 
 @contextlib.contextmanager
 def _silenced_stdout(on: bool):
-    """File descriptor 1 sent to the null device while ``on`` (a C library's banner)."""
+    """File descriptor 1 sent to the null device while ``on`` (a C library's banner), and
+    Python's sys.stdout too (CasADi prints through it where it is not the terminal's)."""
     if not on:
         yield
         return
+    import io
     import os
     import sys
 
@@ -234,12 +236,14 @@ def _silenced_stdout(on: bool):
     try:
         saved = os.dup(1)
     except OSError:                      # no stdout at all: nothing to silence
-        yield
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
         return
     null = os.open(os.devnull, os.O_WRONLY)
     try:
         os.dup2(null, 1)
-        yield
+        with contextlib.redirect_stdout(io.StringIO()):
+            yield
     finally:
         os.dup2(saved, 1)
         os.close(saved)
