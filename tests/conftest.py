@@ -56,6 +56,13 @@ def run_cli(capsys):
     return _run
 
 
+def details(err: str) -> str:
+    """The verdict's details line a `check` or `solve` prints on stderr (fishocp: details:)."""
+    lines = [ln for ln in err.splitlines() if ln.startswith("fishocp: details: ")]
+    assert len(lines) == 1, err
+    return lines[0][len("fishocp: details: "):]
+
+
 def read_servo(folder: Path):
     """servo.csv's frames: t [s], theta [deg]."""
     import numpy as np

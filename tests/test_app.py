@@ -80,6 +80,16 @@ def _cli_check(doc, folder: Path, name: str = "problem.yaml"):
     return r.returncode, r.stdout.strip(), r.stderr.strip()
 
 
+def _cli_details(doc, folder: Path) -> str:
+    """The details line `fishocp check` prints on stderr (its search kept: no new solve)."""
+    (folder / "problem.yaml").write_text(yaml.safe_dump(doc, sort_keys=False), encoding="utf-8")
+    r = subprocess.run(FISHOCP + ["check", "problem.yaml"], cwd=folder, capture_output=True,
+                       text=True, timeout=900)
+    lines = [ln for ln in r.stderr.splitlines() if ln.startswith("fishocp: details: ")]
+    assert len(lines) == 1, r.stderr
+    return lines[0][len("fishocp: details: "):]
+
+
 def _untimed(line: str) -> str:
     """A verdict line less its timings (Ipopt's seconds and the wall clock's)."""
     line = re.sub(r" \(\d+(\.\d+)? s\)", " (T s)", line)
@@ -176,9 +186,11 @@ def test_a_good_document_gets_the_verdict_of_fishocp_check(server, tmp_path):
     status, body = _post(server + "api/check", QUICK)
     assert status == 200 and code == 0
     assert body["status"] == "feasible"
-    # the same line, iterations and digits included, less the seconds
-    assert _untimed(body["line"]) == _untimed(out)
-    dev = float(re.search(r"max deviation ([0-9.e-]+) m", out).group(1))
+    # the same line; its details the same, iterations and digits included, less the seconds
+    assert body["line"] == out and len(out) <= 250
+    details = _cli_details(QUICK, tmp_path)
+    assert _untimed(body["details"]) == _untimed(details)
+    dev = float(re.search(r"max deviation ([0-9.e-]+) m", details).group(1))
     assert body["max_deviation_m"] == pytest.approx(dev, rel=5e-3)    # the line's 3 digits
 
 

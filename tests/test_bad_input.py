@@ -396,6 +396,10 @@ VALID = {
     "tank.margin_m": "tank: {x: [0, 5], y: [0, 1], margin_m: 0}\n",
     "tank.points": "tank: {x: [0, 5], y: [0, 1], points: outline}\n",
     "limits.max_speed_m_s": "limits: {max_speed_m_s: 0.05}\n",
+    "control.margin": "control: {margin: auto}\n",
+    "control.margin.walls_m": "tank: {x: [0, 5], y: [0, 1]}\ncontrol: {margin: {walls_m: 0.003}}\n",
+    "control.margin.tail_deg": "control: {margin: {tail_deg: 1.5}}\n",
+    "control.margin.rate_deg_s": "tail: {max_rate_deg_s: 200, law: {type: free}}\ncontrol: {margin: {rate_deg_s: 10}}\n",
     "tank.keep_out": "tank: {x: [0, 5], y: [0, 1], keep_out: [{polygon: [[1, 0.4], [1.2, 0.4], "
                      "[1.1, 0.6]]}, {polygon: [[2, 0.1], [2.1, 0.1], [2.1, 0.2], [2, 0.2]]}]}\n",
     "tank.keep_out[].polygon": "tank: {x: [0, 5], y: [0, 1], keep_out: [{polygon: [[1, 0.4], "

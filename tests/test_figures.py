@@ -3,7 +3,7 @@ their RMS distance; bad values are refused before any work."""
 import numpy as np
 import pytest
 
-from conftest import write_problem
+from conftest import details, write_problem
 
 SIM = ("name: sim\nhorizon_s: 6\ntail: {law: {type: sinusoid, offset_deg: -9.5, "
        "amplitude_deg: 15.5, frequency_hz: 1.0}}\n")
@@ -193,16 +193,19 @@ def test_a_tracked_fish_has_one_deviation_in_caption_report_summary_and_verdict(
     from fishocp.results.plots import solution_figures
 
     out = tmp_path / "tracked"
-    code, stdout, err = run_cli("solve", PROBLEMS / "tracked.yaml", "--out", out, "--quiet")
+    code, stdout, err = run_cli("solve", PROBLEMS / "tracked.yaml", "--out", out)
     assert code == 0, err
     s = json.loads((out / "summary.json").read_text())
     plan_mm = s["max_deviation_m"] * 1e3
     frames_mm = s["certificate"]["max_deviation_resimulated_m"] * 1e3
-    # the verdict line: the plan's in m, the re-simulated frames' in mm
+    # the verdict line: the re-simulated frames' in mm; its details: the plan's in m too
     line = stdout.splitlines()[0]
-    assert float(re.search(r"max deviation ([0-9.]+) m", line).group(1)) * 1e3 == \
+    assert float(re.search(r"certified ([0-9.]+) mm from the path", line).group(1)) == \
+        pytest.approx(frames_mm, rel=5e-3)
+    whole = details(err)
+    assert float(re.search(r"max deviation ([0-9.]+) m", whole).group(1)) * 1e3 == \
         pytest.approx(plan_mm, abs=0.005)
-    assert float(re.search(r"stay within ([0-9.]+) mm", line).group(1)) == \
+    assert float(re.search(r"stay within ([0-9.]+) mm", whole).group(1)) == \
         pytest.approx(frames_mm, rel=5e-3)
     # the caption: both, named
     fig = solution_figures(load_result(out))["path"]

@@ -10,7 +10,7 @@ import pytest
 from scipy.integrate import cumulative_simpson
 from scipy.interpolate import CubicSpline
 
-from conftest import independent_run, read_servo, write_problem
+from conftest import details, independent_run, read_servo, write_problem
 from test_verdicts import assert_frames_inside_limits
 
 #: the paper's circle (problems/circle.yaml's), a fish put at rest 0.1 m behind its start
@@ -139,6 +139,7 @@ def test_a_circle_too_fast_is_infeasible_with_a_speed_that_check_confirms(tmp_pa
     """
     code, out, err = run_cli("check", write_problem(tmp_path, text.format(v=0.03), "a.yaml"))
     assert code == 1 and "swimmable at path.speed " in out, out
+    out = details(err)                   # the whole line: the speed not certified too
     v = float(out.split("swimmable at path.speed ")[1].split(" m/s")[0])
     bad = float(out.split("not at path.speed ")[1].split(" m/s")[0])
     assert 0.01 < v < bad <= 0.03 and bad / v <= 1.05 + 1e-9

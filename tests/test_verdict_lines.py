@@ -2,15 +2,23 @@
 its problem key (issue: what the user reads)."""
 import pytest
 
-from conftest import PROBLEMS, paper_circle, write_problem
+from conftest import PROBLEMS, details, paper_circle, write_problem
 
 FREE_SINUSOID = ("tail:\n  max_rate_deg_s: 200\n  law: {type: sinusoid, offset_deg: free, "
                  "amplitude_deg: free, frequency_hz: 1.0, phase_deg: free}\n")
 
 
 def check(run_cli, tmp_path, text):
+    """`fishocp check`: (exit code, the verdict's whole line, stderr).  The line on stdout is
+    the short one, at most 250 characters, the start of the details line (its status)."""
     code, out, err = run_cli("check", write_problem(tmp_path, text))
-    return code, out.strip(), err
+    out = out.strip()
+    assert "\n" not in out and len(out) <= 250, out
+    if code == 2 or not any(ln.startswith("fishocp: details: ") for ln in err.splitlines()):
+        return code, out, err
+    whole = details(err)
+    assert whole.split(": ")[:2] == out.split(": ")[:2]      # the name and the verdict
+    return code, whole, err
 
 
 @pytest.mark.slow
@@ -69,13 +77,14 @@ def test_an_acceptable_level_stop_and_a_moving_fish_are_warned(tmp_path, run_cli
     code, out, err = check(run_cli, tmp_path, text)
     assert code == 0 and "acceptable level" in err and "servo file" not in err
     code, out, err = run_cli("solve", write_problem(tmp_path, text), "--out", tmp_path / "r",
-                             "--no-plots", "--quiet")
+                             "--no-plots")
     out = out.strip().splitlines()[0]
-    assert code == 0 and out.startswith("p: feasible")
+    assert code == 0 and out.startswith("p: feasible") and len(out) <= 250
+    assert details(err).startswith("p: feasible")
     assert "stopped at its acceptable level, not its tolerance (solver.acceptable_tol)" in err
     assert "the servo file assumes the fish already swimming at its first frame " \
            "(initial_state free" in err
-    assert "Ipopt iterations in 1 solve" in out and "s in all" in out
+    assert "Ipopt iterations in 1 solve" in details(err) and "s in all" in details(err)
 
 
 def test_the_inverse_line_gives_the_fitted_stroke(tmp_path, run_cli):
@@ -94,7 +103,8 @@ def test_progress_lines_while_ipopt_runs_and_none_with_quiet(tmp_path, run_cli, 
     f = write_problem(tmp_path, paper_circle(3, "method: {starts: 1}"))
     code, out, err = run_cli("solve", f, "--out", tmp_path / "a", "--no-plots")
     assert code == 0
-    lines = [ln for ln in err.splitlines() if "Ipopt iteration" in ln]
+    lines = [ln for ln in err.splitlines() if "Ipopt iteration" in ln
+             and not ln.startswith("fishocp: details: ")]
     assert len(lines) >= 5 and "intervals, mean-square: Ipopt iteration 1, " in lines[0]
     # an objective only once the iterate keeps the model's equations (PROGRESS_FEASIBLE)
     for ln in lines:
@@ -179,7 +189,7 @@ def test_active_lists_every_limit_the_frames_come_within_the_threshold_of(tmp_pa
     for k in near:
         assert k in listed, (k, margins[k], listed)
     assert "tail.stall_deg (max)" not in listed and margins["tail.stall_deg (max)"] > 1.0
-    assert "active: " + ", ".join(listed) in out
+    assert "active: " + ", ".join(listed) in details(err)
 
 
 def test_the_shipped_s_curves_timing_says_0_not_a_solvers_rounding():
@@ -219,12 +229,12 @@ def test_limits_that_bind_only_in_the_run_up_are_said_apart(tmp_path, run_cli):
 
     text = (PROBLEMS / "circle.yaml").read_text().replace("horizon_s: 20", "horizon_s: 8")
     out = tmp_path / "r"
-    code, stdout, _ = run_cli("solve", write_problem(tmp_path, text), "--out", out,
-                              "--no-plots")
+    code, stdout, err = run_cli("solve", write_problem(tmp_path, text), "--out", out,
+                                "--no-plots")
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "feasible" and s["runup_s"] > 0
     assert s["active_in_runup"], s["active_in_runup"]
-    assert "active in the run-up only: " + ", ".join(s["active_in_runup"]) in stdout
+    assert "active in the run-up only: " + ", ".join(s["active_in_runup"]) in details(err)
     t, th = read_servo(out)
     sp = CubicSpline(t, np.radians(th), bc_type="not-a-knot")
     tt = np.arange(s["runup_s"], t[-1], 1e-3)
@@ -237,3 +247,35 @@ def test_limits_that_bind_only_in_the_run_up_are_said_apart(tmp_path, run_cli):
             assert close, (name, theta.min(), theta.max(), rate.max())
         if name in s["active_in_runup"]:
             assert not close, (name, theta.min(), theta.max(), rate.max())
+
+
+def test_every_shipped_verdict_line_is_short_and_says_the_certified_deviation():
+    """Each shipped solve's verdict line is at most 250 characters, names the problem and the
+    verdict, and gives the re-simulated servo frames' deviation in mm (summary.json's
+    certificate, to its three digits) against the tolerance; an infeasible one its certified
+    slower speed where it has one.  A name of 200 characters is cut, not the folder."""
+    import json
+    import re
+
+    from fishocp.results.report import VERDICT_LINE_MAX, short_verdict
+
+    seen = 0
+    for f in sorted((PROBLEMS.parent / "results").glob("*/summary.json")):
+        s = json.loads(f.read_text())
+        if s.get("command") != "solve":
+            continue
+        seen += 1
+        name = f.parent.name
+        line = short_verdict(name, s, f" -> results/{name}")
+        assert len(line) <= VERDICT_LINE_MAX, line
+        assert line.startswith(f"{name}: {s['status']}: ") and line.endswith(f" -> results/{name}")
+        cert = s["certificate"]["max_deviation_resimulated_m"] * 1e3
+        if s["status"] == "feasible":
+            got = float(re.search(r"certified ([0-9.]+) mm from the path", line).group(1))
+            assert got == pytest.approx(cert, rel=5e-3)
+            assert f"(tolerance {s['tolerance_m'] * 1e3:g} mm)" in line
+        elif (s.get("suggestion") or {}).get("keys"):
+            assert "swimmable at " in line
+        long = short_verdict("x" * 200, s, f" -> results/{name}")
+        assert len(long) <= VERDICT_LINE_MAX and long.endswith(f"… -> results/{name}")
+    assert seen >= 8

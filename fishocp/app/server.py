@@ -218,15 +218,16 @@ def schema() -> dict:
 
 # ============================================================================ the work
 def answer(result, folder: Path | None = None) -> dict:
-    """The page's answer of a solve: the verdict line, the deviation, the suggestion, the
+    """The page's answer of a solve: the verdict line (and its details), the deviation, the suggestion, the
     spans outside the tolerance, the plan (closest path and theta(t)) and the limits."""
     import numpy as np
 
-    from fishocp.results.report import verdict_line
+    from fishocp.results.report import short_verdict, verdict_line
 
     s = result.summary
     tail = result.problem.tail
-    out = {"status": s["status"], "line": verdict_line(result.problem.name, s),
+    out = {"status": s["status"], "line": short_verdict(result.problem.name, s),
+           "details": verdict_line(result.problem.name, s),
            "max_deviation_m": s.get("max_deviation_m"), "tolerance_m": s.get("tolerance_m"),
            "suggestion": (s.get("suggestion") or {}).get("message"),
            "outside_tolerance": s.get("outside_tolerance") or [],

@@ -153,7 +153,8 @@ def make_app(jobs: Jobs, problems_dir: Path | None, allowed_hosts=LOCAL_HOSTS):
         if job.state != "done":
             return reply({"error": job.error or f"the {kind} was {job.state}"}, 500)
         a = job.answer
-        data = {"status": a["status"], "line": a["line"], "max_deviation_m": a["max_deviation_m"],
+        data = {"status": a["status"], "line": a["line"], "details": a["details"],
+                "max_deviation_m": a["max_deviation_m"],
                 "summary": a["summary"]}
         if kind == "solve":
             data["files"] = {n: f"/api/jobs/{job.id}/files/{n}" for n in a["files"]}

@@ -24,7 +24,7 @@ from fishocp.cli.exits import (EXIT_BAD_INPUT, EXIT_INFEASIBLE, EXIT_INTERRUPTED
 from fishocp.cli.parser import _printable, build_parser  # noqa: E402
 from fishocp.errors import ProblemError  # noqa: E402
 from fishocp.io.folders import check_target  # noqa: E402
-from fishocp.results.report import verdict_line  # noqa: E402
+from fishocp.results.report import short_verdict, verdict_line  # noqa: E402
 
 
 def main(argv=None, *, supervise: bool | None = None) -> int:
@@ -242,6 +242,14 @@ def _print_export(meta, where, *, moving_said=False):
               (f"; use --rate {rec:g} or more" if rec else ""), file=sys.stderr)
 
 
+def _print_details(args, name, s) -> None:
+    """The verdict's details (the spans outside the tolerance, the active limits, the run-up,
+    the timing, the tail's law, the search), one line on stderr unless --quiet (report.md
+    holds them too)."""
+    if not args.quiet:
+        print(f"fishocp: details: {verdict_line(name, s)}", file=sys.stderr)
+
+
 def _print_warnings(s, *, files=True) -> bool:
     """The solve's warnings, one line each on stderr (without ``files``, `check`, none about
     the servo file it does not write); True if one said the servo file assumes a moving
@@ -278,13 +286,15 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
                            crosscheck=not check, suggest=not args.no_suggest, closest=not check,
                            cache=not args.no_cache)
     if check:
-        print(verdict_line(problem.name, result.summary))
+        print(short_verdict(problem.name, result.summary))
+        _print_details(args, problem.name, result.summary)
         _print_warnings(result.summary, files=False)
         if getattr(args, "plan_dir", None) is not None and result.status == "feasible":
             write_solution(result, args.plan_dir, plots=False)    # for --closed-loop
         return codes[result.status]
     meta = write_solution(result, out, plots=plots, **(write or {}))
-    print(verdict_line(problem.name, result.summary) + f" -> {out}")
+    print(short_verdict(problem.name, result.summary, f" -> {out}"))
+    _print_details(args, problem.name, result.summary)
     moving = _print_warnings(result.summary)
     if meta is not None:
         _print_export(meta, out, moving_said=moving)

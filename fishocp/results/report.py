@@ -223,6 +223,71 @@ def _speed(v) -> str:
     return "0" if v is None or abs(v) < SHOWN_SPEED_FLOOR_M_S else f"{v:.3g}"
 
 
+#: the verdict line's longest [characters]: the verdict, the deviation and the one cause or
+#: suggestion; the rest (the spans, the active limits, the run-up, the search) is the details
+#: line (:func:`verdict_line`), in report.md and on stderr
+VERDICT_LINE_MAX = 250
+
+
+#: how a geometric fact (fishocp.search.pipeline.geometric_facts) begins
+GEOMETRIC_FACT = "the desired path "
+
+
+def _first_clause(message: str) -> str:
+    return message.split("; ")[0].strip()
+
+
+def _fit(line: str, limit: int = VERDICT_LINE_MAX) -> str:
+    """``line`` cut to ``limit`` characters at a word, with an ellipsis, where it is longer."""
+    if len(line) <= limit:
+        return line
+    cut = line[:limit - 1].rsplit(" ", 1)[0].rstrip(" ;,:(")
+    return cut + "…"
+
+
+def short_verdict(name: str, s: dict, where: str = "") -> str:
+    """The verdict line of a solve's summary ``s``, at most :data:`VERDICT_LINE_MAX`
+    characters: the verdict, the deviation the servo frames re-simulated give against the
+    tolerance [mm], and the one cause or suggestion (a certified slower speed, a geometric
+    fact, the reason it is undecided); a free timing's duration and mean speed; ``where``
+    (" -> FOLDER") is kept whole."""
+    status = s["status"]
+    first = _first_clause(s.get("message", ""))
+    tol = s.get("tolerance_m")
+    if "resimulation_error_m" not in s or tol is None:      # refused, or not solved
+        body = first
+    elif status == "feasible":
+        cert = s.get("certificate") or {}
+        d = cert.get("max_deviation_resimulated_m", s.get("max_deviation_resimulated_m"))
+        body = (f"certified {d * 1e3:.3g} mm from the path (tolerance {tol * 1e3:g} mm), the "
+                "servo frames re-simulated")
+        if s.get("control_margin"):
+            body += ", held inside by the closed loop's margin (control.margin)"
+        if s.get("tail_starts_at_rest"):
+            body += f"; from rest, run-up {s['runup_s']:g} s"
+        timing = s.get("timing")
+        if timing:                                     # a free timing: the plan's choice
+            body += (f"; the fish takes {timing['duration_s']:.1f} s at "
+                     f"{_speed(timing['mean_speed_m_s'])} m/s mean")
+    elif status == "infeasible":
+        best = ((s.get("search") or {}).get("smallest_max_deviation_resimulated_m")
+                or s.get("max_deviation_resimulated_m"))
+        body = f"no tail within {tol * 1e3:g} mm"
+        if best is not None and best == best:
+            body += f"; the closest found is {best * 1e3:.3g} mm off"
+        sug = s.get("suggestion") or {}
+        if first.startswith(GEOMETRIC_FACT):            # a fact of the tank that says why
+            body = f"{first}; {body}"
+        elif sug.get("keys") and sug.get("certified_max_deviation_m") is not None:
+            from fishocp.search.suggestion import shown_keys
+
+            body += (f"; swimmable at {shown_keys(sug['keys'])} (certified "
+                     f"{sug['certified_max_deviation_m'] * 1e3:.3g} mm)")
+    else:
+        body = first
+    return _fit(f"{name}: {status}: {body}", VERDICT_LINE_MAX - len(where)) + where
+
+
 def verdict_line(name: str, s: dict) -> str:
     """The one-line verdict of a solve's summary ``s`` (of the problem ``name``), as `fishocp
     check` prints it and the app shows it: the verdict, the largest deviation and the spans

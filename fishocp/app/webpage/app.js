@@ -225,7 +225,8 @@ function showVerdict() {
   const a = S.answer;
   if (!a) { setVerdict("none", "Press Check for the verdict, or Solve for the servo files too."); return; }
   const stale = S.version !== S.answerVersion ? ' <i>(the problem has changed since: press Check again)</i>' : "";
-  setVerdict(a.status, `<b>${esc(a.status)}</b>${esc(a.line)}${stale}`);
+  const details = a.details ? `<details><summary>details</summary>${esc(a.details)}</details>` : "";
+  setVerdict(a.status, `<b>${esc(a.status)}</b>${esc(a.line)}${stale}${details}`);
   // an infeasible time-stamped path: the fastest speed found swimmable, or what was searched
   $("suggestion").textContent = !a.suggestion ? "" :
     (a.suggestion.startsWith("swimmable") ? "What to change: " : "Searched slower speeds: ") + a.suggestion + ".";
