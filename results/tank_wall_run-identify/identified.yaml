@@ -1,5 +1,5 @@
 # identified by fishocp identify from problems/tracks/tank_wall_run.csv (identified)
-# C_D = 2.07457 (95 %: 2.07245 ... 2.07669)
+# C_D = 2.07465 (95 %: 2.07262 ... 2.07669)
 fish:
   m_b: 0.3
   m_star: 4.42
@@ -7,7 +7,7 @@ fish:
   l2: 0.05
   J: 0.0005
   S_A: 0.011
-  C_D: 2.0745674342079066
+  C_D: 2.0746531658869904
   C_L: 3.41
   K_D: 0.00065
   rho: 1000.0
