@@ -372,14 +372,15 @@ def decide(s: Search) -> SearchRecord:
     executed = best.executed_deviation
     if best.max_deviation > tol and executed > tol:
         # evidence: the smallest worst-case deviation found (often a minimax solve, which spreads
-        # its deviation up to that level everywhere); what is reported as the closest path is
-        # the best mean-square solve, whose deviation stays low where the path is swimmable
+        # its deviation up to that level everywhere); it is the plan the verdict gives, its
+        # servo file and figures.  The best mean-square solve, whose deviation stays low where
+        # the path is swimmable, says where the path is hard
         ms = [c for c in s.candidates if c.sol.success and c.objective == "mean-square"]
         # the closest path in the mean among the accurate plans (within a tenth of the
         # tolerance of their re-simulation) where there are some
         shown = min(ms, key=lambda c: (not c.resimulation_error <= REFINE_FRACTION * tol,
                                        c.executed_deviation, c.max_deviation)) if ms else best
-        study.status, study.chosen = "infeasible", shown
+        study.status, study.chosen = "infeasible", best
         worst_t = float(s.t[np.argmax(shown.deviation)])
         study.message = (f"no tail within {tol * 1e3:g} mm in {searched} (local search); the "
                          f"smallest worst-case deviation found is {executed * 1e3:.3g} mm "
