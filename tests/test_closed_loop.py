@@ -270,24 +270,27 @@ def test_the_in_place_evaluator_gives_what_an_ordinary_call_gives():
 
 
 def test_a_plan_along_a_wall_holds_closed_loop_with_soft_margins():
-    """results/tank_wall rides its margin line (the wall y = 0 plus 0.12 m) within a
-    millimetre.  With the camera's 1 mm noise the estimate is past that line at times; a
-    re-plan with the margin as a hard row then finds no step and is not sent (before, on
-    the C_D 2.074 fish, camera seeds 0-9: 13.2, 96.8, 6.1, 68.3, 29.1, 73.8, 17.4, 5.0, 23.5
-    and 5.1 mm, three within the tolerance; 5-46 of 47 re-plans not sent).  The margin is
-    a soft row inside the wall itself: the re-plan steers back, and says by how much the
-    estimate was past the line.
+    """results/tank_wall_margin (problems/tank_wall_margin.yaml: tank_wall planned with
+    control.margin auto) rides the tank's margin line (the wall y = 0 plus 0.12 m) 3 mm
+    inside.  With the camera's 1 mm noise the estimate is past that line at times; a re-plan
+    with the margin as a hard row then finds no step and is not sent (before, on the C_D
+    2.074 fish, camera seeds 0-9: 13.2, 96.8, 6.1, 68.3, 29.1, 73.8, 17.4, 5.0, 23.5 and 5.1
+    mm, three within the tolerance; 5-46 of 47 re-plans not sent).  The margin is a soft row
+    inside the wall itself: the re-plan steers back, and says by how much the estimate was
+    past the line.
 
-    Measured on seeds 0-9: nine within the tolerance (seed 2: 19.1 mm, its run-up lost
-    where the plan's tail is at its stall and 3 re-plans were not sent), the true fish at
-    most 2.1 mm past the margin line, one re-plan of 47 not sent on the nine.  The bars:
-    none more than 5 mm past the line (issue 39's bar); eight of ten within the tolerance
-    and sending 95 % of their re-plans, one seed of room for another machine's last digits,
-    which a closed loop amplifies (the hard margin gave three and two)."""
+    Measured on seeds 0-9: nine within the tolerance (7.9 to 9.8 mm; seed 6: 10.06 mm), the
+    true fish at most 3.3 mm past the margin line, no re-plan of 49 not sent.  The plain
+    plan (results/tank_wall), which uses its whole rate limit, keeps the tolerance on three
+    of these seeds (README, Closing the loop).  The bars: none more than 5 mm past the line
+    (issue 39's bar); eight of ten within the tolerance and sending 95 % of their re-plans,
+    one seed of room for another machine's last digits, which a closed loop amplifies (the
+    hard margin gave three and two)."""
     from fishocp.api import load_result
 
-    plan = load_result(ROOT / "results" / "tank_wall")
-    a0, a1, b0, b1 = plan.problem.tank.allowed
+    plan = load_result(ROOT / "results" / "tank_wall_margin")
+    assert plan.problem.margin is not None and plan.status == "feasible"
+    a0, a1, b0, b1 = plan.problem.tank.allowed          # the problem's own, not the held
     within = sent = 0
     for seed in range(10):
         cl = closed_loop(plan, fish=PAPER_FISH, camera=Camera(seed=seed))
