@@ -2,8 +2,10 @@
 # left and a 45 deg right corner (waypoints joined by straight segments).  No fish turns on
 # the spot: the question is where the path cannot be followed, and what the closest swimmable
 # path is.  The stroke (6) at 1 Hz steers by a slowly varying offset (B-spline, 2 s
-# breakpoints), amplitude and phase free.  Expected: infeasible at the two corners
-# (outside_tolerance in the summary lists the spans), feasible on the legs between them.
+# breakpoints), amplitude and phase free.  Expected: infeasible at the two corners: the best
+# mean-square plan leaves the path there only (the message says where); the plan the verdict
+# gives (its servo file) is the one of the smallest worst-case deviation, which spreads it
+# along the path (outside_tolerance in the summary lists its spans).
 # The fish is already swimming (initial_state: free): the question is the corners.
 name: corner
 horizon_s: 60

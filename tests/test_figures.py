@@ -75,9 +75,10 @@ def test_path_png_says_the_verdicts_numbers_and_its_title_follows_the_verdict():
         want = [s["max_deviation_m"] * 1e3]
         if s.get("certificate"):
             want.append(s["certificate"]["max_deviation_resimulated_m"] * 1e3)
-        if r.status == "infeasible":
-            want.append(s["search"]["best_max_deviation_m"] * 1e3)
-            assert "the closest path in the mean" in text and "worst-case" in text
+        if r.status == "infeasible":           # the plan drawn is the evidence's own
+            assert s["certificate"]["max_deviation_resimulated_m"] == pytest.approx(
+                s["search"]["smallest_max_deviation_resimulated_m"], abs=1e-9)
+            assert "the closest path in the mean" not in text
         want.append(s["tolerance_m"] * 1e3)
         assert np.allclose(got, want, atol=0.005), (name, got, want)   # printed to 0.01 mm
         plt.close("all")
