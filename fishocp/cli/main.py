@@ -7,9 +7,10 @@ Exit codes: 0 done (``check``: feasible), 1 infeasible (``check``), 2 bad input,
 """
 from __future__ import annotations
 
+import contextlib
 import os
-import tempfile
 import sys
+import tempfile
 from pathlib import Path
 
 # MUMPS (Ipopt's linear solver) and OpenBLAS spend more time in thread overhead than in work on
@@ -172,9 +173,10 @@ def _dispatch(args, supervise: bool = False) -> int:
         return EXIT_OK
     if args.command in ("solve", "check"):
         camera = _closed_loop_flags(args, problem)       # before any work
-        with tempfile.TemporaryDirectory(prefix="fishocp-check-") as tmp:
-            # check --closed-loop: the certified plan goes to a folder of its own for the
-            # closed-loop study, which runs here, outside the search's supervised budget
+        # check --closed-loop: the certified plan goes to a temporary folder of its own for
+        # the closed-loop study, which runs here, outside the search's supervised budget
+        with (tempfile.TemporaryDirectory(prefix="fishocp-check-") if camera is not None
+              else contextlib.nullcontext()) as tmp:
             args.plan_dir = Path(tmp) / "plan" if camera is not None else None
             if supervise:
                 from fishocp.cli import supervise as sv

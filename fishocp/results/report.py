@@ -229,10 +229,6 @@ def _speed(v) -> str:
 VERDICT_LINE_MAX = 250
 
 
-#: how a geometric fact (fishocp.search.pipeline.geometric_facts) begins
-GEOMETRIC_FACT = "the desired path "
-
-
 def _first_clause(message: str) -> str:
     return message.split("; ")[0].strip()
 
@@ -275,6 +271,8 @@ def short_verdict(name: str, s: dict, where: str = "") -> str:
         body = f"no tail within {tol * 1e3:g} mm"
         if best is not None and best == best:
             body += f"; the closest found is {best * 1e3:.3g} mm off"
+        from fishocp.search.defaults import GEOMETRIC_FACT
+
         sug = s.get("suggestion") or {}
         if first.startswith(GEOMETRIC_FACT):            # a fact of the tank that says why
             body = f"{first}; {body}"

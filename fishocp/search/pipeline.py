@@ -29,6 +29,7 @@ from fishocp.runtime.memory import machine_memory_bytes
 from fishocp.search import runup
 from fishocp.search import suggestion as S
 from fishocp.search.candidates import SearchRecord
+from fishocp.search.defaults import GEOMETRIC_FACT
 from fishocp.search.feasibility import Search
 from fishocp.search.summary import SolveReport
 from fishocp.search.summary import _summary, crosscheck
@@ -468,7 +469,7 @@ def geometric_facts(problem: Problem) -> str:
         what = "the obstacle" if "obstacles" in v["wall"] else "the keep-out zone"
         fix = (f"move the path, {what}, or shrink tank.margin_m" if inside else
                "move the path, or the tank's walls")
-        facts.append(f"the desired path passes {v['by_m'] * 1e3:.3g} mm inside {v['wall']}'s "
+        facts.append(f"{GEOMETRIC_FACT}passes {v['by_m'] * 1e3:.3g} mm inside {v['wall']}'s "
                      f"{kind} ({where.format(v['at_s'])}), more than the tolerance "
                      f"{problem.tolerance_m * 1e3:g} mm: {fix}")
     return "; ".join(facts + ([speed] if speed else []))
@@ -500,7 +501,7 @@ def _speed_fact(problem: Problem) -> str:
     i, j = at
     need = (np.hypot(X[j] - X[i], Y[j] - Y[i]) - 2 * problem.tolerance_m) / (t[j] - t[i])
     at = (float(t[i]), float(t[j]))
-    return (f"the desired path runs from t = {at[0]:.1f} s to {at[1]:.1f} s farther than a fish "
+    return (f"{GEOMETRIC_FACT}runs from t = {at[0]:.1f} s to {at[1]:.1f} s farther than a fish "
             f"held to limits.max_speed_m_s ({v:g} m/s) can swim, by {worst * 1e3:.3g} mm more "
             f"than twice the tolerance: raise the limit to at least {need:.3g} m/s, or slow "
             "the path")

@@ -126,7 +126,6 @@ def closed_loop_verdict(result, *, sample=(), samples: int = DEFAULT_SAMPLES, se
         A bad sample range, sample count or seed, before any case runs.
     """
     from fishocp.studies.core import closed_loop_study
-    from fishocp.studies.findings import clopper_pearson
 
     if isinstance(result, (str, Path)):
         from fishocp.api import load_result
@@ -150,11 +149,16 @@ def closed_loop_verdict(result, *, sample=(), samples: int = DEFAULT_SAMPLES, se
                                   plots=out is not None)
     if out is None:
         study.folder = None                       # removed with the temporary folder
-    return _verdict(study, clopper_pearson)
+    return _verdict(study)
 
 
-def _verdict(study, clopper_pearson) -> ClosedLoopVerdict:
-    """The verdict of a finished (or interrupted) closed-loop study."""
+def _verdict(study) -> ClosedLoopVerdict:
+    """The verdict of a finished (or interrupted) closed-loop study: its findings
+    (:func:`fishocp.studies.findings._closed_loop_findings`: the worst case, the cases that
+    kept every constraint and the tail's limits), with a true fish that could not be
+    simulated counted as outside the tolerance."""
+    from fishocp.studies.findings import clopper_pearson
+
     s = study.summary
     rows = study.rows
     ranges = s.get("latin_hypercube", {})
@@ -167,18 +171,14 @@ def _verdict(study, clopper_pearson) -> ClosedLoopVerdict:
     done = [r for r in rows if r["status"] == "done"]
     failed = n - len(done)
     within = sum(bool(r.get("within_tolerance")) for r in done)
-    kept = sum(bool(r.get("constraints_kept")) for r in done)
-    tail_ok = sum(bool(r.get("tail_within_limits")) for r in done)
+    kept, tail_ok = s.get("constraints_kept", 0), s.get("tail_within_limits", 0)
     tol = s.get("tolerance_m", float("nan"))
     if not study.success or n < s.get("cases", n):
         return ClosedLoopVerdict("undecided", f"no closed-loop verdict: the study stopped "
                                  f"after {n} of {s.get('cases', n)} true fish ({study.message})",
                                  n, within, [], None, kept, tail_ok, failed, ranges, study)
     ci = clopper_pearson(within, n)
-    worst = None
-    if done:
-        w = max(done, key=lambda r: r["max_deviation_m"])
-        worst = {"values": w["values"], "max_deviation_m": w["max_deviation_m"]}
+    worst = s.get("worst_case")
     ok = within == n and kept == n and tail_ok == n
     head = ("feasible closed loop" if ok else "infeasible closed loop")
     msg = (f"{head} for {cam_text} and the fish's uncertainty ({shown}; {n} true fish, "
