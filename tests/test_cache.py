@@ -70,3 +70,27 @@ def test_check_then_solve_searches_once_and_solves_as_a_fresh_solve(tmp_path, ke
         (tmp_path / "b" / "run.json").read_text())["timings"]
     for name in ("summary.json", "servo.csv", "solution.csv"):     # the result: the same
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+def test_check_then_solve_of_an_infeasible_path_writes_its_suggestion_without_searching(
+        tmp_path, kept, run_cli):
+    """A 4 s line faster than the fullest 1 Hz stroke swims (check: exit 1; solve: 0, its
+    result written): `check` keeps its search and the plan certified at the suggested speed
+    (under that variant's own fingerprint); the `solve` after it searches nothing (its
+    progress has no solve line) and writes suggested/, the same files, to the last bit, as a
+    solve that searched again (--no-cache)."""
+    f = write_problem(tmp_path, "horizon_s: 4\ninitial_state: free\npath: {type: line, "
+                      "speed: 0.05}\ntail:\n  max_rate_deg_s: 200\n  law: {type: sinusoid, "
+                      "offset_deg: free, amplitude_deg: free, frequency_hz: 1.0, phase_deg: "
+                      "free}\nmethod: {starts: 1}\n")
+    code, out, err = run_cli("check", f)
+    assert code == 1 and "swimmable at path.speed" in out
+    assert not (tmp_path / "a").exists()                 # check writes no result folder
+    code, out, err = run_cli("solve", f, "--out", tmp_path / "a", "--no-plots")
+    assert code == 0 and "made before" in err and "mean-square:" not in err, err
+    code, out2, err2 = run_cli("solve", f, "--out", tmp_path / "b", "--no-plots", "--no-cache")
+    assert code == 0 and "made before" not in err2 and "mean-square:" in err2
+    for name in ("summary.json", "servo.csv"):
+        for sub in ("", "suggested"):
+            a, b = tmp_path / "a" / sub / name, tmp_path / "b" / sub / name
+            assert a.read_bytes() == b.read_bytes(), (sub, name)

@@ -11,7 +11,7 @@ import fishocp
 from conftest import PROBLEMS, write_problem
 from fishocp.search.feasibility import Search
 from fishocp.search.candidates import strokes
-from fishocp.search.defaults import FAR_STARTS
+from fishocp.search.defaults import AGREE_SPREAD, AGREE_STARTS, FAR_STARTS
 from fishocp.model.fish import FishModel
 from fishocp.model.params import FishParams
 from fishocp.spec.problem import load_problem
@@ -96,6 +96,26 @@ def test_far_outside_the_tolerance_the_search_stops_only_on_evidence(tmp_path):
     s.far = None                           # a recent start that came 20 % closer: go on
     s.candidates[-1] = _stub(0.08, math.radians(55), FAR_STARTS)
     assert not s._stop()
+
+
+def test_a_start_without_a_plan_neither_agrees_nor_disagrees(tmp_path):
+    """Near the tolerance the starts end once the last AGREE_STARTS that found a plan agree
+    (corner.yaml: the inverse method's tail, its fifth start, converges to no plan).  A start
+    with no converged plan between them is skipped, not counted as disagreeing; a plan
+    outside the spread, or fewer plans than AGREE_STARTS, keeps the search going."""
+    f = write_problem(tmp_path, "horizon_s: 2\ninitial_state: free\npath: {type: line, "
+                      "speed: 0.02}\nmethod: {starts: 8}\ntail: {law: {type: free}}\n")
+    s, _ = search_of(f)
+    n = AGREE_STARTS + 1
+    s.starts = n
+    s.candidates = [_stub(0.012, math.radians(55), k) for k in range(1, n + 1)]
+    s.candidates[2].sol = types.SimpleNamespace(success=False)      # start 3: no plan
+    assert s._agreed(s.candidates[0]) and s.agreed == (0.012, 0.012)
+    s.candidates[0] = _stub(0.012 * (1 + 2 * AGREE_SPREAD), math.radians(55), 1)
+    assert not s._agreed(s.candidates[1])       # the fourth plan back lies outside the spread
+    s.starts = AGREE_STARTS
+    s.candidates = s.candidates[1:AGREE_STARTS]            # starts 2-4, one of them no plan
+    assert not s._agreed(s.candidates[0])
 
 
 @pytest.mark.slow

@@ -64,7 +64,7 @@ def test_a_limit_just_above_what_the_path_needs_is_no_geometric_fact(tmp_path, r
     """0.0168 m/s, just above the 0.0167 m/s the line needs: no fact is claimed (the
     search decides), so the geometric test does not refuse what it cannot prove."""
     from fishocp import load_problem
-    from fishocp.search.pipeline import geometric_facts
+    from fishocp.search.facts import geometric_facts
 
     f = write_problem(tmp_path, LINE.format(v=0.0168))
     assert geometric_facts(load_problem(f)) == ""

@@ -121,7 +121,8 @@ class SearchRecord:
         if self.kept is not None:          # continued from a search kept for this problem
             return {**self.kept, "cpu_s": self.cpu_s, "elapsed_s": self.elapsed_s,
                     "continued_from_kept_search": True,
-                    "closest": [c.record() for c in self.closest]}
+                    "closest": ([c.record() for c in self.closest] or
+                                self.kept.get("closest", []))}
         devs = [c.max_deviation for c in self.candidates if c.sol.success]
         return {"starts": self.starts, "solves": len(self.candidates),
                 "converged": len(devs),

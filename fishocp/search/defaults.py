@@ -58,6 +58,6 @@ FAR_IMPROVEMENT = 0.1
 AGREE_STARTS = 4
 AGREE_SPREAD = 0.05
 AGREE_MARGIN = 0.1
-#: how every geometric fact (pipeline.geometric_facts: what the tank or a speed limit makes
+#: how every geometric fact (facts.geometric_facts: what the tank or a speed limit makes
 #: impossible before any solve) begins; the short verdict line puts such a fact first
 GEOMETRIC_FACT = "the desired path "

@@ -29,14 +29,14 @@ from fishocp.runtime.memory import machine_memory_bytes
 from fishocp.search import runup
 from fishocp.search import suggestion as S
 from fishocp.search.candidates import SearchRecord
-from fishocp.search.defaults import GEOMETRIC_FACT
+from fishocp.search.facts import geometric_facts
 from fishocp.search.feasibility import Search
 from fishocp.search.summary import SolveReport
 from fishocp.search.summary import _summary, crosscheck
 from fishocp.sim.simulate import output_grid
 from fishocp.spec.constraints import of_problem
 from fishocp.spec.constraints import violations as constraint_violations
-from fishocp.spec.problem import Problem
+from fishocp.spec.problem import Problem, problem_from_document
 from fishocp.spec.schema import RUNUP_STEP_S
 from fishocp.transcribe import guess as G
 from fishocp.transcribe.grids import Grid, aligned_to_knots, grid_intervals, variable_sizes
@@ -228,18 +228,23 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     plan = None                # a suggestion's certified plan: (its problem, its search)
     if kept is not None:
         say("the search of this problem was made before (its verdict kept): continuing from it")
-        study, ocp, runup_search, finer, suggestion = kept
+        study, ocp, runup_search, finer, suggestion, plan = kept
     else:
+        # the suggestion's certified plan is kept where a solve writes it, or where the search
+        # is kept for the solve that follows
         study, ocp, runup_search, finer, suggestion = _search(
-            problem, deadline, say, par, kw, with_suggestion and not geometry, closest)
+            problem, deadline, say, par, kw, with_suggestion and not geometry,
+            closest or key is not None)
+        if study.status == "feasible" and B.now() < deadline:
+            # check and solve alike: the verdict's deviation is the closest plan's
+            study = closest_plan(problem, study, deadline, **kw)
         plan = (suggestion or {}).pop("_plan", None)
         if (key and study.status in ("feasible", "infeasible") and study.chosen is not None
                 and not study.budget_exhausted and B.now() < deadline
                 and not interrupt.pending()):        # a search made to its end, only
-            C.store(key, _kept_entry(problem, study, ocp, runup_search, finer, suggestion),
-                    study.chosen.sol.w)
-    if closest and study.status == "feasible" and B.now() < deadline:
-        study = closest_plan(problem, study, deadline, **kw)
+            _keep(key, problem, study, ocp, runup_search, finer, suggestion, plan)
+    if not closest:
+        plan = None                                  # check writes no suggested/ folder
     if geometry and study.status != "feasible":
         study.message = geometry + "; " + study.message
     if problem.margin is not None:
@@ -356,7 +361,7 @@ def _search(problem: Problem, deadline: float, say, par: dict, kw: dict,
 
 
 def closest_plan(problem: Problem, study, deadline: float, **kw):
-    """``solve`` goes on from the certified plan to the closest one the budget allows
+    """The search goes on from the certified plan to the closest one the budget allows
     (:meth:`fishocp.search.feasibility.Search.closest`: the largest deviation minimised from it); the
     verdict's study with it chosen where it is certified closer."""
     c = study.chosen
@@ -416,11 +421,38 @@ def _kept_entry(problem, study, ocp, runup_search, finer, suggestion) -> dict:
                              "max_constraint_violation": sol.max_constraint_violation}}}
 
 
+def _keep(key: str, problem: Problem, study, ocp, runup_search, finer, suggestion, plan):
+    """Keep a search made to its end under ``key`` (:mod:`fishocp.runtime.cache`); the
+    certified plan of its suggestion ``plan`` (its variant problem and search) under the
+    variant's own fingerprint, named in the entry (the solve that follows writes it as the
+    result's suggested/ folder)."""
+    entry = _kept_entry(problem, study, ocp, runup_search, finer, suggestion)
+    if plan is not None:
+        variant, (v_study, v_ocp, v_runup, v_finer, _) = plan
+        v_key = C.fingerprint(variant, suggestion=False)
+        if v_study.chosen is not None:
+            C.store(v_key, _kept_entry(variant, v_study, v_ocp, v_runup, v_finer, None),
+                    v_study.chosen.sol.w)
+            entry["suggested"] = {"key": v_key, "document": variant.raw}
+    C.store(key, entry, study.chosen.sol.w)
+
+
 def _restore(problem: Problem, entry: dict | None):
     """The search kept in ``entry`` (:func:`_kept_entry`) rebuilt: its plan's NLP, the plan
-    certified again (as every plan is); None where it cannot be rebuilt."""
+    certified again (as every plan is), and its suggestion's certified plan where it has one
+    (:func:`_keep`); None where it cannot be rebuilt."""
     if entry is None:
         return None
+    suggested = None
+    if entry.get("suggested"):
+        try:
+            variant = problem_from_document(entry["suggested"]["document"], problem.file)
+        except ProblemError:
+            return None
+        got = _restore(variant, C.load(entry["suggested"]["key"]))
+        if got is None:
+            return None                # its suggested/ folder would be missing: search again
+        suggested = (variant, got[:5])
     try:
         plan = entry["plan"]
         variant = (runup.with_knots(problem, plan["knot_spacing_s"])
@@ -439,72 +471,7 @@ def _restore(problem: Problem, entry: dict | None):
                   float(problem.method["time_budget_s"]), kept=entry["record"],
                   best_max_deviation_m=entry["best_max_deviation_m"])
     return study, ocp, entry["runup_search"], entry["finer_tail"], \
-        entry["suggestion"]
-
-
-def geometric_facts(problem: Problem) -> str:
-    """What the tank makes impossible before any solve (empty: nothing): a desired path
-    that passes more than the tolerance inside an obstacle's margin or beyond a wall's — the
-    fish's centre of mass must keep out, so it leaves the path there by at least as much —
-    named by its key, with what would fix it; and a path that runs away from a fish held to
-    ``limits.max_speed_m_s`` (:func:`_speed_fact`).  A fact of geometry, not of a search."""
-    speed = _speed_fact(problem)
-    if problem.tank is None:
-        return speed
-    if problem.free_timing:
-        s = np.linspace(0.0, problem.geometry.length, 2001)
-        X, Y = problem.geometry.point(s)
-        t = s
-        where = "at s = {:.3f} m along it"
-    else:
-        t = output_grid(problem.horizon_s, 100.0)
-        ps = problem.path(t)
-        X, Y, where = ps.X, ps.Y, "at t = {:.2f} s of the path"
-    facts = []
-    for v in constraint_violations(problem.tank, t, X, Y):
-        if v["by_m"] <= problem.tolerance_m:
-            continue                         # the fish may keep out within the tolerance
-        inside = "obstacles" in v["wall"] or "keep_out" in v["wall"]
-        kind = "margin" if inside else "allowed region (the wall less the tank's margin)"
-        what = "the obstacle" if "obstacles" in v["wall"] else "the keep-out zone"
-        fix = (f"move the path, {what}, or shrink tank.margin_m" if inside else
-               "move the path, or the tank's walls")
-        facts.append(f"{GEOMETRIC_FACT}passes {v['by_m'] * 1e3:.3g} mm inside {v['wall']}'s "
-                     f"{kind} ({where.format(v['at_s'])}), more than the tolerance "
-                     f"{problem.tolerance_m * 1e3:g} mm: {fix}")
-    return "; ".join(facts + ([speed] if speed else []))
-
-
-#: the path's samples the speed fact compares, per second [Hz]
-SPEED_FACT_RATE_HZ = 10.0
-
-
-def _speed_fact(problem: Problem) -> str:
-    """A fixed-timing path that no fish held to ``limits.max_speed_m_s`` can follow within
-    the tolerance: two of its points, dt apart, farther apart than the fish can swim in dt
-    plus twice the tolerance (the fish within the tolerance of both).  Empty: none found."""
-    v = problem.max_speed
-    if v is None or problem.free_timing or problem.path is None:
-        return ""
-    t = output_grid(problem.horizon_s, SPEED_FACT_RATE_HZ)
-    ps = problem.path(t)
-    X, Y = np.asarray(ps.X, float), np.asarray(ps.Y, float)
-    worst, at = 0.0, None
-    for k in range(1, len(t)):
-        gap = np.hypot(X[k:] - X[:-k], Y[k:] - Y[:-k]) - v * (t[k:] - t[:-k]) \
-            - 2 * problem.tolerance_m
-        i = int(np.argmax(gap))
-        if gap[i] > worst:
-            worst, at = float(gap[i]), (i, i + k)
-    if at is None:
-        return ""
-    i, j = at
-    need = (np.hypot(X[j] - X[i], Y[j] - Y[i]) - 2 * problem.tolerance_m) / (t[j] - t[i])
-    at = (float(t[i]), float(t[j]))
-    return (f"{GEOMETRIC_FACT}runs from t = {at[0]:.1f} s to {at[1]:.1f} s farther than a fish "
-            f"held to limits.max_speed_m_s ({v:g} m/s) can swim, by {worst * 1e3:.3g} mm more "
-            f"than twice the tolerance: raise the limit to at least {need:.3g} m/s, or slow "
-            "the path")
+        entry["suggestion"], suggested
 
 
 def _sayer(progress):

@@ -263,18 +263,25 @@ class _Starts:
         return True
 
     def _agreed(self, best: Candidate) -> bool:
-        """Whether the last :data:`AGREE_STARTS` starts, from as many different guesses, all
-        found plans within :data:`AGREE_SPREAD` of each other, every one more than
-        :data:`AGREE_MARGIN` outside the tolerance: their local optima agree, and the search
-        has its evidence (near the tolerance, where a start may still be certified, it goes
-        on)."""
+        """Whether the last :data:`AGREE_STARTS` starts that found a plan, from as many
+        different guesses, all found plans within :data:`AGREE_SPREAD` of each other, every
+        one more than :data:`AGREE_MARGIN` outside the tolerance: their local optima agree, and
+        the search has its evidence (near the tolerance, where a start may still be certified,
+        it goes on).  A start that found no converged plan (the inverse method's tail on a
+        path it cannot follow, a solve that failed) is no local optimum: it neither agrees nor
+        disagrees, and the starts before it count instead."""
         tol = self.ocp.tolerance
         if self.starts < AGREE_STARTS or best.executed_deviation <= (1 + AGREE_MARGIN) * tol:
             return False
-        devs = [min((c.executed_deviation for c in self.candidates
+        devs = []
+        for k in range(self.starts, 0, -1):          # the latest starts with a plan
+            d = min((c.executed_deviation for c in self.candidates
                      if c.start_index == k and c.sol.success), default=math.inf)
-                for k in range(self.starts - AGREE_STARTS + 1, self.starts + 1)]
-        if not all(math.isfinite(d) for d in devs) or max(devs) > (1 + AGREE_SPREAD) * min(devs):
+            if math.isfinite(d):
+                devs.append(d)
+            if len(devs) == AGREE_STARTS:
+                break
+        if len(devs) < AGREE_STARTS or max(devs) > (1 + AGREE_SPREAD) * min(devs):
             return False
         self.agreed = (min(devs), max(devs))
         return True
