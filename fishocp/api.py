@@ -55,7 +55,7 @@ def load_problem(source) -> Problem:
 def solve(problem, *, progress=None, verbose: bool = False,
           crosscheck: bool = True, suggest: bool = True, executor=None,
           workers: int | None = None, closest: bool = True,
-          cache: bool = False) -> SolveResult:
+          cache: bool = False, tightened: bool = True) -> SolveResult:
     """Decide the problem's feasibility and find the closest path and the tail profile
     (:mod:`fishocp.search.feasibility`: the collocation NLP of (13)-(16) with (26) as an equality),
     in memory: it writes nothing.
@@ -92,6 +92,12 @@ def solve(problem, *, progress=None, verbose: bool = False,
         Continue from this problem's search where one was kept (:mod:`fishocp.runtime.cache`: the same
         problem, files and code), and keep this one; the command line does (``--no-cache``
         does not).  False (the default): nothing is read or written.
+    tightened : bool
+        A certified plan gets the plan held inside for the closed loop beside it
+        (:mod:`fishocp.search.tightened`: ``control.margin: auto``, from the certified plan),
+        as ``result.tightened`` where it is certified (unless the problem's
+        ``control.tightened_plan`` is false, or its ``control.margin`` holds the plan inside
+        already).  The studies solve without it.
 
     Returns
     -------
@@ -120,12 +126,14 @@ def solve(problem, *, progress=None, verbose: bool = False,
         rep = solve_problem(problem, verbose=verbose, progress=progress,
                             with_crosscheck=crosscheck, with_suggestion=suggest,
                             executor=executor, workers=max(1, workers or 1), closest=closest,
-                            cache=cache)
+                            cache=cache, tightened=tightened)
     except NotSolved as exc:
         return SolveResult.not_solved(problem, exc.summary)
     result = SolveResult.from_report(problem, rep)
     if rep.suggested is not None:
         result.suggested = SolveResult.from_report(*rep.suggested)
+    if rep.tightened is not None:
+        result.tightened = SolveResult.from_report(*rep.tightened)
     return result
 
 

@@ -397,6 +397,7 @@ VALID = {
     "tank.points": "tank: {x: [0, 5], y: [0, 1], points: outline}\n",
     "limits.max_speed_m_s": "limits: {max_speed_m_s: 0.05}\n",
     "control.margin": "control: {margin: auto}\n",
+    "control.tightened_plan": "control: {tightened_plan: false}\n",
     "control.margin.walls_m": "tank: {x: [0, 5], y: [0, 1]}\ncontrol: {margin: {walls_m: 0.003}}\n",
     "control.margin.tail_deg": "control: {margin: {tail_deg: 1.5}}\n",
     "control.margin.rate_deg_s": "tail: {max_rate_deg_s: 200, law: {type: free}}\ncontrol: {margin: {rate_deg_s: 10}}\n",

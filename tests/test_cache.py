@@ -55,7 +55,8 @@ def test_check_then_solve_searches_once_and_solves_as_a_fresh_solve(tmp_path, ke
     """envelope.yaml: `check`, then `solve` of the same problem continues from the check's
     search (its summary says so, and its progress), and its result is that of a `solve` that
     searched again (--no-cache): the same verdict, deviations and tail, to the last bit (the
-    closest plan is found from the same certified plan by the same solves)."""
+    closest plan is found from the same certified plan by the same solves), its tightened/
+    plan too."""
     f = tmp_path / "envelope.yaml"
     shutil.copy(PROBLEMS / "envelope.yaml", f)
     code, out, err = run_cli("check", f)
@@ -70,6 +71,10 @@ def test_check_then_solve_searches_once_and_solves_as_a_fresh_solve(tmp_path, ke
         (tmp_path / "b" / "run.json").read_text())["timings"]
     for name in ("summary.json", "servo.csv", "solution.csv"):     # the result: the same
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+    # and the plan held inside for the closed loop, kept with the check's search
+    for name in ("summary.json", "servo.csv"):
+        a, b = tmp_path / "a" / "tightened" / name, tmp_path / "b" / "tightened" / name
+        assert a.read_bytes() == b.read_bytes(), name
 
 
 def test_check_then_solve_of_an_infeasible_path_writes_its_suggestion_without_searching(

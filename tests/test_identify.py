@@ -144,14 +144,14 @@ def test_a_result_of_another_command_is_never_replaced(tmp_path, run_cli):
     f = write_problem(tmp_path, paper_circle(3, "method: {starts: 1}"))
     res = tmp_path / "res"
     assert run_cli("solve", f, "--out", res, "--no-plots")[0] == 0
-    before = {p.name: p.read_bytes() for p in res.iterdir()}
+    before = {p.relative_to(res): p.read_bytes() for p in res.rglob("*") if p.is_file()}
     track = make_track(tmp_path, FishParams(), t1=3.0)
     code, _, err = run_cli("identify", track, "--tail", res / "servo.csv", "--estimate",
                            "C_D", "--out", res)
     assert code == 2 and "holds a `fishocp solve` result" in err
     code, _, err = run_cli("simulate", FIG3, "--out", res)
     assert code == 2 and "holds a `fishocp solve` result" in err
-    assert {p.name: p.read_bytes() for p in res.iterdir()} == before
+    assert {p.relative_to(res): p.read_bytes() for p in res.rglob("*") if p.is_file()} == before
 
 
 def test_a_fish_file_with_a_key_twice_and_a_negative_seed(tmp_path, run_cli):

@@ -98,6 +98,35 @@ def closed_loop_options(args):
                   seed=args.seed)
 
 
+def loop_plan(folder: Path, plain: bool) -> Path:
+    """The result folder whose plan the closed loop, the live loop and tank-sim run: its
+    ``tightened/`` plan (held inside for the closed loop, fishocp.search.tightened) where it
+    has one, unless ``plain`` (:func:`say_loop_plan` says which, once the input is checked)."""
+    from fishocp.results.records import TIGHTENED_DIR
+
+    held = Path(folder) / TIGHTENED_DIR
+    if plain or not (held / "summary.json").is_file():
+        return Path(folder)
+    return held
+
+
+def loop_plan_note(plan_dir: Path) -> str | None:
+    """What to say where :func:`loop_plan` chose a folder's tightened/ plan (None: not)."""
+    from fishocp.results.records import TIGHTENED_DIR
+
+    if plan_dir.name != TIGHTENED_DIR:
+        return None
+    return (f"running {plan_dir}, the plan held inside for the closed loop (--plain: the plan "
+            "itself)")
+
+
+def say_loop_plan(plan_dir: Path) -> None:
+    """:func:`loop_plan_note` on stderr."""
+    note = loop_plan_note(plan_dir)
+    if note:
+        print(f"fishocp: {note}", file=sys.stderr, flush=True)
+
+
 def _closed_loop(args) -> int:
     """`fishocp closed-loop` (fishocp.control.closed_loop; with --sample, fishocp.studies.core)."""
     from fishocp import api
@@ -116,14 +145,16 @@ def _closed_loop(args) -> int:
         raise ProblemError(None, "--workers" if args.workers is not None else "--scheduler",
                            "runs a study's cases (--sample); one closed loop runs here")
     figures = api.check_figures(args.figures)
+    plan_dir = loop_plan(args.result_dir, args.plain)
     if args.sample:
         if args.workers is not None and not 1 <= args.workers <= MAX_WORKERS:
             raise ProblemError(None, "--workers", f"must be 1 ... {MAX_WORKERS}, got "
                                f"{args.workers}")
         out = args.out or Path(f"{args.result_dir}-closed-loop-study")
+        say_loop_plan(plan_dir)
         try:
             result = studies.closed_loop_study(
-                args.result_dir, sample=args.sample, samples=args.samples, seed=args.seed,
+                plan_dir, sample=args.sample, samples=args.samples, seed=args.seed,
                 camera=camera, replan_hz=args.replan_hz, horizon_s=args.horizon_s, out=out,
                 scheduler=args.scheduler, workers=args.workers, progress=True,
                 plots=not args.no_plots)
@@ -134,11 +165,12 @@ def _closed_loop(args) -> int:
         print(f"{result.message} -> {result.folder}")
         return EXIT_OK
     fish = _fish_changes(args.fish)
-    result = api.load_result(args.result_dir)
+    result = api.load_result(plan_dir)
     true_fish(result.problem.fish, fish)          # bad keys before any work
     out = args.out or Path(f"{args.result_dir}-closed-loop")
     check_target(out, command="closed-loop")
-    print(f"fishocp: closed loop of {args.result_dir} over {result.plan_s:g} s "
+    say_loop_plan(plan_dir)
+    print(f"fishocp: closed loop of {plan_dir} over {result.plan_s:g} s "
           f"(re-plans at {args.replan_hz:g} Hz) ...", file=sys.stderr, flush=True)
     cl = control.closed_loop(result, fish=fish, camera=camera, replan_hz=args.replan_hz,
                              horizon_s=args.horizon_s)
@@ -180,16 +212,17 @@ def _live(args) -> int:
         live.parse_sender(args.camera_from)
     if not (math.isfinite(args.replan_hz) and args.replan_hz > 0):
         raise ProblemError(None, "--replan-hz", f"must be a number > 0, got {args.replan_hz:g}")
-    result = api.load_result(args.result_dir)
+    plan_dir = loop_plan(args.result_dir, args.plain)
+    result = api.load_result(plan_dir)
     if result.tail is None:
-        raise ProblemError(args.result_dir, "status", f"the plan is {result.status} without a "
+        raise ProblemError(plan_dir, "status", f"the plan is {result.status} without a "
                            "tail: nothing to run")
     out = args.out or Path(f"{args.result_dir}-live-{time.strftime('%Y%m%d-%H%M%S')}")
     r = live.run_live(result, camera=args.camera, servo=args.servo, out=out,
                       replan_hz=args.replan_hz, duration_s=args.duration_s,
                       latency_s=args.latency_s,
                       silence_s=live.SILENCE_S if args.silence_s is None else args.silence_s,
-                      camera_from=args.camera_from)
+                      camera_from=args.camera_from, note=loop_plan_note(plan_dir))
     return r.exit_code
 
 
@@ -211,11 +244,13 @@ def _tank_sim(args) -> int:
         if not (math.isfinite(v) and (v > lo if lo == 0 else v >= 0)):
             raise ProblemError(None, key, f"must be a number {'>' if lo == 0 else '>='} 0, got "
                                f"{v:g}")
-    result = api.load_result(args.result_dir)
+    plan_dir = loop_plan(args.result_dir, args.plain)
+    result = api.load_result(plan_dir)
     fish = _fish_changes(args.fish)
     true_fish(result.problem.fish, fish)
     if args.out is not None:
         check_target(args.out, command="tank-sim")
+    say_loop_plan(plan_dir)
     cam = Camera(rate_hz=args.camera_hz, latency_s=args.latency_s,
                          noise_m=args.noise_m, seed=args.seed)
     sim = tanksim.TankSim(result, camera=args.camera, servo=args.servo, fish=fish, cam=cam,

@@ -221,7 +221,9 @@ def _closed_loop_verdict(args, problem, camera) -> int:
     if not args.quiet:
         print(f"fishocp: closed loop of the certified plan on {args.samples} true fish ...",
               file=sys.stderr, flush=True)
-    v = closed_loop_verdict(args.plan_dir, sample=args.sample, samples=args.samples,
+    from fishocp.cli.commands import loop_plan
+
+    v = closed_loop_verdict(loop_plan(args.plan_dir, False), sample=args.sample, samples=args.samples,
                             seed=args.seed, camera=camera, replan_hz=args.replan_hz,
                             horizon_s=args.horizon_s, scheduler=args.scheduler,
                             workers=args.workers, progress=None if args.quiet else True)
@@ -307,6 +309,14 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
         sug = result.summary.get("suggestion") or {}
         print(f"the plan certified at {shown_keys(sug.get('keys') or {})}, with its servo file, "
               f"in a result folder of its own -> {Path(out) / SUGGESTED_DIR}")
+    if result.tightened is not None:
+        from fishocp.results.records import TIGHTENED_DIR
+
+        held = result.tightened
+        print(f"the plan held inside for the closed loop (control.margin auto: "
+              f"{held.problem.margin.text()}), certified {held.certificate.max_deviation_m * 1e3:.3g} "
+              f"mm, "
+              f"which closed-loop, live and tank-sim run -> {Path(out) / TIGHTENED_DIR}")
     return codes[result.status] if result.status == "undecided" else EXIT_OK
 
 

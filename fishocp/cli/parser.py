@@ -86,6 +86,14 @@ def _endpoints(p, camera_help: str, servo_help: str) -> None:
     p.add_argument("result_dir", type=Path, help="a result folder written by fishocp solve")
     p.add_argument("--camera", required=True, metavar="HOST:PORT", help=camera_help)
     p.add_argument("--servo", required=True, metavar="HOST:PORT", help=servo_help)
+    _add_plain(p)
+
+
+def _add_plain(p) -> None:
+    """--plain (closed-loop, live, tank-sim): the plan itself, not its tightened/ plan."""
+    p.add_argument("--plain", action="store_true",
+                   help="run the plan itself; by default a result folder's tightened/ plan "
+                        "(held inside for the closed loop) runs where it has one")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -214,6 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "hypercube, e.g. fish.C_D=1.952:2.928 (repeat for several)")
     p.add_argument("--samples", type=int, default=16, help="true fish of the study (default "
                    "16)")
+    _add_plain(p)
     _add_camera(p)
     _add_controller(p)
     _add_study(p, "RESULT_DIR-closed-loop/ (a study: RESULT_DIR-closed-loop-study/)")

@@ -252,7 +252,7 @@ class LiveResult:
 def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = None,
              duration_s: float | None = None, latency_s: float | None = None,
              silence_s: float = SILENCE_S, camera_from: str | None = None,
-             say=None) -> LiveResult:
+             say=None, note: str | None = None) -> LiveResult:
     """The live loop (module docstring).
 
     Parameters
@@ -277,6 +277,8 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
         are refused and counted (``foreign``).
     say : callable, optional
         Where the run's lines go (default stderr).
+    note : str, optional
+        A line said after the first ("waiting for the camera ..."): which plan runs.
 
     Returns
     -------
@@ -388,6 +390,8 @@ def run_live(result, *, camera: str, servo: str, out, replan_hz: float | None = 
     reason, code = None, 0
     rx.setblocking(False)
     say(f"waiting for the camera on {camera}")
+    if note:                                   # after the first line, which says it listens
+        say(note)
     t_sum = time.monotonic()
     try:
         while True:

@@ -30,6 +30,9 @@ from fishocp.search.certificate import Verdicts
 
 #: the statuses that are not a success, whatever the method
 FAILED_STATUSES = ("undecided", "failed")
+#: the sub-folder of a feasible path's result folder that holds the plan held inside for the
+#: closed loop (fishocp.search.tightened: a result folder of its own)
+TIGHTENED_DIR = "tightened"
 #: the quantities every result's :meth:`Result.sample` gives (SI, rad): the state (13)-(16)
 #: and the tail angle with its two derivatives
 STATE_SAMPLES = ("X", "Y", "psi", "v_cx", "v_cy", "omega_z", "theta", "theta_dot",
@@ -284,6 +287,10 @@ class SolveResult(Result):
     #: an infeasible path's certified plan at the suggested speed (a SolveResult of the
     #: slower problem; written to the folder's ``suggested/``), None otherwise
     suggested: object = field(default=None, compare=False)
+    #: a feasible path's plan held inside for the closed loop (a SolveResult of the problem
+    #: with control.margin auto, fishocp.search.tightened; written to the folder's
+    #: ``tightened/``), None otherwise
+    tightened: object = field(default=None, compare=False)
 
     @classmethod
     def not_solved(cls, problem, summary: dict) -> "SolveResult":
@@ -301,9 +308,14 @@ class SolveResult(Result):
             from fishocp.model.tail import PiecewiseCubic
             progress = PiecewiseCubic.from_bspline(tr.progress_knots, tr.progress_coefs(w),
                                                    "progress")
-        return cls(rep.status, rep.message, problem, rep.summary,
-                   max_deviation_m=rep.summary["max_deviation_m"],
-                   rms_deviation_m=rep.summary["rms_deviation_m"], tail=tr.tail_law(w),
+        summary = rep.summary
+        if rep.tightened_record is not None:     # the plan held inside for the closed loop
+            summary = {**summary, "tightened_plan": {
+                **rep.tightened_record,
+                "folder": TIGHTENED_DIR if rep.tightened is not None else None}}
+        return cls(rep.status, rep.message, problem, summary,
+                   max_deviation_m=summary["max_deviation_m"],
+                   rms_deviation_m=summary["rms_deviation_m"], tail=tr.tail_law(w),
                    initial_state=tr.initial_state(w), states=tr.states(w),
                    certificate=rep.certificate, runup_s=tr.ocp.score_from, progress=progress)
 

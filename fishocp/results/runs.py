@@ -16,6 +16,7 @@ from fishocp.io.csvio import write_csv
 from fishocp.io.formats import SERVO_HEADER
 from fishocp.model.fish import FishModel
 from fishocp.spec.problem import Problem
+from fishocp.results.records import TIGHTENED_DIR
 from fishocp.io.folders import staged_dir, write_summary
 from fishocp.io.jsonio import write_json
 from fishocp.sim.simulate import DEFAULT_ATOL, DEFAULT_RTOL, output_grid, simulate
@@ -220,17 +221,25 @@ def write_solution(result, out: Path, *, plots: bool = True, figures=("png",),
     together.  Returns the export summary (None when nothing was exported)."""
     with _result_dir(out, "solve") as tmp:
         meta = _solution_files(result, tmp, plots, figures, tracks)
-        if result.suggested is not None:
-            # the certified plan at the suggested speed: a result folder of its own, inside
-            from fishocp.io.folders import mark_folder
-            from fishocp.results.report import write_report
-
-            sub = tmp / SUGGESTED_DIR
-            sub.mkdir()
-            _solution_files(result.suggested, sub, plots, figures, ())
-            write_report(sub)
-            mark_folder(sub)
+        # the certified plan at the suggested speed, and the plan held inside for the closed
+        # loop: each a result folder of its own, inside
+        for name, sub_result in ((SUGGESTED_DIR, result.suggested),
+                                 (TIGHTENED_DIR, result.tightened)):
+            if sub_result is not None:
+                _sub_folder(tmp / name, sub_result, plots, figures)
     return meta
+
+
+def _sub_folder(sub: Path, result, plots: bool, figures) -> None:
+    """A result folder of its own inside a result folder being written (suggested/,
+    tightened/): its files, its report, its marker."""
+    from fishocp.io.folders import mark_folder
+    from fishocp.results.report import write_report
+
+    sub.mkdir()
+    _solution_files(result, sub, plots, figures, ())
+    write_report(sub)
+    mark_folder(sub)
 
 
 #: the sub-folder of an infeasible path's result folder that holds the certified plan at the

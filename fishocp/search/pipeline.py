@@ -28,6 +28,7 @@ from fishocp.runtime import interrupt
 from fishocp.runtime.memory import machine_memory_bytes
 from fishocp.search import runup
 from fishocp.search import suggestion as S
+from fishocp.search import tightened as TG
 from fishocp.search.candidates import SearchRecord
 from fishocp.search.facts import geometric_facts
 from fishocp.search.feasibility import Search
@@ -200,7 +201,7 @@ def grid_for(ocp: OcpProblem, method: dict, factor: int = 1) -> Grid:
 def solve_problem(problem: Problem, *, verbose=False, progress=True,
                   with_crosscheck=True, should_stop=None, with_suggestion=True,
                   executor=None, workers: int = 1, closest: bool = True,
-                  cache: bool = False) -> SolveReport:
+                  cache: bool = False, tightened: bool = False) -> SolveReport:
     """The feasibility study (:mod:`fishocp.search.feasibility`) and its report; ``with_crosscheck``
     runs the closed-form method on the desired and the closest path too (`fishocp check`
     skips it: 2.4 of its 4.9 s on circle.yaml, for files it does not write).  A fish put at
@@ -208,7 +209,9 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
     search (:func:`fishocp.search.runup.direct`); an infeasible
     time-stamped path gets a suggestion, the fastest speed at which it is certified
     (:func:`suggest`), unless ``with_suggestion`` is False.  ``executor`` (a dask Client, or
-    anything with ``submit``) runs the whole path's further starts on ``workers`` workers."""
+    anything with ``submit``) runs the whole path's further starts on ``workers`` workers.
+    With ``tightened``, a certified plan gets the plan held inside for the closed loop beside
+    it (:mod:`fishocp.search.tightened`; the report's ``tightened``)."""
     problem = problem.planned()            # control.margin: the plan held inside for feedback
     budget = float(problem.method["time_budget_s"])
     B.set_wall_cap(problem.method["wall_budget_s"])
@@ -223,12 +226,17 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
         # a fact of the path and the tank, before any solve: no plan needs to be searched
         # for `check` to know (the closest one around it is for `solve`)
         _not_solved(problem, geometry, "Not_Run_Geometry", verdict="infeasible")
-    key = C.fingerprint(problem, suggestion=with_suggestion) if cache else None
+    tightened = tightened and TG.wanted(problem)
+    key = C.fingerprint(problem, suggestion=with_suggestion, tightened=tightened) \
+        if cache else None
     kept = _restore(problem, C.load(key)) if key else None
     plan = None                # a suggestion's certified plan: (its problem, its search)
+    held = None                # the plan held inside for the closed loop: the same
+    held_record = None
     if kept is not None:
         say("the search of this problem was made before (its verdict kept): continuing from it")
-        study, ocp, runup_search, finer, suggestion, plan = kept
+        study, ocp, runup_search, finer, suggestion, extra = kept
+        plan, held, held_record = extra["suggested"], extra["tightened"], extra["record"]
     else:
         # the suggestion's certified plan is kept where a solve writes it, or where the search
         # is kept for the solve that follows
@@ -239,22 +247,36 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
             # check and solve alike: the verdict's deviation is the closest plan's
             study = closest_plan(problem, study, deadline, **kw)
         plan = (suggestion or {}).pop("_plan", None)
+        if tightened and study.status == "feasible" and B.now() < deadline:
+            held, held_record = TG.plan(problem, study, deadline, say, run_search=run_search,
+                                        build_ocp=build_ocp, kw=kw,
+                                        search=lambda v: _search(v, deadline, say, par, kw,
+                                                                 False))
         if (key and study.status in ("feasible", "infeasible") and study.chosen is not None
                 and not study.budget_exhausted and B.now() < deadline
                 and not interrupt.pending()):        # a search made to its end, only
-            _keep(key, problem, study, ocp, runup_search, finer, suggestion, plan)
+            _keep(key, problem, study, ocp, runup_search, finer, suggestion,
+                  {"suggested": plan, "tightened": held}, held_record)
     if not closest:
         plan = None                                  # check writes no suggested/ folder
     if geometry and study.status != "feasible":
         study.message = geometry + "; " + study.message
     if problem.margin is not None:
         study.message += margin_phrase(problem.margin, study.status)
+    if held_record is not None:
+        study.message += "; " + held_record["message"]
     study.elapsed_s = time.monotonic() - t_wall
     study.cpu_s = min(B.now(), deadline) - cpu0
     rep = _report(problem, study, ocp, runup_search, finer, suggestion, with_crosscheck)
     if plan is not None:                    # the certified plan at the suggested speed, kept
         variant, (v_study, v_ocp, v_runup, v_finer, _) = plan
         rep.suggested = (variant, _report(variant, v_study, v_ocp, v_runup, v_finer, None,
+                                          False))
+    rep.tightened_record = held_record
+    if held is not None:                    # the plan held inside for the closed loop
+        variant, (v_study, v_ocp, v_runup, v_finer, _) = held
+        v_study.message += margin_phrase(variant.margin, v_study.status)
+        rep.tightened = (variant, _report(variant, v_study, v_ocp, v_runup, v_finer, None,
                                           False))
     return rep
 
@@ -421,19 +443,25 @@ def _kept_entry(problem, study, ocp, runup_search, finer, suggestion) -> dict:
                              "max_constraint_violation": sol.max_constraint_violation}}}
 
 
-def _keep(key: str, problem: Problem, study, ocp, runup_search, finer, suggestion, plan):
-    """Keep a search made to its end under ``key`` (:mod:`fishocp.runtime.cache`); the
-    certified plan of its suggestion ``plan`` (its variant problem and search) under the
-    variant's own fingerprint, named in the entry (the solve that follows writes it as the
-    result's suggested/ folder)."""
+def _keep(key: str, problem: Problem, study, ocp, runup_search, finer, suggestion,
+          plans: dict, record: dict | None):
+    """Keep a search made to its end under ``key`` (:mod:`fishocp.runtime.cache`); each of
+    its further certified ``plans`` ({"suggested": the suggestion's, "tightened": the plan held
+    inside for the closed loop}: (its variant problem, its search), or None) under the
+    variant's own fingerprint, named in the entry (the solve that follows writes them as the
+    result's suggested/ and tightened/ folders); ``record``: the tightened plan's."""
     entry = _kept_entry(problem, study, ocp, runup_search, finer, suggestion)
-    if plan is not None:
+    entry["tightened_record"] = record
+    for name, plan in plans.items():
+        if plan is None:
+            continue
         variant, (v_study, v_ocp, v_runup, v_finer, _) = plan
-        v_key = C.fingerprint(variant, suggestion=False)
+        v_key = C.fingerprint(variant, suggestion=False, kept_as=name)
         if v_study.chosen is not None:
             C.store(v_key, _kept_entry(variant, v_study, v_ocp, v_runup, v_finer, None),
                     v_study.chosen.sol.w)
-            entry["suggested"] = {"key": v_key, "document": variant.raw}
+            entry[name] = {"key": v_key, "document": variant.raw,
+                           "tightened": variant.tightened}
     C.store(key, entry, study.chosen.sol.w)
 
 
@@ -443,16 +471,20 @@ def _restore(problem: Problem, entry: dict | None):
     (:func:`_keep`); None where it cannot be rebuilt."""
     if entry is None:
         return None
-    suggested = None
-    if entry.get("suggested"):
+    extra = {"suggested": None, "tightened": None, "record": entry.get("tightened_record")}
+    for name in ("suggested", "tightened"):
+        if not entry.get(name):
+            continue
         try:
-            variant = problem_from_document(entry["suggested"]["document"], problem.file)
+            variant = problem_from_document(entry[name]["document"], problem.file)
         except ProblemError:
             return None
-        got = _restore(variant, C.load(entry["suggested"]["key"]))
+        if entry[name].get("tightened"):
+            variant = variant.planned()
+        got = _restore(variant, C.load(entry[name]["key"]))
         if got is None:
-            return None                # its suggested/ folder would be missing: search again
-        suggested = (variant, got[:5])
+            return None                # its folder would be missing: search again
+        extra[name] = (variant, got[:5])
     try:
         plan = entry["plan"]
         variant = (runup.with_knots(problem, plan["knot_spacing_s"])
@@ -471,7 +503,7 @@ def _restore(problem: Problem, entry: dict | None):
                   float(problem.method["time_budget_s"]), kept=entry["record"],
                   best_max_deviation_m=entry["best_max_deviation_m"])
     return study, ocp, entry["runup_search"], entry["finer_tail"], \
-        entry["suggestion"], suggested
+        entry["suggestion"], extra
 
 
 def _sayer(progress):

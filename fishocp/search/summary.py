@@ -449,6 +449,10 @@ class SolveReport:
     finer_tail: dict | None = None      # the search again with finer breakpoints (finer_tail)
     #: an infeasible path's certified plan at the suggested speed: (its problem, its report)
     suggested: tuple | None = None
+    #: a certified plan held inside for the closed loop (fishocp.search.tightened): (its
+    #: problem, its report), and the record of its search (None: not searched)
+    tightened: tuple | None = None
+    tightened_record: dict | None = None
 
     @property
     def feasible(self) -> bool:

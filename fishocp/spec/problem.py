@@ -55,6 +55,7 @@ class Problem:
     max_speed: float | None = None    # m/s: limits.max_speed_m_s (None: no limit)
     margin: ControlMargin | None = None   # control.margin: what a plan reserves for feedback
     tightened: bool = False           # tail and tank already held inside by the margin
+    tightened_plan: bool = True       # control.tightened_plan: a held-inside plan beside
 
     def planned(self) -> "Problem":
         """The problem the planner solves: this one, or with ``control.margin`` its tail
@@ -219,11 +220,11 @@ def problem_from_document(doc, file) -> Problem:
     if limits is not None:
         max_speed = limits.get("max_speed_m_s")
         limits.finish()
-    margin = _control(top.sub("control"), tail, tank)
+    margin, tightened_plan = _control(top.sub("control"), tail, tank)
     top.finish()
     if export is not None and export["calibration"] is not None:
         _check_calibration_covers_stall(export["calibration"], tail, file)
     return Problem(file, name, description, fish, horizon, init, tail, rate, path, tol, forward,
                    method, solver, export, tank=tank, raw=doc, runup=runup, geometry=geometry,
                    speed_range=speed_range, time_scale=time_scale, end=end,
-                   max_speed=max_speed, margin=margin)
+                   max_speed=max_speed, margin=margin, tightened_plan=tightened_plan)

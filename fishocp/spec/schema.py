@@ -288,6 +288,15 @@ SCHEMA: dict[str, Key] = {
                                   f'tail {MARGIN_AUTO_TAIL_FRACTION:.0%} of the stall half range, '
                                   f'rate {MARGIN_AUTO_RATE_FRACTION:.0%} of tail.max_rate_deg_s; '
                                   'a map: walls_m, tail_deg, rate_deg_s (missing entries are 0)'),
+    'control.tightened_plan': Key(kind='bool', default=True,
+                                  meaning='beside a certified plan, the plan again held inside '
+                                          'by control.margin auto, from it, certified against '
+                                          "the tightened constraints: the result folder's "
+                                          'tightened/, which closed-loop, live and tank-sim run '
+                                          "by default (--plain: the plan itself); not made "
+                                          'where control.margin is given (the plan is held '
+                                          'inside already), nor for a free timing (the closed '
+                                          'loop does not re-time a plan)'),
     'control.margin.walls_m': Key(kind='number', default=0.0, lo=0, hi=1,
                                   meaning="added to the walls', obstacles' and keep-outs' "
                                           'margin for the plan [m]'),

@@ -194,11 +194,18 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
                     math.radians(phase or 0.0))
 
 
-def _control(sec: _Section | None, tail: TailSpec, tank) -> ControlMargin | None:
+def _control(sec: _Section | None, tail: TailSpec, tank) -> tuple[ControlMargin | None, bool]:
     """``control:``: the margin a plan reserves for the closed loop (:class:`ControlMargin`),
-    or None (``control.margin`` absent or none)."""
+    or None (``control.margin`` absent or none); and ``control.tightened_plan`` (a certified
+    plan gets a tightened one beside it, :mod:`fishocp.search.tightened`)."""
     if sec is None:
-        return None
+        return None, True
+    beside = bool(sec.get("tightened_plan"))
+    return _margin(sec, tail, tank), beside
+
+
+def _margin(sec: _Section, tail: TailSpec, tank) -> ControlMargin | None:
+    """``control.margin`` (:func:`_control`)."""
     if not sec.has("margin"):
         sec.finish()
         return None

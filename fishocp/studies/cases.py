@@ -181,7 +181,7 @@ def solve_case(problem) -> dict:
     row = {"status": "error", "max_deviation_m": math.nan, "rms_deviation_m": math.nan}
     with _ONE_AT_A_TIME:
         try:
-            r = api.solve(problem, crosscheck=False, suggest=False)   # the sweep is the search
+            r = api.solve(problem, crosscheck=False, suggest=False, tightened=False)   # the sweep is the search
         except Exception as exc:                  # noqa: BLE001 -- a row, the others go on
             row["error"] = f"{type(exc).__name__}: {exc}"
         else:
