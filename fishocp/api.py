@@ -97,7 +97,8 @@ def solve(problem, *, progress=None, verbose: bool = False,
         (:mod:`fishocp.search.tightened`: ``control.margin: auto``, from the certified plan),
         as ``result.tightened`` where it is certified (unless the problem's
         ``control.tightened_plan`` is false, or its ``control.margin`` holds the plan inside
-        already).  The studies solve without it.
+        already).  `fishocp solve` makes it, `fishocp check` only with ``--closed-loop``;
+        the studies solve without it.
 
     Returns
     -------

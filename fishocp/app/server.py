@@ -257,7 +257,7 @@ def run_job(kind: str, doc: dict, file, folder: Path | None, *, suggest: bool = 
 
     problem = parse_document(doc, file)
     result = api.solve(problem, progress=progress, crosscheck=kind == "solve", suggest=suggest,
-                       closest=kind == "solve")
+                       closest=kind == "solve", tightened=kind == "solve")
     if kind != "solve" or folder is None:
         return answer(result)
     api.write_results(result, folder)

@@ -273,6 +273,10 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
     codes = {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE, "undecided": EXIT_UNDECIDED}
     check = args.command == "check"
     progress = not args.quiet
+    # the plan held inside for the closed loop: solve writes it; check makes it only for
+    # --closed-loop, which runs it (a check's answer does not need it; the solve after a check
+    # makes it from the check's kept search)
+    held = not check or bool(getattr(args, "closed_loop", False))
     if args.workers is not None or args.scheduler is not None:
         from fishocp.studies import cluster as studies
 
@@ -284,11 +288,12 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
                                crosscheck=not check, suggest=not args.no_suggest,
                                executor=None if isinstance(c, studies.InProcess) else c,
                                workers=1 if isinstance(c, studies.InProcess) else None,
-                               closest=not check, cache=not args.no_cache)
+                               closest=not check, cache=not args.no_cache,
+                               tightened=held)
     else:
         result = api.solve(problem, progress=progress, verbose=args.verbose,
                            crosscheck=not check, suggest=not args.no_suggest, closest=not check,
-                           cache=not args.no_cache)
+                           cache=not args.no_cache, tightened=held)
     if check:
         print(short_verdict(problem.name, result.summary))
         _print_details(args, problem.name, result.summary)

@@ -227,16 +227,29 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
         # for `check` to know (the closest one around it is for `solve`)
         _not_solved(problem, geometry, "Not_Run_Geometry", verdict="infeasible")
     tightened = tightened and TG.wanted(problem)
-    key = C.fingerprint(problem, suggestion=with_suggestion, tightened=tightened) \
-        if cache else None
+    key = C.fingerprint(problem, suggestion=with_suggestion) if cache else None
     kept = _restore(problem, C.load(key)) if key else None
     plan = None                # a suggestion's certified plan: (its problem, its search)
     held = None                # the plan held inside for the closed loop: the same
     held_record = None
+
+    def hold(study):
+        """The tightened plan of a certified ``study`` (fishocp.search.tightened)."""
+        return TG.plan(problem, study, deadline, say, run_search=run_search,
+                       build_ocp=build_ocp, kw=kw,
+                       search=lambda v: _search(v, deadline, say, par, kw, False))
+
     if kept is not None:
         say("the search of this problem was made before (its verdict kept): continuing from it")
         study, ocp, runup_search, finer, suggestion, extra = kept
         plan, held, held_record = extra["suggested"], extra["tightened"], extra["record"]
+        if (tightened and held_record is None and study.status == "feasible"
+                and B.now() < deadline):
+            # kept by a check, which makes no tightened plan: made now, and kept with it
+            held, held_record = hold(study)
+            if held_record is not None and B.now() < deadline and not interrupt.pending():
+                _keep(key, problem, study, ocp, runup_search, finer, suggestion,
+                      {"suggested": plan, "tightened": held}, held_record)
     else:
         # the suggestion's certified plan is kept where a solve writes it, or where the search
         # is kept for the solve that follows
@@ -248,10 +261,7 @@ def solve_problem(problem: Problem, *, verbose=False, progress=True,
             study = closest_plan(problem, study, deadline, **kw)
         plan = (suggestion or {}).pop("_plan", None)
         if tightened and study.status == "feasible" and B.now() < deadline:
-            held, held_record = TG.plan(problem, study, deadline, say, run_search=run_search,
-                                        build_ocp=build_ocp, kw=kw,
-                                        search=lambda v: _search(v, deadline, say, par, kw,
-                                                                 False))
+            held, held_record = hold(study)
         if (key and study.status in ("feasible", "infeasible") and study.chosen is not None
                 and not study.budget_exhausted and B.now() < deadline
                 and not interrupt.pending()):        # a search made to its end, only

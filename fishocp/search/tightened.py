@@ -10,7 +10,9 @@ certified, the search solves the same problem once more held inside by the margi
 with its run-up and breakpoints, and certifies it against the tightened constraints (so it
 keeps the problem's own too).  In a tank, where the wider margin moves a plan off its walls,
 and wherever that start is not certified, the tightened problem is searched as any problem is
-(its own starts and run-ups).  The certified plan stays the verdict; this one is a named plan
+(its own starts and run-ups).  `fishocp solve` makes it; `fishocp check` only with
+``--closed-loop`` (the solve after a check makes it from the check's kept search).  The
+certified plan stays the verdict; this one is a named plan
 of its own (the result folder's ``tightened/``), which the closed loop, the live loop and
 tank-sim run by default.
 
