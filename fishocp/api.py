@@ -82,12 +82,10 @@ def solve(problem, *, progress=None, verbose: bool = False,
         executor: how many processes the search's starts run in at a time (default one per
         core; 1: in this process only, one after another).
     closest : bool
-        A solve (`fishocp solve`; ``False``: `fishocp check`): where the desired path is
-        known impossible before any solve (a geometric fact: through an obstacle's or a
-        wall's margin), plan the closest path around it (``False``: the fact is the answer);
-        and keep an infeasible verdict's certified suggestion as ``result.suggested``.  Either
-        way a certified plan is carried on to the closest one the budget allows, so that
-        check and solve report the same deviation.
+        A solve (``False``: `fishocp check`): past a geometric fact (a path through an
+        obstacle's or a wall's margin) plan the closest path around it, and keep an infeasible
+        verdict's certified suggestion as ``result.suggested``.  Either way a certified plan
+        is carried on to the closest one, so check and solve give the same deviation.
     cache : bool
         Continue from this problem's search where one was kept (:mod:`fishocp.runtime.cache`: the same
         problem, files and code), and keep this one; the command line does (``--no-cache``

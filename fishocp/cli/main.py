@@ -223,9 +223,10 @@ def _closed_loop_verdict(args, problem, camera) -> int:
               file=sys.stderr, flush=True)
     from fishocp.cli.commands import loop_plan
 
-    v = closed_loop_verdict(loop_plan(args.plan_dir, False), sample=args.sample, samples=args.samples,
-                            seed=args.seed, camera=camera, replan_hz=args.replan_hz,
-                            horizon_s=args.horizon_s, scheduler=args.scheduler,
+    v = closed_loop_verdict(loop_plan(args.plan_dir, False), sample=args.sample,
+                            samples=args.samples, seed=args.seed, camera=camera,
+                            replan_hz=args.replan_hz, horizon_s=args.horizon_s,
+                            scheduler=args.scheduler,
                             workers=args.workers, progress=None if args.quiet else True)
     print(f"{problem.name}: {v.message}")
     return {"feasible": EXIT_OK, "infeasible": EXIT_INFEASIBLE}.get(v.status, EXIT_UNDECIDED)
@@ -276,7 +277,7 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
     # the plan held inside for the closed loop: solve writes it; check makes it only for
     # --closed-loop, which runs it (a check's answer does not need it; the solve after a check
     # makes it from the check's kept search)
-    held = not check or bool(getattr(args, "closed_loop", False))
+    make_held = not check or bool(getattr(args, "closed_loop", False))
     if args.workers is not None or args.scheduler is not None:
         from fishocp.studies import cluster as studies
 
@@ -289,11 +290,11 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
                                executor=None if isinstance(c, studies.InProcess) else c,
                                workers=1 if isinstance(c, studies.InProcess) else None,
                                closest=not check, cache=not args.no_cache,
-                               tightened=held)
+                               tightened=make_held)
     else:
         result = api.solve(problem, progress=progress, verbose=args.verbose,
                            crosscheck=not check, suggest=not args.no_suggest, closest=not check,
-                           cache=not args.no_cache, tightened=held)
+                           cache=not args.no_cache, tightened=make_held)
     if check:
         print(short_verdict(problem.name, result.summary))
         _print_details(args, problem.name, result.summary)
@@ -319,9 +320,9 @@ def _solve_or_check(args, problem, out, plots, write=None) -> int:
 
         held = result.tightened
         print(f"the plan held inside for the closed loop (control.margin auto: "
-              f"{held.problem.margin.text()}), certified {held.certificate.max_deviation_m * 1e3:.3g} "
-              f"mm, "
-              f"which closed-loop, live and tank-sim run -> {Path(out) / TIGHTENED_DIR}")
+              f"{held.problem.margin.text()}), certified "
+              f"{held.certificate.max_deviation_m * 1e3:.3g} mm, which closed-loop, live and "
+              f"tank-sim run -> {Path(out) / TIGHTENED_DIR}")
     return codes[result.status] if result.status == "undecided" else EXIT_OK
 
 
