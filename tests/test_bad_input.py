@@ -56,6 +56,7 @@ CASES: dict[str, list[tuple[str, str, str]]] = {
         ("range", "tail: {max_rate_deg_s: -1}\n", "tail.max_rate_deg_s"),
         ("type", "tail: {max_accel_deg_s2: fast}\n", "tail.max_accel_deg_s2"),
         ("unknown", "tail: {stal_deg: 30}\n", "tail.stal_deg"),
+        ("range", "tail: {bandwidth_hz: 0}\n", "tail.bandwidth_hz"),
     ],
     "tail law sinusoid": [
         ("type", "tail: {law: {type: sinusoid, amplitude_deg: big, frequency_hz: 1}}\n",
@@ -67,6 +68,8 @@ CASES: dict[str, list[tuple[str, str, str]]] = {
         ("range", "tail: {law: {type: sinusoid, amplitude_deg: 5, frequency_hz: 0}}\n",
          "tail.law.frequency_hz"),
         ("missing", "tail: {law: {type: sinusoid, amplitude_deg: 5}}\n", "tail.law.frequency_hz"),
+        ("range", "tail: {bandwidth_hz: 2, law: {type: sinusoid, amplitude_deg: 5, "
+                  "frequency_hz: 3}}\n", "tail.law.frequency_hz"),
         ("missing", "tail: {law: {amplitude_deg: 5, frequency_hz: 1}}\n", "tail.law.type"),
         ("unknown", "tail: {law: {type: sinusoid, amplitude_deg: 5, frequency_hz: 1, "
                     "ofset_deg: 1}}\n", "tail.law.ofset_deg"),
@@ -343,6 +346,7 @@ VALID = {
     "tail.max_rate_deg_s": "tail: {max_rate_deg_s: 150}\n",
     "tail.max_accel_deg_s2": "tail: {max_accel_deg_s2: 3000}\n",
     "tail.frequency_hz": "tail: {frequency_hz: 1.2}\n",
+    "tail.bandwidth_hz": "tail: {bandwidth_hz: 2}\n",
     "tail.phase_deg": "tail: {phase_deg: 30}\n",
     "tail.law.type": "tail: {law: {type: free}}\n",
     "tail.law.offset_deg": "tail: {law: {type: sinusoid, offset_deg: varying, "

@@ -22,6 +22,22 @@ ROUND_EPS = 1e-9
 LIMIT_SLACK = 1e-9
 #: the stall bounds when a problem gives none: ±30° (the paper's) [deg]
 DEFAULT_STALL_DEG = 30.0
+#: the band of strokes the model's validation covers [Hz]: the paper validated its model at one
+#: stroke, a 1 Hz sinusoid (Fig. 3); the band is widened to that stroke's second harmonic, so
+#: that a 1 Hz stroke whose offset and amplitude change along the path (a turn, a run-up from
+#: rest) keeps its shape.  Every certificate reports its servo frames' energy above it; a plan
+#: is held inside a band only when the problem gives ``tail.bandwidth_hz`` (this value is the
+#: one the verdict suggests)
+VALIDATED_BAND_HZ = 2.0
+#: at most this fraction of a servo file's energy above the band counts as inside it: a plan
+#: is certified under ``tail.bandwidth_hz`` only then, and is inside the validated range
+#: only then (:func:`fishocp.model.servo.energy_above`)
+BAND_ENERGY_MAX = 0.01
+#: the stroke the paper validated its model at (Fig. 3: (6) with θ0 = -9.5°, A = 15.5°, f = 1 Hz;
+#: 5 % error at C_D 2.44, none at 2.074), and the speed it reached there (the steady circle's
+#: progression speed, results/paper_fig3) [deg, deg, Hz, m/s]
+VALIDATED_STROKE = {"offset_deg": -9.5, "amplitude_deg": 15.5, "frequency_hz": 1.0,
+                    "speed_m_s": 0.0206}
 #: the closed-form inverse's consistency test passes when RMS(d²θ/dt² − θ̈) is at most this
 #: fraction of RMS(θ̈)
 DEFAULT_CONSISTENCY_REL_TOL = 0.05
@@ -70,6 +86,7 @@ class TailSpec:
     law: LawSpec | None
     frequency: float | None   # Hz, for the inverse's sign rule and guesses
     phase: float              # rad
+    bandwidth: float | None = None   # Hz, tail.bandwidth_hz (None: no band kept)
 
 
 

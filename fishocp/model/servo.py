@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fishocp.model.parts import ROUND_EPS
+from fishocp.model.parts import BAND_ENERGY_MAX, ROUND_EPS
 from fishocp.model.tail import PiecewiseCubic, TailLaw
 
 SERVO_MODEL = "not-a-knot cubic spline through the frames (theta_ddot continuous)"
@@ -43,6 +43,27 @@ def frames(law: TailLaw, horizon_s: float, rate_hz: float) -> tuple[np.ndarray, 
     """(t [s], θ [rad]) of the servo frames of ``law``."""
     t = frame_times(horizon_s, rate_hz)
     return t, np.asarray(law.theta(t), float)
+
+
+def energy_above(t_frames, theta, bandwidth_hz: float) -> float:
+    """The fraction of the frames' energy at frequencies above ``bandwidth_hz`` [Hz]: the
+    periodogram of θ at the frame rate (its mean removed, no window: the servo file as it is),
+    summed above the band over its sum at every frequency but zero.  What a certificate holds
+    against :data:`~fishocp.model.parts.BAND_ENERGY_MAX` (``tail.bandwidth_hz``).  ``t_frames``
+    equally spaced [s]; 0 for a constant profile."""
+    t, x = np.asarray(t_frames, float), np.asarray(theta, float)
+    if len(x) < 3 or np.ptp(x) <= 1e-12 * max(float(np.max(np.abs(x))), 1.0):
+        return 0.0                                   # constant (to rounding)
+    p = np.abs(np.fft.rfft(x - x.mean())) ** 2
+    f = np.fft.rfftfreq(len(x), (t[-1] - t[0]) / (len(t) - 1))
+    total = float(p[1:].sum())
+    return float(p[f > bandwidth_hz + ROUND_EPS].sum() / total) if total > 0 else 0.0
+
+
+def band_text(fraction: float, bandwidth_hz: float) -> str:
+    """``12.3 % of the servo frames' energy lies above 2 Hz (tail.bandwidth_hz; at most 1 %)``."""
+    return (f"{100 * fraction:.2g} % of the servo frames' energy lies above {bandwidth_hz:g} Hz "
+            f"(tail.bandwidth_hz; at most {100 * BAND_ENERGY_MAX:g} %)")
 
 
 def servo_law(t_frames, theta_rad) -> PiecewiseCubic:

@@ -224,7 +224,8 @@ def write_export(folder: Path, result_dir: Path, *, record: bool, rate_hz: float
                               max_rate=rad(lim.get("max_rate_deg_s")),
                               max_accel=rad(lim.get("max_accel_deg_s2")), rate_hz=rate_hz,
                               tank=TankSpec.from_summary(summary.get("tank")),
-                              calibration=calibration, constraints=constraints_of(summary))
+                              calibration=calibration, constraints=constraints_of(summary),
+                              bandwidth=lim.get("bandwidth_hz"))
     t = certificate.t_frames
     theta, pulses, clipped, warnings = check_frames(
         t, np.degrees(certificate.theta_frames), stall_deg=lim["stall_deg"],

@@ -10,6 +10,31 @@ from fishocp.io.folders import MARKER, claim, read_summary, users_outputs
 from fishocp.model.tail import law_text
 
 
+
+def _model_range_rows(r: dict | None) -> list[str]:
+    """The plan's stroke beside the one the model was validated at (summary's model_range)."""
+    if not r:
+        return []
+    v = r["validated"]
+    rows = []
+    for name, what in (("path", "on the path"), ("runup", "in the run-up")):
+        p = r.get(name)
+        if p:
+            rows.append(_row(f"stroke {what}: dominant frequency, amplitude, offset, largest "
+                             "angle; energy above the band; progression speed",
+                             f"{p['dominant_frequency_hz']:.3g} Hz, {p['amplitude_deg']:.3g}, "
+                             f"{p['offset_deg']:.3g}, {p['peak_deg']:.3g} deg; "
+                             f"{100 * p['energy_above_validated_band']:.2g} % above "
+                             f"{v['band_hz']:g} Hz; {p['max_progression_speed_m_s']:.3g} m/s"))
+    rows.append(_row("the validated stroke (Fig. 3)",
+                     f"{v['frequency_hz']:g} Hz, {v['amplitude_deg']:g}, {v['offset_deg']:g}, "
+                     f"{v['peak_deg']:g} deg; at most {100 * v['max_energy_above_band']:g} % "
+                     f"above {v['band_hz']:g} Hz; {v['speed_m_s']:.3g} m/s"))
+    rows.append(_row("inside the model's validated range",
+                     "yes" if r["inside"] else "no: " + "; ".join(r["outside"])))
+    return rows
+
+
 def _row(name, value, unit=""):
     cell = f"{value}{(' ' + unit) if unit else ''}"
     return f"| {_cell(name)} | {_cell(cell)} |"
@@ -79,6 +104,7 @@ def _lines(result_dir: Path, s: dict) -> list[str]:
                   _row("active in the run-up only",
                        ", ".join(s.get("active_in_runup") or []) or "none")]
         lines.append(_row("tail law", law_text(law)))
+        lines += _model_range_rows(s.get("model_range"))
         if s.get("export"):                  # in the table, each distance named
             e = s["export"]
             path_m = e.get("max_deviation_from_path_m")

@@ -9,7 +9,10 @@ solve found and decides on what the servo will execute:
    (:func:`fishocp.model.servo.received`);
 2. the profile the servo executes through them (:data:`fishocp.model.servo.SERVO_MODEL`), whose
    θ, |θ̇| and |θ̈| extremes are found exactly and compared with the stall, rate and
-   acceleration limits at every instant;
+   acceleration limits at every instant; the frames' energy above ``tail.bandwidth_hz``
+   (:func:`fishocp.model.servo.energy_above`) against
+   :data:`~fishocp.model.parts.BAND_ENERGY_MAX` (without a band, the energy above the model's
+   validated :data:`~fishocp.model.parts.VALIDATED_BAND_HZ` is reported, not held);
 3. the direct dynamics (13)-(16), integrated by CVODES (:func:`fishocp.sim.simulate.simulate`,
    at its simulation tolerances, with the unsmoothed model) from the plan's state at t = 0
    under that profile; the distance from the desired path at every output sample.
@@ -27,10 +30,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fishocp.spec.constraints import of_tank
-from fishocp.model.parts import LIMIT_SLACK
+from fishocp.model.parts import BAND_ENERGY_MAX, LIMIT_SLACK, VALIDATED_BAND_HZ
 from fishocp.model.fish import FishModel
 from fishocp.model.params import FishParams
-from fishocp.model.servo import Extremes, extremes, frames, received, servo_law
+from fishocp.model.servo import (Extremes, band_text, energy_above, extremes, frames, received,
+                                servo_law)
 from fishocp.sim.simulate import Trajectory, simulate
 
 
@@ -70,6 +74,21 @@ class Certificate(Verdicts):
     end_gap_m: float | None = None                 # closest approach to the end to reach [m]
     calibration: dict | None = None                # the frames quantised through it (None: not)
     quantisation_deg: float = 0.0                  # largest |received - planned| frame [deg]
+    bandwidth_hz: float | None = None              # tail.bandwidth_hz (None: none kept)
+    energy_above_band: float | None = None         # fraction of the frames' energy above the
+    #                                                band, or the validated band without one
+
+    @property
+    def band_hz(self) -> float:
+        """The band :attr:`energy_above_band` is measured against [Hz]."""
+        return VALIDATED_BAND_HZ if self.bandwidth_hz is None else self.bandwidth_hz
+
+    @property
+    def within_validated_band(self) -> bool | None:
+        """At most :data:`BAND_ENERGY_MAX` of the frames' energy above the validated band."""
+        if self.energy_above_band is None or self.band_hz > VALIDATED_BAND_HZ:
+            return None if self.energy_above_band is None else False
+        return self.energy_above_band <= BAND_ENERGY_MAX
 
     def summary(self) -> dict:
         """What summary.json's ``certificate`` holds."""
@@ -91,6 +110,14 @@ class Certificate(Verdicts):
                 "frames_as_received": "pulse widths rounded to "
                 f"{self.calibration.get('resolution_us', 1.0):g} us and mapped back through "
                 "the calibration", "max_quantisation_deg": self.quantisation_deg}),
+            **({} if self.energy_above_band is None else {"energy_above_band": {
+                "bandwidth_hz": self.band_hz, "fraction": self.energy_above_band,
+                "max_fraction": BAND_ENERGY_MAX,
+                "held": self.bandwidth_hz is not None,
+                "band": "tail.bandwidth_hz" if self.bandwidth_hz is not None else
+                "the model's validated range (reported, not held: tail.bandwidth_hz holds it)",
+                "within_validated_band": self.within_validated_band,
+                "measure": "periodogram of the servo frames, mean removed, no window"}}),
             "executed_profile": None if ex is None else {
                 "theta_range_deg": [math.degrees(ex.theta_min), math.degrees(ex.theta_max)],
                 "max_abs_rate_deg_s": math.degrees(ex.max_abs_rate),
@@ -101,7 +128,7 @@ class Certificate(Verdicts):
 def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
             stall: tuple[float, float], max_rate: float | None, max_accel: float | None,
             rate_hz: float, tank=None, end=None, calibration: dict | None = None,
-            constraints=None) -> Certificate:
+            constraints=None, bandwidth: float | None = None) -> Certificate:
     """Certify the tail law ``law`` from the state ``x0`` at t = 0 (where the servo frames
     start: the fish at rest before a run-up) against the desired path sampled at ``t`` (a
     :class:`~fishocp.model.paths.PathSample` whose X, Y are NaN where nothing is scored: a run-up,
@@ -113,7 +140,8 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
     ``calibration`` (``export.calibration``) the servo's pulse map: the frames are certified
     as the servo receives them (quantised to its resolution, :func:`fishocp.model.servo.received`);
     ``constraints`` the problem's list (:func:`fishocp.spec.constraints.of_problem`; None: the
-    tank's), each checked on the re-simulated states."""
+    tank's), each checked on the re-simulated states; ``bandwidth`` [Hz] ``tail.bandwidth_hz``
+    (None: no band)."""
     t = np.asarray(t, float)
     tf, planned = frames(law, float(t[-1]), rate_hz)
     thf = received(calibration, planned)
@@ -135,12 +163,16 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         if margin < -LIMIT_SLACK * abs(limit):
             violations.append(f"{name}: the executed profile exceeds it by "
                               f"{math.degrees(-margin):.3g} {unit} at t = {when:.2f} s")
+    band = energy_above(tf, thf, VALIDATED_BAND_HZ if bandwidth is None else bandwidth)
+    if bandwidth is not None and band > BAND_ENERGY_MAX:
+        violations.append(band_text(band, bandwidth))
     sim = simulate(FishModel(params), executed, x0, t)
     if not sim.success:
         dev = np.full(len(t), np.inf)
         return Certificate(False, f"not certified: the re-simulation failed ({sim.message})",
                            rate_hz, tf, thf, sim, dev, math.inf, math.nan, tolerance, ex, margins,
-                           violations, calibration=calibration, quantisation_deg=quant)
+                           violations, calibration=calibration, quantisation_deg=quant,
+                           bandwidth_hz=bandwidth, energy_above_band=band)
     dev = np.hypot(sim.x[:, 0] - np.asarray(desired.X, float),
                    sim.x[:, 1] - np.asarray(desired.Y, float))
     dev = np.where(np.isnan(dev), 0.0, dev)          # unscored samples
@@ -180,4 +212,4 @@ def certify(params: FishParams, law, x0, desired, t, *, tolerance: float,
         why += violations
         msg = "not certified: " + "; ".join(why)
     return Certificate(ok, msg, rate_hz, tf, thf, sim, dev, mx, when, tolerance, ex, margins,
-                       violations, walls, end_gap, calibration, quant)
+                       violations, walls, end_gap, calibration, quant, bandwidth, band)

@@ -207,7 +207,7 @@ class Search(_Refinement, _Starts):
                            tolerance=ocp.tolerance, stall=ocp.stall, max_rate=ocp.max_rate,
                            max_accel=ocp.max_accel, rate_hz=self.rate_hz, tank=ocp.tank,
                            end=end, calibration=self.calibration,
-                           constraints=ocp.constraints)
+                           constraints=ocp.constraints, bandwidth=ocp.bandwidth)
             if cert.resim.success:
                 plan = sample if self.t_cert is self.t else tr.sample(sol.w, self.t_cert)
                 err = float(np.max(np.hypot(cert.resim.x[:, 0] - plan["x"][:, 0],

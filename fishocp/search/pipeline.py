@@ -129,7 +129,8 @@ def build_ocp(problem: Problem, runup: float | None = None,
                      score_from=runup, rest_start=rest_start, geometry=problem.geometry,
                      speed_range=problem.speed_range, reach_end=reach_end,
                      tail_out=tail_out(problem, law, path) if reach_end else 0.0,
-                     end_rest=problem.end == "rest" and reach_end)
+                     end_rest=problem.end == "rest" and reach_end,
+                     bandwidth=problem.tail.bandwidth)
     if ocp.free_timing:
         ocp = dataclasses.replace(ocp, path=TimedGeometry(problem.geometry, ocp.nominal_speed,
                                                           runup))

@@ -14,7 +14,7 @@ from fishocp.search.defaults import AGREE_MARGIN, AGREE_SPREAD, AGREE_STARTS, FA
 from fishocp.transcribe import guess as G
 from fishocp.transcribe.grids import Grid
 from fishocp.transcribe.ocp import Transcription
-from fishocp.transcribe.ocpproblem import FREQ_BOUNDS_HZ, full_stroke_amplitude
+from fishocp.transcribe.ocpproblem import full_stroke_amplitude
 from fishocp.transcribe.tailparam import parametrisation
 
 
@@ -111,9 +111,10 @@ class _Starts:
                 grid.intervals // 2 >= coarsest:
             fam["coarse"].append(Start("coarse grid", "coarse grid", None))
         f0 = ocp.frequency_guess
+        flo, fhi = ocp.frequency_bounds
         if strokes:
             for f in sorted(STROKE_FREQUENCIES_HZ, key=lambda f: abs(math.log(f / 2.0))):
-                if abs(f - f0) < 1e-9 or not FREQ_BOUNDS_HZ[0] <= f <= FREQ_BOUNDS_HZ[1]:
+                if abs(f - f0) < 1e-9 or not flo <= f <= fhi:
                     continue
                 A = fullest(f)
                 if A < MIN_STROKE_FRACTION * half:     # the limits leave no stroke there
@@ -129,7 +130,7 @@ class _Starts:
         if free["offset"] and abs(G.path_curvature(ocp)) > 1e-9:
             # strokes biased to turn on the path's curvature, at frequencies and amplitudes up
             # to the fullest the limits allow (pressed against a stall bound where they must)
-            fs = [f for f in TURNING_FREQUENCIES_HZ if FREQ_BOUNDS_HZ[0] <= f <= FREQ_BOUNDS_HZ[1]
+            fs = [f for f in TURNING_FREQUENCIES_HZ if flo <= f <= fhi
                   and (strokes or abs(f - f0) < 1e-9)]
             for f in fs:
                 for frac in (0.75, 1.0) if free["amplitude"] else (None,):

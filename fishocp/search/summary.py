@@ -12,6 +12,7 @@ import numpy as np
 from fishocp.model.fish import FishModel
 from fishocp.model.servo import extremes, servo_law
 from fishocp.model.paths import SplinePath
+from fishocp.search import validity
 from fishocp.search.candidates import SearchRecord
 from fishocp.search.certificate import Certificate
 from fishocp.search.defaults import REFINE_FRACTION
@@ -211,6 +212,7 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "max_deviation_resimulated_m": (rep.certificate.max_deviation_m
                                         if rep.certificate is not None else None),
         "certificate": rep.certificate.summary() if rep.certificate is not None else None,
+        "model_range": validity.model_range(rep.certificate, rep.sample, ocp.score_from),
         "search": rep.study.record() if rep.study is not None else None,
         "solver": {"status": sol.status, "iterations": sol.iterations, "time_s": sol.time_s,
                    "success": sol.success, "objective_deviation": sol.cost_deviation,
@@ -235,7 +237,7 @@ def _summary(rep: SolveReport, problem: Problem) -> dict:
         "limits": {"stall_deg": [math.degrees(v) for v in ocp.stall],
                    "max_rate_deg_s": None if ocp.max_rate is None else math.degrees(ocp.max_rate),
                    "max_accel_deg_s2": None if ocp.max_accel is None else math.degrees(ocp.max_accel),
-                   "forward_only": ocp.forward_only},
+                   "bandwidth_hz": ocp.bandwidth, "forward_only": ocp.forward_only},
         "tail": {"max_abs_deg": float(np.degrees(np.abs(s["theta"]).max())),
                  "range_deg": [float(np.degrees(s["theta"].min())),
                                float(np.degrees(s["theta"].max()))],

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 
 from fishocp.io.formats import SERVO_FORMATS
 from fishocp.model.params import FishParams
-from fishocp.model.parts import (CAMERA_NOISE_M, DEFAULT_CONSISTENCY_REL_TOL,  # noqa: F401
+from fishocp.model.parts import (BAND_ENERGY_MAX, CAMERA_NOISE_M, VALIDATED_BAND_HZ,  # noqa: F401
+                   DEFAULT_CONSISTENCY_REL_TOL,
                    DEFAULT_ENVELOPE_KNOT_S, DEFAULT_STALL_DEG, FREE, MARGIN_AUTO_CAMERA_SIGMAS,
                    MARGIN_AUTO_RATE_FRACTION, MARGIN_AUTO_TAIL_FRACTION,
                    LIMIT_SLACK, MAX_BODY_SPEED_M_S, MAX_YAW_RATE_RAD_S, NOSE_AHEAD_M,
@@ -211,6 +212,17 @@ SCHEMA: dict[str, Key] = {
                                meaning='servo speed limit |theta_dot| [deg/s]'),
     'tail.max_accel_deg_s2': Key(kind='number', default=None, lo=0, lo_open=True,
                                  meaning='limit on |theta_ddot| [deg/s^2]'),
+    'tail.bandwidth_hz': Key(kind='number', default=None, lo=0, lo_open=True, hi=50,
+                             default_text='none (no band kept; every certificate reports the '
+                                          f'energy above the validated {VALIDATED_BAND_HZ:g} Hz)',
+                             meaning='the highest stroke frequency a plan may use [Hz]: the free '
+                                     "tail's band (a penalty on what lies above it) and a "
+                                     'sinusoid\'s frequency; a plan is certified only with at most '
+                                     f'{100 * BAND_ENERGY_MAX:g} % of its servo frames\' energy '
+                                     f'above it.  {VALIDATED_BAND_HZ:g} Hz is the paper\'s '
+                                     'validated 1 Hz stroke and its second harmonic; a plan above '
+                                     'it is outside the model\'s validated range, which '
+                                     'summary.json\'s model_range and report.md state'),
     'tail.frequency_hz': Key(kind='number', default=None, lo=0, hi=50, lo_open=True,
                              meaning="tail frequency for the inverse's sign rule and the initial "
                                      'guess [Hz]'),

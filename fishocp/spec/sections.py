@@ -170,6 +170,7 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
     lo, hi = v if isinstance(v, tuple) else (-v, v)
     rate, acc = sec.get("max_rate_deg_s"), sec.get("max_accel_deg_s2")
     freq, phase = sec.get("frequency_hz"), sec.get("phase_deg")
+    band = sec.get("bandwidth_hz")
     law_sec = sec.sub("law")
     law = _law(law_sec, file) if law_sec is not None else None
     sec.finish()
@@ -179,6 +180,11 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
         if phase is None and law.phase != FREE:
             phase = math.degrees(law.phase)
         _check_sinusoid_in_stall(law, lo, hi, file)
+        if band is not None and law.frequency != FREE and law.frequency > band:
+            raise ProblemError(file, "tail.law.frequency_hz", f"{law.frequency:g} Hz is above "
+                               f"tail.bandwidth_hz ({band:g} Hz), the highest stroke frequency "
+                               "a plan may use; lower it, or widen tail.bandwidth_hz (outside "
+                               "the model's validated range)")
     if law is not None and law.type == "table":
         th = law.table["theta_deg"]
         bad = np.nonzero((th < lo) | (th > hi))[0]
@@ -191,7 +197,7 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
     return TailSpec(math.radians(lo), math.radians(hi),
                     None if rate is None else math.radians(rate),
                     None if acc is None else math.radians(acc), law, freq,
-                    math.radians(phase or 0.0))
+                    math.radians(phase or 0.0), band)
 
 
 def _control(sec: _Section | None, tail: TailSpec, tank) -> tuple[ControlMargin | None, bool]:

@@ -75,7 +75,7 @@ from fishocp.model.paths import PathSample
 from fishocp.model.tail import (Joined, PiecewiseCubic, bernstein_points,
                    bspline_derivative_matrix, bspline_design, bspline_fit, fade_in)
 from fishocp.transcribe.grids import Grid, progress_knots, runup_knots, variable_sizes
-from fishocp.transcribe.ocpproblem import BOX_FACTOR, FREQ_BOUNDS_HZ, MINIMAX_MS_WEIGHT, OcpProblem, TAIL_OUT_WEIGHT, WALL_BACKOFF_M
+from fishocp.transcribe.ocpproblem import BOX_FACTOR, MINIMAX_MS_WEIGHT, OcpProblem, TAIL_OUT_WEIGHT, WALL_BACKOFF_M
 from fishocp.transcribe.tailparam import (BERNSTEIN_PIECE_S, REG_WEIGHT, SIN_PARAMS,  # noqa: F401
                         VARYING_ROWS, _to_dm, parametrisation, spline_limit_rows, spline_rows)
 
@@ -521,7 +521,7 @@ class Transcription:
         st = self.ocp.stall
         mid, half = 0.5 * (st[0] + st[1]), 0.5 * (st[1] - st[0])
         return {"offset": st, "amplitude": (0.0, half), "theta": (mid - 2 * half, mid + 2 * half),
-                "frequency": FREQ_BOUNDS_HZ, "phase": (-2 * math.pi, 2 * math.pi)}
+                "frequency": self.ocp.frequency_bounds, "phase": (-2 * math.pi, 2 * math.pi)}
 
     def sinusoid_bounds(self):
         """Bounds of [θ0, A, f, φ]: equal for fixed values; physical ranges for free ones; 0 for

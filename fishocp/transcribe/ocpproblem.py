@@ -73,6 +73,7 @@ class OcpProblem:
     tail_out: float = 0.0              # s scored past the horizon along the path continued
     end_rest: bool = False             # the tail at rest (θ = θ̇ = θ̈ = 0) at the horizon
     grid_pad: float = 0.0              # s of unscored grid after the tail-out (knot alignment)
+    bandwidth: float | None = None     # Hz: the highest stroke frequency (tail.bandwidth_hz)
 
     @property
     def grid_end(self) -> float:
@@ -81,6 +82,13 @@ class OcpProblem:
         pad that ends the grid on a breakpoint of the free tail (unscored,
         :func:`aligned_to_knots`)."""
         return self.horizon + self.tail_out + self.grid_pad
+
+    @property
+    def frequency_bounds(self) -> tuple[float, float]:
+        """A sinusoid's frequency range [Hz]: :data:`FREQ_BOUNDS_HZ`, up to the band."""
+        hi = FREQ_BOUNDS_HZ[1] if self.bandwidth is None else min(FREQ_BOUNDS_HZ[1],
+                                                                   self.bandwidth)
+        return FREQ_BOUNDS_HZ[0], hi
 
     @property
     def free_tail(self) -> bool:

@@ -40,6 +40,15 @@ SIN_PARAMS = ("offset", "amplitude", "frequency", "phase")
 VARYING_ROWS = {"offset": 0, "amplitude": 3}   # rows of the envelope (θ0, θ0', θ0'', A, A', A'')
 #: weight of the free tail's jerk in the objective (in tolerance² units per (jerk scale)²)
 REG_WEIGHT = 1e-6
+#: weight of the free tail's content above ``tail.bandwidth_hz`` in the objective (in tolerance²
+#: units per (deg)² of its mean square): 1 deg RMS above the band costs as much as a plan at the
+#: tolerance all along.  The certificate holds the servo file to at most
+#: :data:`~fishocp.model.parts.BAND_ENERGY_MAX` of its energy above the band.
+BAND_WEIGHT = 1.0
+#: the high-pass that measures it: a Kaiser FIR (β 6) of :data:`BAND_WINDOW_S` on samples every
+#: :data:`BAND_SAMPLE_S`: its power gain is 0.01 at 0.25 Hz below the band, 0.5 at the band,
+#: 0.82 at 0.25 Hz above and 1 from 0.5 Hz above (a 2 Hz band; 20 Hz samples)
+BAND_WINDOW_S, BAND_SAMPLE_S, BAND_KAISER_BETA = 4.0, 0.05, 6.0
 #: weight of a varying offset's or amplitude's curvature in the objective (in tolerance² units
 #: per (half the stall range per knot spacing squared)², integrated): 1e-4 moved a varying
 #: offset recovered from its own simulated track by 0.2 deg, 1e-5 keeps it within 0.2 deg and
@@ -205,6 +214,36 @@ class TailParametrisation:
                 "representation": "C2 cubic B-spline (clamped) from rest"}
 
 
+def above_band(tr):
+    """The free tail's content above ``tail.bandwidth_hz`` as a linear map of its B-spline
+    coefficients (sparse, samples × coefficients; None without a band): θ sampled every
+    :data:`BAND_SAMPLE_S` over the servo's span (from t = 0, or the grid's start, to the
+    grid's end; at rest before a start at rest), high-passed by the FIR of
+    :data:`BAND_WINDOW_S` (whole windows only)."""
+    from scipy import sparse
+    from scipy.signal import firwin
+
+    ocp = tr.ocp
+    if ocp.bandwidth is None:
+        return None
+    fs = 1.0 / BAND_SAMPLE_S
+    if ocp.bandwidth >= 0.45 * fs:           # the samples cannot tell it: nothing to keep
+        return None
+    k = tr.knots
+    t0, t1 = max(float(k[0]), 0.0), float(k[-1])
+    ts = np.arange(t0, t1 + ROUND_EPS, BAND_SAMPLE_S)
+    taps = 2 * int(round(0.5 * BAND_WINDOW_S * fs)) + 1
+    B = bspline_design(k, ts, 0)
+    if ocp.rest_start and t0 <= ROUND_EPS:   # at rest before the start: θ = 0 there
+        B = sparse.vstack([sparse.csr_matrix((taps - 1, B.shape[1])), B])
+    n_out = B.shape[0] - taps + 1
+    if n_out < 1:
+        return None
+    h = firwin(taps, ocp.bandwidth, window=("kaiser", BAND_KAISER_BETA), pass_zero=False, fs=fs)
+    HP = sparse.diags(list(h), list(range(taps)), shape=(n_out, B.shape[0]))
+    return (HP @ B).tocsc()
+
+
 class FreeSpline(TailParametrisation):
     """``tail.law.type: free``: θ(t) itself a C² cubic B-spline, breakpoints every
     ``knot_spacing`` (anchored at t = 0, independent of the state grid, so that servo frames
@@ -261,11 +300,17 @@ class FreeSpline(TailParametrisation):
         return spline_limit_rows(self.rows(tr, P, Q, t), bounds)
 
     def regularisation(self, tr, Q, span):
-        """The jerk, constant on each knot interval."""
+        """The jerk, constant on each knot interval; and the content above the band
+        (:func:`above_band`), in the objective with :data:`BAND_WEIGHT`."""
         k = tr.knots
         mid = 0.5 * (k[1:] + k[:-1])
         jerk = _to_dm(bspline_design(k, mid, 3)) @ Q / tr.ocp.scales["jerk"]
-        return REG_WEIGHT * ca.sum1(ca.DM(np.diff(k)) * jerk ** 2) / span
+        reg = REG_WEIGHT * ca.sum1(ca.DM(np.diff(k)) * jerk ** 2) / span
+        M = above_band(tr)
+        if M is None:
+            return reg
+        hp = _to_dm(M) @ Q / math.radians(1.0)
+        return reg + BAND_WEIGHT * ca.sumsqr(hp) / M.shape[0]
 
     def law(self, tr, p, coefs):
         return PiecewiseCubic.from_bspline(tr.knots, coefs["theta"], "collocation")
