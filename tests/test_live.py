@@ -420,7 +420,10 @@ def test_stray_datagrams_are_refused_and_counted_and_the_run_ends_on_time(tmp_pa
     s = json.loads((tmp_path / "run" / "live.json").read_text())
     c = s["counts"]
     assert s["end_reason"] == "duration"
-    assert c["ahead"] == 2 and c["malformed"] == 2 and c["foreign"] == 10, c
+    # the 60 kB datagram of '[' may be dropped by the kernel before the loop reads it (a full
+    # receive buffer on a loaded machine: seen once, in a fresh clone's CI run); each that
+    # arrives is counted, and none crashes the run (above) or is used (below)
+    assert c["ahead"] == 2 and 1 <= c["malformed"] <= 2 and c["foreign"] == 10, c
     assert tank.stop_msg == {"stop": True, "theta_deg": 0.0}
     # none of them reached the log of what was used, nor moved the tank's clock: every
     # measurement logged is the camera's, its stamp within the clock's bounded skew
