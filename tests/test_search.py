@@ -308,3 +308,39 @@ def test_a_fish_put_beside_the_circle_and_turned_is_certified(tmp_path, run_cli)
     assert code == 0 and s["status"] == "feasible", s["message"]
     assert dev <= 0.01 + 1e-5
     assert abs(dev - s["certificate"]["max_deviation_resimulated_m"]) < 1e-4
+
+
+def test_a_plan_whose_servo_spline_oversteps_a_limit_is_solved_again_inside_it(tmp_path):
+    """The NLP keeps its limits at its own points; the servo's spline through the frames may
+    pass beyond them.  Made to happen here: the NLP's rate bound loosened by 2 % (102 deg/s
+    for a 100 deg/s servo), so the plan rides past the limit the certificate holds.  Nothing
+    else fails (the re-simulation is within the 50 mm tolerance), so the search solves it
+    again, warm, with the rate tightened by twice the overshoot: certified, its executed rate
+    inside 100 deg/s, and the first plan kept in the record, not certified."""
+    from fishocp.transcribe import guess as G
+
+    f = write_problem(tmp_path, """
+        horizon_s: 4
+        tolerance_m: 0.05
+        initial_state: free
+        path: {type: circle, radius: 0.1, speed: 0.04}
+        tail: {stall_deg: 30, max_rate_deg_s: 100, law: {type: free}}
+    """)
+    s, ocp = search_of(f)
+    tr = s.transcription(ocp, grid_for(ocp, s.method))
+    rate = [sl for name, sl, _, _ in tr.limit_blocks if name == "tail.max_rate_deg_s"]
+    assert rate
+    for sl in rate:
+        tr.lbg[sl] *= 1.02
+        tr.ubg[sl] *= 1.02
+    loosened = tr.ubg.copy()
+    _, sol = s.nlp(ocp, tr.grid, lambda tr: G.path_following_guess(tr, None), warm=False)
+    c = s.evaluate("loosened", tr, sol)
+    first = s.candidates[0]
+    assert not first.certified and first.cert.within_tolerance
+    assert [v.split(":")[0] for v in first.cert.violations] == ["tail.max_rate_deg_s"]
+    over = math.degrees(first.cert.extremes.max_abs_rate) - 100.0
+    assert 0 < over <= 2.0 + 1e-6
+    assert c is not first and c.certified and len(s.candidates) == 2
+    assert math.degrees(c.cert.extremes.max_abs_rate) <= 100.0
+    assert np.array_equal(tr.ubg, loosened)          # the transcription's own bounds restored

@@ -18,6 +18,11 @@ ACCEPTABLE_IPOPT = {"acceptable_tol": 1e-2, "acceptable_iter": 3,
                     "acceptable_obj_change_tol": 1e-5}
 #: refine while the plan and its re-simulation differ by more than this fraction of tolerance
 REFINE_FRACTION = 0.1
+#: a plan whose servo spline oversteps a tail limit between the frames by at most this fraction
+#: of the limit (and fails nothing else) is solved again with that limit tightened
+#: (:meth:`fishocp.search.feasibility.Search._repair`): the case that came back undecided
+#: overstepped 200 deg/s by 0.36 deg/s (0.18 %); more than this is a plan outside its limits
+REPAIR_MAX_FRACTION = 0.05
 #: the certificate's path samples are at least this dense [Hz]
 CERTIFY_RATE_HZ = 100.0
 #: when stderr is not a terminal, Ipopt's progress is a line this often [s]

@@ -45,7 +45,7 @@ from fishocp.model.parts import TIME_EPS_S
 from fishocp.runtime import budget as B
 from fishocp.search.candidates import Candidate, Start, SearchRecord, _TrRef, _kind
 from fishocp.search.certificate import certify
-from fishocp.search.defaults import ACCEPTABLE_IPOPT, AGREE_SPREAD, AGREE_STARTS, CERTIFY_RATE_HZ, FAR_IMPROVEMENT, FAR_STARTS, PROGRESS_EVERY_S, PROGRESS_FEASIBLE, REFINE_FRACTION, WARM_IPOPT
+from fishocp.search.defaults import ACCEPTABLE_IPOPT, AGREE_SPREAD, AGREE_STARTS, CERTIFY_RATE_HZ, FAR_IMPROVEMENT, FAR_STARTS, PROGRESS_EVERY_S, PROGRESS_FEASIBLE, REFINE_FRACTION, REPAIR_MAX_FRACTION, WARM_IPOPT
 from fishocp.search.refine import _Refinement
 from fishocp.search.starts import _Starts
 from fishocp.sim.simulate import output_grid
@@ -216,7 +216,60 @@ class Search(_Refinement, _Starts):
                       dev, cert, err, desired, self.start_index)
         self.candidates.append(c)
         self.say_candidate(c)
+        shrink = self._spline_overshoot(tr, cert)
+        if shrink and not self.out_of_time():
+            return self._repair(label, tr, sol, c, shrink)
         return c
+
+    def _spline_overshoot(self, tr: Transcription, cert) -> dict:
+        """The tail limits [rad, rad/s, rad/s²] that the servo's spline between the frames
+        oversteps where nothing else fails (the re-simulation within the tolerance, inside every
+        wall and the band), each by at most :data:`REPAIR_MAX_FRACTION` of its limit: the
+        NLP keeps its limits at its own points and the frames' spline passes a little beyond
+        them.  ``{limit name: twice the overshoot}``; empty when the certificate fails for
+        anything else, or not at all."""
+        if cert is None or cert.ok or not cert.resim.success or not cert.within_tolerance or \
+                getattr(self, "_repairing", False):
+            return {}
+        ocp = tr.ocp
+        limit = {"tail.stall_deg": 0.5 * (ocp.stall[1] - ocp.stall[0]),
+                 "tail.max_rate_deg_s": ocp.max_rate, "tail.max_accel_deg_s2": ocp.max_accel}
+        if not cert.violations or not all(v.split(":")[0].split(" (")[0] in limit
+                                          for v in cert.violations):
+            return {}
+        out = {}
+        for key, margin_deg in cert.margins.items():
+            name, over = key.split(" (")[0], -math.radians(margin_deg)
+            if over > 0:
+                if limit.get(name) is None or over > REPAIR_MAX_FRACTION * abs(limit[name]):
+                    return {}
+                out[name] = max(out.get(name, 0.0), 2.0 * over)
+        return out
+
+    def _repair(self, label: str, tr: Transcription, sol: NlpSolution, c: Candidate,
+                shrink: dict) -> Candidate:
+        """``c``'s plan solved again, warm, with each tail limit of ``shrink`` tightened in the
+        NLP by twice what the servo's spline overstepped it (:meth:`_spline_overshoot`), once;
+        the repaired plan if it is certified, else ``c`` (both are in the record)."""
+        lbg, ubg = tr.lbg, tr.ubg
+        new_lo, new_hi = lbg.copy(), ubg.copy()
+        for name, sl, _, _ in tr.limit_blocks:
+            if name in shrink:
+                d = shrink[name]
+                new_lo[sl] = np.where(np.isfinite(lbg[sl]), lbg[sl] + d, lbg[sl])
+                new_hi[sl] = np.where(np.isfinite(ubg[sl]), ubg[sl] - d, ubg[sl])
+        self.say(f"  {label}: the servo's spline oversteps {', '.join(shrink)} between the "
+                 "frames: solved again with the limit tightened by twice that")
+        self._repairing = True
+        try:
+            tr.lbg, tr.ubg = new_lo, new_hi
+            again = solve_nlp(tr, sol.w, solver=self.solver(tr.ocp, tr.grid, True),
+                              deadline=self.deadline, should_stop=self.should_stop)
+            fixed = self.evaluate(f"{label}, limits tightened for the servo's spline", tr, again)
+        finally:
+            tr.lbg, tr.ubg = lbg, ubg
+            self._repairing = False
+        return fixed if fixed.certified else c
 
     def say_candidate(self, c: Candidate, where: str = ""):
         """The progress line of one solve: iterations, deviations, certified or not."""
