@@ -94,3 +94,37 @@ def test_a_curve_that_crosses_itself_is_matched_on_its_own_branch():
     assert (Xn[0], Yn[0]) == pytest.approx((0.5, 0.0), abs=1e-9)
     assert Yn[1] == pytest.approx(Xn[1] - 0.5, abs=1e-9)
     assert np.hypot(0.5 - Xn[1], 0.004 - Yn[1]) == pytest.approx(0.004 / np.sqrt(2), abs=5e-4)
+
+
+@pytest.mark.parametrize("fit", ["cubic", "linear", "smooth"])
+def test_waypoints_go_on_along_their_end_tangent_at_their_end_speed(fit):
+    """Past the last sample a path is its end point plus its end velocity times the time since
+    (what a plan's tail-out is scored against): by the numeric form and by the NLP's symbolic
+    form from the interval columns alike, and unchanged up to the last sample."""
+    import casadi as ca
+
+    rng = np.random.default_rng(3)
+    t = np.linspace(0, 12, 13)
+    X, Y = 0.02 * t + 0.002 * rng.standard_normal(13), 0.1 * np.sin(0.3 * t)
+    p = SplinePath(t, X, Y, fit=fit)
+    end = [float(q(12.0)) for q in p.polys[:4]]
+    tq = np.array([12.5, 14.0, 20.0])
+    s = p(tq)
+    assert np.allclose(s.X, end[0] + end[2] * (tq - 12.0), atol=1e-14)
+    assert np.allclose(s.Y, end[1] + end[3] * (tq - 12.0), atol=1e-14)
+    assert np.allclose(s.X_dot, end[2]) and np.allclose(s.Y_ddot, 0.0)
+    inside = np.linspace(0, 12, 37)
+    assert np.allclose(p(inside).X, p.polys[0](inside), atol=0)
+    grid = np.concatenate([inside, tq])
+    U = p.u_columns(grid)
+    tt = ca.SX.sym("t")
+    uu = ca.SX.sym("u", p.n_u)
+    f = ca.Function("f", [tt, uu], [p.symbolic(tt, uu)])
+    for k, tk in enumerate(grid):            # column k: the interval that ends at grid[k]
+        if np.any(np.isclose(tk, t)):
+            continue                         # a waypoint: a corner of the linear fit
+        num = p(tk)
+        want = np.array([num.X[0], num.Y[0], num.X_dot[0], num.Y_dot[0], num.X_ddot[0],
+                         num.Y_ddot[0]])
+        col = U[:, k]
+        assert np.allclose(np.array(f(tk, col)).ravel(), want, atol=1e-10), tk

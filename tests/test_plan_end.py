@@ -60,10 +60,10 @@ def test_the_last_second_swings_no_wider_than_the_rest(tmp_path, run_cli, case):
 
 
 def test_the_tail_out_is_scored_where_the_last_stroke_is_free_and_the_path_goes_on(tmp_path):
-    """A free or varying tail on an analytic path or a free timing's curve: scored past the
-    horizon; a constant sinusoid (its last stroke is every stroke), a timed track (its
-    continuation is unknown) or a run-up probe (the path's first seconds: no end): not;
-    method.tail_out_s: 0 turns it off."""
+    """A free or varying tail on an analytic path, a free timing's curve or time-stamped
+    waypoints (which go on along their end tangent): scored past the horizon; a constant
+    sinusoid (its last stroke is every stroke) or a run-up probe (the path's first seconds: no
+    end): not; method.tail_out_s: 0 turns it off."""
     from fishocp.spec.problem import load_problem
     from fishocp.search.pipeline import build_ocp
 
@@ -77,7 +77,7 @@ def test_the_tail_out_is_scored_where_the_last_stroke_is_free_and_the_path_goes_
     track = ("path: {type: waypoints, points: [[0, 0, 0], [2, 0.04, 0], [3, 0.06, 0.01], "
              "[4, 0.08, 0.02]]}\n")
     cases = [(circle + free, 1.0), (circle + varying, 1.0), (curve + varying, 1.0),
-             (circle + sin, 0.0), (track + free, 0.0),
+             (circle + sin, 0.0), (track + free, 1.0),
              (circle + free + "method: {tail_out_s: 0}\n", 0.0)]
     for i, (text, want) in enumerate(cases):
         p = load_problem(write_problem(tmp_path, "horizon_s: 4\ninitial_state: free\n" + text,
@@ -140,7 +140,7 @@ def test_end_rest_brings_the_tail_to_rest_and_the_servo_file_ends_there(tmp_path
     code, stdout, err = run_cli("solve", write_problem(tmp_path, REST_LINE.format(end="rest")),
                                 "--out", out, "--no-plots")
     assert code == 0, err
-    assert "the tail at rest at the end (0 deg), the fish gliding at" in stdout
+    assert "the tail at rest at the end (0 deg), the fish gliding at" in stdout + err   # details
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "feasible" and s["end"]["mode"] == "rest"
     t, th = read_servo(out)

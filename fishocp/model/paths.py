@@ -172,7 +172,8 @@ class SplinePath(DesiredPath):
 
     Given derivative columns (Ẋ, Ẏ, Ẍ, Ÿ) are interpolated by cubic splines of their own
     instead.  All six series are held as piecewise polynomials (scipy ``PPoly``) on the sample
-    times.
+    times.  Past the last sample, waypoints go on along their end tangent at their end speed (as
+    a free timing's curve does, :attr:`continues`): what a plan's tail-out is scored against.
     """
 
     def __init__(self, t, X, Y, *, derivs=None, fit="cubic", kind="waypoints", source=None):
@@ -207,7 +208,38 @@ class SplinePath(DesiredPath):
         self.n_u = 1 + self.ncoef * 6
 
     def _eval(self, t, lib):
-        return tuple(p(t) for p in self.polys)
+        t = np.asarray(t, float)
+        out = [p(t) for p in self.polys]
+        past = t > self.t_end
+        if self.continues and np.any(past):   # the end tangent at the end speed
+            X, Y, dX, dY = self._end
+            tau = t - self.t_end
+            out = [np.where(past, v, o) for v, o in
+                   zip((X + dX * tau, Y + dY * tau, dX + 0 * tau, dY + 0 * tau, 0 * tau, 0 * tau),
+                       out)]
+        return tuple(out)
+
+    @property
+    def continues(self) -> bool:
+        """Whether the path goes on past its last sample along its end tangent at its end
+        speed: time-stamped waypoints do.  A CSV track does not: the Fig. 3 track
+        (problems/tracked.yaml, a circle) so continued pulled its plan's last second to 29.9
+        deg against at most 29.0 before it; its samples end where the track does."""
+        return self.kind == "waypoints"
+
+    @property
+    def _end(self):
+        """(X, Y, Ẋ, Ẏ) at the last sample."""
+        return tuple(float(p(self.t_end)) for p in self.polys[:4])
+
+    def _continuation_coefs(self) -> np.ndarray:
+        """The continuation past the last sample as one more piece (PPoly order, highest power
+        first, padded): X = X_end + Ẋ_end (t - t_end), Ẋ = Ẋ_end, Ẍ = 0 (and Y alike)."""
+        X, Y, dX, dY = self._end
+        c = np.zeros((self.ncoef, 6))
+        c[-1, :4] = X, Y, dX, dY
+        c[-2, 0], c[-2, 1] = dX, dY
+        return c
 
     def symbolic(self, t, u):
         tau = t - u[0]
@@ -227,6 +259,12 @@ class SplinePath(DesiredPath):
         mid = np.concatenate([[grid[0]], 0.5 * (grid[1:] + grid[:-1])])
         idx = np.clip(np.searchsorted(x, mid, side="right") - 1, 0, len(x) - 2)
         rows = [x[idx]] + [p.c[:, idx] for p in self.polys]
+        past = mid > self.t_end            # intervals after the last sample: the continuation
+        if self.continues and np.any(past):
+            c = self._continuation_coefs()
+            rows[0] = np.where(past, self.t_end, rows[0])
+            for k in range(6):
+                rows[1 + k] = np.where(past[None, :], c[:, k:k + 1], rows[1 + k])
         return np.vstack(rows)
 
     def describe(self):

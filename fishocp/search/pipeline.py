@@ -140,18 +140,19 @@ def build_ocp(problem: Problem, runup: float | None = None,
 def tail_out(problem: Problem, law, path) -> float:
     """How long [s] the plan is scored past its horizon (``method.tail_out_s``): only where
     the law's last stroke may differ from the others (its parametrisation's ``free_end``: a
-    free or varying tail) and the path's continuation is known — an analytic path (circle,
-    line, figure-eight, lemniscate) goes on as it is, a free timing's curve along its end
-    tangent at the fish's speed; a timed track or waypoints end where their samples do, and
-    a continuation guessed for them pulled plans of swimmable tracks off their law.  A run-up
-    probe (the path's first seconds, ``path_horizon``) has none either: its end is no end of
-    the path, and scored past it the figure-eight's 3 s probe arrived 9.4 mm off where it
-    arrives 5.3 mm off without."""
+    free or varying tail) and the path goes on: an analytic path (circle, line, figure-eight,
+    lemniscate) as it is; a free timing's curve and time-stamped waypoints along their end
+    tangent at their end speed (:attr:`~fishocp.model.paths.SplinePath.continues`); a CSV
+    track ends where its samples do.  A run-up probe
+    (the path's first seconds, ``path_horizon``) has none: its end is no end of the path,
+    and scored past it the figure-eight's 3 s probe arrived 9.4 mm off where it arrives
+    5.3 mm off without."""
     from fishocp.transcribe.tailparam import law_parametrisation
 
     if not law_parametrisation(law).free_end or problem.end == "rest":
         return 0.0                   # end: rest: the plan ends at rest, nothing comes after
-    if problem.geometry is None and math.isfinite(getattr(path, "t_end", math.inf)):
+    if problem.geometry is None and math.isfinite(getattr(path, "t_end", math.inf)) and \
+            not getattr(getattr(path, "inner", path), "continues", False):
         return 0.0
     return float(problem.method["tail_out_s"])
 
