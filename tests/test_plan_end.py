@@ -77,7 +77,7 @@ def test_the_tail_out_is_scored_where_the_last_stroke_is_free_and_the_path_goes_
     track = ("path: {type: waypoints, points: [[0, 0, 0], [2, 0.04, 0], [3, 0.06, 0.01], "
              "[4, 0.08, 0.02]]}\n")
     cases = [(circle + free, 1.0), (circle + varying, 1.0), (curve + varying, 1.0),
-             (circle + sin, 0.0), (track + free, 1.0),
+             (circle + sin, 0.0), (track + free, 1.0), (track + varying, 1.0),
              (circle + free + "method: {tail_out_s: 0}\n", 0.0)]
     for i, (text, want) in enumerate(cases):
         p = load_problem(write_problem(tmp_path, "horizon_s: 4\ninitial_state: free\n" + text,

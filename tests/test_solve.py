@@ -333,11 +333,10 @@ def test_figure_eight_path_derivatives_and_symbolic_form():
 
 
 @pytest.mark.slow
-def test_a_corner_is_infeasible_there_and_feasible_elsewhere(tmp_path, run_cli):
+def test_a_corner_is_infeasible_and_its_closest_plan_keeps_the_limits(tmp_path, run_cli):
     """A polyline with a 45 deg corner at t = 20 s (0.4 m legs at 2 cm/s), the stroke steered by
-    a varying offset: infeasible, but only within 3 s of the corner (measured: 19.15-20.44 s,
-    14.9 mm at 20.19 s); the legs are followed within tolerance; the closest path's tail is
-    inside the stall bounds and the fish swims forwards."""
+    a varying offset: infeasible; the closest plan's tail is inside the stall bounds and the
+    fish swims forwards."""
     f = write_problem(tmp_path, """
         horizon_s: 40
         initial_state: free
@@ -347,17 +346,19 @@ def test_a_corner_is_infeasible_there_and_feasible_elsewhere(tmp_path, run_cli):
           stall_deg: 30
           law: {type: sinusoid, offset_deg: varying, amplitude_deg: free, frequency_hz: 1.0,
                 phase_deg: free, knot_spacing_s: 2}
-        method: {starts: 2}     # what is asserted is where it fails, not how hard it looked
+        method: {starts: 2}     # what is asserted is the verdict, not how hard it looked
     """)
     out = tmp_path / "o"
     code, stdout, err = run_cli("solve", f, "--out", out, "--no-plots", "--no-suggest")
     assert code == 0, err
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] == "infeasible" and s["resimulation_ok"] and s["suggestion"] is None
+    # the verdict's plan is the smallest worst case (minimax), which spreads its deviation
+    # along the path (spans of 10.3-11.0 mm from 0 to 40 s, the corner's among them): where it
+    # fails is not asserted, only that its worst lies below the corner's mean-square miss
+    # (14.9 mm at 20.19 s, measured before the verdict's plan became the minimax one)
     spans = s["outside_tolerance"]
-    assert spans and all(abs(sp["t_start_s"] - 20) < 3 and abs(sp["t_end_s"] - 20) < 3
-                         for sp in spans), spans
-    assert abs(s["time_of_max_deviation_s"] - 20.0) < 3.0
+    assert spans and max(sp["max_deviation_m"] for sp in spans) < 0.0149
     lo, hi = s["tail"]["range_deg"]
     assert -30.0 - 1e-3 <= lo and hi <= 30.0 + 1e-3
     assert s["min_v_cx_m_s"] >= -1e-9
