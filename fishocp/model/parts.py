@@ -38,6 +38,8 @@ BAND_ENERGY_MAX = 0.01
 #: progression speed, results/paper_fig3) [deg, deg, Hz, m/s]
 VALIDATED_STROKE = {"offset_deg": -9.5, "amplitude_deg": 15.5, "frequency_hz": 1.0,
                     "speed_m_s": 0.0206}
+#: the drag coefficient of the fish the paper validated that stroke on (identified, Fig. 3)
+VALIDATED_C_D = 2.074
 #: the closed-form inverse's consistency test passes when RMS(d²θ/dt² − θ̈) is at most this
 #: fraction of RMS(θ̈)
 DEFAULT_CONSISTENCY_REL_TOL = 0.05

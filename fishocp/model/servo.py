@@ -45,17 +45,24 @@ def frames(law: TailLaw, horizon_s: float, rate_hz: float) -> tuple[np.ndarray, 
     return t, np.asarray(law.theta(t), float)
 
 
+def periodogram(t_frames, x) -> tuple[np.ndarray, np.ndarray]:
+    """(frequencies [Hz], power) of ``x`` sampled at the equally spaced ``t_frames`` [s]: its
+    mean removed, no window."""
+    t, x = np.asarray(t_frames, float), np.asarray(x, float)
+    f = np.fft.rfftfreq(len(x), (t[-1] - t[0]) / max(len(t) - 1, 1))
+    return f, np.abs(np.fft.rfft(x - x.mean())) ** 2
+
+
 def energy_above(t_frames, theta, bandwidth_hz: float) -> float:
     """The fraction of the frames' energy at frequencies above ``bandwidth_hz`` [Hz]: the
     periodogram of θ at the frame rate (its mean removed, no window: the servo file as it is),
     summed above the band over its sum at every frequency but zero.  What a certificate holds
     against :data:`~fishocp.model.parts.BAND_ENERGY_MAX` (``tail.bandwidth_hz``).  ``t_frames``
     equally spaced [s]; 0 for a constant profile."""
-    t, x = np.asarray(t_frames, float), np.asarray(theta, float)
+    x = np.asarray(theta, float)
     if len(x) < 3 or np.ptp(x) <= 1e-12 * max(float(np.max(np.abs(x))), 1.0):
         return 0.0                                   # constant (to rounding)
-    p = np.abs(np.fft.rfft(x - x.mean())) ** 2
-    f = np.fft.rfftfreq(len(x), (t[-1] - t[0]) / (len(t) - 1))
+    f, p = periodogram(t_frames, x)
     total = float(p[1:].sum())
     return float(p[f > bandwidth_hz + ROUND_EPS].sum() / total) if total > 0 else 0.0
 

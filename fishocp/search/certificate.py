@@ -86,9 +86,9 @@ class Certificate(Verdicts):
     @property
     def within_validated_band(self) -> bool | None:
         """At most :data:`BAND_ENERGY_MAX` of the frames' energy above the validated band."""
-        if self.energy_above_band is None or self.band_hz > VALIDATED_BAND_HZ:
-            return None if self.energy_above_band is None else False
-        return self.energy_above_band <= BAND_ENERGY_MAX
+        if self.energy_above_band is None:
+            return None
+        return self.band_hz <= VALIDATED_BAND_HZ and self.energy_above_band <= BAND_ENERGY_MAX
 
     def summary(self) -> dict:
         """What summary.json's ``certificate`` holds."""

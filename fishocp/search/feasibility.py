@@ -93,6 +93,7 @@ class Search(_Refinement, _Starts):
         if deadline is not None:
             self.deadline = min(self.deadline, deadline)
         self.candidates: list[Candidate] = []
+        self._repairing = False    # a limit repair is solving (_repair): none inside it
         self.grids: list[dict] = []
         self.starts = 0
         self.far = None            # best executed deviation / tolerance, when starts were cut
@@ -229,7 +230,7 @@ class Search(_Refinement, _Starts):
         them.  ``{limit name: twice the overshoot}``; empty when the certificate fails for
         anything else, or not at all."""
         if cert is None or cert.ok or not cert.resim.success or not cert.within_tolerance or \
-                getattr(self, "_repairing", False):
+                self._repairing:
             return {}
         ocp = tr.ocp
         limit = {"tail.stall_deg": 0.5 * (ocp.stall[1] - ocp.stall[0]),

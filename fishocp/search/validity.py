@@ -15,15 +15,14 @@ import math
 
 import numpy as np
 
-from fishocp.model.parts import BAND_ENERGY_MAX, VALIDATED_BAND_HZ, VALIDATED_STROKE
-from fishocp.model.servo import energy_above
+from fishocp.model.parts import BAND_ENERGY_MAX, VALIDATED_BAND_HZ, VALIDATED_C_D, VALIDATED_STROKE
+from fishocp.model.servo import energy_above, periodogram
 
 
 def _stroke(t, th_deg, tx, x) -> dict:
     """The stroke of frames ``th_deg`` [deg] at ``t`` [s], and the progression speed of the
     plan's states ``x`` at ``tx`` over the same span."""
-    p = np.abs(np.fft.rfft(th_deg - th_deg.mean())) ** 2
-    f = np.fft.rfftfreq(len(th_deg), (t[-1] - t[0]) / max(len(t) - 1, 1))
+    f, p = periodogram(t, th_deg)
     m = (tx >= t[0] - 1e-9) & (tx <= t[-1] + 1e-9)
     return {"from_s": float(t[0]), "to_s": float(t[-1]),
             "dominant_frequency_hz": float(f[1:][np.argmax(p[1:])]) if p[1:].sum() > 0 else 0.0,
@@ -71,7 +70,7 @@ def model_range(cert, sample, score_from: float = 0.0) -> dict | None:
                            f"(validated {val['speed_m_s']:.3g})")
     return {"validated": {**val, "band_hz": VALIDATED_BAND_HZ, "peak_deg": val_peak,
                           "max_energy_above_band": BAND_ENERGY_MAX,
-                          "source": "the paper's Fig. 3: (6) at 1 Hz, C_D 2.074"},
+                          "source": f"the paper's Fig. 3: (6) at 1 Hz, C_D {VALIDATED_C_D:g}"},
             **parts,
             "servo_file": {"band_hz": cert.band_hz, "energy_above_band": cert.energy_above_band,
                            "held": cert.bandwidth_hz is not None},
@@ -92,15 +91,15 @@ def validated_speed() -> float:
     t = np.arange(0.0, 40.0 + 1e-9, 0.02)
     law = Sinusoid(math.radians(v["offset_deg"]), math.radians(v["amplitude_deg"]),
                    v["frequency_hz"])
-    sim = simulate(FishModel(FishParams(C_D=2.074)), law, np.zeros(6), t)
+    sim = simulate(FishModel(FishParams(C_D=VALIDATED_C_D)), law, np.zeros(6), t)
     return progression_speed(t, sim.x)
 
 
 def progression_speed(t, x, window_s: float = 1.0 / VALIDATED_STROKE["frequency_hz"]) -> float:
     """The largest speed of progression [m/s]: the centre of mass's displacement over one
     validated stroke period (1 s), so that the wiggle at the stroke frequency does not count
-    (the steady circle's 0.0206 m/s is the validated stroke's progression speed).  0 for a plan shorter
-    than the window."""
+    (the steady circle's 0.0206 m/s is the validated stroke's progression speed).  0 for a
+    plan shorter than the window."""
     if len(t) < 2 or t[-1] - t[0] < window_s:
         return 0.0
     j = np.searchsorted(t, t + window_s - 1e-9)

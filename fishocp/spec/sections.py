@@ -13,7 +13,7 @@ from fishocp.io.csvio import read_table
 from fishocp.model import paths as P
 from fishocp.model.params import FishParams
 from fishocp.model.parts import (DEFAULT_CONSISTENCY_REL_TOL, DEFAULT_ENVELOPE_KNOT_S,  # noqa: F401
-                   DEFAULT_STALL_DEG, FREE, ControlMargin,
+                   DEFAULT_STALL_DEG, FREE, VALIDATED_BAND_HZ, ControlMargin,
                    LIMIT_SLACK, MAX_BODY_SPEED_M_S, MAX_YAW_RATE_RAD_S, NOSE_AHEAD_M,
                    TANK_MIN_ROOM_M, TANK_POINTS, TIME_EPS_S, VARYING, LawSpec, TailSpec,
                    TankSpec)
@@ -183,8 +183,8 @@ def _tail(sec: _Section | None, file, horizon) -> TailSpec:
         if band is not None and law.frequency != FREE and law.frequency > band:
             raise ProblemError(file, "tail.law.frequency_hz", f"{law.frequency:g} Hz is above "
                                f"tail.bandwidth_hz ({band:g} Hz), the highest stroke frequency "
-                               "a plan may use; lower it, or widen tail.bandwidth_hz (outside "
-                               "the model's validated range)")
+                               "a plan may use; lower it, or widen tail.bandwidth_hz (above "
+                               f"{VALIDATED_BAND_HZ:g} Hz: outside the model's validated range)")
     if law is not None and law.type == "table":
         th = law.table["theta_deg"]
         bad = np.nonzero((th < lo) | (th > hi))[0]

@@ -46,7 +46,7 @@ REG_WEIGHT = 1e-6
 #: :data:`~fishocp.model.parts.BAND_ENERGY_MAX` of its energy above the band.
 BAND_WEIGHT = 1.0
 #: the high-pass that measures it: a Kaiser FIR (β 6) of :data:`BAND_WINDOW_S` on samples every
-#: :data:`BAND_SAMPLE_S`: its power gain is 0.01 at 0.25 Hz below the band, 0.5 at the band,
+#: :data:`BAND_SAMPLE_S`: its power gain is 0.01 at 0.25 Hz below the band, 0.25 at the band,
 #: 0.82 at 0.25 Hz above and 1 from 0.5 Hz above (a 2 Hz band; 20 Hz samples)
 BAND_WINDOW_S, BAND_SAMPLE_S, BAND_KAISER_BETA = 4.0, 0.05, 6.0
 #: weight of a varying offset's or amplitude's curvature in the objective (in tolerance² units
